@@ -1,0 +1,192 @@
+"""Evaluate gated-SSD weights and the teacher on the HELD-OUT split; write report.md/.json + pr.png.
+
+  python evaluate.py --model lite0=weights/person.safetensors --model b0=/path/final.pt --out weights/eval
+
+Metrics: VOC-style AP50 (all-point interpolation) for person on coco128-held (real COCO boxes),
+also on vtest-held against teacher boxes (score >= 0.5; agreement, favours the teacher).
+Gate (all held-out frames; "person frame" = has >= 1 box): share of person frames dispatched
+(p > thr), share of empty frames skipped (p <= thr), and detections lost to gating = among the
+ungated detector's detections with score >= 0.5, the share on frames the gate skips.
+"""
+import argparse
+import json
+import os
+
+import numpy as np
+import torch
+from PIL import Image
+from torchvision.ops import box_iou
+from tqdm import tqdm
+
+from common import SCRATCH, build, gated_infer
+
+
+def load_model(path):
+    if path.endswith(".safetensors"):
+        from safetensors import safe_open
+        from safetensors.torch import load_file
+        with safe_open(path, "pt") as f:
+            meta = f.metadata()
+        sd = {k: v.float() for k, v in load_file(path).items()}
+    else:
+        ck = torch.load(path, weights_only=False)
+        sd, meta = ck["model"], dict(arch=ck["args"]["arch"])
+    m = build(meta["arch"])
+    m.load_state_dict(sd, strict=False)
+    return m.eval(), meta
+
+
+def ap50(dets, gts):
+    """dets: list per image of (boxes [N,4], scores [N]); gts: list of [M,4]. VOC all-point AP."""
+    recs, npos = [], sum(len(g) for g in gts)
+    for (b, s), g in zip(dets, gts):
+        g = torch.as_tensor(g, dtype=torch.float32).reshape(-1, 4)
+        order = torch.argsort(s, descending=True)
+        b, s = b[order], s[order]
+        used = torch.zeros(len(g), dtype=torch.bool)
+        iou = box_iou(b, g) if len(g) and len(b) else None
+        for i in range(len(b)):
+            tp = 0
+            if iou is not None:
+                v, j = iou[i].max(0)
+                if v >= 0.5 and not used[j]:
+                    used[j], tp = True, 1
+            recs.append((float(s[i]), tp))
+    if not recs or npos == 0:
+        return 0.0, np.zeros(0), np.zeros(0)
+    recs.sort(key=lambda r: -r[0])
+    tp = np.cumsum([r[1] for r in recs])
+    fp = np.cumsum([1 - r[1] for r in recs])
+    rec, prec = tp / npos, tp / np.maximum(tp + fp, 1e-9)
+    mrec = np.concatenate([[0], rec, [1]])
+    mpre = np.concatenate([[0], prec, [0]])
+    for i in range(len(mpre) - 2, -1, -1):
+        mpre[i] = max(mpre[i], mpre[i + 1])
+    idx = np.where(mrec[1:] != mrec[:-1])[0]
+    return float(np.sum((mrec[idx + 1] - mrec[idx]) * mpre[idx + 1])), rec, prec
+
+
+def gate_metrics(res, items, thr):
+    person = np.array([len(it["boxes"]) > 0 for it in items])
+    p = np.array([r[2] for r in res])
+    disp = p > thr
+    n05 = np.array([int((r[1] >= 0.5).sum()) for r in res])
+    lost = n05[~disp].sum() / max(1, n05.sum())
+    return dict(threshold=thr, person_frames=int(person.sum()), empty_frames=int((~person).sum()),
+                person_dispatched=float(disp[person].mean()) if person.any() else None,
+                empty_skipped=float((~disp[~person]).mean()) if (~person).any() else None,
+                dets05=int(n05.sum()), dets05_lost=int(n05[~disp].sum()), lost_to_gating=float(lost))
+
+
+def auc(scores, labels):
+    s, y = np.asarray(scores), np.asarray(labels).astype(bool)
+    pos, neg = s[y], s[~y]
+    if not len(pos) or not len(neg):
+        return None
+    return float(((pos[:, None] > neg[None]).sum() + 0.5 * (pos[:, None] == neg[None]).sum()) / (len(pos) * len(neg)))
+
+
+def choose_threshold(res, items, max_lost=0.01):
+    """Largest threshold (grid 0.005) whose detections-lost share is <= max_lost."""
+    best = 0.0
+    for t in np.arange(0.0, 1.0, 0.005):
+        if gate_metrics(res, items, float(t))["lost_to_gating"] <= max_lost:
+            best = float(t)
+        else:
+            break
+    return round(best, 3)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", action="append", required=True, help="name=path (.safetensors or .pt)")
+    ap.add_argument("--manifest", default=os.path.join(SCRATCH, "data/manifest.json"))
+    ap.add_argument("--teacher", default=os.path.join(SCRATCH, "data/teacher_dets.json"))
+    ap.add_argument("--split", default="held")
+    ap.add_argument("--threshold", type=float, default=None, help="gate threshold (default: from metadata, else chosen)")
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args()
+    os.makedirs(a.out, exist_ok=True)
+    items = [it for it in json.load(open(a.manifest)) if it["split"] == a.split]
+    tdet = json.load(open(a.teacher))
+    subsets = {"coco128-held (COCO GT)": [i for i, it in enumerate(items) if it["source"] == "coco128"],
+               "vtest-held (teacher boxes)": [i for i, it in enumerate(items) if it["source"] == "vtest"]}
+    gts = [it["boxes"] for it in items]
+    report = dict(split=a.split, n_images=len(items), models={})
+    curves = {}
+    tres = []
+    for it in items:
+        d = torch.tensor(tdet[it["path"]], dtype=torch.float32).reshape(-1, 5)
+        d = d[d[:, 4] >= 0.01]
+        tres.append((d[:, :4], d[:, 4], float(d[:, 4].max()) if len(d) else 0.0))
+    allres = {"teacher": tres}
+    for spec in a.model:
+        name, path = spec.split("=", 1)
+        m, meta = load_model(path)
+        res = []
+        torch.set_num_threads(2)
+        for it in tqdm(items, desc=name):
+            x = torch.from_numpy(np.asarray(Image.open(it["path"]).convert("RGB")).copy()).permute(2, 0, 1).float() / 255
+            res.extend(gated_infer(m, [x]))
+        allres[name] = res
+        report["models"][name] = dict(path=path, arch=meta.get("arch"), meta_threshold=meta.get("gate_threshold"))
+    for name, res in allres.items():
+        r = report["models"].setdefault(name, dict(arch="ssdlite_mobilenet_v2 (TF)"))
+        for sub, idx in subsets.items():
+            v, rec, prec = ap50([(res[i][0], res[i][1]) for i in idx], [gts[i] for i in idx])
+            r[f"AP50 {sub}"] = round(v, 4)
+            if sub.startswith("coco"):
+                curves[name] = (rec, prec, v)
+        labels = [len(g) > 0 for g in gts]
+        r["frame AUC (p vs has-person)"] = auc([x[2] for x in res], labels)
+        if name != "teacher":
+            thr = a.threshold if a.threshold is not None else (
+                float(r["meta_threshold"]) if r.get("meta_threshold") else None)
+            chosen = choose_threshold(res, items)
+            r["threshold_for_lost<=1%"] = chosen
+            thr = chosen if thr is None else thr
+            r["gate"] = gate_metrics(res, items, thr)
+            r["gate_at_0.5"] = gate_metrics(res, items, 0.5)
+            idx = subsets["coco128-held (COCO GT)"]
+            keep = [(res[i][0], res[i][1]) if res[i][2] > thr else (res[i][0][:0], res[i][1][:0]) for i in idx]
+            r["AP50 coco128-held gated"] = round(ap50(keep, [gts[i] for i in idx])[0], 4)
+    json.dump(report, open(os.path.join(a.out, "report.json"), "w"), indent=1)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    plt.figure(figsize=(5, 4))
+    for name, (rec, prec, v) in curves.items():
+        plt.plot(rec, prec, label=f"{name} AP50={v:.3f}")
+    plt.xlabel("recall")
+    plt.ylabel("precision")
+    plt.title("person, coco128 held-out (IoU 0.5)")
+    plt.xlim(0, 1)
+    plt.ylim(0, 1.02)
+    plt.grid(alpha=0.3)
+    plt.legend()
+    plt.tight_layout()
+    plt.savefig(os.path.join(a.out, "pr.png"), dpi=100)
+    L = [f"# Held-out evaluation ({len(items)} images: coco128-held {len(subsets['coco128-held (COCO GT)'])}, "
+         f"vtest frames 650-794, {len(items) - sum(len(v) for v in subsets.values())} person-free/other photos)", "",
+         "| model | arch | AP50 coco128-held (COCO GT) | AP50 coco128-held, gated | AP50 vtest-held (vs teacher) | frame AUC |",
+         "| --- | --- | --- | --- | --- | --- |"]
+    for name, r in report["models"].items():
+        L.append(f"| {name} | {r.get('arch')} | {r['AP50 coco128-held (COCO GT)']:.3f} | "
+                 f"{r.get('AP50 coco128-held gated', float('nan')):.3f} | {r['AP50 vtest-held (teacher boxes)']:.3f} | "
+                 f"{(r['frame AUC (p vs has-person)'] or float('nan')):.3f} |")
+    L += ["", "Frame AUC: gate probability (teacher: its max detection score) vs 'frame has a person'.", "",
+          "| model | gate threshold | person frames dispatched | empty frames skipped | detections (score>=0.5) lost to gating | threshold giving lost<=1% |",
+          "| --- | --- | --- | --- | --- | --- |"]
+    for name, r in report["models"].items():
+        if "gate" in r:
+            g = r["gate"]
+            L.append(f"| {name} | {g['threshold']} | {g['person_dispatched']:.3f} ({g['person_frames']}) | "
+                     f"{g['empty_skipped']:.3f} ({g['empty_frames']}) | {g['lost_to_gating']:.4f} "
+                     f"({g['dets05_lost']}/{g['dets05']}) | {r['threshold_for_lost<=1%']} |")
+    L += ["", "![PR](pr.png)", ""]
+    open(os.path.join(a.out, "report.md"), "w").write("\n".join(L))
+    print("\n".join(L))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,279 @@
+"""Train the gated SSD (L = L_multibox + beta * L_binary) on 2 CPU cores.
+
+Budget tricks: augmented views are made once (`views`) and stored as 300x300 uint8; the frozen
+early backbone (features.0..FREEZE) is run once per view (`cache`) and its taps at features.3 and
+features.5 stored in f16; `train` then runs only features.6..8, extras, SSD head and gate.
+For b0, `mimic` first fits b0's features.0..5 (initialised from lite0 convs, SE = identity) to
+the lite0 taps on the same views, then `cache`/`train` as for lite0 (init from the trained lite0).
+
+  python train.py views  --out /work/scratch/train/views.pt
+  python train.py cache  --arch efficientnet_lite0 --views ... --out cache_lite0.pt
+  python train.py train  --arch efficientnet_lite0 --cache cache_lite0.pt --run lite0 --epochs 24
+"""
+import argparse
+import json
+import math
+import os
+import random
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from PIL import Image
+from torchvision.models.detection import _utils as det_utils
+from torchvision.models.detection.image_list import ImageList
+from torchvision.ops import boxes as box_ops
+from tqdm import tqdm
+
+from augment import make_aug
+from common import MEAN, SCRATCH, STD, build, lite0_backbone_sd, lite0_to_b0
+
+torch.set_num_threads(2)
+
+
+def n_views(it):
+    person = bool(it["boxes"])
+    return {"coco128": 16 if person else 6, "vtest": 2, "photos": 12 if person else 8}[it["source"]]
+
+
+def cmd_views(a):
+    items = [it for it in json.load(open(a.manifest)) if it["split"] == "train"]
+    random.seed(a.seed)
+    torch.manual_seed(a.seed)
+    aug = make_aug()
+    imgs, boxes, meta = [], [], []
+    for it in tqdm(items, desc="views"):
+        u8 = torch.from_numpy(np.asarray(Image.open(it["path"]).convert("RGB")).copy()).permute(2, 0, 1)
+        b0 = torch.tensor(it["boxes"], dtype=torch.float32).reshape(-1, 4)
+        for v in range(n_views(it)):
+            im, bb = (u8, b0) if v == 0 else aug(u8, b0)
+            h, w = im.shape[-2:]
+            im = F.interpolate(im[None].float(), size=(300, 300), mode="bilinear", align_corners=False)[0]
+            imgs.append(im.round().clamp(0, 255).to(torch.uint8))
+            boxes.append(bb * torch.tensor([300 / w, 300 / h, 300 / w, 300 / h]))
+            meta.append(dict(path=it["path"], source=it["source"], view=v))
+    torch.save(dict(imgs=torch.stack(imgs), boxes=boxes, meta=meta), a.out)
+    print("views", len(imgs), "with person", sum(len(b) > 0 for b in boxes))
+
+
+def init_model(a):
+    """Model with the right backbone init (features.0..5 weights are what the cache used)."""
+    m = build(a.arch)
+    if a.arch == "efficientnet_lite0":
+        m.load_state_dict(lite0_backbone_sd(), strict=False)
+    else:
+        m.load_state_dict(torch.load(a.mimic, weights_only=True), strict=False)
+    if a.init:  # e.g. the trained lite0 for b0: features.6.. + extras/head/gate
+        src = torch.load(a.init, weights_only=True)["model"]
+        if a.arch == "efficientnet_b0":
+            feats = {k: v for k, v in src.items() if k.startswith("backbone.features")}
+            mapped = lite0_to_b0(feats)
+            src = {**{k: v for k, v in src.items() if not k.startswith("backbone.features")}, **mapped}
+        keep = {k: v for k, v in src.items() if not any(
+            k.startswith(f"backbone.features.{i}.") for i in range(a.freeze + 1))}
+        r = m.load_state_dict(keep, strict=False)
+        print("init from", a.init, "missing", len(r.missing_keys), "unexpected", len(r.unexpected_keys))
+    return m
+
+
+@torch.no_grad()
+def cmd_cache(a):
+    v = torch.load(a.views, weights_only=False)
+    m = init_model(a).eval()
+    t3, t5 = [], []
+    for i in tqdm(range(0, len(v["imgs"]), 32), desc="cache"):
+        x = (v["imgs"][i:i + 32].float() / 255 - MEAN) / STD
+        for j, f in enumerate(m.backbone.features[:a.freeze + 1]):
+            x = f(x)
+            if j == 3:
+                t3.append(x.half())
+        t5.append(x.half())
+    torch.save(dict(t3=torch.cat(t3), t5=torch.cat(t5), boxes=v["boxes"], meta=v["meta"]), a.out)
+
+
+def multibox_loss(m, targets, head, anchors, min_neg):
+    """torchvision SSD.compute_loss, plus at least `min_neg` hard negatives per image so that
+    person-free images also teach the classifier (torchvision mines 3 x positives only)."""
+    matched = []
+    for t, anc in zip(targets, anchors):
+        if t["boxes"].numel() == 0:
+            matched.append(torch.full((anc.size(0),), -1, dtype=torch.int64))
+            continue
+        matched.append(m.proposal_matcher(box_ops.box_iou(t["boxes"], anc)))
+    bbox_reg, cls_logits = head["bbox_regression"], head["cls_logits"]
+    num_fg, bbox_loss, cls_targets = 0, [], []
+    for t, br, anc, mi in zip(targets, bbox_reg, anchors, matched):
+        fg = torch.where(mi >= 0)[0]
+        fmi = mi[fg]
+        num_fg += fg.numel()
+        mgt = t["boxes"][fmi]
+        br, anc = br[fg, :], anc[fg, :]
+        tr = m.box_coder.encode_single(mgt, anc)
+        bbox_loss.append(F.smooth_l1_loss(br, tr, reduction="sum"))
+        gt = torch.zeros((cls_logits.size(1),), dtype=torch.int64)
+        gt[fg] = t["labels"][fmi]
+        cls_targets.append(gt)
+    bbox_loss = torch.stack(bbox_loss)
+    cls_targets = torch.stack(cls_targets)
+    num_classes = cls_logits.size(-1)
+    cls_loss = F.cross_entropy(cls_logits.view(-1, num_classes), cls_targets.view(-1),
+                               reduction="none").view(cls_targets.size())
+    fg_idx = cls_targets > 0
+    num_neg = (m.neg_to_pos_ratio * fg_idx.sum(1, keepdim=True)).clamp(min=min_neg)
+    neg = cls_loss.clone()
+    neg[fg_idx] = -float("inf")
+    _, idx = neg.sort(1, descending=True)
+    _, order = idx.sort(1)
+    bg_idx = order < num_neg
+    N = max(1, num_fg)
+    return bbox_loss.sum() / N, (cls_loss[fg_idx].sum() + cls_loss[bg_idx].sum()) / N
+
+
+def forward_from_cache(m, t3, t5, freeze):
+    x = t5
+    for f in m.backbone.features[freeze + 1:]:
+        x = f(x)
+    taps = [t3, t5, x]
+    gate = m.gate(x)
+    feats = m.backbone.extras(taps)
+    return gate, m.head(feats), feats
+
+
+def cmd_train(a):
+    run_dir = os.path.join(SCRATCH, "runs", a.run)
+    os.makedirs(run_dir, exist_ok=True)
+    c = torch.load(a.cache, weights_only=False)
+    n = len(c["boxes"])
+    m = init_model(a)
+    for i in range(a.freeze + 1):
+        for p in m.backbone.features[i].parameters():
+            p.requires_grad_(False)
+    bb = [p for i in range(a.freeze + 1, 9) for p in m.backbone.features[i].parameters()]
+    new = [p for n_, p in m.named_parameters() if not n_.startswith("backbone.features")]
+    opt = torch.optim.SGD([dict(params=bb, lr=a.lr * a.bb_lr_mult), dict(params=new, lr=a.lr)],
+                          momentum=0.9, weight_decay=5e-4)
+    base = [g["lr"] for g in opt.param_groups]
+    steps_per_epoch = math.ceil(n / a.bs)
+    total = a.epochs * steps_per_epoch
+    start_epoch, log = 0, []
+    ck = os.path.join(run_dir, "last.pt")
+    if os.path.exists(ck) and not a.fresh:
+        s = torch.load(ck, weights_only=False)
+        m.load_state_dict(s["model"])
+        opt.load_state_dict(s["opt"])
+        start_epoch, log = s["epoch"], s["log"]
+        print("resumed at epoch", start_epoch)
+    # sample weights: balance empty vs person views a bit, favour real-GT photos over vtest
+    w = torch.tensor([(1.0 if len(b) else a.empty_w) * (a.vtest_w if mt["source"] == "vtest" else 1.0)
+                      for b, mt in zip(c["boxes"], c["meta"])])
+    ilist_anchor = None
+    t0 = time.time()
+    for ep in range(start_epoch, a.epochs):
+        m.train()
+        for i in range(a.freeze + 1):
+            m.backbone.features[i].eval()
+        g = torch.Generator().manual_seed(a.seed + ep)
+        order = torch.multinomial(w, n, replacement=True, generator=g)
+        pbar = tqdm(range(steps_per_epoch), desc=f"{a.run} ep{ep + 1}/{a.epochs}")
+        sums = np.zeros(4)
+        for s_ in pbar:
+            it = ep * steps_per_epoch + s_
+            lr_f = min(1.0, (it + 1) / a.warmup) * 0.5 * (1 + math.cos(math.pi * it / total))
+            for gr, b_ in zip(opt.param_groups, base):
+                gr["lr"] = b_ * lr_f
+            idx = order[s_ * a.bs:(s_ + 1) * a.bs]
+            t3, t5 = c["t3"][idx].float(), c["t5"][idx].float()
+            tg = [dict(boxes=c["boxes"][j], labels=torch.ones(len(c["boxes"][j]), dtype=torch.int64))
+                  for j in idx.tolist()]
+            gate, head, feats = forward_from_cache(m, t3, t5, a.freeze)
+            if ilist_anchor is None or len(ilist_anchor) != len(idx):
+                il = ImageList(torch.zeros(1, 3, 300, 300).expand(len(idx), -1, -1, -1), [(300, 300)] * len(idx))
+                ilist_anchor = m.anchor_generator(il, feats)
+            l_reg, l_cls = multibox_loss(m, tg, head, ilist_anchor, a.min_neg)
+            y = torch.tensor([int(len(t["boxes"]) > 0) for t in tg])
+            l_gate = F.cross_entropy(gate, y)
+            loss = l_reg + l_cls + a.beta * l_gate
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sums += [loss.item(), l_reg.item(), l_cls.item(), l_gate.item()]
+            k = s_ + 1
+            pbar.set_postfix(loss=f"{sums[0] / k:.3f}", reg=f"{sums[1] / k:.3f}", cls=f"{sums[2] / k:.3f}",
+                             gate=f"{sums[3] / k:.3f}")
+        log.append(dict(epoch=ep + 1, loss=sums[0] / k, reg=sums[1] / k, cls=sums[2] / k, gate=sums[3] / k,
+                        wall_s=round(time.time() - t0, 1)))
+        print(json.dumps(log[-1]), flush=True)
+        torch.save(dict(model=m.state_dict(), opt=opt.state_dict(), epoch=ep + 1, log=log, args=vars(a)), ck + ".tmp")
+        os.replace(ck + ".tmp", ck)
+    torch.save(dict(model=m.state_dict(), log=log, args=vars(a)), os.path.join(run_dir, "final.pt"))
+
+
+def cmd_mimic(a):
+    """b0 features.0..5 (from lite0 convs, SE identity, SiLU) regress the lite0 taps (MSE)."""
+    v = torch.load(a.views, weights_only=False)
+    tc = torch.load(a.cache, weights_only=False)  # lite0 cache = targets
+    m = build("efficientnet_b0")
+    sd = lite0_to_b0(lite0_backbone_sd())
+    m.load_state_dict(sd, strict=False)
+    f = m.backbone.features[:6]
+    f.train()
+    opt = torch.optim.SGD(f.parameters(), lr=a.lr, momentum=0.9, weight_decay=5e-4)
+    n = len(v["imgs"])
+    steps = a.epochs * math.ceil(n / a.bs)
+    st, t0 = 0, time.time()
+    for ep in range(a.epochs):
+        perm = torch.randperm(n, generator=torch.Generator().manual_seed(a.seed + ep))
+        pbar = tqdm(range(0, n, a.bs), desc=f"mimic ep{ep + 1}/{a.epochs}")
+        tot = 0
+        for k, i in enumerate(pbar):
+            lr = a.lr * min(1.0, (st + 1) / a.warmup) * 0.5 * (1 + math.cos(math.pi * st / steps))
+            for g_ in opt.param_groups:
+                g_["lr"] = lr
+            idx = perm[i:i + a.bs]
+            x = (v["imgs"][idx].float() / 255 - MEAN) / STD
+            for j, mod in enumerate(f):
+                x = mod(x)
+                if j == 3:
+                    l3 = F.mse_loss(x, tc["t3"][idx].float())
+            loss = l3 + F.mse_loss(x, tc["t5"][idx].float())
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            st += 1
+            tot += loss.item()
+            pbar.set_postfix(mse=f"{tot / (k + 1):.4f}")
+        print(json.dumps(dict(epoch=ep + 1, mse=tot / (k + 1), wall_s=round(time.time() - t0, 1))), flush=True)
+        out = {k_: v_ for k_, v_ in m.state_dict().items() if k_.startswith("backbone.features")}
+        torch.save(out, a.out)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("cmd", choices=["views", "cache", "train", "mimic"])
+    ap.add_argument("--manifest", default=os.path.join(SCRATCH, "data/manifest.json"))
+    ap.add_argument("--arch", default="efficientnet_lite0")
+    ap.add_argument("--views", default=os.path.join(SCRATCH, "views.pt"))
+    ap.add_argument("--cache")
+    ap.add_argument("--mimic", help="b0 backbone state (from `mimic`)")
+    ap.add_argument("--init", help="checkpoint to initialise features.6.., extras, head, gate")
+    ap.add_argument("--out")
+    ap.add_argument("--run", default="lite0")
+    ap.add_argument("--freeze", type=int, default=5, help="last frozen features index")
+    ap.add_argument("--epochs", type=int, default=20)
+    ap.add_argument("--bs", type=int, default=32)
+    ap.add_argument("--lr", type=float, default=0.02)
+    ap.add_argument("--bb_lr_mult", type=float, default=0.5)
+    ap.add_argument("--warmup", type=int, default=100)
+    ap.add_argument("--beta", type=float, default=1.0)
+    ap.add_argument("--min_neg", type=int, default=8)
+    ap.add_argument("--empty_w", type=float, default=1.5)
+    ap.add_argument("--vtest_w", type=float, default=0.5)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--fresh", action="store_true")
+    a = ap.parse_args()
+    dict(views=cmd_views, cache=cmd_cache, train=cmd_train, mimic=cmd_mimic)[a.cmd](a)
+
+
+if __name__ == "__main__":
+    main()
