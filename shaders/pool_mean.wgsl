@@ -1,0 +1,41 @@
+// Global average pool over the pixels of each frame (squeeze-excitation and gate), NHWC vec4.
+//   y[k][c] = mean_p x[f][p][c]
+// A workgroup covers TC vec4 channels with TR partial sums each, then reduces in a fixed
+// order, so the result is the same on every run.
+
+override HW: u32;
+override C4: u32;
+override TC: u32 = 64u;     // vec4 channels per workgroup (TC * TR = 256)
+override TR: u32 = 4u;      // partial sums per channel, a power of two
+
+@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> frames: array<u32>;
+@group(0) @binding(2) var<storage, read_write> y: array<vec4<f32>>;
+
+var<workgroup> part: array<vec4<f32>, 256>;
+
+@compute @workgroup_size(256)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) tid: u32) {
+    let lc = tid % TC;
+    let r = tid / TC;
+    let c = wid.x * TC + lc;
+    let k = wid.z;
+    let xbase = frames[k] * HW * C4;
+    var s = vec4<f32>(0.0);
+    if (c < C4 && r < TR) {
+        for (var p = r; p < HW; p += TR) {
+            s += x[xbase + p * C4 + c];
+        }
+    }
+    part[tid] = s;
+    workgroupBarrier();
+    for (var stride = TR / 2u; stride > 0u; stride /= 2u) {
+        if (r < stride) {
+            part[tid] += part[tid + stride * TC];
+        }
+        workgroupBarrier();
+    }
+    if (r == 0u && c < C4) {
+        y[k * C4 + c] = part[tid] / f32(HW);
+    }
+}

@@ -1,0 +1,346 @@
+//! The one GPU context: picks and ranks adapters, honours environment overrides, negotiates
+//! optional features within WebGPU's default limits, and reports what it chose. Several
+//! detectors can share one context (`Arc<GpuContext>`).
+
+use std::fmt;
+use std::sync::{Arc, Mutex};
+
+use crate::error::{Error, Result};
+
+/// Environment variable selecting the backend: `vulkan`, `metal`, `dx12`, `gl` or `all`.
+pub const ENV_BACKEND: &str = "GATED_SSD_BACKEND";
+/// Environment variable selecting an adapter by a case-insensitive substring of its name.
+pub const ENV_ADAPTER: &str = "GATED_SSD_ADAPTER";
+
+const INSTALL_HINT: &str = "On Debian/Ubuntu without a GPU, install the software Vulkan driver: \
+`sudo apt-get install -y mesa-vulkan-drivers` (lavapipe). Set GATED_SSD_BACKEND / \
+GATED_SSD_ADAPTER to choose among several adapters.";
+
+/// How to choose the adapter. `Default` reads the environment overrides.
+#[derive(Debug, Clone)]
+pub struct GpuOptions {
+    /// Backends to consider (default: all, or `GATED_SSD_BACKEND`).
+    pub backends: wgpu::Backends,
+    /// Case-insensitive substring the adapter name must contain (default: `GATED_SSD_ADAPTER`).
+    pub adapter_name: Option<String>,
+    /// Request `shader-f16` when the adapter has it.
+    pub want_f16: bool,
+    /// Request subgroup operations when the adapter has them.
+    pub want_subgroups: bool,
+    /// Request timestamp queries when the adapter has them (GPU-side timing).
+    pub want_timestamps: bool,
+}
+
+impl Default for GpuOptions {
+    fn default() -> Self {
+        GpuOptions {
+            backends: wgpu::Backends::all(),
+            adapter_name: None,
+            want_f16: true,
+            want_subgroups: true,
+            want_timestamps: true,
+        }
+        .with_env()
+    }
+}
+
+impl GpuOptions {
+    /// Apply `GATED_SSD_BACKEND` and `GATED_SSD_ADAPTER` (falling back to wgpu's own
+    /// `WGPU_BACKEND` / `WGPU_ADAPTER_NAME`).
+    pub fn with_env(mut self) -> Self {
+        let var = |a: &str, b: &str| std::env::var(a).or_else(|_| std::env::var(b)).ok();
+        if let Some(b) = var(ENV_BACKEND, "WGPU_BACKEND") {
+            self.backends = parse_backends(&b).unwrap_or(self.backends);
+        }
+        if let Some(n) = var(ENV_ADAPTER, "WGPU_ADAPTER_NAME") {
+            if !n.is_empty() {
+                self.adapter_name = Some(n);
+            }
+        }
+        self
+    }
+}
+
+fn parse_backends(s: &str) -> Option<wgpu::Backends> {
+    let mut out = wgpu::Backends::empty();
+    for part in s.split(',').map(|p| p.trim().to_ascii_lowercase()) {
+        out |= match part.as_str() {
+            "vulkan" | "vk" => wgpu::Backends::VULKAN,
+            "metal" | "mtl" => wgpu::Backends::METAL,
+            "dx12" | "d3d12" => wgpu::Backends::DX12,
+            "gl" | "gles" | "opengl" => wgpu::Backends::GL,
+            "all" | "" => wgpu::Backends::all(),
+            _ => return None,
+        };
+    }
+    Some(out)
+}
+
+/// What the context chose, for logs and benchmark reports.
+#[derive(Debug, Clone)]
+pub struct AdapterReport {
+    pub name: String,
+    pub backend: String,
+    pub device_type: String,
+    pub driver: String,
+    pub f16: bool,
+    pub subgroups: bool,
+    pub timestamps: bool,
+    /// Other adapters that were found and not chosen, best first.
+    pub others: Vec<String>,
+}
+
+impl fmt::Display for AdapterReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} ({}, {}", self.name, self.backend, self.device_type)?;
+        if !self.driver.is_empty() {
+            write!(f, ", {}", self.driver)?;
+        }
+        write!(
+            f,
+            "; f16 {}, subgroups {}, timestamps {})",
+            yes(self.f16),
+            yes(self.subgroups),
+            yes(self.timestamps)
+        )
+    }
+}
+
+fn yes(b: bool) -> &'static str {
+    if b {
+        "yes"
+    } else {
+        "no"
+    }
+}
+
+/// Device, queue and what was negotiated. Shared between detectors through `Arc`.
+pub struct GpuContext {
+    pub(crate) device: wgpu::Device,
+    pub(crate) queue: wgpu::Queue,
+    report: AdapterReport,
+    features: wgpu::Features,
+    limits: wgpu::Limits,
+    lost: Arc<Mutex<Option<String>>>,
+    uncaptured: Arc<Mutex<Vec<String>>>,
+}
+
+impl fmt::Debug for GpuContext {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("GpuContext").field("adapter", &self.report).finish()
+    }
+}
+
+fn rank(info: &wgpu::AdapterInfo) -> (u8, u8) {
+    let ty = match info.device_type {
+        wgpu::DeviceType::DiscreteGpu => 4,
+        wgpu::DeviceType::IntegratedGpu => 3,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 1,
+        wgpu::DeviceType::Other => 0,
+    };
+    let backend = match info.backend {
+        wgpu::Backend::Vulkan | wgpu::Backend::Metal | wgpu::Backend::Dx12 => 2,
+        wgpu::Backend::Gl => 1,
+        _ => 0,
+    };
+    (ty, backend)
+}
+
+impl GpuContext {
+    /// Pick the best adapter per `GpuOptions::default()` (environment overrides applied).
+    pub fn new() -> Result<Arc<Self>> {
+        Self::with_options(&GpuOptions::default())
+    }
+
+    pub fn with_options(opts: &GpuOptions) -> Result<Arc<Self>> {
+        pollster::block_on(Self::create(opts))
+    }
+
+    async fn create(opts: &GpuOptions) -> Result<Arc<Self>> {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = opts.backends;
+        let instance = wgpu::Instance::new(desc);
+        let mut adapters: Vec<wgpu::Adapter> = instance
+            .enumerate_adapters(opts.backends)
+            .await
+            .into_iter()
+            .filter(|a| {
+                a.get_downlevel_capabilities()
+                    .flags
+                    .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS)
+            })
+            .collect();
+        if let Some(want) = &opts.adapter_name {
+            let want = want.to_lowercase();
+            adapters.retain(|a| a.get_info().name.to_lowercase().contains(&want));
+        }
+        adapters.sort_by_key(|a| std::cmp::Reverse(rank(&a.get_info())));
+        let filter = match &opts.adapter_name {
+            Some(n) => format!(" matching {n:?} on backends {:?}", opts.backends),
+            None => format!(" on backends {:?}", opts.backends),
+        };
+        let mut last_err = None;
+        let others: Vec<String> = adapters
+            .iter()
+            .map(|a| {
+                let i = a.get_info();
+                format!("{} ({:?})", i.name, i.backend)
+            })
+            .collect();
+        for (i, adapter) in adapters.iter().enumerate() {
+            match Self::open(adapter, opts, others[i + 1..].to_vec()).await {
+                Ok(ctx) => return Ok(Arc::new(ctx)),
+                Err(e) => last_err = Some(e),
+            }
+        }
+        Err(last_err.unwrap_or(Error::NoAdapter { filter, hint: INSTALL_HINT }))
+    }
+
+    async fn open(adapter: &wgpu::Adapter, opts: &GpuOptions, others: Vec<String>) -> Result<Self> {
+        let info = adapter.get_info();
+        let have = adapter.features();
+        let mut features = wgpu::Features::empty();
+        let mut want = |flag: wgpu::Features, on: bool| {
+            if on && have.contains(flag) {
+                features |= flag;
+            }
+        };
+        want(wgpu::Features::SHADER_F16, opts.want_f16);
+        want(wgpu::Features::SUBGROUP, opts.want_subgroups);
+        want(wgpu::Features::TIMESTAMP_QUERY, opts.want_timestamps);
+        // WebGPU's default limits: what every conforming adapter offers, so a plan that fits
+        // here fits everywhere (Jetson, desktop, lavapipe).
+        let limits = wgpu::Limits::default();
+        let adapter_limits = adapter.limits();
+        if let Some(reason) = limits_shortfall(&limits, &adapter_limits) {
+            return Err(Error::Unsupported(format!("{}: {reason}", info.name)));
+        }
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("gated-ssd"),
+                required_features: features,
+                required_limits: limits.clone(),
+                experimental_features: wgpu::ExperimentalFeatures::disabled(),
+                memory_hints: wgpu::MemoryHints::Performance,
+                trace: wgpu::Trace::Off,
+            })
+            .await
+            .map_err(|e| Error::DeviceRequest { adapter: info.name.clone(), reason: e.to_string() })?;
+        let lost = Arc::new(Mutex::new(None));
+        let lost2 = lost.clone();
+        device.set_device_lost_callback(move |reason, msg| {
+            if let Ok(mut l) = lost2.lock() {
+                *l = Some(format!("{reason:?}: {msg}"));
+            }
+        });
+        // Without a handler wgpu panics on errors outside an error scope; keep them instead.
+        let uncaptured = Arc::new(Mutex::new(Vec::new()));
+        let unc2 = uncaptured.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            if let Ok(mut v) = unc2.lock() {
+                v.push(e.to_string());
+            }
+        }));
+        let report = AdapterReport {
+            name: info.name.clone(),
+            backend: format!("{:?}", info.backend),
+            device_type: format!("{:?}", info.device_type),
+            driver: [info.driver.as_str(), info.driver_info.as_str()]
+                .iter()
+                .filter(|s| !s.is_empty())
+                .cloned()
+                .collect::<Vec<_>>()
+                .join(" "),
+            f16: features.contains(wgpu::Features::SHADER_F16),
+            subgroups: features.contains(wgpu::Features::SUBGROUP),
+            timestamps: features.contains(wgpu::Features::TIMESTAMP_QUERY),
+            others,
+        };
+        Ok(GpuContext { device, queue, report, features, limits, lost, uncaptured })
+    }
+
+    /// What was chosen: adapter, backend, driver, optional features.
+    pub fn report(&self) -> &AdapterReport {
+        &self.report
+    }
+
+    /// Features enabled on the device.
+    pub fn features(&self) -> wgpu::Features {
+        self.features
+    }
+
+    /// Limits requested from the device (WebGPU defaults).
+    pub fn limits(&self) -> &wgpu::Limits {
+        &self.limits
+    }
+
+    pub fn device(&self) -> &wgpu::Device {
+        &self.device
+    }
+
+    pub fn queue(&self) -> &wgpu::Queue {
+        &self.queue
+    }
+
+    /// Errors out if the device has been lost, or an uncaptured GPU error happened.
+    pub fn check(&self, context: &str) -> Result<()> {
+        if let Some(reason) = self.lost.lock().ok().and_then(|l| l.clone()) {
+            return Err(Error::DeviceLost { reason });
+        }
+        if let Ok(mut v) = self.uncaptured.lock() {
+            if let Some(first) = v.drain(..).next() {
+                return Err(Error::Gpu { context: context.to_string(), message: first });
+            }
+        }
+        Ok(())
+    }
+
+    /// Run `f` inside out-of-memory and validation error scopes and turn what they catch into
+    /// typed errors.
+    pub(crate) fn scoped<T>(&self, context: &str, f: impl FnOnce() -> T) -> Result<T> {
+        self.check(context)?;
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let val = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let out = f();
+        let v = pollster::block_on(val.pop());
+        let o = pollster::block_on(oom.pop());
+        if let Some(e) = o {
+            let _ = e;
+            return Err(Error::OutOfMemory { context: context.to_string() });
+        }
+        if let Some(e) = v {
+            return Err(Error::Gpu { context: context.to_string(), message: e.to_string() });
+        }
+        self.check(context)?;
+        Ok(out)
+    }
+
+    /// Block until the queue is idle (or the device is lost).
+    pub(crate) fn wait(&self, context: &str) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Gpu { context: context.to_string(), message: e.to_string() })?;
+        self.check(context)
+    }
+
+    /// Simulate a lost device (tests of the recovery path).
+    #[doc(hidden)]
+    pub fn destroy_for_test(&self) {
+        self.device.destroy();
+    }
+}
+
+fn limits_shortfall(want: &wgpu::Limits, have: &wgpu::Limits) -> Option<String> {
+    let checks: [(&str, u64, u64); 5] = [
+        ("max_storage_buffer_binding_size", want.max_storage_buffer_binding_size as u64, have.max_storage_buffer_binding_size as u64),
+        ("max_buffer_size", want.max_buffer_size, have.max_buffer_size),
+        ("max_storage_buffers_per_shader_stage", want.max_storage_buffers_per_shader_stage as u64, have.max_storage_buffers_per_shader_stage as u64),
+        ("max_compute_invocations_per_workgroup", want.max_compute_invocations_per_workgroup as u64, have.max_compute_invocations_per_workgroup as u64),
+        ("max_compute_workgroup_storage_size", want.max_compute_workgroup_storage_size as u64, have.max_compute_workgroup_storage_size as u64),
+    ];
+    checks
+        .iter()
+        .find(|(_, w, h)| h < w)
+        .map(|(n, w, h)| format!("{n} is {h}, gated-ssd needs {w}"))
+}

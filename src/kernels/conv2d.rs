@@ -1,0 +1,56 @@
+//! Dense convolution (`shaders/conv2d.wgsl`): stem, SSD extras, detection heads. Writes scalar
+//! output with free strides (`out_frame`, `out_offset`, `out_pix`) so a head writes directly
+//! into the `[frame, anchor, value]` layout torchvision returns.
+//! Bindings: x, w [KH*KW*Cin4*4][Cout4] (vec4), bias, frames, y (f32).
+
+use super::{ceil_div, pad4, Act};
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Conv2d {
+    pub h: u32,
+    pub w: u32,
+    /// Input channels (padded to 4 in the buffer).
+    pub ci: u32,
+    pub ho: u32,
+    pub wo: u32,
+    pub kh: u32,
+    pub kw: u32,
+    pub stride: u32,
+    pub pad_t: u32,
+    pub pad_l: u32,
+    /// Output channels (exact).
+    pub co: u32,
+    pub act: Act,
+    /// Floats per frame slot of the output buffer.
+    pub out_frame: u32,
+    /// Float offset of this layer inside a frame slot.
+    pub out_offset: u32,
+    /// Floats per output pixel.
+    pub out_pix: u32,
+}
+
+impl Conv2d {
+    pub fn constants(&self) -> Vec<(&'static str, f64)> {
+        vec![
+            ("H", self.h as f64),
+            ("W", self.w as f64),
+            ("C4", (pad4(self.ci) / 4) as f64),
+            ("HO", self.ho as f64),
+            ("WO", self.wo as f64),
+            ("KH", self.kh as f64),
+            ("KW", self.kw as f64),
+            ("STRIDE", self.stride as f64),
+            ("PAD_T", self.pad_t as f64),
+            ("PAD_L", self.pad_l as f64),
+            ("CO", self.co as f64),
+            ("ACT", self.act as u32 as f64),
+            ("OUT_FRAME", self.out_frame as f64),
+            ("OUT_OFFSET", self.out_offset as f64),
+            ("OUT_PIX", self.out_pix as f64),
+        ]
+    }
+
+    pub fn workgroups(&self) -> (u32, u32) {
+        (ceil_div(self.ho * self.wo * pad4(self.co) / 4, 64), 1)
+    }
+}

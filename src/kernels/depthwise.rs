@@ -1,0 +1,39 @@
+//! Depthwise KSxKS convolution (`shaders/depthwise.wgsl`) with bias and activation.
+//! Bindings: x, w [KS*KS][C4] (vec4), bias, frames, y.
+
+use super::{ceil_div, pad4, Act};
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Depthwise {
+    pub h: u32,
+    pub w: u32,
+    pub c: u32,
+    pub ho: u32,
+    pub wo: u32,
+    pub ks: u32,
+    pub stride: u32,
+    pub pad_t: u32,
+    pub pad_l: u32,
+    pub act: Act,
+}
+
+impl Depthwise {
+    pub fn constants(&self) -> Vec<(&'static str, f64)> {
+        vec![
+            ("H", self.h as f64),
+            ("W", self.w as f64),
+            ("C4", (pad4(self.c) / 4) as f64),
+            ("HO", self.ho as f64),
+            ("WO", self.wo as f64),
+            ("KS", self.ks as f64),
+            ("STRIDE", self.stride as f64),
+            ("PAD_T", self.pad_t as f64),
+            ("PAD_L", self.pad_l as f64),
+            ("ACT", self.act as u32 as f64),
+        ]
+    }
+
+    pub fn workgroups(&self) -> (u32, u32) {
+        (ceil_div(self.ho * self.wo * pad4(self.c) / 4, 64), 1)
+    }
+}

@@ -1,0 +1,154 @@
+//! The WGSL compute kernels: one file per kernel here, its shader in `shaders/`. Each kernel is
+//! a parameter struct (shapes, activation, options) that becomes the shader's `override`
+//! constants, a workgroup count, and a fixed list of bindings. Shapes are never baked into
+//! source: one shader serves every layer, specialised at pipeline creation.
+
+mod conv2d;
+mod depthwise;
+mod linear;
+mod pointwise;
+mod pool;
+mod preprocess;
+mod runner;
+
+pub use conv2d::Conv2d;
+pub use depthwise::Depthwise;
+pub use linear::Linear;
+pub use pointwise::Pointwise;
+pub use pool::PoolMean;
+pub use preprocess::Preprocess;
+pub use runner::run_kernel;
+
+/// Activation fused into the producing kernel (the shader's `ACT` constant).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Act {
+    None = 0,
+    Relu = 1,
+    Relu6 = 2,
+    Silu = 3,
+    Sigmoid = 4,
+}
+
+impl Act {
+    /// The activation in f64, for references.
+    pub fn apply(self, v: f64) -> f64 {
+        match self {
+            Act::None => v,
+            Act::Relu => v.max(0.0),
+            Act::Relu6 => v.clamp(0.0, 6.0),
+            Act::Silu => v / (1.0 + (-v).exp()),
+            Act::Sigmoid => 1.0 / (1.0 + (-v).exp()),
+        }
+    }
+}
+
+/// A shader file and the access of its bindings, in binding order (group 0).
+#[derive(Debug)]
+pub struct Shader {
+    pub name: &'static str,
+    pub source: &'static str,
+    /// `true` for the (single, last) read-write output binding.
+    pub writable: &'static [bool],
+}
+
+pub static PREPROCESS: Shader = Shader {
+    name: "preprocess",
+    source: include_str!("../../shaders/preprocess.wgsl"),
+    writable: &[false, false, true],
+};
+pub static POINTWISE: Shader = Shader {
+    name: "pointwise",
+    source: include_str!("../../shaders/pointwise.wgsl"),
+    writable: &[false, false, false, false, false, false, true],
+};
+pub static DEPTHWISE: Shader = Shader {
+    name: "depthwise",
+    source: include_str!("../../shaders/depthwise.wgsl"),
+    writable: &[false, false, false, false, true],
+};
+pub static CONV2D: Shader = Shader {
+    name: "conv2d",
+    source: include_str!("../../shaders/conv2d.wgsl"),
+    writable: &[false, false, false, false, true],
+};
+pub static POOL_MEAN: Shader = Shader {
+    name: "pool_mean",
+    source: include_str!("../../shaders/pool_mean.wgsl"),
+    writable: &[false, false, true],
+};
+pub static LINEAR: Shader = Shader {
+    name: "linear",
+    source: include_str!("../../shaders/linear.wgsl"),
+    writable: &[false, false, false, true],
+};
+
+/// Every shader of the crate (validated by naga in `cargo test`).
+pub static ALL_SHADERS: &[&Shader] = &[&PREPROCESS, &POINTWISE, &DEPTHWISE, &CONV2D, &POOL_MEAN, &LINEAR];
+
+/// One kernel launch description: which shader, its constants, its workgroup grid per slot.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Kernel {
+    Preprocess(Preprocess),
+    Pointwise(Pointwise),
+    Depthwise(Depthwise),
+    Conv2d(Conv2d),
+    PoolMean(PoolMean),
+    Linear(Linear),
+}
+
+impl Kernel {
+    pub fn shader(&self) -> &'static Shader {
+        match self {
+            Kernel::Preprocess(_) => &PREPROCESS,
+            Kernel::Pointwise(_) => &POINTWISE,
+            Kernel::Depthwise(_) => &DEPTHWISE,
+            Kernel::Conv2d(_) => &CONV2D,
+            Kernel::PoolMean(_) => &POOL_MEAN,
+            Kernel::Linear(_) => &LINEAR,
+        }
+    }
+
+    /// Values of the shader's `override` constants.
+    pub fn constants(&self) -> Vec<(&'static str, f64)> {
+        match self {
+            Kernel::Preprocess(k) => k.constants(),
+            Kernel::Pointwise(k) => k.constants(),
+            Kernel::Depthwise(k) => k.constants(),
+            Kernel::Conv2d(k) => k.constants(),
+            Kernel::PoolMean(k) => k.constants(),
+            Kernel::Linear(k) => k.constants(),
+        }
+    }
+
+    /// Workgroups along x and y; z is the number of frame slots of the dispatch.
+    pub fn workgroups(&self) -> (u32, u32) {
+        match self {
+            Kernel::Preprocess(k) => k.workgroups(),
+            Kernel::Pointwise(k) => k.workgroups(),
+            Kernel::Depthwise(k) => k.workgroups(),
+            Kernel::Conv2d(k) => k.workgroups(),
+            Kernel::PoolMean(k) => k.workgroups(),
+            Kernel::Linear(k) => k.workgroups(),
+        }
+    }
+
+    /// Multiply-adds per frame slot (for GFLOP/s reports).
+    pub fn macs(&self) -> u64 {
+        match self {
+            Kernel::Preprocess(_) | Kernel::PoolMean(_) => 0,
+            Kernel::Pointwise(k) => k.m as u64 * k.k as u64 * k.n as u64,
+            Kernel::Depthwise(k) => (k.ho * k.wo * k.c * k.ks * k.ks) as u64,
+            Kernel::Conv2d(k) => (k.ho * k.wo) as u64 * k.co as u64 * (k.kh * k.kw * k.ci) as u64,
+            Kernel::Linear(k) => k.i as u64 * k.o as u64,
+        }
+    }
+}
+
+pub(crate) fn ceil_div(a: u32, b: u32) -> u32 {
+    a.div_ceil(b)
+}
+
+/// Channels rounded up to a whole vec4.
+pub fn pad4(c: u32) -> u32 {
+    c.div_ceil(4) * 4
+}

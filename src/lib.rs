@@ -1,0 +1,44 @@
+//! # gated-ssd
+//!
+//! A portable GPU pedestrian detector: EfficientNet-B0 SSD300 with a binary *frame gate*
+//! after the backbone. Frames the gate judges empty skip the SSD extras, the detection heads
+//! and post-processing. Every layer is a WGSL compute pipeline run by wgpu (Vulkan, Metal,
+//! DX12, or a software adapter such as lavapipe), within WebGPU's default limits.
+//!
+//! ```no_run
+//! use gated_ssd::{Detector, DetectorOptions, GpuContext};
+//! let ctx = GpuContext::new()?;
+//! let det = Detector::from_path(ctx, "weights/person.safetensors", DetectorOptions::default())?;
+//! let img = image::open("frame.jpg").map_err(|e| gated_ssd::Error::ImageFile { path: "frame.jpg".into(), reason: e.to_string() })?;
+//! for frame in det.detect(&[img])? {
+//!     let frame = frame?;
+//!     println!("p(person) = {:?}, {} detections", frame.gate_prob, frame.detections.len());
+//! }
+//! # Ok::<(), gated_ssd::Error>(())
+//! ```
+//!
+//! Where to look: `arch.rs` (the network's shape), `model.rs` (weights -> kernel launches),
+//! `plan.rs` (buffers, bind groups, passes), `kernels/` + `shaders/` (one file per kernel),
+//! `detector.rs` (the batch flow and the gate), `postprocess.rs` (decode + NMS).
+
+pub mod anchors;
+pub mod arch;
+mod detector;
+mod error;
+mod gpu;
+pub mod kernels;
+pub mod model;
+mod pipelines;
+mod plan;
+pub mod postprocess;
+pub mod preprocess;
+mod readback;
+pub mod weights;
+
+pub use detector::{BatchReport, Detector, DetectorOptions, Frame, GateMode, RawHeads, Timing};
+pub use error::{Error, Result, WeightsProblem};
+pub use gpu::{AdapterReport, GpuContext, GpuOptions, ENV_ADAPTER, ENV_BACKEND};
+pub use model::ModelInfo;
+pub use plan::PlanStats;
+pub use postprocess::{Detection, PostprocessOptions};
+pub use preprocess::FrameSource;

@@ -1,0 +1,566 @@
+//! The network as a list of kernel launches over named tensors, built from a weights file:
+//! every tensor name comes from one table (torchvision's `state_dict()` naming), every shape is
+//! checked, BatchNorm is folded into the convolution before it, and weights are converted to
+//! the kernels' layouts. The plan (`plan.rs`) turns this into GPU buffers and bind groups.
+
+use crate::arch::{self, Arch, EXTRAS, HEAD_CHANNELS, INPUT_SIZE, STEM_CHANNELS, TAP_FEATURES};
+use crate::error::{Result, WeightsProblem};
+use crate::kernels::{pad4, Act, Conv2d, Depthwise, Kernel, Linear, Pointwise, PoolMean, Preprocess};
+use crate::weights::WeightFile;
+
+/// Which compute pass an op belongs to (one pass per stage, timed separately).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Stage {
+    Preprocess,
+    Backbone,
+    Gate,
+    /// SSD extras and the six detection heads: only for dispatched frames.
+    Heads,
+}
+
+impl Stage {
+    pub const ALL: [Stage; 4] = [Stage::Preprocess, Stage::Backbone, Stage::Gate, Stage::Heads];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Preprocess => "preprocess",
+            Stage::Backbone => "backbone",
+            Stage::Gate => "gate",
+            Stage::Heads => "extras+heads",
+        }
+    }
+}
+
+/// How the frames an op reads are indexed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameSet {
+    /// Slot k reads frame k.
+    Identity,
+    /// Slot k reads the k-th dispatched frame (the gate's compacted index buffer).
+    Dispatched,
+}
+
+/// A tensor: `floats` 4-byte words per frame slot, for `max_batch` slots.
+#[derive(Debug, Clone)]
+pub struct TensorDesc {
+    pub name: String,
+    pub floats: usize,
+    /// Written by the host (inputs) or read back by it (outputs): never aliased.
+    pub pinned: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WeightRange {
+    /// Offset in f32 words in the weight arena (multiple of 64 = 256 bytes).
+    pub offset: usize,
+    pub len: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Bind {
+    Tensor(usize),
+    Weight(WeightRange),
+    Frames(FrameSet),
+    /// A binding the shader declares but this op does not use.
+    Unused,
+}
+
+#[derive(Debug, Clone)]
+pub struct Op {
+    pub name: String,
+    pub stage: Stage,
+    pub kernel: Kernel,
+    /// In the shader's binding order, output last.
+    pub binds: Vec<Bind>,
+}
+
+impl Op {
+    pub fn output(&self) -> usize {
+        match self.binds.last() {
+            Some(Bind::Tensor(t)) => *t,
+            _ => unreachable!("every op writes a tensor"),
+        }
+    }
+}
+
+/// What a weights file holds besides tensors.
+#[derive(Debug, Clone)]
+pub struct ModelInfo {
+    pub arch: &'static str,
+    /// Class names, background first.
+    pub classes: Vec<String>,
+    pub gate_width: u32,
+    /// The trained model's recommended gate threshold, when the file has one.
+    pub gate_threshold: Option<f32>,
+    pub image_mean: [f32; 3],
+    pub image_std: [f32; 3],
+    /// Notes about defaults taken for missing metadata.
+    pub notes: Vec<String>,
+    pub metadata: std::collections::BTreeMap<String, String>,
+}
+
+/// Tensor ids the runtime needs by role.
+#[derive(Debug, Clone, Copy)]
+pub struct Io {
+    pub pixels: usize,
+    pub lambdas: usize,
+    pub gate_logits: usize,
+    pub loc: usize,
+    pub conf: usize,
+}
+
+#[derive(Debug, Clone)]
+pub struct Graph {
+    pub info: ModelInfo,
+    pub tensors: Vec<TensorDesc>,
+    pub ops: Vec<Op>,
+    /// All weights in kernel layout, each range 256-byte aligned.
+    pub weights: Vec<f32>,
+    pub io: Io,
+    pub num_anchors: usize,
+}
+
+/// Floats per frame of the gate logits tensor (2 logits, padded).
+pub const GATE_STRIDE: usize = 4;
+
+struct Builder<'a> {
+    wf: &'a WeightFile,
+    arch: &'static Arch,
+    tensors: Vec<TensorDesc>,
+    ops: Vec<Op>,
+    weights: Vec<f32>,
+}
+
+/// A feature map flowing through the builder.
+#[derive(Clone, Copy)]
+struct Fm {
+    t: usize,
+    h: u32,
+    w: u32,
+    c: u32,
+}
+
+impl<'a> Builder<'a> {
+    fn tensor(&mut self, name: &str, floats: usize, pinned: bool) -> usize {
+        self.tensors.push(TensorDesc { name: name.to_string(), floats, pinned });
+        self.tensors.len() - 1
+    }
+
+    fn fm(&mut self, name: &str, h: u32, w: u32, c: u32) -> Fm {
+        let t = self.tensor(name, (h * w * pad4(c)) as usize, false);
+        Fm { t, h, w, c }
+    }
+
+    fn upload(&mut self, data: Vec<f32>) -> Bind {
+        let offset = self.weights.len().div_ceil(64) * 64;
+        self.weights.resize(offset, 0.0);
+        let len = data.len();
+        self.weights.extend(data);
+        Bind::Weight(WeightRange { offset, len })
+    }
+
+    fn op(&mut self, name: &str, stage: Stage, kernel: Kernel, binds: Vec<Bind>) {
+        self.ops.push(Op { name: name.to_string(), stage, kernel, binds });
+    }
+
+    fn take(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>> {
+        self.wf.take(name, shape)
+    }
+
+    /// Conv weight `prefix.0.weight` [cout, cin/groups, k, k] with BatchNorm `prefix.1` folded:
+    /// returns (weight in torch layout, bias).
+    fn conv_bn(&self, prefix: &str, cout: u32, cin_g: u32, k: u32) -> Result<(Vec<f32>, Vec<f32>)> {
+        let co = cout as usize;
+        let mut w = self.take(&format!("{prefix}.0.weight"), &[co, cin_g as usize, k as usize, k as usize])?;
+        let gamma = self.take(&format!("{prefix}.1.weight"), &[co])?;
+        let beta = self.take(&format!("{prefix}.1.bias"), &[co])?;
+        let mean = self.take(&format!("{prefix}.1.running_mean"), &[co])?;
+        let var = self.take(&format!("{prefix}.1.running_var"), &[co])?;
+        if let Some(i) = var.iter().position(|v| *v < 0.0) {
+            return Err(self.wf.err(WeightsProblem::Metadata {
+                key: format!("{prefix}.1.running_var"),
+                reason: format!("negative variance {} at channel {i}", var[i]),
+            }));
+        }
+        let per = w.len() / co;
+        let mut bias = vec![0f32; co];
+        for c in 0..co {
+            let s = gamma[c] as f64 / (var[c] as f64 + self.arch.bn_eps).sqrt();
+            for v in &mut w[c * per..(c + 1) * per] {
+                *v = (*v as f64 * s) as f32;
+            }
+            bias[c] = (beta[c] as f64 - mean[c] as f64 * s) as f32;
+        }
+        Ok((w, bias))
+    }
+
+    /// Plain conv with bias: `prefix.weight`, `prefix.bias`.
+    fn conv_bias(&self, prefix: &str, cout: u32, cin: u32, k: u32) -> Result<(Vec<f32>, Vec<f32>)> {
+        let w = self.take(&format!("{prefix}.weight"), &[cout as usize, cin as usize, k as usize, k as usize])?;
+        let b = self.take(&format!("{prefix}.bias"), &[cout as usize])?;
+        Ok((w, b))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn pointwise(
+        &mut self,
+        name: &str,
+        stage: Stage,
+        x: Fm,
+        frames: FrameSet,
+        (w, b): (Vec<f32>, Vec<f32>),
+        cout: u32,
+        act: Act,
+        scale: Option<usize>,
+        residual: Option<Fm>,
+    ) -> Fm {
+        let y = self.fm(name, x.h, x.w, cout);
+        let wb = self.upload(gemm_layout(&w, cout, x.c, 1, 1));
+        let bb = self.upload(pad_vec(&b, pad4(cout) as usize));
+        let kernel = Kernel::Pointwise(Pointwise { m: x.h * x.w, k: x.c, n: cout, act, scale: scale.is_some(), residual: residual.is_some() });
+        let binds = vec![
+            Bind::Tensor(x.t),
+            wb,
+            bb,
+            scale.map_or(Bind::Unused, Bind::Tensor),
+            residual.map_or(Bind::Unused, |r| Bind::Tensor(r.t)),
+            Bind::Frames(frames),
+            Bind::Tensor(y.t),
+        ];
+        self.op(name, stage, kernel, binds);
+        y
+    }
+
+    /// Dense conv writing an NHWC feature map.
+    #[allow(clippy::too_many_arguments)]
+    fn conv(&mut self, name: &str, stage: Stage, x: Fm, frames: FrameSet, wb: (Vec<f32>, Vec<f32>), cout: u32, k: u32, s: u32, geom: (u32, u32), act: Act) -> Fm {
+        // Every map is square (fixed 300x300 input), so one geometry serves both axes.
+        let (ho, pad) = geom;
+        let wo = ho;
+        let y = self.fm(name, ho, wo, cout);
+        let kern = Conv2d {
+            h: x.h,
+            w: x.w,
+            ci: x.c,
+            ho,
+            wo,
+            kh: k,
+            kw: k,
+            stride: s,
+            pad_t: pad,
+            pad_l: pad,
+            co: cout,
+            act,
+            out_frame: ho * wo * pad4(cout),
+            out_offset: 0,
+            out_pix: pad4(cout),
+        };
+        self.conv_into(name, stage, x, frames, wb, kern, y.t);
+        y
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn conv_into(&mut self, name: &str, stage: Stage, x: Fm, frames: FrameSet, (w, b): (Vec<f32>, Vec<f32>), kern: Conv2d, out: usize) {
+        let wb = self.upload(gemm_layout(&w, kern.co, x.c, kern.kh, kern.kw));
+        let bb = self.upload(pad_vec(&b, pad4(kern.co) as usize));
+        self.op(name, stage, Kernel::Conv2d(kern), vec![Bind::Tensor(x.t), wb, bb, Bind::Frames(frames), Bind::Tensor(out)]);
+    }
+
+    fn depthwise(&mut self, prefix: &str, x: Fm, k: u32, s: u32) -> Result<Fm> {
+        let (w, b) = self.conv_bn(prefix, x.c, 1, k)?;
+        let (ho, pad) = self.arch.conv_geometry(x.h, k, s);
+        let (wo, _) = self.arch.conv_geometry(x.w, k, s);
+        let y = self.fm(prefix, ho, wo, x.c);
+        let wb = self.upload(depthwise_layout(&w, x.c, k));
+        let bb = self.upload(pad_vec(&b, pad4(x.c) as usize));
+        let kernel = Kernel::Depthwise(Depthwise { h: x.h, w: x.w, c: x.c, ho, wo, ks: k, stride: s, pad_t: pad, pad_l: pad, act: self.arch.act });
+        self.op(prefix, Stage::Backbone, kernel, vec![Bind::Tensor(x.t), wb, bb, Bind::Frames(FrameSet::Identity), Bind::Tensor(y.t)]);
+        Ok(y)
+    }
+
+    /// Mean over pixels: NHWC map -> one vector per slot.
+    fn pool(&mut self, name: &str, stage: Stage, x: Fm) -> usize {
+        let y = self.tensor(name, pad4(x.c) as usize, false);
+        let kernel = Kernel::PoolMean(PoolMean { hw: x.h * x.w, c: x.c });
+        self.op(name, stage, kernel, vec![Bind::Tensor(x.t), Bind::Frames(FrameSet::Identity), Bind::Tensor(y)]);
+        y
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn linear(&mut self, name: &str, stage: Stage, x: usize, w: Vec<f32>, b: Vec<f32>, i: u32, o: u32, act: Act, pinned: bool) -> usize {
+        let y = self.tensor(name, pad4(o) as usize, pinned);
+        let wb = self.upload(linear_layout(&w, o, i));
+        let bb = self.upload(b);
+        self.op(name, stage, Kernel::Linear(Linear { i, o, act }), vec![Bind::Tensor(x), wb, bb, Bind::Tensor(y)]);
+        y
+    }
+
+    fn mbconv(&mut self, prefix: &str, x: Fm, expand: u32, k: u32, s: u32, cout: u32) -> Result<Fm> {
+        let act = self.arch.act;
+        let cexp = x.c * expand;
+        let mut idx = 0;
+        let mut h = x;
+        if expand != 1 {
+            let p = format!("{prefix}.block.0");
+            let wb = self.conv_bn(&p, cexp, x.c, 1)?;
+            h = self.pointwise(&p, Stage::Backbone, x, FrameSet::Identity, wb, cexp, act, None, None);
+            idx = 1;
+        }
+        h = self.depthwise(&format!("{prefix}.block.{idx}"), h, k, s)?;
+        idx += 1;
+        let mut scale = None;
+        if self.arch.se {
+            let p = format!("{prefix}.block.{idx}");
+            let sq = self.wf.shape(&format!("{p}.fc1.weight"))?.first().copied().unwrap_or(0) as u32;
+            let pooled = self.pool(&format!("{p}.avgpool"), Stage::Backbone, h);
+            let (w1, b1) = self.conv_bias(&format!("{p}.fc1"), sq, cexp, 1)?;
+            let s1 = self.linear(&format!("{p}.fc1"), Stage::Backbone, pooled, w1, b1, cexp, sq, Act::Silu, false);
+            let (w2, b2) = self.conv_bias(&format!("{p}.fc2"), cexp, sq, 1)?;
+            scale = Some(self.linear(&format!("{p}.fc2"), Stage::Backbone, s1, w2, b2, sq, cexp, Act::Sigmoid, false));
+            idx += 1;
+        }
+        let p = format!("{prefix}.block.{idx}");
+        let wb = self.conv_bn(&p, cout, cexp, 1)?;
+        let residual = (s == 1 && x.c == cout).then_some(x);
+        Ok(self.pointwise(&p, Stage::Backbone, h, FrameSet::Identity, wb, cout, Act::None, scale, residual))
+    }
+}
+
+/// torch conv weight [cout][cin][kh][kw] -> [(ky*kw + kx)*pad4(cin) + ci][pad4(cout)].
+pub fn gemm_layout(w: &[f32], cout: u32, cin: u32, kh: u32, kw: u32) -> Vec<f32> {
+    let (cout, cin, kh, kw) = (cout as usize, cin as usize, kh as usize, kw as usize);
+    let (cip, cop) = (pad4(cin as u32) as usize, pad4(cout as u32) as usize);
+    let mut out = vec![0f32; kh * kw * cip * cop];
+    for co in 0..cout {
+        for ci in 0..cin {
+            for ky in 0..kh {
+                for kx in 0..kw {
+                    out[((ky * kw + kx) * cip + ci) * cop + co] = w[((co * cin + ci) * kh + ky) * kw + kx];
+                }
+            }
+        }
+    }
+    out
+}
+
+/// torch depthwise weight [c][1][k][k] -> [ky*k + kx][pad4(c)].
+pub fn depthwise_layout(w: &[f32], c: u32, k: u32) -> Vec<f32> {
+    let (c, k) = (c as usize, k as usize);
+    let cp = pad4(c as u32) as usize;
+    let mut out = vec![0f32; k * k * cp];
+    for ch in 0..c {
+        for t in 0..k * k {
+            out[t * cp + ch] = w[ch * k * k + t];
+        }
+    }
+    out
+}
+
+/// torch linear weight [o][i] -> [o][pad4(i)].
+pub fn linear_layout(w: &[f32], o: u32, i: u32) -> Vec<f32> {
+    let (o, i) = (o as usize, i as usize);
+    let ip = pad4(i as u32) as usize;
+    let mut out = vec![0f32; o * ip];
+    for r in 0..o {
+        out[r * ip..r * ip + i].copy_from_slice(&w[r * i..(r + 1) * i]);
+    }
+    out
+}
+
+fn pad_vec(v: &[f32], n: usize) -> Vec<f32> {
+    let mut out = v.to_vec();
+    out.resize(n, 0.0);
+    out
+}
+
+fn parse_floats3(s: &str) -> Option<[f32; 3]> {
+    let v: Vec<f32> = s.split(',').map(|p| p.trim().parse().ok()).collect::<Option<_>>()?;
+    (v.len() == 3 && v.iter().all(|x| x.is_finite())).then(|| [v[0], v[1], v[2]])
+}
+
+/// Read the metadata: arch, classes, gate threshold, optional normalisation.
+fn model_info(wf: &WeightFile, num_classes: usize, gate_width: u32) -> Result<ModelInfo> {
+    let md = wf.metadata();
+    let meta_err = |key: &str, reason: String| wf.err(WeightsProblem::Metadata { key: key.to_string(), reason });
+    let mut notes = Vec::new();
+    let arch = match md.get("arch") {
+        Some(a) => arch::arch_by_name(a)
+            .ok_or_else(|| {
+                wf.err(WeightsProblem::UnknownArch {
+                    found: a.clone(),
+                    known: arch::ARCHS.iter().map(|a| a.name).collect::<Vec<_>>().join(", "),
+                })
+            })?
+            .name,
+        None => {
+            // A plain `save_file(model.state_dict())` has no metadata: the squeeze-excitation
+            // tensors tell the two backbones apart.
+            let a = if wf.contains("backbone.features.1.0.block.1.fc1.weight") { "efficientnet_b0" } else { "efficientnet_lite0" };
+            notes.push(format!("no `arch` metadata; the tensors are those of {a}"));
+            a
+        }
+    };
+    let classes: Vec<String> = match md.get("classes") {
+        Some(c) => c.split(',').map(|s| s.trim().to_string()).collect(),
+        None => {
+            notes.push(format!("no `classes` metadata; {num_classes} classes named by index"));
+            if num_classes == 2 {
+                vec!["background".into(), "person".into()]
+            } else {
+                (0..num_classes).map(|i| if i == 0 { "background".into() } else { format!("class{i}") }).collect()
+            }
+        }
+    };
+    if classes.len() != num_classes {
+        return Err(meta_err(
+            "classes",
+            format!("lists {} classes but the classification heads predict {num_classes}", classes.len()),
+        ));
+    }
+    let gate_threshold = match md.get("gate_threshold") {
+        Some(s) => match s.trim().parse::<f32>() {
+            Ok(t) if (0.0..=1.0).contains(&t) => Some(t),
+            _ => return Err(meta_err("gate_threshold", format!("{s:?} is not a probability in [0, 1]"))),
+        },
+        None => None,
+    };
+    let norm = |key: &str, default: [f32; 3]| -> Result<[f32; 3]> {
+        match md.get(key) {
+            Some(s) => parse_floats3(s).ok_or_else(|| meta_err(key, format!("{s:?} is not three comma-separated numbers"))),
+            None => Ok(default),
+        }
+    };
+    let image_mean = norm("image_mean", [0.485, 0.456, 0.406])?;
+    let image_std = norm("image_std", [0.229, 0.224, 0.225])?;
+    if image_std.iter().any(|s| *s <= 0.0) {
+        return Err(meta_err("image_std", "must be positive".into()));
+    }
+    Ok(ModelInfo {
+        arch,
+        classes,
+        gate_width,
+        gate_threshold,
+        image_mean,
+        image_std,
+        notes,
+        metadata: md.iter().map(|(k, v)| (k.clone(), v.clone())).collect(),
+    })
+}
+
+/// Build the whole graph from a weights file.
+pub fn build(wf: &WeightFile) -> Result<Graph> {
+    // Widths read from shapes: classes from the first classification head, gate width from
+    // the gate's conv.
+    let cls0 = wf.shape("head.classification_head.module_list.0.weight")?;
+    let a0 = arch::anchors_per_location(0) as usize;
+    if cls0.len() != 4 || cls0[0] % a0 != 0 || cls0[0] / a0 < 2 {
+        return Err(wf.err(WeightsProblem::Shape {
+            tensor: "head.classification_head.module_list.0.weight".into(),
+            expected: format!("[{a0}*num_classes (num_classes >= 2), 40, 3, 3]"),
+            found: cls0.to_vec(),
+        }));
+    }
+    let num_classes = cls0[0] / a0;
+    let gshape = wf.shape("gate.conv.weight")?;
+    if gshape.len() != 4 || gshape[0] == 0 {
+        return Err(wf.err(WeightsProblem::Shape {
+            tensor: "gate.conv.weight".into(),
+            expected: format!("[gate_width, {HEAD_CHANNELS}, 1, 1]"),
+            found: gshape.to_vec(),
+        }));
+    }
+    let gate_width = gshape[0] as u32;
+    let info = model_info(wf, num_classes, gate_width)?;
+    let arch = arch::arch_by_name(info.arch).expect("model_info returns a known arch");
+    let mut b = Builder { wf, arch, tensors: Vec::new(), ops: Vec::new(), weights: Vec::new() };
+
+    // Preprocess: host-gathered pixels -> normalised 300x300 NHWC.
+    let s = INPUT_SIZE;
+    let pixels = b.tensor("pixels", (4 * s * s) as usize, true);
+    let lambdas = b.tensor("lambdas", (2 * s) as usize, true);
+    let input = b.fm("input", s, s, 3);
+    b.op(
+        "preprocess",
+        Stage::Preprocess,
+        Kernel::Preprocess(Preprocess { oh: s, ow: s, mean: info.image_mean, std: info.image_std }),
+        vec![Bind::Tensor(pixels), Bind::Tensor(lambdas), Bind::Tensor(input.t)],
+    );
+
+    // Backbone.
+    let (stem_hw, stem_pad) = arch.conv_geometry(s, 3, 2);
+    let wb = b.conv_bn("backbone.features.0", STEM_CHANNELS, 3, 3)?;
+    let mut x = b.conv("backbone.features.0", Stage::Backbone, input, FrameSet::Identity, wb, STEM_CHANNELS, 3, 2, (stem_hw, stem_pad), arch.act);
+    let mut taps = Vec::new();
+    for (si, st) in arch.stages.iter().enumerate() {
+        for j in 0..st.repeats {
+            let stride = if j == 0 { st.stride } else { 1 };
+            x = b.mbconv(&format!("backbone.features.{}.{j}", si + 1), x, st.expand, st.kernel, stride, st.cout)?;
+        }
+        if TAP_FEATURES.contains(&(si + 1)) {
+            taps.push(x);
+        }
+    }
+    let last = arch.stages.last().map_or(STEM_CHANNELS, |s| s.cout);
+    let wb = b.conv_bn("backbone.features.8", HEAD_CHANNELS, last, 1)?;
+    let tap2 = b.pointwise("backbone.features.8", Stage::Backbone, x, FrameSet::Identity, wb, HEAD_CHANNELS, arch.act, None, None);
+    taps.push(tap2);
+
+    // Gate: 1x1 conv + SiLU, global mean, dense to 2.
+    let wb = b.conv_bias("gate.conv", gate_width, HEAD_CHANNELS, 1)?;
+    let g = b.pointwise("gate.conv", Stage::Gate, tap2, FrameSet::Identity, wb, gate_width, Act::Silu, None, None);
+    let pooled = b.pool("gate.pool", Stage::Gate, g);
+    let fw = b.take("gate.fc.weight", &[2, gate_width as usize])?;
+    let fb = b.take("gate.fc.bias", &[2])?;
+    let gate_logits = b.linear("gate.fc", Stage::Gate, pooled, fw, fb, gate_width, 2, Act::None, true);
+
+    // Extras over dispatched frames only.
+    let mut maps: Vec<(Fm, FrameSet)> = taps.iter().map(|t| (*t, FrameSet::Dispatched)).collect();
+    let mut e = tap2;
+    let mut frames = FrameSet::Dispatched;
+    for (i, ex) in EXTRAS.iter().enumerate() {
+        let p0 = format!("backbone.extra.{i}.0");
+        let wb = b.conv_bias(&p0, ex.mid, ex.cin, 1)?;
+        let mid = b.pointwise(&p0, Stage::Heads, e, frames, wb, ex.mid, Act::Relu, None, None);
+        let p2 = format!("backbone.extra.{i}.2");
+        let wb = b.conv_bias(&p2, ex.cout, ex.mid, 3)?;
+        let geom = arch::symmetric_geometry(mid.h, 3, ex.stride, ex.pad);
+        e = b.conv(&p2, Stage::Heads, mid, FrameSet::Identity, wb, ex.cout, 3, ex.stride, geom, Act::Relu);
+        frames = FrameSet::Identity;
+        maps.push((e, FrameSet::Identity));
+    }
+
+    // Heads: 3x3 convs writing torchvision's [frame, anchor, value] layout directly.
+    let num_anchors: usize = maps.iter().enumerate().map(|(l, (m, _))| (m.h * m.w * arch::anchors_per_location(l)) as usize).sum();
+    let loc = b.tensor("bbox_regression", num_anchors * 4, true);
+    let conf = b.tensor("cls_logits", num_anchors * num_classes, true);
+    let mut anchor_off = 0u32;
+    for (l, (m, fs)) in maps.iter().enumerate() {
+        let a = arch::anchors_per_location(l);
+        for (head, width, out) in [("regression_head", 4u32, loc), ("classification_head", num_classes as u32, conf)] {
+            let p = format!("head.{head}.module_list.{l}");
+            let wb = b.conv_bias(&p, a * width, m.c, 3)?;
+            let kern = Conv2d {
+                h: m.h,
+                w: m.w,
+                ci: m.c,
+                ho: m.h,
+                wo: m.w,
+                kh: 3,
+                kw: 3,
+                stride: 1,
+                pad_t: 1,
+                pad_l: 1,
+                co: a * width,
+                act: Act::None,
+                out_frame: num_anchors as u32 * width,
+                out_offset: anchor_off * width,
+                out_pix: a * width,
+            };
+            b.conv_into(&p, Stage::Heads, *m, *fs, wb, kern, out);
+        }
+        anchor_off += m.h * m.w * a;
+    }
+    wf.check_all_used(arch.name)?;
+    let io = Io { pixels, lambdas, gate_logits, loc, conf };
+    Ok(Graph { info, tensors: b.tensors, ops: b.ops, weights: b.weights, io, num_anchors })
+}

@@ -1,0 +1,78 @@
+//! Compute pipelines, created once at load: one shader module and bind-group layout per shader,
+//! one pipeline per distinct set of `override` constants (layers of the same shape share one).
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use crate::kernels::{Kernel, Shader};
+
+pub(crate) struct Compiled {
+    pub pipeline: wgpu::ComputePipeline,
+    pub layout: wgpu::BindGroupLayout,
+}
+
+#[derive(Default)]
+pub(crate) struct PipelineCache {
+    modules: HashMap<&'static str, (wgpu::ShaderModule, wgpu::BindGroupLayout, wgpu::PipelineLayout)>,
+    pipelines: HashMap<(&'static str, Vec<(&'static str, u64)>), Arc<Compiled>>,
+}
+
+impl PipelineCache {
+    pub fn get(&mut self, device: &wgpu::Device, kernel: &Kernel) -> Arc<Compiled> {
+        let shader = kernel.shader();
+        let constants = kernel.constants();
+        let key = (shader.name, constants.iter().map(|(k, v)| (*k, v.to_bits())).collect::<Vec<_>>());
+        if let Some(p) = self.pipelines.get(&key) {
+            return p.clone();
+        }
+        let (module, bgl, layout) = self.modules.entry(shader.name).or_insert_with(|| module_for(device, shader));
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(shader.name),
+            layout: Some(layout),
+            module,
+            entry_point: Some("main"),
+            compilation_options: wgpu::PipelineCompilationOptions {
+                constants: &constants,
+                // Every workgroup array is fully written before it is read.
+                zero_initialize_workgroup_memory: false,
+            },
+            cache: None,
+        });
+        let compiled = Arc::new(Compiled { pipeline, layout: bgl.clone() });
+        self.pipelines.insert(key, compiled.clone());
+        compiled
+    }
+
+    pub fn len(&self) -> usize {
+        self.pipelines.len()
+    }
+}
+
+fn module_for(device: &wgpu::Device, shader: &Shader) -> (wgpu::ShaderModule, wgpu::BindGroupLayout, wgpu::PipelineLayout) {
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(shader.name),
+        source: wgpu::ShaderSource::Wgsl(shader.source.into()),
+    });
+    let entries: Vec<wgpu::BindGroupLayoutEntry> = shader
+        .writable
+        .iter()
+        .enumerate()
+        .map(|(i, &w)| wgpu::BindGroupLayoutEntry {
+            binding: i as u32,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only: !w },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        })
+        .collect();
+    let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(shader.name), entries: &entries });
+    let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some(shader.name),
+        bind_group_layouts: &[Some(&bgl)],
+        immediate_size: 0,
+    });
+    (module, bgl, layout)
+}

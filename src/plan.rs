@@ -1,0 +1,337 @@
+//! The static execution plan, built once at load: weights uploaded into one buffer, tensors
+//! packed into a small arena of reusable buffers (liveness-based), one bind group and pipeline
+//! per op, staging buffers for what the host reads back. Per batch nothing is allocated: the
+//! host writes the inputs, encodes one compute pass per stage and reads back only gate logits
+//! and the head outputs of dispatched frames.
+
+use std::collections::BTreeMap;
+use std::num::NonZeroU64;
+use std::sync::Arc;
+
+use wgpu::util::DeviceExt;
+
+use crate::error::Result;
+use crate::gpu::GpuContext;
+use crate::model::{Bind, FrameSet, Graph, Stage, GATE_STRIDE};
+use crate::pipelines::{Compiled, PipelineCache};
+
+struct Dispatch {
+    stage: Stage,
+    compiled: Arc<Compiled>,
+    bind_group: wgpu::BindGroup,
+    workgroups: (u32, u32),
+}
+
+/// GPU timestamp queries, two per stage.
+struct Timestamps {
+    set: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    read: wgpu::Buffer,
+    period_ns: f64,
+}
+
+/// Memory and launch counts of a plan, for reports.
+#[derive(Debug, Clone, Default)]
+pub struct PlanStats {
+    pub max_batch: u32,
+    pub arena_buffers: usize,
+    pub arena_bytes: u64,
+    pub weight_bytes: u64,
+    pub pipelines: usize,
+    pub dispatches: BTreeMap<&'static str, usize>,
+    /// Multiply-adds per frame per stage.
+    pub macs: BTreeMap<&'static str, u64>,
+}
+
+pub(crate) struct Plan {
+    tensor_buffer: Vec<usize>,
+    buffers: Vec<wgpu::Buffer>,
+    frames_dispatched: wgpu::Buffer,
+    dispatches: Vec<Dispatch>,
+    gate_read: wgpu::Buffer,
+    loc_read: wgpu::Buffer,
+    conf_read: wgpu::Buffer,
+    timestamps: Option<Timestamps>,
+    pub loc_floats: usize,
+    pub conf_floats: usize,
+    pub stats: PlanStats,
+    io: crate::model::Io,
+    _keep: Vec<wgpu::Buffer>,
+}
+
+fn buffer(device: &wgpu::Device, label: &str, size: u64, usage: wgpu::BufferUsages) -> wgpu::Buffer {
+    device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: size.max(16), usage, mapped_at_creation: false })
+}
+
+/// Assign tensors to arena buffers by liveness: a tensor's buffer is free again after the last
+/// op that touches it. Returns (tensor -> buffer, buffer sizes in floats per slot).
+fn allocate(graph: &Graph, keep_all: bool) -> (Vec<usize>, Vec<usize>) {
+    let n = graph.tensors.len();
+    let mut last_use = vec![0usize; n];
+    for (i, op) in graph.ops.iter().enumerate() {
+        for b in &op.binds {
+            if let Bind::Tensor(t) = b {
+                last_use[*t] = i;
+            }
+        }
+    }
+    let mut assign = vec![usize::MAX; n];
+    let mut sizes: Vec<usize> = Vec::new();
+    let mut free: Vec<usize> = Vec::new();
+    for (i, op) in graph.ops.iter().enumerate() {
+        let out = op.output();
+        if assign[out] == usize::MAX {
+            let need = graph.tensors[out].floats;
+            let pinned = keep_all || graph.tensors[out].pinned;
+            // Best fit among free buffers; otherwise grow the largest free one; otherwise new.
+            let pick = if pinned {
+                None
+            } else {
+                free.iter()
+                    .enumerate()
+                    .filter(|(_, &b)| sizes[b] >= need)
+                    .min_by_key(|(_, &b)| sizes[b])
+                    .or_else(|| free.iter().enumerate().max_by_key(|(_, &b)| sizes[b]))
+                    .map(|(j, _)| j)
+            };
+            let b = match pick {
+                Some(j) => free.swap_remove(j),
+                None => {
+                    sizes.push(0);
+                    sizes.len() - 1
+                }
+            };
+            sizes[b] = sizes[b].max(need);
+            assign[out] = b;
+        }
+        for bind in &op.binds {
+            if let Bind::Tensor(t) = bind {
+                let t = *t;
+                if last_use[t] == i && !(keep_all || graph.tensors[t].pinned) && !free.contains(&assign[t]) {
+                    free.push(assign[t]);
+                }
+            }
+        }
+    }
+    // Host inputs are written, not produced by an op: give each its own buffer.
+    for t in 0..n {
+        if assign[t] == usize::MAX {
+            sizes.push(graph.tensors[t].floats);
+            assign[t] = sizes.len() - 1;
+        }
+    }
+    (assign, sizes)
+}
+
+impl Plan {
+    /// Largest batch whose biggest tensor fits one storage binding.
+    pub fn batch_limit(graph: &Graph, limits: &wgpu::Limits) -> u32 {
+        let biggest = graph.tensors.iter().map(|t| t.floats as u64 * 4).max().unwrap_or(1);
+        let by_binding = limits.max_storage_buffer_binding_size as u64 / biggest;
+        let by_buffer = limits.max_buffer_size / biggest;
+        by_binding.min(by_buffer).min(limits.max_compute_workgroups_per_dimension as u64).max(1) as u32
+    }
+
+    pub fn new(ctx: &GpuContext, graph: &Graph, max_batch: u32, keep_all: bool) -> Result<Self> {
+        let device = &ctx.device;
+        let (assign, sizes) = allocate(graph, keep_all);
+        let mb = max_batch as u64;
+        ctx.scoped("building the execution plan", || {
+            let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
+            let buffers: Vec<wgpu::Buffer> =
+                sizes.iter().enumerate().map(|(i, &f)| buffer(device, &format!("arena{i}"), f as u64 * 4 * mb, usage)).collect();
+            let weights = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("weights"),
+                contents: bytemuck::cast_slice(&graph.weights),
+                usage: wgpu::BufferUsages::STORAGE,
+            });
+            let identity: Vec<u32> = (0..max_batch).collect();
+            let frames_identity = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("frames.identity"),
+                contents: bytemuck::cast_slice(&identity),
+                usage: wgpu::BufferUsages::STORAGE,
+            });
+            let frames_dispatched = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("frames.dispatched"),
+                contents: bytemuck::cast_slice(&identity),
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            });
+            let unused = buffer(device, "unused", 16, wgpu::BufferUsages::STORAGE);
+            let mut cache = PipelineCache::default();
+            let mut stats = PlanStats { max_batch, ..Default::default() };
+            let dispatches: Vec<Dispatch> = graph
+                .ops
+                .iter()
+                .map(|op| {
+                    let compiled = cache.get(device, &op.kernel);
+                    let entries: Vec<wgpu::BindGroupEntry> = op
+                        .binds
+                        .iter()
+                        .enumerate()
+                        .map(|(i, b)| {
+                            let resource = match b {
+                                Bind::Tensor(t) => buffers[assign[*t]].as_entire_binding(),
+                                Bind::Weight(r) => wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                                    buffer: &weights,
+                                    offset: r.offset as u64 * 4,
+                                    size: NonZeroU64::new((r.len.max(4) as u64) * 4),
+                                }),
+                                Bind::Frames(FrameSet::Identity) => frames_identity.as_entire_binding(),
+                                Bind::Frames(FrameSet::Dispatched) => frames_dispatched.as_entire_binding(),
+                                Bind::Unused => unused.as_entire_binding(),
+                            };
+                            wgpu::BindGroupEntry { binding: i as u32, resource }
+                        })
+                        .collect();
+                    let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                        label: Some(&op.name),
+                        layout: &compiled.layout,
+                        entries: &entries,
+                    });
+                    *stats.dispatches.entry(op.stage.name()).or_default() += 1;
+                    *stats.macs.entry(op.stage.name()).or_default() += op.kernel.macs();
+                    Dispatch { stage: op.stage, compiled, bind_group, workgroups: op.kernel.workgroups() }
+                })
+                .collect();
+            stats.pipelines = cache.len();
+            stats.arena_buffers = buffers.len();
+            stats.arena_bytes = sizes.iter().map(|&f| f as u64 * 4 * mb).sum();
+            stats.weight_bytes = graph.weights.len() as u64 * 4;
+            let loc_floats = graph.tensors[graph.io.loc].floats;
+            let conf_floats = graph.tensors[graph.io.conf].floats;
+            let read = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
+            let gate_read = buffer(device, "gate.read", (GATE_STRIDE as u64) * 4 * mb, read);
+            let loc_read = buffer(device, "loc.read", loc_floats as u64 * 4 * mb, read);
+            let conf_read = buffer(device, "conf.read", conf_floats as u64 * 4 * mb, read);
+            let timestamps = ctx.features().contains(wgpu::Features::TIMESTAMP_QUERY).then(|| {
+                let n = 2 * Stage::ALL.len() as u32;
+                Timestamps {
+                    set: device.create_query_set(&wgpu::QuerySetDescriptor {
+                        label: Some("stage timestamps"),
+                        ty: wgpu::QueryType::Timestamp,
+                        count: n,
+                    }),
+                    resolve: buffer(device, "timestamps", n as u64 * 8, wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC),
+                    read: buffer(device, "timestamps.read", n as u64 * 8, read),
+                    period_ns: ctx.queue.get_timestamp_period() as f64,
+                }
+            });
+            Plan {
+                tensor_buffer: assign,
+                buffers,
+                frames_dispatched,
+                dispatches,
+                gate_read,
+                loc_read,
+                conf_read,
+                timestamps,
+                loc_floats,
+                conf_floats,
+                stats,
+                io: graph.io,
+                _keep: vec![weights, frames_identity, unused],
+            }
+        })
+    }
+
+    pub fn has_timestamps(&self) -> bool {
+        self.timestamps.is_some()
+    }
+
+    /// Upload the gathered pixels and interpolation weights of `n` frames.
+    pub fn write_inputs(&self, ctx: &GpuContext, pixels: &[u32], lambdas: &[f32]) {
+        ctx.queue.write_buffer(&self.buffers[self.tensor_buffer[self.io.pixels]], 0, bytemuck::cast_slice(pixels));
+        ctx.queue.write_buffer(&self.buffers[self.tensor_buffer[self.io.lambdas]], 0, bytemuck::cast_slice(lambdas));
+    }
+
+    /// Set the compacted list of dispatched frames read by the extras and heads.
+    pub fn write_dispatched(&self, ctx: &GpuContext, frames: &[u32]) {
+        if !frames.is_empty() {
+            ctx.queue.write_buffer(&self.frames_dispatched, 0, bytemuck::cast_slice(frames));
+        }
+    }
+
+    /// Encode the passes of `stages`, each over `slots` frame slots (one compute pass per
+    /// stage, with timestamps when the adapter has them and `profile` is set).
+    pub fn encode(&self, enc: &mut wgpu::CommandEncoder, stages: &[(Stage, u32)], profile: bool) {
+        for &(stage, slots) in stages {
+            if slots == 0 {
+                continue;
+            }
+            let si = Stage::ALL.iter().position(|s| *s == stage).unwrap_or(0) as u32;
+            let ts = self.timestamps.as_ref().filter(|_| profile).map(|t| wgpu::ComputePassTimestampWrites {
+                query_set: &t.set,
+                beginning_of_pass_write_index: Some(2 * si),
+                end_of_pass_write_index: Some(2 * si + 1),
+            });
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(stage.name()), timestamp_writes: ts });
+            for d in self.dispatches.iter().filter(|d| d.stage == stage) {
+                pass.set_pipeline(&d.compiled.pipeline);
+                pass.set_bind_group(0, &d.bind_group, &[]);
+                pass.dispatch_workgroups(d.workgroups.0, d.workgroups.1, slots);
+            }
+        }
+        if profile {
+            if let Some(t) = &self.timestamps {
+                for &(stage, slots) in stages {
+                    let si = Stage::ALL.iter().position(|s| *s == stage).unwrap_or(0) as u32;
+                    if slots > 0 {
+                        enc.resolve_query_set(&t.set, 2 * si..2 * si + 2, &t.resolve, 16 * si as u64);
+                        enc.copy_buffer_to_buffer(&t.resolve, 16 * si as u64, &t.read, 16 * si as u64, 16);
+                    }
+                }
+            }
+        }
+    }
+
+    pub fn copy_gate(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
+        let bytes = GATE_STRIDE as u64 * 4 * n as u64;
+        enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.gate_logits]], 0, &self.gate_read, 0, bytes);
+    }
+
+    pub fn copy_heads(&self, enc: &mut wgpu::CommandEncoder, k: u32) {
+        let l = self.loc_floats as u64 * 4 * k as u64;
+        let c = self.conf_floats as u64 * 4 * k as u64;
+        enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.loc]], 0, &self.loc_read, 0, l);
+        enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.conf]], 0, &self.conf_read, 0, c);
+    }
+
+    pub fn read_gate(&self, ctx: &GpuContext, dst: &mut [f32]) -> Result<()> {
+        crate::readback::map_read_into(ctx, &self.gate_read, 0, dst, "reading gate logits")
+    }
+
+    pub fn read_heads(&self, ctx: &GpuContext, loc: &mut [f32], conf: &mut [f32]) -> Result<()> {
+        crate::readback::map_read_into(ctx, &self.loc_read, 0, loc, "reading box regression")?;
+        crate::readback::map_read_into(ctx, &self.conf_read, 0, conf, "reading class logits")
+    }
+
+    /// GPU milliseconds of the stages the last `encode` calls timed.
+    pub fn read_timestamps(&self, ctx: &GpuContext, stages: &[Stage]) -> Result<BTreeMap<Stage, f64>> {
+        let mut out = BTreeMap::new();
+        let Some(t) = &self.timestamps else { return Ok(out) };
+        let n = 2 * Stage::ALL.len();
+        let mut ticks = vec![0u64; n];
+        crate::readback::map_read_with(ctx, &t.read, 0, n as u64 * 8, "reading timestamps", |b| {
+            ticks.copy_from_slice(bytemuck::cast_slice(b))
+        })?;
+        for s in stages {
+            let si = Stage::ALL.iter().position(|x| x == s).unwrap_or(0);
+            let (a, b) = (ticks[2 * si], ticks[2 * si + 1]);
+            out.insert(*s, b.saturating_sub(a) as f64 * t.period_ns / 1e6);
+        }
+        Ok(out)
+    }
+
+    /// Read any tensor of the last batch (tests and debugging; meaningful for tensors still
+    /// live at the end, or all of them with `keep_all`).
+    pub fn read_tensor(&self, ctx: &GpuContext, tensor: usize, floats: usize) -> Result<Vec<f32>> {
+        let src = &self.buffers[self.tensor_buffer[tensor]];
+        let tmp = buffer(&ctx.device, "debug.read", floats as u64 * 4, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        enc.copy_buffer_to_buffer(src, 0, &tmp, 0, floats as u64 * 4);
+        ctx.queue.submit([enc.finish()]);
+        let mut out = vec![0f32; floats];
+        crate::readback::map_read_into(ctx, &tmp, 0, &mut out, "reading a tensor")?;
+        Ok(out)
+    }
+}

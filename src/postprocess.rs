@@ -1,0 +1,172 @@
+//! torchvision's `SSD.postprocess_detections` and `GeneralizedRCNNTransform.postprocess` on the
+//! host, in float32 like torchvision: decode with `BoxCoder(10, 10, 5, 5)`, clip to the 300x300
+//! input, softmax over classes, per class score > threshold and top-k, class-aware NMS, keep
+//! the best `max_detections`, map boxes back to the image's own pixels.
+
+/// One detected object.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection {
+    /// x1, y1, x2, y2 in the input image's pixels.
+    pub bbox: [f32; 4],
+    pub score: f32,
+    /// Index into the model's classes (0 is background and never reported).
+    pub class_id: usize,
+    pub label: String,
+}
+
+/// Post-processing settings (torchvision's defaults).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PostprocessOptions {
+    pub score_threshold: f32,
+    pub nms_iou: f32,
+    pub topk_candidates: usize,
+    pub max_detections: usize,
+}
+
+impl Default for PostprocessOptions {
+    fn default() -> Self {
+        PostprocessOptions { score_threshold: 0.01, nms_iou: 0.45, topk_candidates: 400, max_detections: 200 }
+    }
+}
+
+const BBOX_XFORM_CLIP: f32 = 4.135_166_6; // ln(1000 / 16)
+
+/// `BoxCoder.decode_single` with weights (10, 10, 5, 5), then clip to `size`.
+pub fn decode(rel: &[f32], anchor: &[f32; 4], size: f32) -> [f32; 4] {
+    let w = anchor[2] - anchor[0];
+    let h = anchor[3] - anchor[1];
+    let cx = anchor[0] + 0.5 * w;
+    let cy = anchor[1] + 0.5 * h;
+    let dx = rel[0] / 10.0;
+    let dy = rel[1] / 10.0;
+    let dw = (rel[2] / 5.0).min(BBOX_XFORM_CLIP);
+    let dh = (rel[3] / 5.0).min(BBOX_XFORM_CLIP);
+    let pcx = dx * w + cx;
+    let pcy = dy * h + cy;
+    let pw = dw.exp() * w;
+    let ph = dh.exp() * h;
+    let (hw, hh) = (0.5 * pw, 0.5 * ph);
+    [(pcx - hw).clamp(0.0, size), (pcy - hh).clamp(0.0, size), (pcx + hw).clamp(0.0, size), (pcy + hh).clamp(0.0, size)]
+}
+
+fn area(b: &[f32; 4]) -> f32 {
+    (b[2] - b[0]) * (b[3] - b[1])
+}
+
+/// IoU as torchvision's NMS kernel computes it.
+pub fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
+    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = w * h;
+    inter / (area(a) + area(b) - inter)
+}
+
+/// Greedy NMS over boxes `order` (sorted by descending score); returns the kept positions
+/// in `order`.
+fn nms(boxes: &[[f32; 4]], order: &[usize], thr: f32) -> Vec<usize> {
+    let mut suppressed = vec![false; order.len()];
+    let mut keep = Vec::new();
+    for i in 0..order.len() {
+        if suppressed[i] {
+            continue;
+        }
+        keep.push(i);
+        for j in i + 1..order.len() {
+            if !suppressed[j] && iou(&boxes[order[i]], &boxes[order[j]]) > thr {
+                suppressed[j] = true;
+            }
+        }
+    }
+    keep
+}
+
+/// Scratch space reused across frames so post-processing does not allocate per anchor.
+#[derive(Default)]
+pub struct Scratch {
+    boxes: Vec<[f32; 4]>,
+    probs: Vec<f32>,
+    cand: Vec<(f32, usize)>,
+}
+
+/// Detections of one frame from its raw head outputs (`loc` [A*4], `conf` [A*C]).
+#[allow(clippy::too_many_arguments)]
+pub fn detections(
+    loc: &[f32],
+    conf: &[f32],
+    anchors: &[[f32; 4]],
+    classes: &[String],
+    image_size: (u32, u32),
+    opts: &PostprocessOptions,
+    scratch: &mut Scratch,
+) -> Vec<Detection> {
+    let c = classes.len();
+    let size = crate::arch::INPUT_SIZE as f32;
+    let n = anchors.len();
+    scratch.boxes.clear();
+    scratch.boxes.extend((0..n).map(|a| decode(&loc[4 * a..4 * a + 4], &anchors[a], size)));
+    scratch.probs.clear();
+    scratch.probs.resize(n * c, 0.0);
+    for a in 0..n {
+        let row = &conf[a * c..(a + 1) * c];
+        let m = row.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+        let out = &mut scratch.probs[a * c..(a + 1) * c];
+        let mut sum = 0.0f32;
+        for (o, &v) in out.iter_mut().zip(row) {
+            *o = (v - m).exp();
+            sum += *o;
+        }
+        for o in out.iter_mut() {
+            *o /= sum;
+        }
+    }
+    // Per class: candidates above the threshold, top-k by score, NMS within the class
+    // (torchvision's batched_nms never suppresses across labels). kept: (score, anchor, class).
+    let mut kept: Vec<(f32, usize, usize)> = Vec::new();
+    for label in 1..c {
+        scratch.cand.clear();
+        scratch.cand.extend((0..n).filter_map(|a| {
+            let s = scratch.probs[a * c + label];
+            (s > opts.score_threshold).then_some((s, a))
+        }));
+        scratch.cand.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
+        scratch.cand.truncate(opts.topk_candidates);
+        let order: Vec<usize> = scratch.cand.iter().map(|p| p.1).collect();
+        for i in nms(&scratch.boxes, &order, opts.nms_iou) {
+            let (s, a) = scratch.cand[i];
+            kept.push((s, a, label));
+        }
+    }
+    kept.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.2.cmp(&y.2)).then(x.1.cmp(&y.1)));
+    kept.truncate(opts.max_detections);
+    // resize_boxes: ratios original / resized, in float32.
+    let rw = image_size.0 as f32 / size;
+    let rh = image_size.1 as f32 / size;
+    kept.iter()
+        .map(|&(score, a, label)| {
+            let b = scratch.boxes[a];
+            Detection { bbox: [b[0] * rw, b[1] * rh, b[2] * rw, b[3] * rh], score, class_id: label, label: classes[label].clone() }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zero_regression_decodes_to_the_anchor() {
+        let a = [10.0, 20.0, 50.0, 100.0];
+        let b = decode(&[0.0; 4], &a, 300.0);
+        for i in 0..4 {
+            assert!((a[i] - b[i]).abs() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn nms_keeps_the_best_of_overlapping_boxes() {
+        let boxes = [[0.0, 0.0, 10.0, 10.0], [1.0, 1.0, 10.0, 10.0], [20.0, 20.0, 30.0, 30.0]];
+        assert_eq!(nms(&boxes, &[1, 0, 2], 0.45), vec![0, 2]);
+        // IoU exactly at the threshold is kept (suppression needs IoU > threshold).
+        assert!((iou(&[0.0, 0.0, 2.0, 1.0], &[1.0, 0.0, 3.0, 1.0]) - 1.0 / 3.0).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,133 @@
+//! Host side of preprocessing: for each output row and column of the 300x300 network input,
+//! the two source rows/columns bilinear interpolation reads and the weight of the second,
+//! exactly as `torch.nn.functional.interpolate(mode="bilinear", align_corners=False)`
+//! computes them (float32 arithmetic). The host gathers those pixels (at most 600x600 of
+//! them, whatever the image size); `shaders/preprocess.wgsl` normalises and interpolates.
+
+use image::{DynamicImage, GenericImageView, ImageBuffer, Pixel};
+
+/// Source indices and weight for one output coordinate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tap {
+    pub i0: u32,
+    pub i1: u32,
+    /// Weight of `i1` (PyTorch's `lambda1`); `i0` gets `1 - lambda1`.
+    pub lambda1: f32,
+}
+
+/// PyTorch's `compute_source_index_and_lambda` for one axis.
+pub fn axis_taps(input: u32, output: u32) -> Vec<Tap> {
+    (0..output)
+        .map(|o| {
+            if input == output {
+                return Tap { i0: o, i1: o, lambda1: 0.0 };
+            }
+            let scale = input as f32 / output as f32;
+            let src = (scale * (o as f32 + 0.5) - 0.5).max(0.0);
+            let i0 = (src.floor() as u32).min(input - 1);
+            let lambda1 = (src - i0 as f32).clamp(0.0, 1.0);
+            let i1 = if i0 < input - 1 { i0 + 1 } else { i0 };
+            Tap { i0, i1, lambda1 }
+        })
+        .collect()
+}
+
+/// An image the detector can read: its size and RGB at a pixel. Alpha is dropped and gray is
+/// replicated, as PIL's `convert("RGB")` does.
+pub trait FrameSource {
+    fn dimensions(&self) -> (u32, u32);
+    /// RGB packed as `r | g << 8 | b << 16`.
+    fn rgb(&self, x: u32, y: u32) -> u32;
+}
+
+fn pack(p: [u8; 3]) -> u32 {
+    p[0] as u32 | (p[1] as u32) << 8 | (p[2] as u32) << 16
+}
+
+impl FrameSource for DynamicImage {
+    fn dimensions(&self) -> (u32, u32) {
+        GenericImageView::dimensions(self)
+    }
+    fn rgb(&self, x: u32, y: u32) -> u32 {
+        match self {
+            DynamicImage::ImageRgb8(b) => pack(b.get_pixel(x, y).0),
+            DynamicImage::ImageLuma8(b) => pack([b.get_pixel(x, y).0[0]; 3]),
+            _ => {
+                let p = self.get_pixel(x, y).0;
+                pack([p[0], p[1], p[2]])
+            }
+        }
+    }
+}
+
+impl<P, C> FrameSource for ImageBuffer<P, C>
+where
+    P: Pixel<Subpixel = u8>,
+    C: std::ops::Deref<Target = [u8]>,
+{
+    fn dimensions(&self) -> (u32, u32) {
+        ImageBuffer::dimensions(self)
+    }
+    fn rgb(&self, x: u32, y: u32) -> u32 {
+        pack(self.get_pixel(x, y).to_rgb().0)
+    }
+}
+
+impl<T: FrameSource + ?Sized> FrameSource for &T {
+    fn dimensions(&self) -> (u32, u32) {
+        (**self).dimensions()
+    }
+    fn rgb(&self, x: u32, y: u32) -> u32 {
+        (**self).rgb(x, y)
+    }
+}
+
+/// Fill one frame slot: `pixels` [2*out][2*out] and `lambdas` [out rows, then out columns].
+pub fn gather(img: &dyn FrameSource, out: u32, pixels: &mut [u32], lambdas: &mut [f32]) {
+    let (w, h) = img.dimensions();
+    let rows = axis_taps(h, out);
+    let cols = axis_taps(w, out);
+    let stride = 2 * out as usize;
+    for (oy, r) in rows.iter().enumerate() {
+        for (a, sy) in [r.i0, r.i1].into_iter().enumerate() {
+            let line = &mut pixels[(2 * oy + a) * stride..(2 * oy + a + 1) * stride];
+            for (ox, c) in cols.iter().enumerate() {
+                line[2 * ox] = img.rgb(c.i0, sy);
+                line[2 * ox + 1] = img.rgb(c.i1, sy);
+            }
+        }
+    }
+    for (i, t) in rows.iter().chain(cols.iter()).enumerate() {
+        lambdas[i] = t.lambda1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn identity_size_copies() {
+        let t = axis_taps(300, 300);
+        assert!(t.iter().enumerate().all(|(i, t)| t.i0 == i as u32 && t.lambda1 == 0.0));
+    }
+
+    #[test]
+    fn downscale_matches_pytorch_formula() {
+        // 640 -> 300: scale 2.1333; output 0 reads src 0.5667 -> i0 0, lambda 0.5667.
+        let t = axis_taps(640, 300);
+        assert_eq!((t[0].i0, t[0].i1), (0, 1));
+        assert!((t[0].lambda1 - 0.566_666_7).abs() < 1e-6);
+        let last = t[299];
+        assert_eq!((last.i0, last.i1), (638, 639));
+    }
+
+    #[test]
+    fn upscale_clamps_at_both_edges() {
+        let t = axis_taps(2, 300);
+        assert_eq!((t[0].i0, t[0].i1, t[0].lambda1), (0, 1, 0.0));
+        assert_eq!((t[299].i0, t[299].i1), (1, 1));
+        let one = axis_taps(1, 300);
+        assert!(one.iter().all(|t| t.i0 == 0 && t.i1 == 0));
+    }
+}
