@@ -11,7 +11,8 @@ pub fn default_boxes(grid: &[u32]) -> Vec<[f32; 4]> {
         // Width/height pairs: s_k, sqrt(s_k s_k+1), then (s_k sqrt(ar), s_k / sqrt(ar)) both ways.
         let s_k = SCALES[k];
         let s_prime = (SCALES[k] * SCALES[k + 1]).sqrt();
-        let mut wh: Vec<[f32; 2]> = vec![[s_k as f32, s_k as f32], [s_prime as f32, s_prime as f32]];
+        let mut wh: Vec<[f32; 2]> =
+            vec![[s_k as f32, s_k as f32], [s_prime as f32, s_prime as f32]];
         for ar in ASPECT_RATIOS[k] {
             let sq = ar.sqrt();
             let (w, h) = ((s_k * sq) as f32, (s_k / sq) as f32);
@@ -26,7 +27,12 @@ pub fn default_boxes(grid: &[u32]) -> Vec<[f32; 4]> {
                 let cx = (x as f32 + 0.5) / f_k;
                 for p in &wh {
                     let (w, h) = (p[0].clamp(0.0, 1.0), p[1].clamp(0.0, 1.0));
-                    out.push([(cx - 0.5 * w) * size, (cy - 0.5 * h) * size, (cx + 0.5 * w) * size, (cy + 0.5 * h) * size]);
+                    out.push([
+                        (cx - 0.5 * w) * size,
+                        (cy - 0.5 * h) * size,
+                        (cx + 0.5 * w) * size,
+                        (cy + 0.5 * h) * size,
+                    ]);
                 }
             }
         }

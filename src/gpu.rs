@@ -127,7 +127,9 @@ pub struct GpuContext {
 
 impl fmt::Debug for GpuContext {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("GpuContext").field("adapter", &self.report).finish()
+        f.debug_struct("GpuContext")
+            .field("adapter", &self.report)
+            .finish()
     }
 }
 
@@ -194,7 +196,10 @@ impl GpuContext {
                 Err(e) => last_err = Some(e),
             }
         }
-        Err(last_err.unwrap_or(Error::NoAdapter { filter, hint: INSTALL_HINT }))
+        Err(last_err.unwrap_or(Error::NoAdapter {
+            filter,
+            hint: INSTALL_HINT,
+        }))
     }
 
     async fn open(adapter: &wgpu::Adapter, opts: &GpuOptions, others: Vec<String>) -> Result<Self> {
@@ -226,7 +231,10 @@ impl GpuContext {
                 trace: wgpu::Trace::Off,
             })
             .await
-            .map_err(|e| Error::DeviceRequest { adapter: info.name.clone(), reason: e.to_string() })?;
+            .map_err(|e| Error::DeviceRequest {
+                adapter: info.name.clone(),
+                reason: e.to_string(),
+            })?;
         let lost = Arc::new(Mutex::new(None));
         let lost2 = lost.clone();
         device.set_device_lost_callback(move |reason, msg| {
@@ -257,7 +265,15 @@ impl GpuContext {
             timestamps: features.contains(wgpu::Features::TIMESTAMP_QUERY),
             others,
         };
-        Ok(GpuContext { device, queue, report, features, limits, lost, uncaptured })
+        Ok(GpuContext {
+            device,
+            queue,
+            report,
+            features,
+            limits,
+            lost,
+            uncaptured,
+        })
     }
 
     /// What was chosen: adapter, backend, driver, optional features.
@@ -290,7 +306,10 @@ impl GpuContext {
         }
         if let Ok(mut v) = self.uncaptured.lock() {
             if let Some(first) = v.drain(..).next() {
-                return Err(Error::Gpu { context: context.to_string(), message: first });
+                return Err(Error::Gpu {
+                    context: context.to_string(),
+                    message: first,
+                });
             }
         }
         Ok(())
@@ -307,10 +326,15 @@ impl GpuContext {
         let o = pollster::block_on(oom.pop());
         if let Some(e) = o {
             let _ = e;
-            return Err(Error::OutOfMemory { context: context.to_string() });
+            return Err(Error::OutOfMemory {
+                context: context.to_string(),
+            });
         }
         if let Some(e) = v {
-            return Err(Error::Gpu { context: context.to_string(), message: e.to_string() });
+            return Err(Error::Gpu {
+                context: context.to_string(),
+                message: e.to_string(),
+            });
         }
         self.check(context)?;
         Ok(out)
@@ -320,7 +344,10 @@ impl GpuContext {
     pub(crate) fn wait(&self, context: &str) -> Result<()> {
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Gpu { context: context.to_string(), message: e.to_string() })?;
+            .map_err(|e| Error::Gpu {
+                context: context.to_string(),
+                message: e.to_string(),
+            })?;
         self.check(context)
     }
 
@@ -333,11 +360,31 @@ impl GpuContext {
 
 fn limits_shortfall(want: &wgpu::Limits, have: &wgpu::Limits) -> Option<String> {
     let checks: [(&str, u64, u64); 5] = [
-        ("max_storage_buffer_binding_size", want.max_storage_buffer_binding_size as u64, have.max_storage_buffer_binding_size as u64),
-        ("max_buffer_size", want.max_buffer_size, have.max_buffer_size),
-        ("max_storage_buffers_per_shader_stage", want.max_storage_buffers_per_shader_stage as u64, have.max_storage_buffers_per_shader_stage as u64),
-        ("max_compute_invocations_per_workgroup", want.max_compute_invocations_per_workgroup as u64, have.max_compute_invocations_per_workgroup as u64),
-        ("max_compute_workgroup_storage_size", want.max_compute_workgroup_storage_size as u64, have.max_compute_workgroup_storage_size as u64),
+        (
+            "max_storage_buffer_binding_size",
+            want.max_storage_buffer_binding_size as u64,
+            have.max_storage_buffer_binding_size as u64,
+        ),
+        (
+            "max_buffer_size",
+            want.max_buffer_size,
+            have.max_buffer_size,
+        ),
+        (
+            "max_storage_buffers_per_shader_stage",
+            want.max_storage_buffers_per_shader_stage as u64,
+            have.max_storage_buffers_per_shader_stage as u64,
+        ),
+        (
+            "max_compute_invocations_per_workgroup",
+            want.max_compute_invocations_per_workgroup as u64,
+            have.max_compute_invocations_per_workgroup as u64,
+        ),
+        (
+            "max_compute_workgroup_storage_size",
+            want.max_compute_workgroup_storage_size as u64,
+            have.max_compute_workgroup_storage_size as u64,
+        ),
     ];
     checks
         .iter()

@@ -13,7 +13,14 @@ pub(crate) struct Compiled {
 
 #[derive(Default)]
 pub(crate) struct PipelineCache {
-    modules: HashMap<&'static str, (wgpu::ShaderModule, wgpu::BindGroupLayout, wgpu::PipelineLayout)>,
+    modules: HashMap<
+        &'static str,
+        (
+            wgpu::ShaderModule,
+            wgpu::BindGroupLayout,
+            wgpu::PipelineLayout,
+        ),
+    >,
     pipelines: HashMap<(&'static str, Vec<(&'static str, u64)>), Arc<Compiled>>,
 }
 
@@ -21,11 +28,20 @@ impl PipelineCache {
     pub fn get(&mut self, device: &wgpu::Device, kernel: &Kernel) -> Arc<Compiled> {
         let shader = kernel.shader();
         let constants = kernel.constants();
-        let key = (shader.name, constants.iter().map(|(k, v)| (*k, v.to_bits())).collect::<Vec<_>>());
+        let key = (
+            shader.name,
+            constants
+                .iter()
+                .map(|(k, v)| (*k, v.to_bits()))
+                .collect::<Vec<_>>(),
+        );
         if let Some(p) = self.pipelines.get(&key) {
             return p.clone();
         }
-        let (module, bgl, layout) = self.modules.entry(shader.name).or_insert_with(|| module_for(device, shader));
+        let (module, bgl, layout) = self
+            .modules
+            .entry(shader.name)
+            .or_insert_with(|| module_for(device, shader));
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(shader.name),
             layout: Some(layout),
@@ -38,7 +54,10 @@ impl PipelineCache {
             },
             cache: None,
         });
-        let compiled = Arc::new(Compiled { pipeline, layout: bgl.clone() });
+        let compiled = Arc::new(Compiled {
+            pipeline,
+            layout: bgl.clone(),
+        });
         self.pipelines.insert(key, compiled.clone());
         compiled
     }
@@ -48,7 +67,14 @@ impl PipelineCache {
     }
 }
 
-fn module_for(device: &wgpu::Device, shader: &Shader) -> (wgpu::ShaderModule, wgpu::BindGroupLayout, wgpu::PipelineLayout) {
+fn module_for(
+    device: &wgpu::Device,
+    shader: &Shader,
+) -> (
+    wgpu::ShaderModule,
+    wgpu::BindGroupLayout,
+    wgpu::PipelineLayout,
+) {
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(shader.name),
         source: wgpu::ShaderSource::Wgsl(shader.source.into()),
@@ -68,7 +94,10 @@ fn module_for(device: &wgpu::Device, shader: &Shader) -> (wgpu::ShaderModule, wg
             count: None,
         })
         .collect();
-    let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(shader.name), entries: &entries });
+    let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some(shader.name),
+        entries: &entries,
+    });
     let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
         label: Some(shader.name),
         bind_group_layouts: &[Some(&bgl)],

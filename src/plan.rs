@@ -59,8 +59,18 @@ pub(crate) struct Plan {
     _keep: Vec<wgpu::Buffer>,
 }
 
-fn buffer(device: &wgpu::Device, label: &str, size: u64, usage: wgpu::BufferUsages) -> wgpu::Buffer {
-    device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: size.max(16), usage, mapped_at_creation: false })
+fn buffer(
+    device: &wgpu::Device,
+    label: &str,
+    size: u64,
+    usage: wgpu::BufferUsages,
+) -> wgpu::Buffer {
+    device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: size.max(16),
+        usage,
+        mapped_at_creation: false,
+    })
 }
 
 /// Assign tensors to arena buffers by liveness: a tensor's buffer is free again after the last
@@ -107,7 +117,10 @@ fn allocate(graph: &Graph, keep_all: bool) -> (Vec<usize>, Vec<usize>) {
         for bind in &op.binds {
             if let Bind::Tensor(t) = bind {
                 let t = *t;
-                if last_use[t] == i && !(keep_all || graph.tensors[t].pinned) && !free.contains(&assign[t]) {
+                if last_use[t] == i
+                    && !(keep_all || graph.tensors[t].pinned)
+                    && !free.contains(&assign[t])
+                {
                     free.push(assign[t]);
                 }
             }
@@ -126,10 +139,18 @@ fn allocate(graph: &Graph, keep_all: bool) -> (Vec<usize>, Vec<usize>) {
 impl Plan {
     /// Largest batch whose biggest tensor fits one storage binding.
     pub fn batch_limit(graph: &Graph, limits: &wgpu::Limits) -> u32 {
-        let biggest = graph.tensors.iter().map(|t| t.floats as u64 * 4).max().unwrap_or(1);
+        let biggest = graph
+            .tensors
+            .iter()
+            .map(|t| t.floats as u64 * 4)
+            .max()
+            .unwrap_or(1);
         let by_binding = limits.max_storage_buffer_binding_size as u64 / biggest;
         let by_buffer = limits.max_buffer_size / biggest;
-        by_binding.min(by_buffer).min(limits.max_compute_workgroups_per_dimension as u64).max(1) as u32
+        by_binding
+            .min(by_buffer)
+            .min(limits.max_compute_workgroups_per_dimension as u64)
+            .max(1) as u32
     }
 
     pub fn new(ctx: &GpuContext, graph: &Graph, max_batch: u32, keep_all: bool) -> Result<Self> {
@@ -137,9 +158,14 @@ impl Plan {
         let (assign, sizes) = allocate(graph, keep_all);
         let mb = max_batch as u64;
         ctx.scoped("building the execution plan", || {
-            let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
-            let buffers: Vec<wgpu::Buffer> =
-                sizes.iter().enumerate().map(|(i, &f)| buffer(device, &format!("arena{i}"), f as u64 * 4 * mb, usage)).collect();
+            let usage = wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_DST
+                | wgpu::BufferUsages::COPY_SRC;
+            let buffers: Vec<wgpu::Buffer> = sizes
+                .iter()
+                .enumerate()
+                .map(|(i, &f)| buffer(device, &format!("arena{i}"), f as u64 * 4 * mb, usage))
+                .collect();
             let weights = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some("weights"),
                 contents: bytemuck::cast_slice(&graph.weights),
@@ -158,7 +184,10 @@ impl Plan {
             });
             let unused = buffer(device, "unused", 16, wgpu::BufferUsages::STORAGE);
             let mut cache = PipelineCache::default();
-            let mut stats = PlanStats { max_batch, ..Default::default() };
+            let mut stats = PlanStats {
+                max_batch,
+                ..Default::default()
+            };
             let dispatches: Vec<Dispatch> = graph
                 .ops
                 .iter()
@@ -171,16 +200,25 @@ impl Plan {
                         .map(|(i, b)| {
                             let resource = match b {
                                 Bind::Tensor(t) => buffers[assign[*t]].as_entire_binding(),
-                                Bind::Weight(r) => wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                                    buffer: &weights,
-                                    offset: r.offset as u64 * 4,
-                                    size: NonZeroU64::new((r.len.max(4) as u64) * 4),
-                                }),
-                                Bind::Frames(FrameSet::Identity) => frames_identity.as_entire_binding(),
-                                Bind::Frames(FrameSet::Dispatched) => frames_dispatched.as_entire_binding(),
+                                Bind::Weight(r) => {
+                                    wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                                        buffer: &weights,
+                                        offset: r.offset as u64 * 4,
+                                        size: NonZeroU64::new((r.len.max(4) as u64) * 4),
+                                    })
+                                }
+                                Bind::Frames(FrameSet::Identity) => {
+                                    frames_identity.as_entire_binding()
+                                }
+                                Bind::Frames(FrameSet::Dispatched) => {
+                                    frames_dispatched.as_entire_binding()
+                                }
                                 Bind::Unused => unused.as_entire_binding(),
                             };
-                            wgpu::BindGroupEntry { binding: i as u32, resource }
+                            wgpu::BindGroupEntry {
+                                binding: i as u32,
+                                resource,
+                            }
                         })
                         .collect();
                     let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
@@ -190,7 +228,12 @@ impl Plan {
                     });
                     *stats.dispatches.entry(op.stage.name()).or_default() += 1;
                     *stats.macs.entry(op.stage.name()).or_default() += op.kernel.macs();
-                    Dispatch { stage: op.stage, compiled, bind_group, workgroups: op.kernel.workgroups() }
+                    Dispatch {
+                        stage: op.stage,
+                        compiled,
+                        bind_group,
+                        workgroups: op.kernel.workgroups(),
+                    }
                 })
                 .collect();
             stats.pipelines = cache.len();
@@ -203,19 +246,27 @@ impl Plan {
             let gate_read = buffer(device, "gate.read", (GATE_STRIDE as u64) * 4 * mb, read);
             let loc_read = buffer(device, "loc.read", loc_floats as u64 * 4 * mb, read);
             let conf_read = buffer(device, "conf.read", conf_floats as u64 * 4 * mb, read);
-            let timestamps = ctx.features().contains(wgpu::Features::TIMESTAMP_QUERY).then(|| {
-                let n = 2 * Stage::ALL.len() as u32;
-                Timestamps {
-                    set: device.create_query_set(&wgpu::QuerySetDescriptor {
-                        label: Some("stage timestamps"),
-                        ty: wgpu::QueryType::Timestamp,
-                        count: n,
-                    }),
-                    resolve: buffer(device, "timestamps", n as u64 * 8, wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC),
-                    read: buffer(device, "timestamps.read", n as u64 * 8, read),
-                    period_ns: ctx.queue.get_timestamp_period() as f64,
-                }
-            });
+            let timestamps = ctx
+                .features()
+                .contains(wgpu::Features::TIMESTAMP_QUERY)
+                .then(|| {
+                    let n = 2 * Stage::ALL.len() as u32;
+                    Timestamps {
+                        set: device.create_query_set(&wgpu::QuerySetDescriptor {
+                            label: Some("stage timestamps"),
+                            ty: wgpu::QueryType::Timestamp,
+                            count: n,
+                        }),
+                        resolve: buffer(
+                            device,
+                            "timestamps",
+                            n as u64 * 8,
+                            wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                        ),
+                        read: buffer(device, "timestamps.read", n as u64 * 8, read),
+                        period_ns: ctx.queue.get_timestamp_period() as f64,
+                    }
+                });
             Plan {
                 tensor_buffer: assign,
                 buffers,
@@ -240,14 +291,23 @@ impl Plan {
 
     /// Upload the gathered pixels and interpolation weights of `n` frames.
     pub fn write_inputs(&self, ctx: &GpuContext, pixels: &[u32], lambdas: &[f32]) {
-        ctx.queue.write_buffer(&self.buffers[self.tensor_buffer[self.io.pixels]], 0, bytemuck::cast_slice(pixels));
-        ctx.queue.write_buffer(&self.buffers[self.tensor_buffer[self.io.lambdas]], 0, bytemuck::cast_slice(lambdas));
+        ctx.queue.write_buffer(
+            &self.buffers[self.tensor_buffer[self.io.pixels]],
+            0,
+            bytemuck::cast_slice(pixels),
+        );
+        ctx.queue.write_buffer(
+            &self.buffers[self.tensor_buffer[self.io.lambdas]],
+            0,
+            bytemuck::cast_slice(lambdas),
+        );
     }
 
     /// Set the compacted list of dispatched frames read by the extras and heads.
     pub fn write_dispatched(&self, ctx: &GpuContext, frames: &[u32]) {
         if !frames.is_empty() {
-            ctx.queue.write_buffer(&self.frames_dispatched, 0, bytemuck::cast_slice(frames));
+            ctx.queue
+                .write_buffer(&self.frames_dispatched, 0, bytemuck::cast_slice(frames));
         }
     }
 
@@ -259,12 +319,17 @@ impl Plan {
                 continue;
             }
             let si = Stage::ALL.iter().position(|s| *s == stage).unwrap_or(0) as u32;
-            let ts = self.timestamps.as_ref().filter(|_| profile).map(|t| wgpu::ComputePassTimestampWrites {
-                query_set: &t.set,
-                beginning_of_pass_write_index: Some(2 * si),
-                end_of_pass_write_index: Some(2 * si + 1),
+            let ts = self.timestamps.as_ref().filter(|_| profile).map(|t| {
+                wgpu::ComputePassTimestampWrites {
+                    query_set: &t.set,
+                    beginning_of_pass_write_index: Some(2 * si),
+                    end_of_pass_write_index: Some(2 * si + 1),
+                }
             });
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(stage.name()), timestamp_writes: ts });
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(stage.name()),
+                timestamp_writes: ts,
+            });
             for d in self.dispatches.iter().filter(|d| d.stage == stage) {
                 pass.set_pipeline(&d.compiled.pipeline);
                 pass.set_bind_group(0, &d.bind_group, &[]);
@@ -276,8 +341,19 @@ impl Plan {
                 for &(stage, slots) in stages {
                     let si = Stage::ALL.iter().position(|s| *s == stage).unwrap_or(0) as u32;
                     if slots > 0 {
-                        enc.resolve_query_set(&t.set, 2 * si..2 * si + 2, &t.resolve, 16 * si as u64);
-                        enc.copy_buffer_to_buffer(&t.resolve, 16 * si as u64, &t.read, 16 * si as u64, 16);
+                        enc.resolve_query_set(
+                            &t.set,
+                            2 * si..2 * si + 2,
+                            &t.resolve,
+                            16 * si as u64,
+                        );
+                        enc.copy_buffer_to_buffer(
+                            &t.resolve,
+                            16 * si as u64,
+                            &t.read,
+                            16 * si as u64,
+                            16,
+                        );
                     }
                 }
             }
@@ -286,14 +362,32 @@ impl Plan {
 
     pub fn copy_gate(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
         let bytes = GATE_STRIDE as u64 * 4 * n as u64;
-        enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.gate_logits]], 0, &self.gate_read, 0, bytes);
+        enc.copy_buffer_to_buffer(
+            &self.buffers[self.tensor_buffer[self.io.gate_logits]],
+            0,
+            &self.gate_read,
+            0,
+            bytes,
+        );
     }
 
     pub fn copy_heads(&self, enc: &mut wgpu::CommandEncoder, k: u32) {
         let l = self.loc_floats as u64 * 4 * k as u64;
         let c = self.conf_floats as u64 * 4 * k as u64;
-        enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.loc]], 0, &self.loc_read, 0, l);
-        enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.conf]], 0, &self.conf_read, 0, c);
+        enc.copy_buffer_to_buffer(
+            &self.buffers[self.tensor_buffer[self.io.loc]],
+            0,
+            &self.loc_read,
+            0,
+            l,
+        );
+        enc.copy_buffer_to_buffer(
+            &self.buffers[self.tensor_buffer[self.io.conf]],
+            0,
+            &self.conf_read,
+            0,
+            c,
+        );
     }
 
     pub fn read_gate(&self, ctx: &GpuContext, dst: &mut [f32]) -> Result<()> {
@@ -306,9 +400,15 @@ impl Plan {
     }
 
     /// GPU milliseconds of the stages the last `encode` calls timed.
-    pub fn read_timestamps(&self, ctx: &GpuContext, stages: &[Stage]) -> Result<BTreeMap<Stage, f64>> {
+    pub fn read_timestamps(
+        &self,
+        ctx: &GpuContext,
+        stages: &[Stage],
+    ) -> Result<BTreeMap<Stage, f64>> {
         let mut out = BTreeMap::new();
-        let Some(t) = &self.timestamps else { return Ok(out) };
+        let Some(t) = &self.timestamps else {
+            return Ok(out);
+        };
         let n = 2 * Stage::ALL.len();
         let mut ticks = vec![0u64; n];
         crate::readback::map_read_with(ctx, &t.read, 0, n as u64 * 8, "reading timestamps", |b| {
@@ -326,7 +426,12 @@ impl Plan {
     /// live at the end, or all of them with `keep_all`).
     pub fn read_tensor(&self, ctx: &GpuContext, tensor: usize, floats: usize) -> Result<Vec<f32>> {
         let src = &self.buffers[self.tensor_buffer[tensor]];
-        let tmp = buffer(&ctx.device, "debug.read", floats as u64 * 4, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
+        let tmp = buffer(
+            &ctx.device,
+            "debug.read",
+            floats as u64 * 4,
+            wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        );
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         enc.copy_buffer_to_buffer(src, 0, &tmp, 0, floats as u64 * 4);
         ctx.queue.submit([enc.finish()]);

@@ -25,7 +25,12 @@ pub struct PostprocessOptions {
 
 impl Default for PostprocessOptions {
     fn default() -> Self {
-        PostprocessOptions { score_threshold: 0.01, nms_iou: 0.45, topk_candidates: 400, max_detections: 200 }
+        PostprocessOptions {
+            score_threshold: 0.01,
+            nms_iou: 0.45,
+            topk_candidates: 400,
+            max_detections: 200,
+        }
     }
 }
 
@@ -46,7 +51,12 @@ pub fn decode(rel: &[f32], anchor: &[f32; 4], size: f32) -> [f32; 4] {
     let pw = dw.exp() * w;
     let ph = dh.exp() * h;
     let (hw, hh) = (0.5 * pw, 0.5 * ph);
-    [(pcx - hw).clamp(0.0, size), (pcy - hh).clamp(0.0, size), (pcx + hw).clamp(0.0, size), (pcy + hh).clamp(0.0, size)]
+    [
+        (pcx - hw).clamp(0.0, size),
+        (pcy - hh).clamp(0.0, size),
+        (pcx + hw).clamp(0.0, size),
+        (pcy + hh).clamp(0.0, size),
+    ]
 }
 
 fn area(b: &[f32; 4]) -> f32 {
@@ -61,8 +71,8 @@ pub fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
     inter / (area(a) + area(b) - inter)
 }
 
-/// Greedy NMS over boxes `order` (sorted by descending score); returns the kept positions
-/// in `order`.
+/// Greedy NMS (torchvision's `nms` kernel): `order` lists box indices by descending score;
+/// returns the kept positions in `order`.
 fn nms(boxes: &[[f32; 4]], order: &[usize], thr: f32) -> Vec<usize> {
     let mut suppressed = vec![false; order.len()];
     let mut keep = Vec::new();
@@ -85,7 +95,8 @@ fn nms(boxes: &[[f32; 4]], order: &[usize], thr: f32) -> Vec<usize> {
 pub struct Scratch {
     boxes: Vec<[f32; 4]>,
     probs: Vec<f32>,
-    cand: Vec<(f32, usize)>,
+    cand: Vec<(f32, usize, usize)>,
+    shifted: Vec<[f32; 4]>,
 }
 
 /// Detections of one frame from its raw head outputs (`loc` [A*4], `conf` [A*C]).
@@ -103,7 +114,9 @@ pub fn detections(
     let size = crate::arch::INPUT_SIZE as f32;
     let n = anchors.len();
     scratch.boxes.clear();
-    scratch.boxes.extend((0..n).map(|a| decode(&loc[4 * a..4 * a + 4], &anchors[a], size)));
+    scratch
+        .boxes
+        .extend((0..n).map(|a| decode(&loc[4 * a..4 * a + 4], &anchors[a], size)));
     scratch.probs.clear();
     scratch.probs.resize(n * c, 0.0);
     for a in 0..n {
@@ -119,32 +132,73 @@ pub fn detections(
             *o /= sum;
         }
     }
-    // Per class: candidates above the threshold, top-k by score, NMS within the class
-    // (torchvision's batched_nms never suppresses across labels). kept: (score, anchor, class).
-    let mut kept: Vec<(f32, usize, usize)> = Vec::new();
+    // Per class: candidates above the threshold, top-k by score. cand: (score, anchor, class)
+    // in torchvision's concatenation order (class by class, each by descending score).
+    scratch.cand.clear();
     for label in 1..c {
-        scratch.cand.clear();
+        let first = scratch.cand.len();
         scratch.cand.extend((0..n).filter_map(|a| {
             let s = scratch.probs[a * c + label];
-            (s > opts.score_threshold).then_some((s, a))
+            (s > opts.score_threshold).then_some((s, a, label))
         }));
-        scratch.cand.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
-        scratch.cand.truncate(opts.topk_candidates);
-        let order: Vec<usize> = scratch.cand.iter().map(|p| p.1).collect();
-        for i in nms(&scratch.boxes, &order, opts.nms_iou) {
-            let (s, a) = scratch.cand[i];
-            kept.push((s, a, label));
-        }
+        let class = &mut scratch.cand[first..];
+        class.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
+        scratch
+            .cand
+            .truncate(first + opts.topk_candidates.min(scratch.cand.len() - first));
     }
-    kept.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.2.cmp(&y.2)).then(x.1.cmp(&y.1)));
+    // batched_nms never suppresses across classes. Like torchvision on the CPU, small sets
+    // (<= 4000 coordinates) use the coordinate trick (boxes shifted apart by class, one NMS;
+    // the shift changes IoU rounding, so it is reproduced), larger ones one NMS per class.
+    let cand = &scratch.cand;
+    let mut kept: Vec<usize> = Vec::new();
+    if cand.len() * 4 <= 4000 {
+        let max_coord = cand
+            .iter()
+            .flat_map(|x| scratch.boxes[x.1])
+            .fold(f32::NEG_INFINITY, f32::max);
+        scratch.shifted.clear();
+        scratch.shifted.extend(cand.iter().map(|x| {
+            let off = x.2 as f32 * (max_coord + 1.0);
+            let b = scratch.boxes[x.1];
+            [b[0] + off, b[1] + off, b[2] + off, b[3] + off]
+        }));
+        let mut order: Vec<usize> = (0..cand.len()).collect();
+        order.sort_by(|&i, &j| cand[j].0.total_cmp(&cand[i].0)); // stable: ties keep order
+        kept.extend(
+            nms(&scratch.shifted, &order, opts.nms_iou)
+                .into_iter()
+                .map(|p| order[p]),
+        );
+    } else {
+        let mut first = 0;
+        while first < cand.len() {
+            let label = cand[first].2;
+            let end = first + cand[first..].iter().take_while(|x| x.2 == label).count();
+            let order: Vec<usize> = cand[first..end].iter().map(|x| x.1).collect();
+            kept.extend(
+                nms(&scratch.boxes, &order, opts.nms_iou)
+                    .into_iter()
+                    .map(|p| first + p),
+            );
+            first = end;
+        }
+        kept.sort_by(|&i, &j| cand[j].0.total_cmp(&cand[i].0));
+    }
     kept.truncate(opts.max_detections);
     // resize_boxes: ratios original / resized, in float32.
     let rw = image_size.0 as f32 / size;
     let rh = image_size.1 as f32 / size;
     kept.iter()
-        .map(|&(score, a, label)| {
+        .map(|&i| {
+            let (score, a, label) = cand[i];
             let b = scratch.boxes[a];
-            Detection { bbox: [b[0] * rw, b[1] * rh, b[2] * rw, b[3] * rh], score, class_id: label, label: classes[label].clone() }
+            Detection {
+                bbox: [b[0] * rw, b[1] * rh, b[2] * rw, b[3] * rh],
+                score,
+                class_id: label,
+                label: classes[label].clone(),
+            }
         })
         .collect()
 }
@@ -164,7 +218,11 @@ mod tests {
 
     #[test]
     fn nms_keeps_the_best_of_overlapping_boxes() {
-        let boxes = [[0.0, 0.0, 10.0, 10.0], [1.0, 1.0, 10.0, 10.0], [20.0, 20.0, 30.0, 30.0]];
+        let boxes = [
+            [0.0, 0.0, 10.0, 10.0],
+            [1.0, 1.0, 10.0, 10.0],
+            [20.0, 20.0, 30.0, 30.0],
+        ];
         assert_eq!(nms(&boxes, &[1, 0, 2], 0.45), vec![0, 2]);
         // IoU exactly at the threshold is kept (suppression needs IoU > threshold).
         assert!((iou(&[0.0, 0.0, 2.0, 1.0], &[1.0, 0.0, 3.0, 1.0]) - 1.0 / 3.0).abs() < 1e-6);

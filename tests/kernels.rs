@@ -9,7 +9,9 @@
 mod common;
 
 use common::{ctx, SplitMix64};
-use gated_ssd::kernels::{pad4, run_kernel, Act, Conv2d, Depthwise, Kernel, Linear, Pointwise, PoolMean, Preprocess};
+use gated_ssd::kernels::{
+    pad4, run_kernel, Act, Conv2d, Depthwise, Kernel, Linear, Pointwise, PoolMean, Preprocess,
+};
 
 struct Rng(SplitMix64);
 
@@ -52,7 +54,10 @@ struct Expect {
 
 impl Expect {
     fn zeros(n: usize) -> Self {
-        Expect { v: vec![0.0; n], tol: vec![0.0; n] }
+        Expect {
+            v: vec![0.0; n],
+            tol: vec![0.0; n],
+        }
     }
     fn set(&mut self, i: usize, pre: f64, abs_sum: f64, act: Act) {
         let tol_pre = 1e-5 * abs_sum + 1e-6;
@@ -65,7 +70,10 @@ impl Expect {
         let mut worst = (0.0f64, 0usize);
         for (i, (&g, (&v, &t))) in got.iter().zip(self.v.iter().zip(&self.tol)).enumerate() {
             let d = (g as f64 - v).abs();
-            assert!(d <= t, "{what}: output {i}: gpu {g} vs reference {v} (|d| {d:.3e} > tol {t:.3e})");
+            assert!(
+                d <= t,
+                "{what}: output {i}: gpu {g} vs reference {v} (|d| {d:.3e} > tol {t:.3e})"
+            );
             if t > 0.0 && d / t > worst.0 {
                 worst = (d / t, i);
             }
@@ -91,13 +99,44 @@ fn check_pointwise(p: &Pointwise, frames: u32, slots: u32, seed: u64) {
         }
     }
     let mut b = vec![0f32; n4];
-    b[..p.n as usize].iter_mut().for_each(|v| *v = rng.f() * 0.1);
+    b[..p.n as usize]
+        .iter_mut()
+        .for_each(|v| *v = rng.f() * 0.1);
     // SE scales are sigmoid outputs: in (0, 1); zero in the padded channels.
-    let s: Vec<f32> = if p.scale { (0..slots as usize * k4).map(|i| if i % k4 < p.k as usize { 0.5 + 0.5 * rng.f() } else { 0.0 }).collect() } else { vec![0f32; 4] };
-    let r = if p.residual { rng.padded(frames as usize, m, p.n, 1.0) } else { vec![0f32; 4] };
+    let s: Vec<f32> = if p.scale {
+        (0..slots as usize * k4)
+            .map(|i| {
+                if i % k4 < p.k as usize {
+                    0.5 + 0.5 * rng.f()
+                } else {
+                    0.0
+                }
+            })
+            .collect()
+    } else {
+        vec![0f32; 4]
+    };
+    let r = if p.residual {
+        rng.padded(frames as usize, m, p.n, 1.0)
+    } else {
+        vec![0f32; 4]
+    };
     let fl = frame_list(&mut rng, frames, slots);
-    let out = run_kernel(&ctx(), &Kernel::Pointwise(p.clone()), &[bytes(&x), bytes(&w), bytes(&b), bytes(&s), bytes(&r), bytemuck::cast_slice(&fl)], slots as usize * m * n4 * 4, slots)
-        .expect("pointwise runs");
+    let out = run_kernel(
+        &ctx(),
+        &Kernel::Pointwise(p.clone()),
+        &[
+            bytes(&x),
+            bytes(&w),
+            bytes(&b),
+            bytes(&s),
+            bytes(&r),
+            bytemuck::cast_slice(&fl),
+        ],
+        slots as usize * m * n4 * 4,
+        slots,
+    )
+    .expect("pointwise runs");
     let mut e = Expect::zeros(slots as usize * m * n4);
     for k in 0..slots as usize {
         let f = fl[k] as usize;
@@ -130,13 +169,25 @@ fn check_pointwise(p: &Pointwise, frames: u32, slots: u32, seed: u64) {
 fn check_depthwise(p: &Depthwise, frames: u32, slots: u32, seed: u64) {
     let mut rng = Rng::new(seed);
     let cp = pad4(p.c) as usize;
-    let (h, w, ho, wo, ks) = (p.h as usize, p.w as usize, p.ho as usize, p.wo as usize, p.ks as usize);
+    let (h, w, ho, wo, ks) = (
+        p.h as usize,
+        p.w as usize,
+        p.ho as usize,
+        p.wo as usize,
+        p.ks as usize,
+    );
     let x = rng.padded(frames as usize, h * w, p.c, 1.0);
     let wt = rng.padded(ks * ks, 1, p.c, 1.0 / ks as f32);
     let b = rng.padded(1, 1, p.c, 0.1);
     let fl = frame_list(&mut rng, frames, slots);
-    let out = run_kernel(&ctx(), &Kernel::Depthwise(p.clone()), &[bytes(&x), bytes(&wt), bytes(&b), bytemuck::cast_slice(&fl)], slots as usize * ho * wo * cp * 4, slots)
-        .expect("depthwise runs");
+    let out = run_kernel(
+        &ctx(),
+        &Kernel::Depthwise(p.clone()),
+        &[bytes(&x), bytes(&wt), bytes(&b), bytemuck::cast_slice(&fl)],
+        slots as usize * ho * wo * cp * 4,
+        slots,
+    )
+    .expect("depthwise runs");
     let mut e = Expect::zeros(slots as usize * ho * wo * cp);
     for k in 0..slots as usize {
         let f = fl[k] as usize;
@@ -151,7 +202,8 @@ fn check_depthwise(p: &Depthwise, frames: u32, slots: u32, seed: u64) {
                             if iy < 0 || ix < 0 || iy >= h as i64 || ix >= w as i64 {
                                 continue;
                             }
-                            let t = x[((f * h + iy as usize) * w + ix as usize) * cp + c] as f64 * wt[(ky * ks + kx) * cp + c] as f64;
+                            let t = x[((f * h + iy as usize) * w + ix as usize) * cp + c] as f64
+                                * wt[(ky * ks + kx) * cp + c] as f64;
                             acc += t;
                             abs += t.abs();
                         }
@@ -167,7 +219,14 @@ fn check_depthwise(p: &Depthwise, frames: u32, slots: u32, seed: u64) {
 fn check_conv(p: &Conv2d, frames: u32, slots: u32, seed: u64) {
     let mut rng = Rng::new(seed);
     let (cip, cop) = (pad4(p.ci) as usize, pad4(p.co) as usize);
-    let (h, w, ho, wo, kh, kw) = (p.h as usize, p.w as usize, p.ho as usize, p.wo as usize, p.kh as usize, p.kw as usize);
+    let (h, w, ho, wo, kh, kw) = (
+        p.h as usize,
+        p.w as usize,
+        p.ho as usize,
+        p.wo as usize,
+        p.kh as usize,
+        p.kw as usize,
+    );
     let x = rng.padded(frames as usize, h * w, p.ci, 1.0);
     let ws = (3.0 / (p.ci as f32 * (kh * kw) as f32)).sqrt();
     let mut wt = vec![0f32; kh * kw * cip * cop];
@@ -181,8 +240,14 @@ fn check_conv(p: &Conv2d, frames: u32, slots: u32, seed: u64) {
     let b = rng.padded(1, 1, p.co, 0.1);
     let fl = frame_list(&mut rng, frames, slots);
     let out_len = slots as usize * p.out_frame as usize;
-    let out = run_kernel(&ctx(), &Kernel::Conv2d(p.clone()), &[bytes(&x), bytes(&wt), bytes(&b), bytemuck::cast_slice(&fl)], out_len * 4, slots)
-        .expect("conv2d runs");
+    let out = run_kernel(
+        &ctx(),
+        &Kernel::Conv2d(p.clone()),
+        &[bytes(&x), bytes(&wt), bytes(&b), bytemuck::cast_slice(&fl)],
+        out_len * 4,
+        slots,
+    )
+    .expect("conv2d runs");
     let mut e = Expect::zeros(out_len);
     for k in 0..slots as usize {
         let f = fl[k] as usize;
@@ -198,13 +263,18 @@ fn check_conv(p: &Conv2d, frames: u32, slots: u32, seed: u64) {
                                 continue;
                             }
                             for ci in 0..p.ci as usize {
-                                let t = x[((f * h + iy as usize) * w + ix as usize) * cip + ci] as f64 * wt[((ky * kw + kx) * cip + ci) * cop + co] as f64;
+                                let t = x[((f * h + iy as usize) * w + ix as usize) * cip + ci]
+                                    as f64
+                                    * wt[((ky * kw + kx) * cip + ci) * cop + co] as f64;
                                 acc += t;
                                 abs += t.abs();
                             }
                         }
                     }
-                    let i = k * p.out_frame as usize + p.out_offset as usize + (oy * wo + ox) * p.out_pix as usize + co;
+                    let i = k * p.out_frame as usize
+                        + p.out_offset as usize
+                        + (oy * wo + ox) * p.out_pix as usize
+                        + co;
                     e.set(i, acc, abs, p.act);
                 }
             }
@@ -219,13 +289,27 @@ fn check_pool(p: &PoolMean, frames: u32, slots: u32, seed: u64) {
     let hw = p.hw as usize;
     let x = rng.padded(frames as usize, hw, p.c, 1.0);
     let fl = frame_list(&mut rng, frames, slots);
-    let out = run_kernel(&ctx(), &Kernel::PoolMean(p.clone()), &[bytes(&x), bytemuck::cast_slice(&fl)], slots as usize * cp * 4, slots).expect("pool runs");
+    let out = run_kernel(
+        &ctx(),
+        &Kernel::PoolMean(p.clone()),
+        &[bytes(&x), bytemuck::cast_slice(&fl)],
+        slots as usize * cp * 4,
+        slots,
+    )
+    .expect("pool runs");
     let mut e = Expect::zeros(slots as usize * cp);
     for k in 0..slots as usize {
         for c in 0..p.c as usize {
-            let vals: Vec<f64> = (0..hw).map(|q| x[(fl[k] as usize * hw + q) * cp + c] as f64).collect();
+            let vals: Vec<f64> = (0..hw)
+                .map(|q| x[(fl[k] as usize * hw + q) * cp + c] as f64)
+                .collect();
             let abs: f64 = vals.iter().map(|v| v.abs()).sum::<f64>() / hw as f64;
-            e.set(k * cp + c, vals.iter().sum::<f64>() / hw as f64, abs, Act::None);
+            e.set(
+                k * cp + c,
+                vals.iter().sum::<f64>() / hw as f64,
+                abs,
+                Act::None,
+            );
         }
     }
     e.check(&format!("{p:?}"), &to_f32(&out));
@@ -237,7 +321,14 @@ fn check_linear(p: &Linear, slots: u32, seed: u64) {
     let x = rng.padded(slots as usize, 1, p.i, 1.0);
     let w = rng.padded(p.o as usize, 1, p.i, (3.0 / p.i as f32).sqrt());
     let b: Vec<f32> = (0..p.o).map(|_| rng.f() * 0.1).collect();
-    let out = run_kernel(&ctx(), &Kernel::Linear(p.clone()), &[bytes(&x), bytes(&w), bytes(&b)], slots as usize * op * 4, slots).expect("linear runs");
+    let out = run_kernel(
+        &ctx(),
+        &Kernel::Linear(p.clone()),
+        &[bytes(&x), bytes(&w), bytes(&b)],
+        slots as usize * op * 4,
+        slots,
+    )
+    .expect("linear runs");
     let mut e = Expect::zeros(slots as usize * op);
     for k in 0..slots as usize {
         for o in 0..p.o as usize {
@@ -256,9 +347,20 @@ fn check_linear(p: &Linear, slots: u32, seed: u64) {
 fn check_preprocess(p: &Preprocess, slots: u32, seed: u64) {
     let mut rng = Rng::new(seed);
     let (oh, ow) = (p.oh as usize, p.ow as usize);
-    let px: Vec<u32> = (0..slots as usize * 4 * oh * ow).map(|_| (rng.0.next() & 0xFF_FFFF) as u32).collect();
-    let lam: Vec<f32> = (0..slots as usize * (oh + ow)).map(|_| 0.5 + 0.5 * rng.f()).collect();
-    let out = run_kernel(&ctx(), &Kernel::Preprocess(p.clone()), &[bytemuck::cast_slice(&px), bytes(&lam)], slots as usize * oh * ow * 16, slots).expect("preprocess runs");
+    let px: Vec<u32> = (0..slots as usize * 4 * oh * ow)
+        .map(|_| (rng.0.next() & 0xFF_FFFF) as u32)
+        .collect();
+    let lam: Vec<f32> = (0..slots as usize * (oh + ow))
+        .map(|_| 0.5 + 0.5 * rng.f())
+        .collect();
+    let out = run_kernel(
+        &ctx(),
+        &Kernel::Preprocess(p.clone()),
+        &[bytemuck::cast_slice(&px), bytes(&lam)],
+        slots as usize * oh * ow * 16,
+        slots,
+    )
+    .expect("preprocess runs");
     let mut e = Expect::zeros(slots as usize * oh * ow * 4);
     for k in 0..slots as usize {
         for y in 0..oh {
@@ -271,8 +373,10 @@ fn check_preprocess(p: &Preprocess, slots: u32, seed: u64) {
                         ((u >> (8 * c)) & 255) as f64 / 255.0
                     };
                     let n = |v: f64| (v - p.mean[c] as f64) / p.std[c] as f64;
-                    let r = (1.0 - h1) * ((1.0 - w1) * n(v(2 * y, 2 * x)) + w1 * n(v(2 * y, 2 * x + 1)))
-                        + h1 * ((1.0 - w1) * n(v(2 * y + 1, 2 * x)) + w1 * n(v(2 * y + 1, 2 * x + 1)));
+                    let r = (1.0 - h1)
+                        * ((1.0 - w1) * n(v(2 * y, 2 * x)) + w1 * n(v(2 * y, 2 * x + 1)))
+                        + h1 * ((1.0 - w1) * n(v(2 * y + 1, 2 * x))
+                            + w1 * n(v(2 * y + 1, 2 * x + 1)));
                     e.set(((k * oh + y) * ow + x) * 4 + c, r, 3.0, Act::None);
                 }
             }
@@ -308,7 +412,18 @@ fn depthwise_random_shapes() {
         let pad = rng.below(ks);
         let ho = (h + 2 * pad).saturating_sub(ks) / stride + 1;
         let wo = (w + 2 * pad).saturating_sub(ks) / stride + 1;
-        let p = Depthwise { h, w, c, ho, wo, ks, stride, pad_t: pad, pad_l: pad, act: ACTS[rng.below(4) as usize] };
+        let p = Depthwise {
+            h,
+            w,
+            c,
+            ho,
+            wo,
+            ks,
+            stride,
+            pad_t: pad,
+            pad_l: pad,
+            act: ACTS[rng.below(4) as usize],
+        };
         check_depthwise(&p, 3, 2, 200 + i);
     }
 }
@@ -318,14 +433,39 @@ fn conv2d_random_shapes() {
     let mut rng = Rng::new(3);
     for i in 0..10u64 {
         let (k, stride) = (1 + 2 * rng.below(2), 1 + rng.below(2));
-        let (h, w, ci, co) = (1 + rng.below(12), 1 + rng.below(12), 1 + rng.below(20), 1 + rng.below(30));
+        let (h, w, ci, co) = (
+            1 + rng.below(12),
+            1 + rng.below(12),
+            1 + rng.below(20),
+            1 + rng.below(30),
+        );
         let pad = rng.below(k);
         let ho = (h + 2 * pad).saturating_sub(k) / stride + 1;
         let wo = (w + 2 * pad).saturating_sub(k) / stride + 1;
         // Heads write at an offset inside a larger frame slot with exact channel stride.
-        let (out_pix, out_offset) = if rng.below(2) == 1 { (co, 3 + rng.below(20)) } else { (pad4(co), 0) };
+        let (out_pix, out_offset) = if rng.below(2) == 1 {
+            (co, 3 + rng.below(20))
+        } else {
+            (pad4(co), 0)
+        };
         let out_frame = out_offset + ho * wo * out_pix + rng.below(9);
-        let p = Conv2d { h, w, ci, ho, wo, kh: k, kw: k, stride, pad_t: pad, pad_l: pad, co, act: ACTS[rng.below(4) as usize], out_frame, out_offset, out_pix };
+        let p = Conv2d {
+            h,
+            w,
+            ci,
+            ho,
+            wo,
+            kh: k,
+            kw: k,
+            stride,
+            pad_t: pad,
+            pad_l: pad,
+            co,
+            act: ACTS[rng.below(4) as usize],
+            out_frame,
+            out_offset,
+            out_pix,
+        };
         check_conv(&p, 3, 2, 300 + i);
     }
 }
@@ -334,21 +474,56 @@ fn conv2d_random_shapes() {
 fn pool_and_linear_random_shapes() {
     let mut rng = Rng::new(4);
     for i in 0..8u64 {
-        check_pool(&PoolMean { hw: 1 + rng.below(900), c: 1 + rng.below(300) }, 3, 2, 400 + i);
-        check_linear(&Linear { i: 1 + rng.below(300), o: 1 + rng.below(40), act: ACTS[rng.below(5) as usize] }, 3, 500 + i);
+        check_pool(
+            &PoolMean {
+                hw: 1 + rng.below(900),
+                c: 1 + rng.below(300),
+            },
+            3,
+            2,
+            400 + i,
+        );
+        check_linear(
+            &Linear {
+                i: 1 + rng.below(300),
+                o: 1 + rng.below(40),
+                act: ACTS[rng.below(5) as usize],
+            },
+            3,
+            500 + i,
+        );
     }
 }
 
 #[test]
 fn preprocess_random_weights() {
-    check_preprocess(&Preprocess { oh: 300, ow: 300, mean: [0.485, 0.456, 0.406], std: [0.229, 0.224, 0.225] }, 2, 600);
-    check_preprocess(&Preprocess { oh: 17, ow: 9, mean: [0.5, 0.25, 0.0], std: [0.5, 1.0, 2.0] }, 3, 601);
+    check_preprocess(
+        &Preprocess {
+            oh: 300,
+            ow: 300,
+            mean: [0.485, 0.456, 0.406],
+            std: [0.229, 0.224, 0.225],
+        },
+        2,
+        600,
+    );
+    check_preprocess(
+        &Preprocess {
+            oh: 17,
+            ow: 9,
+            mean: [0.5, 0.25, 0.0],
+            std: [0.5, 1.0, 2.0],
+        },
+        3,
+        601,
+    );
 }
 
 /// Every kernel launch of the real model (both backbones), one slot each, random data.
 fn every_real_layer(config: &str) {
     let bytes = common::synth_weights(config);
-    let wf = gated_ssd::weights::WeightFile::from_bytes(bytes, config).expect("synth weights parse");
+    let wf =
+        gated_ssd::weights::WeightFile::from_bytes(bytes, config).expect("synth weights parse");
     let graph = gated_ssd::model::build(&wf).expect("graph builds");
     let mut seen = std::collections::HashSet::new();
     for (i, op) in graph.ops.iter().enumerate() {
@@ -372,4 +547,14 @@ fn every_real_layer(config: &str) {
 #[test]
 fn every_real_layer_b0() {
     every_real_layer("efficientnet_b0");
+}
+
+#[test]
+fn every_real_layer_lite0() {
+    every_real_layer("efficientnet_lite0");
+}
+
+#[test]
+fn every_real_layer_three_classes() {
+    every_real_layer("efficientnet_b0_c3w64");
 }

@@ -83,7 +83,14 @@ pub static LINEAR: Shader = Shader {
 };
 
 /// Every shader of the crate (validated by naga in `cargo test`).
-pub static ALL_SHADERS: &[&Shader] = &[&PREPROCESS, &POINTWISE, &DEPTHWISE, &CONV2D, &POOL_MEAN, &LINEAR];
+pub static ALL_SHADERS: &[&Shader] = &[
+    &PREPROCESS,
+    &POINTWISE,
+    &DEPTHWISE,
+    &CONV2D,
+    &POOL_MEAN,
+    &LINEAR,
+];
 
 /// One kernel launch description: which shader, its constants, its workgroup grid per slot.
 #[derive(Debug, Clone, PartialEq)]

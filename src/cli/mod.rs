@@ -1,0 +1,67 @@
+//! The `gated-ssd` command line.
+
+pub mod args;
+pub mod detect;
+pub mod images;
+
+use std::path::PathBuf;
+
+/// `weights/person.safetensors` in the working directory, else the one in this source tree.
+pub fn default_weights() -> PathBuf {
+    let local = PathBuf::from("weights/person.safetensors");
+    if local.exists() {
+        local
+    } else {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights/person.safetensors")
+    }
+}
+
+/// `gated-ssd info`: what the GPU context chose and what the weights and plan look like.
+pub fn info(argv: &[String]) -> Result<i32, String> {
+    let a = args::Args::parse(argv, &["weights"], &[])?;
+    let ctx = gated_ssd::GpuContext::new().map_err(|e| e.to_string())?;
+    let r = ctx.report();
+    println!("adapter: {r}");
+    for o in &r.others {
+        println!("  also found: {o}");
+    }
+    let weights = a
+        .value("weights")
+        .map(PathBuf::from)
+        .unwrap_or_else(default_weights);
+    let det = gated_ssd::Detector::from_path(ctx, &weights, Default::default())
+        .map_err(|e| e.to_string())?;
+    let i = det.info();
+    println!("weights: {}", weights.display());
+    println!(
+        "  arch {}, classes [{}], gate width {}, gate threshold {}",
+        i.arch,
+        i.classes.join(", "),
+        i.gate_width,
+        det.gate_threshold()
+    );
+    for (k, v) in &i.metadata {
+        if !matches!(k.as_str(), "arch" | "classes") {
+            println!("  {k}: {v}");
+        }
+    }
+    for n in &i.notes {
+        println!("  note: {n}");
+    }
+    let s = det.plan_stats();
+    println!(
+        "plan: max batch {}, {} pipelines, {} arena buffers ({:.1} MiB), weights {:.1} MiB",
+        s.max_batch,
+        s.pipelines,
+        s.arena_buffers,
+        s.arena_bytes as f64 / 1048576.0,
+        s.weight_bytes as f64 / 1048576.0
+    );
+    for (stage, n) in &s.dispatches {
+        println!(
+            "  {stage:<13} {n:>3} dispatches, {:>7.1} MMAC per frame",
+            s.macs.get(stage).copied().unwrap_or(0) as f64 / 1e6
+        );
+    }
+    Ok(0)
+}

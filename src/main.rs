@@ -1,0 +1,41 @@
+//! `gated-ssd`: the command line of the gated SSD pedestrian detector.
+
+mod cli;
+
+const USAGE: &str = "\
+gated-ssd — gated EfficientNet-B0 SSD300 pedestrian detector on the GPU (wgpu)
+
+usage:
+  gated-ssd detect [OPTIONS] IMAGE...   detect pedestrians (see `gated-ssd detect --help`)
+  gated-ssd info [--weights FILE]       adapter, model and execution plan
+
+environment:
+  GATED_SSD_BACKEND   vulkan | metal | dx12 | gl | all
+  GATED_SSD_ADAPTER   substring of the adapter name to use";
+
+fn main() {
+    let argv: Vec<String> = std::env::args().skip(1).collect();
+    let (cmd, rest) = match argv.split_first() {
+        Some((c, r)) => (c.as_str(), r),
+        None => {
+            eprintln!("{USAGE}");
+            std::process::exit(2);
+        }
+    };
+    let result = match cmd {
+        "detect" => cli::detect::run(rest),
+        "info" => cli::info(rest),
+        "-h" | "--help" | "help" => {
+            println!("{USAGE}");
+            Ok(0)
+        }
+        other => Err(format!("unknown command {other:?}\n\n{USAGE}")),
+    };
+    match result {
+        Ok(code) => std::process::exit(code),
+        Err(msg) => {
+            eprintln!("error: {msg}");
+            std::process::exit(2);
+        }
+    }
+}

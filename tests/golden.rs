@@ -1,0 +1,196 @@
+//! End to end against torchvision (float64 goldens from `tools/fixtures/make_goldens.py`):
+//! synth-v1 weights, real PNG inputs of several sizes and colour types, gate logits, raw
+//! `bbox_regression`/`cls_logits` and final detections.
+//!
+//! Tolerances: gate logits, loc and conf within 5e-4 of the tensor's scale
+//! (max |ours - torch| / max |torch|; lavapipe measures 0.5e-5 .. 1.2e-4, PyTorch's own float32
+//! run differs from float64 by up to 3.5e-5); detections as sets: same count, and every torchvision
+//! detection not tied at the cut-off matched by one of ours with the same label, score within
+//! 1e-3 and box corners within 1e-3 of the image size.
+
+mod common;
+
+use common::{assert_close, ctx, Golden};
+use gated_ssd::{Detection, Detector, DetectorOptions, GateMode};
+
+const TOL: f64 = 5e-4;
+
+fn detector(config: &str, opts: DetectorOptions) -> Detector {
+    Detector::from_bytes(ctx(), common::synth_weights(config), config, opts)
+        .expect("synth weights load")
+}
+
+fn match_detections(
+    what: &str,
+    ours: &[Detection],
+    boxes: &[f32],
+    scores: &[f32],
+    labels: &[f32],
+    size: (u32, u32),
+) {
+    let n = scores.len();
+    assert_eq!(ours.len(), n, "{what}: number of detections");
+    let tol_px = 1e-3 * size.0.max(size.1) as f32;
+    // Detections whose score ties (within tolerance) with the last kept one may legitimately
+    // be swapped with ones just below the cut-off.
+    let cutoff = if n > 0 { scores[n - 1] + 1e-3 } else { 0.0 };
+    let mut used = vec![false; ours.len()];
+    let (mut worst_s, mut worst_b) = (0f32, 0f32);
+    for i in 0..n {
+        if n == 200 && scores[i] <= cutoff {
+            continue;
+        }
+        let g = &boxes[4 * i..4 * i + 4];
+        let hit = ours.iter().enumerate().find(|(j, d)| {
+            !used[*j]
+                && d.class_id == labels[i] as usize
+                && (d.score - scores[i]).abs() <= 1e-3
+                && d.bbox.iter().zip(g).all(|(a, b)| (a - b).abs() <= tol_px)
+        });
+        let (j, d) = hit.unwrap_or_else(|| {
+            panic!(
+                "{what}: torchvision detection {i} (label {}, score {}, box {g:?}) has no match",
+                labels[i], scores[i]
+            )
+        });
+        used[j] = true;
+        worst_s = worst_s.max((d.score - scores[i]).abs());
+        worst_b = worst_b.max(
+            d.bbox
+                .iter()
+                .zip(g)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f32::max),
+        );
+    }
+    eprintln!("{what}: {n} detections matched; worst score diff {worst_s:.2e}, worst box diff {worst_b:.2e} px");
+}
+
+fn check_config(config: &str) {
+    let golden = Golden::open(config);
+    let paths = golden.images();
+    let images: Vec<_> = paths.iter().map(|p| common::load_image(p)).collect();
+    let det = detector(
+        config,
+        DetectorOptions {
+            gate: GateMode::Ungated,
+            ..Default::default()
+        },
+    );
+    let report = det.run(&images, true).expect("batch runs");
+    let frames: Vec<_> = report
+        .frames
+        .into_iter()
+        .map(|f| f.expect("frame ok"))
+        .collect();
+    let n = images.len();
+
+    let (_, gl) = golden.get("gate_logits");
+    let ours: Vec<f32> = frames.iter().flat_map(|f| f.gate_logits.unwrap()).collect();
+    assert_close(&format!("{config} gate_logits"), &ours, &gl, TOL);
+
+    assert_eq!(report.raw.len(), n);
+    let (_, loc) = golden.get("loc");
+    let (_, conf) = golden.get("conf");
+    let lf = loc.len() / n;
+    let cf = conf.len() / n;
+    for (i, r) in report.raw.iter().enumerate() {
+        assert_eq!(r.frame, i);
+        assert_close(
+            &format!("{config} frame {i} loc"),
+            &r.loc,
+            &loc[i * lf..(i + 1) * lf],
+            TOL,
+        );
+        assert_close(
+            &format!("{config} frame {i} conf"),
+            &r.conf,
+            &conf[i * cf..(i + 1) * cf],
+            TOL,
+        );
+    }
+    for (i, f) in frames.iter().enumerate() {
+        assert!(f.dispatched);
+        let (_, b) = golden.get(&format!("det{i}_boxes"));
+        let (_, s) = golden.get(&format!("det{i}_scores"));
+        let (_, l) = golden.get(&format!("det{i}_labels"));
+        match_detections(
+            &format!("{config} frame {i}"),
+            &f.detections,
+            &b,
+            &s,
+            &l,
+            (f.width, f.height),
+        );
+    }
+}
+
+#[test]
+fn b0_matches_torchvision() {
+    check_config("efficientnet_b0");
+}
+
+#[test]
+fn b0_three_classes_narrow_gate_matches_torchvision() {
+    check_config("efficientnet_b0_c3w64");
+}
+
+#[test]
+fn lite0_matches_torchvision() {
+    check_config("efficientnet_lite0");
+}
+
+/// Intermediate maps of the first image, to tell which stage drifts when the end-to-end
+/// comparison fails. They are stored as float16, hence the looser 2e-3.
+fn check_intermediates(config: &str) {
+    let golden = Golden::open(config);
+    let img = common::load_image(&golden.images()[0]);
+    let det = detector(
+        config,
+        DetectorOptions {
+            gate: GateMode::Ungated,
+            keep_intermediates: true,
+            max_batch: 1,
+            ..Default::default()
+        },
+    );
+    det.detect(&[img]).expect("runs")[0]
+        .as_ref()
+        .expect("frame ok");
+    let mut compared = 0;
+    for (ours, theirs, c) in [
+        ("input", "dbg_input", 3),
+        ("backbone.features.3.1.block.3", "dbg_tap0", 40),
+        ("backbone.features.3.1.block.2", "dbg_tap0", 40),
+        ("backbone.features.5.2.block.3", "dbg_tap1", 112),
+        ("backbone.features.5.2.block.2", "dbg_tap1", 112),
+        ("backbone.features.8", "dbg_tap2", 1280),
+        ("backbone.extra.0.2", "dbg_extra0", 512),
+        ("backbone.extra.1.2", "dbg_extra1", 256),
+        ("backbone.extra.2.2", "dbg_extra2", 256),
+    ] {
+        // The project conv of the last block is block.3 with squeeze-excitation, block.2 without.
+        let Ok(v) = det.debug_tensor(ours, 1) else {
+            continue;
+        };
+        let (_, g) = golden.get(theirs);
+        let cp = gated_ssd::kernels::pad4(c) as usize;
+        let unpadded: Vec<f32> = v
+            .chunks(cp)
+            .flat_map(|p| p[..c as usize].to_vec())
+            .collect();
+        assert_close(&format!("{config} {ours}"), &unpadded, &g, 2e-3);
+        compared += 1;
+    }
+    assert_eq!(compared, 7, "{config}: every debug map compared");
+}
+
+#[test]
+fn b0_intermediates_match_torchvision() {
+    check_intermediates("efficientnet_b0");
+}
+
+#[test]
+fn lite0_intermediates_match_torchvision() {
+    check_intermediates("efficientnet_lite0");
+}
