@@ -11,8 +11,7 @@ pub fn default_boxes(grid: &[u32]) -> Vec<[f32; 4]> {
         // Width/height pairs: s_k, sqrt(s_k s_k+1), then (s_k sqrt(ar), s_k / sqrt(ar)) both ways.
         let s_k = SCALES[k];
         let s_prime = (SCALES[k] * SCALES[k + 1]).sqrt();
-        let mut wh: Vec<[f32; 2]> =
-            vec![[s_k as f32, s_k as f32], [s_prime as f32, s_prime as f32]];
+        let mut wh: Vec<[f32; 2]> = vec![[s_k as f32, s_k as f32], [s_prime as f32, s_prime as f32]];
         for ar in ASPECT_RATIOS[k] {
             let sq = ar.sqrt();
             let (w, h) = ((s_k * sq) as f32, (s_k / sq) as f32);

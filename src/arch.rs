@@ -37,66 +37,18 @@ pub struct Arch {
 }
 
 const B0_STAGES: [StageSpec; 7] = [
-    StageSpec {
-        expand: 1,
-        kernel: 3,
-        stride: 1,
-        cout: 16,
-        repeats: 1,
-    },
-    StageSpec {
-        expand: 6,
-        kernel: 3,
-        stride: 2,
-        cout: 24,
-        repeats: 2,
-    },
-    StageSpec {
-        expand: 6,
-        kernel: 5,
-        stride: 2,
-        cout: 40,
-        repeats: 2,
-    },
-    StageSpec {
-        expand: 6,
-        kernel: 3,
-        stride: 2,
-        cout: 80,
-        repeats: 3,
-    },
-    StageSpec {
-        expand: 6,
-        kernel: 5,
-        stride: 1,
-        cout: 112,
-        repeats: 3,
-    },
-    StageSpec {
-        expand: 6,
-        kernel: 5,
-        stride: 2,
-        cout: 192,
-        repeats: 4,
-    },
-    StageSpec {
-        expand: 6,
-        kernel: 3,
-        stride: 1,
-        cout: 320,
-        repeats: 1,
-    },
+    StageSpec { expand: 1, kernel: 3, stride: 1, cout: 16, repeats: 1 },
+    StageSpec { expand: 6, kernel: 3, stride: 2, cout: 24, repeats: 2 },
+    StageSpec { expand: 6, kernel: 5, stride: 2, cout: 40, repeats: 2 },
+    StageSpec { expand: 6, kernel: 3, stride: 2, cout: 80, repeats: 3 },
+    StageSpec { expand: 6, kernel: 5, stride: 1, cout: 112, repeats: 3 },
+    StageSpec { expand: 6, kernel: 5, stride: 2, cout: 192, repeats: 4 },
+    StageSpec { expand: 6, kernel: 3, stride: 1, cout: 320, repeats: 1 },
 ];
 
 /// torchvision's `efficientnet_b0().features`.
-pub static EFFICIENTNET_B0: Arch = Arch {
-    name: "efficientnet_b0",
-    act: Act::Silu,
-    se: true,
-    same_padding: false,
-    bn_eps: 1e-5,
-    stages: &B0_STAGES,
-};
+pub static EFFICIENTNET_B0: Arch =
+    Arch { name: "efficientnet_b0", act: Act::Silu, se: true, same_padding: false, bn_eps: 1e-5, stages: &B0_STAGES };
 
 /// EfficientNet-Lite0 in torchvision naming (`tools/gated_ssd/LITE0.md`): no squeeze-excitation,
 /// ReLU6, TF "SAME" padding and BatchNorm eps 1e-3 as the ImageNet checkpoint was trained.
@@ -144,38 +96,13 @@ pub struct ExtraSpec {
 }
 
 pub const EXTRAS: [ExtraSpec; 3] = [
-    ExtraSpec {
-        cin: 1280,
-        mid: 256,
-        cout: 512,
-        stride: 2,
-        pad: 1,
-    },
-    ExtraSpec {
-        cin: 512,
-        mid: 128,
-        cout: 256,
-        stride: 2,
-        pad: 1,
-    },
-    ExtraSpec {
-        cin: 256,
-        mid: 128,
-        cout: 256,
-        stride: 1,
-        pad: 0,
-    },
+    ExtraSpec { cin: 1280, mid: 256, cout: 512, stride: 2, pad: 1 },
+    ExtraSpec { cin: 512, mid: 128, cout: 256, stride: 2, pad: 1 },
+    ExtraSpec { cin: 256, mid: 128, cout: 256, stride: 1, pad: 0 },
 ];
 
 /// `DefaultBoxGenerator` settings: aspect ratios per level, scales, steps.
-pub const ASPECT_RATIOS: [&[f64]; 6] = [
-    &[2.0],
-    &[2.0, 3.0],
-    &[2.0, 3.0],
-    &[2.0, 3.0],
-    &[2.0],
-    &[2.0],
-];
+pub const ASPECT_RATIOS: [&[f64]; 6] = [&[2.0], &[2.0, 3.0], &[2.0, 3.0], &[2.0, 3.0], &[2.0], &[2.0]];
 pub const SCALES: [f64; 7] = [0.07, 0.15, 0.33, 0.51, 0.69, 0.87, 1.05];
 pub const STEPS: [f64; 6] = [8.0, 16.0, 32.0, 64.0, 100.0, 300.0];
 

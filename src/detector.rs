@@ -153,53 +153,31 @@ fn check_unit(option: &'static str, v: f32) -> Result<()> {
     if v.is_finite() && (0.0..=1.0).contains(&v) {
         Ok(())
     } else {
-        Err(Error::InvalidOption {
-            option,
-            reason: format!("{v} is not in [0, 1]"),
-        })
+        Err(Error::InvalidOption { option, reason: format!("{v} is not in [0, 1]") })
     }
 }
 
 impl Detector {
     /// Load a safetensors weights file (memory-mapped).
-    pub fn from_path(
-        ctx: Arc<GpuContext>,
-        path: impl AsRef<Path>,
-        opts: DetectorOptions,
-    ) -> Result<Self> {
+    pub fn from_path(ctx: Arc<GpuContext>, path: impl AsRef<Path>, opts: DetectorOptions) -> Result<Self> {
         let wf = WeightFile::open(path.as_ref())?;
         Self::from_weights(ctx, &wf, opts)
     }
 
     /// Load weights held in memory; `name` appears in error messages.
-    pub fn from_bytes(
-        ctx: Arc<GpuContext>,
-        bytes: Vec<u8>,
-        name: &str,
-        opts: DetectorOptions,
-    ) -> Result<Self> {
+    pub fn from_bytes(ctx: Arc<GpuContext>, bytes: Vec<u8>, name: &str, opts: DetectorOptions) -> Result<Self> {
         let wf = WeightFile::from_bytes(bytes, name)?;
         Self::from_weights(ctx, &wf, opts)
     }
 
-    pub fn from_weights(
-        ctx: Arc<GpuContext>,
-        wf: &WeightFile,
-        opts: DetectorOptions,
-    ) -> Result<Self> {
+    pub fn from_weights(ctx: Arc<GpuContext>, wf: &WeightFile, opts: DetectorOptions) -> Result<Self> {
         let graph = model::build(wf)?;
-        let threshold = opts
-            .gate_threshold
-            .or(graph.info.gate_threshold)
-            .unwrap_or(0.5);
+        let threshold = opts.gate_threshold.or(graph.info.gate_threshold).unwrap_or(0.5);
         check_unit("gate_threshold", threshold)?;
         check_unit("score_threshold", opts.postprocess.score_threshold)?;
         check_unit("nms_iou", opts.postprocess.nms_iou)?;
         if opts.max_batch == 0 {
-            return Err(Error::InvalidOption {
-                option: "max_batch",
-                reason: "must be at least 1".into(),
-            });
+            return Err(Error::InvalidOption { option: "max_batch", reason: "must be at least 1".into() });
         }
         let max_batch = opts.max_batch.min(Plan::batch_limit(&graph, ctx.limits()));
         let plan = Plan::new(&ctx, &graph, max_batch, opts.keep_intermediates)?;
@@ -299,42 +277,25 @@ impl Detector {
                 valid.push(i);
             }
         }
-        let mut timing = Timing {
-            frames: images.len(),
-            ..Default::default()
-        };
+        let mut timing = Timing { frames: images.len(), ..Default::default() };
         let mut raw = Vec::new();
-        let mut rt = self.rt.lock().map_err(|_| Error::Gpu {
-            context: "detector".into(),
-            message: "a previous call panicked".into(),
-        })?;
+        let mut rt = self
+            .rt
+            .lock()
+            .map_err(|_| Error::Gpu { context: "detector".into(), message: "a previous call panicked".into() })?;
         for chunk in valid.chunks(self.stats.max_batch as usize) {
-            let srcs: Vec<&dyn FrameSource> = chunk
-                .iter()
-                .map(|&i| &images[i] as &dyn FrameSource)
-                .collect();
+            let srcs: Vec<&dyn FrameSource> = chunk.iter().map(|&i| &images[i] as &dyn FrameSource).collect();
             let out = self.run_chunk(&mut rt, &srcs, keep_raw, &mut timing)?;
             for (j, (frame, r)) in out.into_iter().enumerate() {
                 frames[chunk[j]] = Some(Ok(frame));
                 if let Some((loc, conf)) = r {
-                    raw.push(RawHeads {
-                        frame: chunk[j],
-                        loc,
-                        conf,
-                    });
+                    raw.push(RawHeads { frame: chunk[j], loc, conf });
                 }
             }
         }
         timing.total_ms = ms(t0);
-        let frames = frames
-            .into_iter()
-            .map(|f| f.expect("every frame is either invalid or processed"))
-            .collect();
-        Ok(BatchReport {
-            frames,
-            raw,
-            timing,
-        })
+        let frames = frames.into_iter().map(|f| f.expect("every frame is either invalid or processed")).collect();
+        Ok(BatchReport { frames, raw, timing })
     }
 
     #[allow(clippy::type_complexity)]
@@ -357,11 +318,7 @@ impl Detector {
             );
             preprocess::gather(*img, INPUT_SIZE, px, lam);
         }
-        rt.plan.write_inputs(
-            ctx,
-            &rt.pixels[..n as usize * px_stride],
-            &rt.lambdas[..n as usize * lam_stride],
-        );
+        rt.plan.write_inputs(ctx, &rt.pixels[..n as usize * px_stride], &rt.lambdas[..n as usize * lam_stride]);
         timing.prepare_ms += ms(t);
         timing.batches += 1;
 
@@ -374,25 +331,14 @@ impl Detector {
             stages_run.push(Stage::Gate);
             let mut enc = ctx.device.create_command_encoder(&Default::default());
             ctx.scoped("running backbone and gate", || {
-                rt.plan.encode(
-                    &mut enc,
-                    &[
-                        (Stage::Preprocess, n),
-                        (Stage::Backbone, n),
-                        (Stage::Gate, n),
-                    ],
-                    profile,
-                );
+                rt.plan.encode(&mut enc, &[(Stage::Preprocess, n), (Stage::Backbone, n), (Stage::Gate, n)], profile);
                 rt.plan.copy_gate(&mut enc, n);
                 ctx.queue.submit([enc.finish()]);
             })?;
-            rt.plan
-                .read_gate(ctx, &mut rt.gate[..n as usize * GATE_STRIDE])?;
+            rt.plan.read_gate(ctx, &mut rt.gate[..n as usize * GATE_STRIDE])?;
             timing.backbone_gate_ms += ms(t);
             let t = Instant::now();
-            dispatched = (0..n)
-                .filter(|&i| gate_prob(&rt.gate, i as usize) > self.threshold)
-                .collect();
+            dispatched = (0..n).filter(|&i| gate_prob(&rt.gate, i as usize) > self.threshold).collect();
             rt.plan.write_dispatched(ctx, &dispatched);
             timing.decide_ms += ms(t);
             let k = dispatched.len() as u32;
@@ -406,11 +352,7 @@ impl Detector {
                     ctx.queue.submit([enc.finish()]);
                 })?;
                 let (lf, cf) = (rt.plan.loc_floats, rt.plan.conf_floats);
-                rt.plan.read_heads(
-                    ctx,
-                    &mut rt.loc[..k as usize * lf],
-                    &mut rt.conf[..k as usize * cf],
-                )?;
+                rt.plan.read_heads(ctx, &mut rt.loc[..k as usize * lf], &mut rt.conf[..k as usize * cf])?;
             }
             timing.heads_ms += ms(t);
         } else {
@@ -434,15 +376,10 @@ impl Detector {
                 ctx.queue.submit([enc.finish()]);
             })?;
             if mode == GateMode::Ungated {
-                rt.plan
-                    .read_gate(ctx, &mut rt.gate[..n as usize * GATE_STRIDE])?;
+                rt.plan.read_gate(ctx, &mut rt.gate[..n as usize * GATE_STRIDE])?;
             }
             let (lf, cf) = (rt.plan.loc_floats, rt.plan.conf_floats);
-            rt.plan.read_heads(
-                ctx,
-                &mut rt.loc[..n as usize * lf],
-                &mut rt.conf[..n as usize * cf],
-            )?;
+            rt.plan.read_heads(ctx, &mut rt.loc[..n as usize * lf], &mut rt.conf[..n as usize * cf])?;
             timing.heads_ms += ms(t);
         }
         if profile {
@@ -512,16 +449,12 @@ impl Detector {
             .tensors
             .iter()
             .rposition(|t| t.name == name)
-            .ok_or_else(|| Error::InvalidOption {
-                option: "name",
-                reason: format!("no tensor named {name:?}"),
-            })?;
-        let rt = self.rt.lock().map_err(|_| Error::Gpu {
-            context: "detector".into(),
-            message: "a previous call panicked".into(),
-        })?;
-        rt.plan
-            .read_tensor(&self.ctx, id, graph.tensors[id].floats * slots)
+            .ok_or_else(|| Error::InvalidOption { option: "name", reason: format!("no tensor named {name:?}") })?;
+        let rt = self
+            .rt
+            .lock()
+            .map_err(|_| Error::Gpu { context: "detector".into(), message: "a previous call panicked".into() })?;
+        rt.plan.read_tensor(&self.ctx, id, graph.tensors[id].floats * slots)
     }
 }
 

@@ -20,19 +20,11 @@ pub enum WeightsProblem {
     #[error("tensor {tensor:?} is not part of the {arch} model")]
     Unexpected { tensor: String, arch: String },
     #[error("tensor {tensor:?} has shape {found:?}, expected {expected}")]
-    Shape {
-        tensor: String,
-        expected: String,
-        found: Vec<usize>,
-    },
+    Shape { tensor: String, expected: String, found: Vec<usize> },
     #[error("tensor {tensor:?} has dtype {found}, expected F32, F16 or BF16")]
     Dtype { tensor: String, found: String },
     #[error("tensor {tensor:?} holds a non-finite value ({value}) at element {index}")]
-    NonFinite {
-        tensor: String,
-        index: usize,
-        value: f32,
-    },
+    NonFinite { tensor: String, index: usize, value: f32 },
     #[error("metadata {key:?}: {reason}")]
     Metadata { key: String, reason: String },
 }
@@ -41,10 +33,7 @@ pub enum WeightsProblem {
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     #[error("weights {file}: {problem}")]
-    Weights {
-        file: String,
-        problem: WeightsProblem,
-    },
+    Weights { file: String, problem: WeightsProblem },
 
     #[error("no GPU adapter found{filter}. {hint}")]
     NoAdapter { filter: String, hint: &'static str },
@@ -71,10 +60,7 @@ pub enum Error {
     ImageFile { path: PathBuf, reason: String },
 
     #[error("invalid option {option}: {reason}")]
-    InvalidOption {
-        option: &'static str,
-        reason: String,
-    },
+    InvalidOption { option: &'static str, reason: String },
 
     #[error("{context}: {source}")]
     Io {
@@ -86,10 +72,7 @@ pub enum Error {
 
 impl Error {
     pub(crate) fn weights(file: &str, problem: WeightsProblem) -> Self {
-        Error::Weights {
-            file: file.to_string(),
-            problem,
-        }
+        Error::Weights { file: file.to_string(), problem }
     }
 
     /// Whether the GPU context that produced this error is unusable and must be recreated.

@@ -96,13 +96,7 @@ impl fmt::Display for AdapterReport {
         if !self.driver.is_empty() {
             write!(f, ", {}", self.driver)?;
         }
-        write!(
-            f,
-            "; f16 {}, subgroups {}, timestamps {})",
-            yes(self.f16),
-            yes(self.subgroups),
-            yes(self.timestamps)
-        )
+        write!(f, "; f16 {}, subgroups {}, timestamps {})", yes(self.f16), yes(self.subgroups), yes(self.timestamps))
     }
 }
 
@@ -127,9 +121,7 @@ pub struct GpuContext {
 
 impl fmt::Debug for GpuContext {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("GpuContext")
-            .field("adapter", &self.report)
-            .finish()
+        f.debug_struct("GpuContext").field("adapter", &self.report).finish()
     }
 }
 
@@ -167,11 +159,7 @@ impl GpuContext {
             .enumerate_adapters(opts.backends)
             .await
             .into_iter()
-            .filter(|a| {
-                a.get_downlevel_capabilities()
-                    .flags
-                    .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS)
-            })
+            .filter(|a| a.get_downlevel_capabilities().flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS))
             .collect();
         if let Some(want) = &opts.adapter_name {
             let want = want.to_lowercase();
@@ -196,10 +184,7 @@ impl GpuContext {
                 Err(e) => last_err = Some(e),
             }
         }
-        Err(last_err.unwrap_or(Error::NoAdapter {
-            filter,
-            hint: INSTALL_HINT,
-        }))
+        Err(last_err.unwrap_or(Error::NoAdapter { filter, hint: INSTALL_HINT }))
     }
 
     async fn open(adapter: &wgpu::Adapter, opts: &GpuOptions, others: Vec<String>) -> Result<Self> {
@@ -231,10 +216,7 @@ impl GpuContext {
                 trace: wgpu::Trace::Off,
             })
             .await
-            .map_err(|e| Error::DeviceRequest {
-                adapter: info.name.clone(),
-                reason: e.to_string(),
-            })?;
+            .map_err(|e| Error::DeviceRequest { adapter: info.name.clone(), reason: e.to_string() })?;
         let lost = Arc::new(Mutex::new(None));
         let lost2 = lost.clone();
         device.set_device_lost_callback(move |reason, msg| {
@@ -265,15 +247,7 @@ impl GpuContext {
             timestamps: features.contains(wgpu::Features::TIMESTAMP_QUERY),
             others,
         };
-        Ok(GpuContext {
-            device,
-            queue,
-            report,
-            features,
-            limits,
-            lost,
-            uncaptured,
-        })
+        Ok(GpuContext { device, queue, report, features, limits, lost, uncaptured })
     }
 
     /// What was chosen: adapter, backend, driver, optional features.
@@ -306,10 +280,7 @@ impl GpuContext {
         }
         if let Ok(mut v) = self.uncaptured.lock() {
             if let Some(first) = v.drain(..).next() {
-                return Err(Error::Gpu {
-                    context: context.to_string(),
-                    message: first,
-                });
+                return Err(Error::Gpu { context: context.to_string(), message: first });
             }
         }
         Ok(())
@@ -326,15 +297,10 @@ impl GpuContext {
         let o = pollster::block_on(oom.pop());
         if let Some(e) = o {
             let _ = e;
-            return Err(Error::OutOfMemory {
-                context: context.to_string(),
-            });
+            return Err(Error::OutOfMemory { context: context.to_string() });
         }
         if let Some(e) = v {
-            return Err(Error::Gpu {
-                context: context.to_string(),
-                message: e.to_string(),
-            });
+            return Err(Error::Gpu { context: context.to_string(), message: e.to_string() });
         }
         self.check(context)?;
         Ok(out)
@@ -344,10 +310,7 @@ impl GpuContext {
     pub(crate) fn wait(&self, context: &str) -> Result<()> {
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Gpu {
-                context: context.to_string(),
-                message: e.to_string(),
-            })?;
+            .map_err(|e| Error::Gpu { context: context.to_string(), message: e.to_string() })?;
         self.check(context)
     }
 
@@ -365,11 +328,7 @@ fn limits_shortfall(want: &wgpu::Limits, have: &wgpu::Limits) -> Option<String> 
             want.max_storage_buffer_binding_size as u64,
             have.max_storage_buffer_binding_size as u64,
         ),
-        (
-            "max_buffer_size",
-            want.max_buffer_size,
-            have.max_buffer_size,
-        ),
+        ("max_buffer_size", want.max_buffer_size, have.max_buffer_size),
         (
             "max_storage_buffers_per_shader_stage",
             want.max_storage_buffers_per_shader_stage as u64,
@@ -386,8 +345,5 @@ fn limits_shortfall(want: &wgpu::Limits, have: &wgpu::Limits) -> Option<String> 
             have.max_compute_workgroup_storage_size as u64,
         ),
     ];
-    checks
-        .iter()
-        .find(|(_, w, h)| h < w)
-        .map(|(n, w, h)| format!("{n} is {h}, gated-ssd needs {w}"))
+    checks.iter().find(|(_, w, h)| h < w).map(|(n, w, h)| format!("{n} is {h}, gated-ssd needs {w}"))
 }

@@ -5,9 +5,7 @@
 
 use crate::arch::{self, Arch, EXTRAS, HEAD_CHANNELS, INPUT_SIZE, STEM_CHANNELS, TAP_FEATURES};
 use crate::error::{Result, WeightsProblem};
-use crate::kernels::{
-    pad4, Act, Conv2d, Depthwise, Kernel, Linear, Pointwise, PoolMean, Preprocess,
-};
+use crate::kernels::{pad4, Act, Conv2d, Depthwise, Kernel, Linear, Pointwise, PoolMean, Preprocess};
 use crate::weights::WeightFile;
 
 /// Which compute pass an op belongs to (one pass per stage, timed separately).
@@ -21,12 +19,7 @@ pub enum Stage {
 }
 
 impl Stage {
-    pub const ALL: [Stage; 4] = [
-        Stage::Preprocess,
-        Stage::Backbone,
-        Stage::Gate,
-        Stage::Heads,
-    ];
+    pub const ALL: [Stage; 4] = [Stage::Preprocess, Stage::Backbone, Stage::Gate, Stage::Heads];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -149,11 +142,7 @@ struct Fm {
 
 impl<'a> Builder<'a> {
     fn tensor(&mut self, name: &str, floats: usize, pinned: bool) -> usize {
-        self.tensors.push(TensorDesc {
-            name: name.to_string(),
-            floats,
-            pinned,
-        });
+        self.tensors.push(TensorDesc { name: name.to_string(), floats, pinned });
         self.tensors.len() - 1
     }
 
@@ -171,12 +160,7 @@ impl<'a> Builder<'a> {
     }
 
     fn op(&mut self, name: &str, stage: Stage, kernel: Kernel, binds: Vec<Bind>) {
-        self.ops.push(Op {
-            name: name.to_string(),
-            stage,
-            kernel,
-            binds,
-        });
+        self.ops.push(Op { name: name.to_string(), stage, kernel, binds });
     }
 
     fn take(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>> {
@@ -187,10 +171,7 @@ impl<'a> Builder<'a> {
     /// returns (weight in torch layout, bias).
     fn conv_bn(&self, prefix: &str, cout: u32, cin_g: u32, k: u32) -> Result<(Vec<f32>, Vec<f32>)> {
         let co = cout as usize;
-        let mut w = self.take(
-            &format!("{prefix}.0.weight"),
-            &[co, cin_g as usize, k as usize, k as usize],
-        )?;
+        let mut w = self.take(&format!("{prefix}.0.weight"), &[co, cin_g as usize, k as usize, k as usize])?;
         let gamma = self.take(&format!("{prefix}.1.weight"), &[co])?;
         let beta = self.take(&format!("{prefix}.1.bias"), &[co])?;
         let mean = self.take(&format!("{prefix}.1.running_mean"), &[co])?;
@@ -215,10 +196,7 @@ impl<'a> Builder<'a> {
 
     /// Plain conv with bias: `prefix.weight`, `prefix.bias`.
     fn conv_bias(&self, prefix: &str, cout: u32, cin: u32, k: u32) -> Result<(Vec<f32>, Vec<f32>)> {
-        let w = self.take(
-            &format!("{prefix}.weight"),
-            &[cout as usize, cin as usize, k as usize, k as usize],
-        )?;
+        let w = self.take(&format!("{prefix}.weight"), &[cout as usize, cin as usize, k as usize, k as usize])?;
         let b = self.take(&format!("{prefix}.bias"), &[cout as usize])?;
         Ok((w, b))
     }
@@ -317,13 +295,7 @@ impl<'a> Builder<'a> {
             name,
             stage,
             Kernel::Conv2d(kern),
-            vec![
-                Bind::Tensor(x.t),
-                wb,
-                bb,
-                Bind::Frames(frames),
-                Bind::Tensor(out),
-            ],
+            vec![Bind::Tensor(x.t), wb, bb, Bind::Frames(frames), Bind::Tensor(out)],
         );
     }
 
@@ -350,13 +322,7 @@ impl<'a> Builder<'a> {
             prefix,
             Stage::Backbone,
             kernel,
-            vec![
-                Bind::Tensor(x.t),
-                wb,
-                bb,
-                Bind::Frames(FrameSet::Identity),
-                Bind::Tensor(y.t),
-            ],
+            vec![Bind::Tensor(x.t), wb, bb, Bind::Frames(FrameSet::Identity), Bind::Tensor(y.t)],
         );
         Ok(y)
     }
@@ -364,20 +330,8 @@ impl<'a> Builder<'a> {
     /// Mean over pixels: NHWC map -> one vector per slot.
     fn pool(&mut self, name: &str, stage: Stage, x: Fm) -> usize {
         let y = self.tensor(name, pad4(x.c) as usize, false);
-        let kernel = Kernel::PoolMean(PoolMean {
-            hw: x.h * x.w,
-            c: x.c,
-        });
-        self.op(
-            name,
-            stage,
-            kernel,
-            vec![
-                Bind::Tensor(x.t),
-                Bind::Frames(FrameSet::Identity),
-                Bind::Tensor(y),
-            ],
-        );
+        let kernel = Kernel::PoolMean(PoolMean { hw: x.h * x.w, c: x.c });
+        self.op(name, stage, kernel, vec![Bind::Tensor(x.t), Bind::Frames(FrameSet::Identity), Bind::Tensor(y)]);
         y
     }
 
@@ -397,24 +351,11 @@ impl<'a> Builder<'a> {
         let y = self.tensor(name, pad4(o) as usize, pinned);
         let wb = self.upload(linear_layout(&w, o, i));
         let bb = self.upload(b);
-        self.op(
-            name,
-            stage,
-            Kernel::Linear(Linear { i, o, act }),
-            vec![Bind::Tensor(x), wb, bb, Bind::Tensor(y)],
-        );
+        self.op(name, stage, Kernel::Linear(Linear { i, o, act }), vec![Bind::Tensor(x), wb, bb, Bind::Tensor(y)]);
         y
     }
 
-    fn mbconv(
-        &mut self,
-        prefix: &str,
-        x: Fm,
-        expand: u32,
-        k: u32,
-        s: u32,
-        cout: u32,
-    ) -> Result<Fm> {
+    fn mbconv(&mut self, prefix: &str, x: Fm, expand: u32, k: u32, s: u32, cout: u32) -> Result<Fm> {
         let act = self.arch.act;
         let cexp = x.c * expand;
         let mut idx = 0;
@@ -422,17 +363,7 @@ impl<'a> Builder<'a> {
         if expand != 1 {
             let p = format!("{prefix}.block.0");
             let wb = self.conv_bn(&p, cexp, x.c, 1)?;
-            h = self.pointwise(
-                &p,
-                Stage::Backbone,
-                x,
-                FrameSet::Identity,
-                wb,
-                cexp,
-                act,
-                None,
-                None,
-            );
+            h = self.pointwise(&p, Stage::Backbone, x, FrameSet::Identity, wb, cexp, act, None, None);
             idx = 1;
         }
         h = self.depthwise(&format!("{prefix}.block.{idx}"), h, k, s)?;
@@ -440,53 +371,18 @@ impl<'a> Builder<'a> {
         let mut scale = None;
         if self.arch.se {
             let p = format!("{prefix}.block.{idx}");
-            let sq = self
-                .wf
-                .shape(&format!("{p}.fc1.weight"))?
-                .first()
-                .copied()
-                .unwrap_or(0) as u32;
+            let sq = self.wf.shape(&format!("{p}.fc1.weight"))?.first().copied().unwrap_or(0) as u32;
             let pooled = self.pool(&format!("{p}.avgpool"), Stage::Backbone, h);
             let (w1, b1) = self.conv_bias(&format!("{p}.fc1"), sq, cexp, 1)?;
-            let s1 = self.linear(
-                &format!("{p}.fc1"),
-                Stage::Backbone,
-                pooled,
-                w1,
-                b1,
-                cexp,
-                sq,
-                Act::Silu,
-                false,
-            );
+            let s1 = self.linear(&format!("{p}.fc1"), Stage::Backbone, pooled, w1, b1, cexp, sq, Act::Silu, false);
             let (w2, b2) = self.conv_bias(&format!("{p}.fc2"), cexp, sq, 1)?;
-            scale = Some(self.linear(
-                &format!("{p}.fc2"),
-                Stage::Backbone,
-                s1,
-                w2,
-                b2,
-                sq,
-                cexp,
-                Act::Sigmoid,
-                false,
-            ));
+            scale = Some(self.linear(&format!("{p}.fc2"), Stage::Backbone, s1, w2, b2, sq, cexp, Act::Sigmoid, false));
             idx += 1;
         }
         let p = format!("{prefix}.block.{idx}");
         let wb = self.conv_bn(&p, cout, cexp, 1)?;
         let residual = (s == 1 && x.c == cout).then_some(x);
-        Ok(self.pointwise(
-            &p,
-            Stage::Backbone,
-            h,
-            FrameSet::Identity,
-            wb,
-            cout,
-            Act::None,
-            scale,
-            residual,
-        ))
+        Ok(self.pointwise(&p, Stage::Backbone, h, FrameSet::Identity, wb, cout, Act::None, scale, residual))
     }
 }
 
@@ -499,8 +395,7 @@ pub fn gemm_layout(w: &[f32], cout: u32, cin: u32, kh: u32, kw: u32) -> Vec<f32>
         for ci in 0..cin {
             for ky in 0..kh {
                 for kx in 0..kw {
-                    out[((ky * kw + kx) * cip + ci) * cop + co] =
-                        w[((co * cin + ci) * kh + ky) * kw + kx];
+                    out[((ky * kw + kx) * cip + ci) * cop + co] = w[((co * cin + ci) * kh + ky) * kw + kx];
                 }
             }
         }
@@ -539,22 +434,14 @@ fn pad_vec(v: &[f32], n: usize) -> Vec<f32> {
 }
 
 fn parse_floats3(s: &str) -> Option<[f32; 3]> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|p| p.trim().parse().ok())
-        .collect::<Option<_>>()?;
+    let v: Vec<f32> = s.split(',').map(|p| p.trim().parse().ok()).collect::<Option<_>>()?;
     (v.len() == 3 && v.iter().all(|x| x.is_finite())).then(|| [v[0], v[1], v[2]])
 }
 
 /// Read the metadata: arch, classes, gate threshold, optional normalisation.
 fn model_info(wf: &WeightFile, num_classes: usize, gate_width: u32) -> Result<ModelInfo> {
     let md = wf.metadata();
-    let meta_err = |key: &str, reason: String| {
-        wf.err(WeightsProblem::Metadata {
-            key: key.to_string(),
-            reason,
-        })
-    };
+    let meta_err = |key: &str, reason: String| wf.err(WeightsProblem::Metadata { key: key.to_string(), reason });
     let mut notes = Vec::new();
     let arch = match md.get("arch") {
         Some(a) => {
@@ -562,11 +449,7 @@ fn model_info(wf: &WeightFile, num_classes: usize, gate_width: u32) -> Result<Mo
                 .ok_or_else(|| {
                     wf.err(WeightsProblem::UnknownArch {
                         found: a.clone(),
-                        known: arch::ARCHS
-                            .iter()
-                            .map(|a| a.name)
-                            .collect::<Vec<_>>()
-                            .join(", "),
+                        known: arch::ARCHS.iter().map(|a| a.name).collect::<Vec<_>>().join(", "),
                     })
                 })?
                 .name
@@ -586,50 +469,32 @@ fn model_info(wf: &WeightFile, num_classes: usize, gate_width: u32) -> Result<Mo
     let classes: Vec<String> = match md.get("classes") {
         Some(c) => c.split(',').map(|s| s.trim().to_string()).collect(),
         None => {
-            notes.push(format!(
-                "no `classes` metadata; {num_classes} classes named by index"
-            ));
+            notes.push(format!("no `classes` metadata; {num_classes} classes named by index"));
             if num_classes == 2 {
                 vec!["background".into(), "person".into()]
             } else {
-                (0..num_classes)
-                    .map(|i| {
-                        if i == 0 {
-                            "background".into()
-                        } else {
-                            format!("class{i}")
-                        }
-                    })
-                    .collect()
+                (0..num_classes).map(|i| if i == 0 { "background".into() } else { format!("class{i}") }).collect()
             }
         }
     };
     if classes.len() != num_classes {
         return Err(meta_err(
             "classes",
-            format!(
-                "lists {} classes but the classification heads predict {num_classes}",
-                classes.len()
-            ),
+            format!("lists {} classes but the classification heads predict {num_classes}", classes.len()),
         ));
     }
     let gate_threshold = match md.get("gate_threshold") {
         Some(s) => match s.trim().parse::<f32>() {
             Ok(t) if (0.0..=1.0).contains(&t) => Some(t),
-            _ => {
-                return Err(meta_err(
-                    "gate_threshold",
-                    format!("{s:?} is not a probability in [0, 1]"),
-                ))
-            }
+            _ => return Err(meta_err("gate_threshold", format!("{s:?} is not a probability in [0, 1]"))),
         },
         None => None,
     };
     let norm = |key: &str, default: [f32; 3]| -> Result<[f32; 3]> {
         match md.get(key) {
-            Some(s) => parse_floats3(s).ok_or_else(|| {
-                meta_err(key, format!("{s:?} is not three comma-separated numbers"))
-            }),
+            Some(s) => {
+                parse_floats3(s).ok_or_else(|| meta_err(key, format!("{s:?} is not three comma-separated numbers")))
+            }
             None => Ok(default),
         }
     };
@@ -675,13 +540,7 @@ pub fn build(wf: &WeightFile) -> Result<Graph> {
     let gate_width = gshape[0] as u32;
     let info = model_info(wf, num_classes, gate_width)?;
     let arch = arch::arch_by_name(info.arch).expect("model_info returns a known arch");
-    let mut b = Builder {
-        wf,
-        arch,
-        tensors: Vec::new(),
-        ops: Vec::new(),
-        weights: Vec::new(),
-    };
+    let mut b = Builder { wf, arch, tensors: Vec::new(), ops: Vec::new(), weights: Vec::new() };
 
     // Preprocess: host-gathered pixels -> normalised 300x300 NHWC.
     let s = INPUT_SIZE;
@@ -691,17 +550,8 @@ pub fn build(wf: &WeightFile) -> Result<Graph> {
     b.op(
         "preprocess",
         Stage::Preprocess,
-        Kernel::Preprocess(Preprocess {
-            oh: s,
-            ow: s,
-            mean: info.image_mean,
-            std: info.image_std,
-        }),
-        vec![
-            Bind::Tensor(pixels),
-            Bind::Tensor(lambdas),
-            Bind::Tensor(input.t),
-        ],
+        Kernel::Preprocess(Preprocess { oh: s, ow: s, mean: info.image_mean, std: info.image_std }),
+        vec![Bind::Tensor(pixels), Bind::Tensor(lambdas), Bind::Tensor(input.t)],
     );
 
     // Backbone.
@@ -723,14 +573,7 @@ pub fn build(wf: &WeightFile) -> Result<Graph> {
     for (si, st) in arch.stages.iter().enumerate() {
         for j in 0..st.repeats {
             let stride = if j == 0 { st.stride } else { 1 };
-            x = b.mbconv(
-                &format!("backbone.features.{}.{j}", si + 1),
-                x,
-                st.expand,
-                st.kernel,
-                stride,
-                st.cout,
-            )?;
+            x = b.mbconv(&format!("backbone.features.{}.{j}", si + 1), x, st.expand, st.kernel, stride, st.cout)?;
         }
         if TAP_FEATURES.contains(&(si + 1)) {
             taps.push(x);
@@ -753,31 +596,11 @@ pub fn build(wf: &WeightFile) -> Result<Graph> {
 
     // Gate: 1x1 conv + SiLU, global mean, dense to 2.
     let wb = b.conv_bias("gate.conv", gate_width, HEAD_CHANNELS, 1)?;
-    let g = b.pointwise(
-        "gate.conv",
-        Stage::Gate,
-        tap2,
-        FrameSet::Identity,
-        wb,
-        gate_width,
-        Act::Silu,
-        None,
-        None,
-    );
+    let g = b.pointwise("gate.conv", Stage::Gate, tap2, FrameSet::Identity, wb, gate_width, Act::Silu, None, None);
     let pooled = b.pool("gate.pool", Stage::Gate, g);
     let fw = b.take("gate.fc.weight", &[2, gate_width as usize])?;
     let fb = b.take("gate.fc.bias", &[2])?;
-    let gate_logits = b.linear(
-        "gate.fc",
-        Stage::Gate,
-        pooled,
-        fw,
-        fb,
-        gate_width,
-        2,
-        Act::None,
-        true,
-    );
+    let gate_logits = b.linear("gate.fc", Stage::Gate, pooled, fw, fb, gate_width, 2, Act::None, true);
 
     // Extras over dispatched frames only.
     let mut maps: Vec<(Fm, FrameSet)> = taps.iter().map(|t| (*t, FrameSet::Dispatched)).collect();
@@ -786,51 +609,24 @@ pub fn build(wf: &WeightFile) -> Result<Graph> {
     for (i, ex) in EXTRAS.iter().enumerate() {
         let p0 = format!("backbone.extra.{i}.0");
         let wb = b.conv_bias(&p0, ex.mid, ex.cin, 1)?;
-        let mid = b.pointwise(
-            &p0,
-            Stage::Heads,
-            e,
-            frames,
-            wb,
-            ex.mid,
-            Act::Relu,
-            None,
-            None,
-        );
+        let mid = b.pointwise(&p0, Stage::Heads, e, frames, wb, ex.mid, Act::Relu, None, None);
         let p2 = format!("backbone.extra.{i}.2");
         let wb = b.conv_bias(&p2, ex.cout, ex.mid, 3)?;
         let geom = arch::symmetric_geometry(mid.h, 3, ex.stride, ex.pad);
-        e = b.conv(
-            &p2,
-            Stage::Heads,
-            mid,
-            FrameSet::Identity,
-            wb,
-            ex.cout,
-            3,
-            ex.stride,
-            geom,
-            Act::Relu,
-        );
+        e = b.conv(&p2, Stage::Heads, mid, FrameSet::Identity, wb, ex.cout, 3, ex.stride, geom, Act::Relu);
         frames = FrameSet::Identity;
         maps.push((e, FrameSet::Identity));
     }
 
     // Heads: 3x3 convs writing torchvision's [frame, anchor, value] layout directly.
-    let num_anchors: usize = maps
-        .iter()
-        .enumerate()
-        .map(|(l, (m, _))| (m.h * m.w * arch::anchors_per_location(l)) as usize)
-        .sum();
+    let num_anchors: usize =
+        maps.iter().enumerate().map(|(l, (m, _))| (m.h * m.w * arch::anchors_per_location(l)) as usize).sum();
     let loc = b.tensor("bbox_regression", num_anchors * 4, true);
     let conf = b.tensor("cls_logits", num_anchors * num_classes, true);
     let mut anchor_off = 0u32;
     for (l, (m, fs)) in maps.iter().enumerate() {
         let a = arch::anchors_per_location(l);
-        for (head, width, out) in [
-            ("regression_head", 4u32, loc),
-            ("classification_head", num_classes as u32, conf),
-        ] {
+        for (head, width, out) in [("regression_head", 4u32, loc), ("classification_head", num_classes as u32, conf)] {
             let p = format!("head.{head}.module_list.{l}");
             let wb = b.conv_bias(&p, a * width, m.c, 3)?;
             let kern = Conv2d {
@@ -855,19 +651,6 @@ pub fn build(wf: &WeightFile) -> Result<Graph> {
         anchor_off += m.h * m.w * a;
     }
     wf.check_all_used(arch.name)?;
-    let io = Io {
-        pixels,
-        lambdas,
-        gate_logits,
-        loc,
-        conf,
-    };
-    Ok(Graph {
-        info,
-        tensors: b.tensors,
-        ops: b.ops,
-        weights: b.weights,
-        io,
-        num_anchors,
-    })
+    let io = Io { pixels, lambdas, gate_logits, loc, conf };
+    Ok(Graph { info, tensors: b.tensors, ops: b.ops, weights: b.weights, io, num_anchors })
 }

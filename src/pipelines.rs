@@ -13,14 +13,7 @@ pub(crate) struct Compiled {
 
 #[derive(Default)]
 pub(crate) struct PipelineCache {
-    modules: HashMap<
-        &'static str,
-        (
-            wgpu::ShaderModule,
-            wgpu::BindGroupLayout,
-            wgpu::PipelineLayout,
-        ),
-    >,
+    modules: HashMap<&'static str, (wgpu::ShaderModule, wgpu::BindGroupLayout, wgpu::PipelineLayout)>,
     pipelines: HashMap<(&'static str, Vec<(&'static str, u64)>), Arc<Compiled>>,
 }
 
@@ -28,20 +21,11 @@ impl PipelineCache {
     pub fn get(&mut self, device: &wgpu::Device, kernel: &Kernel) -> Arc<Compiled> {
         let shader = kernel.shader();
         let constants = kernel.constants();
-        let key = (
-            shader.name,
-            constants
-                .iter()
-                .map(|(k, v)| (*k, v.to_bits()))
-                .collect::<Vec<_>>(),
-        );
+        let key = (shader.name, constants.iter().map(|(k, v)| (*k, v.to_bits())).collect::<Vec<_>>());
         if let Some(p) = self.pipelines.get(&key) {
             return p.clone();
         }
-        let (module, bgl, layout) = self
-            .modules
-            .entry(shader.name)
-            .or_insert_with(|| module_for(device, shader));
+        let (module, bgl, layout) = self.modules.entry(shader.name).or_insert_with(|| module_for(device, shader));
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(shader.name),
             layout: Some(layout),
@@ -54,10 +38,7 @@ impl PipelineCache {
             },
             cache: None,
         });
-        let compiled = Arc::new(Compiled {
-            pipeline,
-            layout: bgl.clone(),
-        });
+        let compiled = Arc::new(Compiled { pipeline, layout: bgl.clone() });
         self.pipelines.insert(key, compiled.clone());
         compiled
     }
@@ -70,11 +51,7 @@ impl PipelineCache {
 fn module_for(
     device: &wgpu::Device,
     shader: &Shader,
-) -> (
-    wgpu::ShaderModule,
-    wgpu::BindGroupLayout,
-    wgpu::PipelineLayout,
-) {
+) -> (wgpu::ShaderModule, wgpu::BindGroupLayout, wgpu::PipelineLayout) {
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(shader.name),
         source: wgpu::ShaderSource::Wgsl(shader.source.into()),
@@ -94,10 +71,8 @@ fn module_for(
             count: None,
         })
         .collect();
-    let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-        label: Some(shader.name),
-        entries: &entries,
-    });
+    let bgl = device
+        .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(shader.name), entries: &entries });
     let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
         label: Some(shader.name),
         bind_group_layouts: &[Some(&bgl)],

@@ -59,12 +59,7 @@ pub(crate) struct Plan {
     _keep: Vec<wgpu::Buffer>,
 }
 
-fn buffer(
-    device: &wgpu::Device,
-    label: &str,
-    size: u64,
-    usage: wgpu::BufferUsages,
-) -> wgpu::Buffer {
+fn buffer(device: &wgpu::Device, label: &str, size: u64, usage: wgpu::BufferUsages) -> wgpu::Buffer {
     device.create_buffer(&wgpu::BufferDescriptor {
         label: Some(label),
         size: size.max(16),
@@ -117,10 +112,7 @@ fn allocate(graph: &Graph, keep_all: bool) -> (Vec<usize>, Vec<usize>) {
         for bind in &op.binds {
             if let Bind::Tensor(t) = bind {
                 let t = *t;
-                if last_use[t] == i
-                    && !(keep_all || graph.tensors[t].pinned)
-                    && !free.contains(&assign[t])
-                {
+                if last_use[t] == i && !(keep_all || graph.tensors[t].pinned) && !free.contains(&assign[t]) {
                     free.push(assign[t]);
                 }
             }
@@ -139,18 +131,10 @@ fn allocate(graph: &Graph, keep_all: bool) -> (Vec<usize>, Vec<usize>) {
 impl Plan {
     /// Largest batch whose biggest tensor fits one storage binding.
     pub fn batch_limit(graph: &Graph, limits: &wgpu::Limits) -> u32 {
-        let biggest = graph
-            .tensors
-            .iter()
-            .map(|t| t.floats as u64 * 4)
-            .max()
-            .unwrap_or(1);
+        let biggest = graph.tensors.iter().map(|t| t.floats as u64 * 4).max().unwrap_or(1);
         let by_binding = limits.max_storage_buffer_binding_size as u64 / biggest;
         let by_buffer = limits.max_buffer_size / biggest;
-        by_binding
-            .min(by_buffer)
-            .min(limits.max_compute_workgroups_per_dimension as u64)
-            .max(1) as u32
+        by_binding.min(by_buffer).min(limits.max_compute_workgroups_per_dimension as u64).max(1) as u32
     }
 
     pub fn new(ctx: &GpuContext, graph: &Graph, max_batch: u32, keep_all: bool) -> Result<Self> {
@@ -158,9 +142,7 @@ impl Plan {
         let (assign, sizes) = allocate(graph, keep_all);
         let mb = max_batch as u64;
         ctx.scoped("building the execution plan", || {
-            let usage = wgpu::BufferUsages::STORAGE
-                | wgpu::BufferUsages::COPY_DST
-                | wgpu::BufferUsages::COPY_SRC;
+            let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
             let buffers: Vec<wgpu::Buffer> = sizes
                 .iter()
                 .enumerate()
@@ -184,10 +166,7 @@ impl Plan {
             });
             let unused = buffer(device, "unused", 16, wgpu::BufferUsages::STORAGE);
             let mut cache = PipelineCache::default();
-            let mut stats = PlanStats {
-                max_batch,
-                ..Default::default()
-            };
+            let mut stats = PlanStats { max_batch, ..Default::default() };
             let dispatches: Vec<Dispatch> = graph
                 .ops
                 .iter()
@@ -200,25 +179,16 @@ impl Plan {
                         .map(|(i, b)| {
                             let resource = match b {
                                 Bind::Tensor(t) => buffers[assign[*t]].as_entire_binding(),
-                                Bind::Weight(r) => {
-                                    wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                                        buffer: &weights,
-                                        offset: r.offset as u64 * 4,
-                                        size: NonZeroU64::new((r.len.max(4) as u64) * 4),
-                                    })
-                                }
-                                Bind::Frames(FrameSet::Identity) => {
-                                    frames_identity.as_entire_binding()
-                                }
-                                Bind::Frames(FrameSet::Dispatched) => {
-                                    frames_dispatched.as_entire_binding()
-                                }
+                                Bind::Weight(r) => wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                                    buffer: &weights,
+                                    offset: r.offset as u64 * 4,
+                                    size: NonZeroU64::new((r.len.max(4) as u64) * 4),
+                                }),
+                                Bind::Frames(FrameSet::Identity) => frames_identity.as_entire_binding(),
+                                Bind::Frames(FrameSet::Dispatched) => frames_dispatched.as_entire_binding(),
                                 Bind::Unused => unused.as_entire_binding(),
                             };
-                            wgpu::BindGroupEntry {
-                                binding: i as u32,
-                                resource,
-                            }
+                            wgpu::BindGroupEntry { binding: i as u32, resource }
                         })
                         .collect();
                     let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
@@ -228,12 +198,7 @@ impl Plan {
                     });
                     *stats.dispatches.entry(op.stage.name()).or_default() += 1;
                     *stats.macs.entry(op.stage.name()).or_default() += op.kernel.macs();
-                    Dispatch {
-                        stage: op.stage,
-                        compiled,
-                        bind_group,
-                        workgroups: op.kernel.workgroups(),
-                    }
+                    Dispatch { stage: op.stage, compiled, bind_group, workgroups: op.kernel.workgroups() }
                 })
                 .collect();
             stats.pipelines = cache.len();
@@ -246,27 +211,24 @@ impl Plan {
             let gate_read = buffer(device, "gate.read", (GATE_STRIDE as u64) * 4 * mb, read);
             let loc_read = buffer(device, "loc.read", loc_floats as u64 * 4 * mb, read);
             let conf_read = buffer(device, "conf.read", conf_floats as u64 * 4 * mb, read);
-            let timestamps = ctx
-                .features()
-                .contains(wgpu::Features::TIMESTAMP_QUERY)
-                .then(|| {
-                    let n = 2 * Stage::ALL.len() as u32;
-                    Timestamps {
-                        set: device.create_query_set(&wgpu::QuerySetDescriptor {
-                            label: Some("stage timestamps"),
-                            ty: wgpu::QueryType::Timestamp,
-                            count: n,
-                        }),
-                        resolve: buffer(
-                            device,
-                            "timestamps",
-                            n as u64 * 8,
-                            wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
-                        ),
-                        read: buffer(device, "timestamps.read", n as u64 * 8, read),
-                        period_ns: ctx.queue.get_timestamp_period() as f64,
-                    }
-                });
+            let timestamps = ctx.features().contains(wgpu::Features::TIMESTAMP_QUERY).then(|| {
+                let n = 2 * Stage::ALL.len() as u32;
+                Timestamps {
+                    set: device.create_query_set(&wgpu::QuerySetDescriptor {
+                        label: Some("stage timestamps"),
+                        ty: wgpu::QueryType::Timestamp,
+                        count: n,
+                    }),
+                    resolve: buffer(
+                        device,
+                        "timestamps",
+                        n as u64 * 8,
+                        wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                    ),
+                    read: buffer(device, "timestamps.read", n as u64 * 8, read),
+                    period_ns: ctx.queue.get_timestamp_period() as f64,
+                }
+            });
             Plan {
                 tensor_buffer: assign,
                 buffers,
@@ -291,23 +253,14 @@ impl Plan {
 
     /// Upload the gathered pixels and interpolation weights of `n` frames.
     pub fn write_inputs(&self, ctx: &GpuContext, pixels: &[u32], lambdas: &[f32]) {
-        ctx.queue.write_buffer(
-            &self.buffers[self.tensor_buffer[self.io.pixels]],
-            0,
-            bytemuck::cast_slice(pixels),
-        );
-        ctx.queue.write_buffer(
-            &self.buffers[self.tensor_buffer[self.io.lambdas]],
-            0,
-            bytemuck::cast_slice(lambdas),
-        );
+        ctx.queue.write_buffer(&self.buffers[self.tensor_buffer[self.io.pixels]], 0, bytemuck::cast_slice(pixels));
+        ctx.queue.write_buffer(&self.buffers[self.tensor_buffer[self.io.lambdas]], 0, bytemuck::cast_slice(lambdas));
     }
 
     /// Set the compacted list of dispatched frames read by the extras and heads.
     pub fn write_dispatched(&self, ctx: &GpuContext, frames: &[u32]) {
         if !frames.is_empty() {
-            ctx.queue
-                .write_buffer(&self.frames_dispatched, 0, bytemuck::cast_slice(frames));
+            ctx.queue.write_buffer(&self.frames_dispatched, 0, bytemuck::cast_slice(frames));
         }
     }
 
@@ -319,17 +272,13 @@ impl Plan {
                 continue;
             }
             let si = Stage::ALL.iter().position(|s| *s == stage).unwrap_or(0) as u32;
-            let ts = self.timestamps.as_ref().filter(|_| profile).map(|t| {
-                wgpu::ComputePassTimestampWrites {
-                    query_set: &t.set,
-                    beginning_of_pass_write_index: Some(2 * si),
-                    end_of_pass_write_index: Some(2 * si + 1),
-                }
+            let ts = self.timestamps.as_ref().filter(|_| profile).map(|t| wgpu::ComputePassTimestampWrites {
+                query_set: &t.set,
+                beginning_of_pass_write_index: Some(2 * si),
+                end_of_pass_write_index: Some(2 * si + 1),
             });
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some(stage.name()),
-                timestamp_writes: ts,
-            });
+            let mut pass = enc
+                .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(stage.name()), timestamp_writes: ts });
             for d in self.dispatches.iter().filter(|d| d.stage == stage) {
                 pass.set_pipeline(&d.compiled.pipeline);
                 pass.set_bind_group(0, &d.bind_group, &[]);
@@ -341,19 +290,8 @@ impl Plan {
                 for &(stage, slots) in stages {
                     let si = Stage::ALL.iter().position(|s| *s == stage).unwrap_or(0) as u32;
                     if slots > 0 {
-                        enc.resolve_query_set(
-                            &t.set,
-                            2 * si..2 * si + 2,
-                            &t.resolve,
-                            16 * si as u64,
-                        );
-                        enc.copy_buffer_to_buffer(
-                            &t.resolve,
-                            16 * si as u64,
-                            &t.read,
-                            16 * si as u64,
-                            16,
-                        );
+                        enc.resolve_query_set(&t.set, 2 * si..2 * si + 2, &t.resolve, 16 * si as u64);
+                        enc.copy_buffer_to_buffer(&t.resolve, 16 * si as u64, &t.read, 16 * si as u64, 16);
                     }
                 }
             }
@@ -362,32 +300,14 @@ impl Plan {
 
     pub fn copy_gate(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
         let bytes = GATE_STRIDE as u64 * 4 * n as u64;
-        enc.copy_buffer_to_buffer(
-            &self.buffers[self.tensor_buffer[self.io.gate_logits]],
-            0,
-            &self.gate_read,
-            0,
-            bytes,
-        );
+        enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.gate_logits]], 0, &self.gate_read, 0, bytes);
     }
 
     pub fn copy_heads(&self, enc: &mut wgpu::CommandEncoder, k: u32) {
         let l = self.loc_floats as u64 * 4 * k as u64;
         let c = self.conf_floats as u64 * 4 * k as u64;
-        enc.copy_buffer_to_buffer(
-            &self.buffers[self.tensor_buffer[self.io.loc]],
-            0,
-            &self.loc_read,
-            0,
-            l,
-        );
-        enc.copy_buffer_to_buffer(
-            &self.buffers[self.tensor_buffer[self.io.conf]],
-            0,
-            &self.conf_read,
-            0,
-            c,
-        );
+        enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.loc]], 0, &self.loc_read, 0, l);
+        enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.conf]], 0, &self.conf_read, 0, c);
     }
 
     pub fn read_gate(&self, ctx: &GpuContext, dst: &mut [f32]) -> Result<()> {
@@ -400,11 +320,7 @@ impl Plan {
     }
 
     /// GPU milliseconds of the stages the last `encode` calls timed.
-    pub fn read_timestamps(
-        &self,
-        ctx: &GpuContext,
-        stages: &[Stage],
-    ) -> Result<BTreeMap<Stage, f64>> {
+    pub fn read_timestamps(&self, ctx: &GpuContext, stages: &[Stage]) -> Result<BTreeMap<Stage, f64>> {
         let mut out = BTreeMap::new();
         let Some(t) = &self.timestamps else {
             return Ok(out);

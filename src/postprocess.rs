@@ -25,12 +25,7 @@ pub struct PostprocessOptions {
 
 impl Default for PostprocessOptions {
     fn default() -> Self {
-        PostprocessOptions {
-            score_threshold: 0.01,
-            nms_iou: 0.45,
-            topk_candidates: 400,
-            max_detections: 200,
-        }
+        PostprocessOptions { score_threshold: 0.01, nms_iou: 0.45, topk_candidates: 400, max_detections: 200 }
     }
 }
 
@@ -51,12 +46,7 @@ pub fn decode(rel: &[f32], anchor: &[f32; 4], size: f32) -> [f32; 4] {
     let pw = dw.exp() * w;
     let ph = dh.exp() * h;
     let (hw, hh) = (0.5 * pw, 0.5 * ph);
-    [
-        (pcx - hw).clamp(0.0, size),
-        (pcy - hh).clamp(0.0, size),
-        (pcx + hw).clamp(0.0, size),
-        (pcy + hh).clamp(0.0, size),
-    ]
+    [(pcx - hw).clamp(0.0, size), (pcy - hh).clamp(0.0, size), (pcx + hw).clamp(0.0, size), (pcy + hh).clamp(0.0, size)]
 }
 
 fn area(b: &[f32; 4]) -> f32 {
@@ -114,9 +104,7 @@ pub fn detections(
     let size = crate::arch::INPUT_SIZE as f32;
     let n = anchors.len();
     scratch.boxes.clear();
-    scratch
-        .boxes
-        .extend((0..n).map(|a| decode(&loc[4 * a..4 * a + 4], &anchors[a], size)));
+    scratch.boxes.extend((0..n).map(|a| decode(&loc[4 * a..4 * a + 4], &anchors[a], size)));
     scratch.probs.clear();
     scratch.probs.resize(n * c, 0.0);
     for a in 0..n {
@@ -143,9 +131,7 @@ pub fn detections(
         }));
         let class = &mut scratch.cand[first..];
         class.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
-        scratch
-            .cand
-            .truncate(first + opts.topk_candidates.min(scratch.cand.len() - first));
+        scratch.cand.truncate(first + opts.topk_candidates.min(scratch.cand.len() - first));
     }
     // batched_nms never suppresses across classes. Like torchvision on the CPU, small sets
     // (<= 4000 coordinates) use the coordinate trick (boxes shifted apart by class, one NMS;
@@ -153,10 +139,7 @@ pub fn detections(
     let cand = &scratch.cand;
     let mut kept: Vec<usize> = Vec::new();
     if cand.len() * 4 <= 4000 {
-        let max_coord = cand
-            .iter()
-            .flat_map(|x| scratch.boxes[x.1])
-            .fold(f32::NEG_INFINITY, f32::max);
+        let max_coord = cand.iter().flat_map(|x| scratch.boxes[x.1]).fold(f32::NEG_INFINITY, f32::max);
         scratch.shifted.clear();
         scratch.shifted.extend(cand.iter().map(|x| {
             let off = x.2 as f32 * (max_coord + 1.0);
@@ -165,22 +148,14 @@ pub fn detections(
         }));
         let mut order: Vec<usize> = (0..cand.len()).collect();
         order.sort_by(|&i, &j| cand[j].0.total_cmp(&cand[i].0)); // stable: ties keep order
-        kept.extend(
-            nms(&scratch.shifted, &order, opts.nms_iou)
-                .into_iter()
-                .map(|p| order[p]),
-        );
+        kept.extend(nms(&scratch.shifted, &order, opts.nms_iou).into_iter().map(|p| order[p]));
     } else {
         let mut first = 0;
         while first < cand.len() {
             let label = cand[first].2;
             let end = first + cand[first..].iter().take_while(|x| x.2 == label).count();
             let order: Vec<usize> = cand[first..end].iter().map(|x| x.1).collect();
-            kept.extend(
-                nms(&scratch.boxes, &order, opts.nms_iou)
-                    .into_iter()
-                    .map(|p| first + p),
-            );
+            kept.extend(nms(&scratch.boxes, &order, opts.nms_iou).into_iter().map(|p| first + p));
             first = end;
         }
         kept.sort_by(|&i, &j| cand[j].0.total_cmp(&cand[i].0));
@@ -218,11 +193,7 @@ mod tests {
 
     #[test]
     fn nms_keeps_the_best_of_overlapping_boxes() {
-        let boxes = [
-            [0.0, 0.0, 10.0, 10.0],
-            [1.0, 1.0, 10.0, 10.0],
-            [20.0, 20.0, 30.0, 30.0],
-        ];
+        let boxes = [[0.0, 0.0, 10.0, 10.0], [1.0, 1.0, 10.0, 10.0], [20.0, 20.0, 30.0, 30.0]];
         assert_eq!(nms(&boxes, &[1, 0, 2], 0.45), vec![0, 2]);
         // IoU exactly at the threshold is kept (suppression needs IoU > threshold).
         assert!((iou(&[0.0, 0.0, 2.0, 1.0], &[1.0, 0.0, 3.0, 1.0]) - 1.0 / 3.0).abs() < 1e-6);

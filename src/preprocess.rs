@@ -20,11 +20,7 @@ pub fn axis_taps(input: u32, output: u32) -> Vec<Tap> {
     (0..output)
         .map(|o| {
             if input == output {
-                return Tap {
-                    i0: o,
-                    i1: o,
-                    lambda1: 0.0,
-                };
+                return Tap { i0: o, i1: o, lambda1: 0.0 };
             }
             let scale = input as f32 / output as f32;
             let src = (scale * (o as f32 + 0.5) - 0.5).max(0.0);
@@ -113,10 +109,7 @@ mod tests {
     #[test]
     fn identity_size_copies() {
         let t = axis_taps(300, 300);
-        assert!(t
-            .iter()
-            .enumerate()
-            .all(|(i, t)| t.i0 == i as u32 && t.lambda1 == 0.0));
+        assert!(t.iter().enumerate().all(|(i, t)| t.i0 == i as u32 && t.lambda1 == 0.0));
     }
 
     #[test]

@@ -22,24 +22,12 @@ pub(crate) fn map_read_with<T>(
     ctx.wait(context)?;
     match rx.recv() {
         Ok(Ok(())) => {}
-        Ok(Err(e)) => {
-            return Err(Error::Gpu {
-                context: context.to_string(),
-                message: format!("map failed: {e}"),
-            })
-        }
-        Err(_) => {
-            return Err(Error::DeviceLost {
-                reason: format!("{context}: mapping never completed"),
-            })
-        }
+        Ok(Err(e)) => return Err(Error::Gpu { context: context.to_string(), message: format!("map failed: {e}") }),
+        Err(_) => return Err(Error::DeviceLost { reason: format!("{context}: mapping never completed") }),
     }
     let out = match slice.get_mapped_range() {
         Ok(view) => Ok(f(&view)),
-        Err(e) => Err(Error::Gpu {
-            context: context.to_string(),
-            message: e.to_string(),
-        }),
+        Err(e) => Err(Error::Gpu { context: context.to_string(), message: e.to_string() }),
     };
     buf.unmap();
     out
@@ -56,7 +44,5 @@ pub(crate) fn map_read_into(
     if dst.is_empty() {
         return Ok(());
     }
-    map_read_with(ctx, buf, offset, (dst.len() * 4) as u64, context, |b| {
-        dst.copy_from_slice(bytemuck::cast_slice(b))
-    })
+    map_read_with(ctx, buf, offset, (dst.len() * 4) as u64, context, |b| dst.copy_from_slice(bytemuck::cast_slice(b)))
 }

@@ -36,10 +36,7 @@ pub struct WeightFile {
 
 impl std::fmt::Debug for WeightFile {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("WeightFile")
-            .field("name", &self.name)
-            .field("tensors", &self.tensors.len())
-            .finish()
+        f.debug_struct("WeightFile").field("name", &self.name).field("tensors", &self.tensors.len()).finish()
     }
 }
 
@@ -71,11 +68,7 @@ impl WeightFile {
         let (header_len, meta): (usize, Metadata) = SafeTensors::read_metadata(storage.bytes())
             .map_err(|e| Error::weights(&name, WeightsProblem::Format(format!("{e:?}"))))?;
         let metadata = meta.metadata().clone().unwrap_or_default();
-        let tensors = meta
-            .tensors()
-            .into_iter()
-            .map(|(k, v)| (k, v.clone()))
-            .collect();
+        let tensors = meta.tensors().into_iter().map(|(k, v)| (k, v.clone())).collect();
         Ok(WeightFile {
             name,
             storage,
@@ -112,20 +105,13 @@ impl WeightFile {
         self.tensors
             .get(tensor)
             .map(|t| t.shape.as_slice())
-            .ok_or_else(|| {
-                self.err(WeightsProblem::Missing {
-                    tensor: tensor.to_string(),
-                })
-            })
+            .ok_or_else(|| self.err(WeightsProblem::Missing { tensor: tensor.to_string() }))
     }
 
     /// Read a tensor as f32 after checking its shape and dtype and that every value is finite.
     pub fn take(&self, tensor: &str, expected: &[usize]) -> Result<Vec<f32>> {
-        let info = self.tensors.get(tensor).ok_or_else(|| {
-            self.err(WeightsProblem::Missing {
-                tensor: tensor.to_string(),
-            })
-        })?;
+        let info =
+            self.tensors.get(tensor).ok_or_else(|| self.err(WeightsProblem::Missing { tensor: tensor.to_string() }))?;
         if info.shape != expected {
             return Err(self.err(WeightsProblem::Shape {
                 tensor: tensor.to_string(),
@@ -136,31 +122,15 @@ impl WeightFile {
         let (a, b) = info.data_offsets;
         let raw = &self.storage.bytes()[self.data_start + a..self.data_start + b];
         let values: Vec<f32> = match info.dtype {
-            Dtype::F32 => raw
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect(),
-            Dtype::F16 => raw
-                .chunks_exact(2)
-                .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
-                .collect(),
-            Dtype::BF16 => raw
-                .chunks_exact(2)
-                .map(|c| half::bf16::from_le_bytes([c[0], c[1]]).to_f32())
-                .collect(),
+            Dtype::F32 => raw.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
+            Dtype::F16 => raw.chunks_exact(2).map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32()).collect(),
+            Dtype::BF16 => raw.chunks_exact(2).map(|c| half::bf16::from_le_bytes([c[0], c[1]]).to_f32()).collect(),
             other => {
-                return Err(self.err(WeightsProblem::Dtype {
-                    tensor: tensor.to_string(),
-                    found: format!("{other:?}"),
-                }))
+                return Err(self.err(WeightsProblem::Dtype { tensor: tensor.to_string(), found: format!("{other:?}") }))
             }
         };
         if let Some((index, &value)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(self.err(WeightsProblem::NonFinite {
-                tensor: tensor.to_string(),
-                index,
-                value,
-            }));
+            return Err(self.err(WeightsProblem::NonFinite { tensor: tensor.to_string(), index, value }));
         }
         if let Ok(mut t) = self.taken.lock() {
             t.insert(tensor.to_string());
@@ -171,17 +141,11 @@ impl WeightFile {
     /// Refuse tensors the model does not use (BatchNorm's `num_batches_tracked` aside).
     pub fn check_all_used(&self, arch: &str) -> Result<()> {
         let taken = self.taken.lock().map(|t| t.clone()).unwrap_or_default();
-        let mut extra: Vec<&String> = self
-            .tensors
-            .keys()
-            .filter(|k| !taken.contains(*k) && !k.ends_with("num_batches_tracked"))
-            .collect();
+        let mut extra: Vec<&String> =
+            self.tensors.keys().filter(|k| !taken.contains(*k) && !k.ends_with("num_batches_tracked")).collect();
         extra.sort();
         match extra.first() {
-            Some(t) => Err(self.err(WeightsProblem::Unexpected {
-                tensor: t.to_string(),
-                arch: arch.to_string(),
-            })),
+            Some(t) => Err(self.err(WeightsProblem::Unexpected { tensor: t.to_string(), arch: arch.to_string() })),
             None => Ok(()),
         }
     }

@@ -11,37 +11,16 @@ use gated_ssd::{Detector, DetectorOptions, GateMode};
 #[test]
 fn only_frames_above_threshold_are_dispatched_and_match_ungated() {
     let golden = Golden::open("efficientnet_b0");
-    let mut images: Vec<_> = golden
-        .images()
-        .iter()
-        .map(|p| common::load_image(p))
-        .collect();
+    let mut images: Vec<_> = golden.images().iter().map(|p| common::load_image(p)).collect();
     // Repeat so the batch is longer than max_batch (split into batches) and dispatched frames
     // are not a prefix.
     images.extend(images.clone());
     let det = |mode, thr| {
-        let opts = DetectorOptions {
-            gate: mode,
-            gate_threshold: Some(thr),
-            max_batch: 4,
-            ..Default::default()
-        };
-        Detector::from_bytes(
-            ctx(),
-            common::synth_weights("efficientnet_b0"),
-            "synth",
-            opts,
-        )
-        .expect("loads")
+        let opts = DetectorOptions { gate: mode, gate_threshold: Some(thr), max_batch: 4, ..Default::default() };
+        Detector::from_bytes(ctx(), common::synth_weights("efficientnet_b0"), "synth", opts).expect("loads")
     };
-    let ungated = det(GateMode::Ungated, 0.5)
-        .run(&images, true)
-        .expect("ungated run");
-    let probs: Vec<f32> = ungated
-        .frames
-        .iter()
-        .map(|f| f.as_ref().unwrap().gate_prob.unwrap())
-        .collect();
+    let ungated = det(GateMode::Ungated, 0.5).run(&images, true).expect("ungated run");
+    let probs: Vec<f32> = ungated.frames.iter().map(|f| f.as_ref().unwrap().gate_prob.unwrap()).collect();
     let mut sorted = probs.clone();
     sorted.sort_by(f32::total_cmp);
     sorted.dedup();
@@ -53,63 +32,34 @@ fn only_frames_above_threshold_are_dispatched_and_match_ungated() {
     let expected: Vec<usize> = (0..probs.len()).filter(|&i| probs[i] > thr).collect();
     assert!(!expected.is_empty() && expected.len() < probs.len());
 
-    let gated = det(GateMode::Gated, thr)
-        .run(&images, true)
-        .expect("gated run");
+    let gated = det(GateMode::Gated, thr).run(&images, true).expect("gated run");
     let dispatched: Vec<usize> = gated.raw.iter().map(|r| r.frame).collect();
-    assert_eq!(
-        dispatched, expected,
-        "dispatched frames (threshold {thr}, probs {probs:?})"
-    );
+    assert_eq!(dispatched, expected, "dispatched frames (threshold {thr}, probs {probs:?})");
     assert_eq!(gated.timing.dispatched, expected.len());
     for (i, f) in gated.frames.iter().enumerate() {
         let f = f.as_ref().unwrap();
         let u = ungated.frames[i].as_ref().unwrap();
-        assert_eq!(
-            f.gate_logits, u.gate_logits,
-            "frame {i}: gate logits differ between runs"
-        );
+        assert_eq!(f.gate_logits, u.gate_logits, "frame {i}: gate logits differ between runs");
         assert_eq!(f.dispatched, expected.contains(&i));
         if f.dispatched {
-            assert_eq!(
-                f.detections, u.detections,
-                "frame {i}: detections differ from the ungated run"
-            );
+            assert_eq!(f.detections, u.detections, "frame {i}: detections differ from the ungated run");
         } else {
-            assert!(
-                f.detections.is_empty(),
-                "frame {i}: skipped frame has detections"
-            );
+            assert!(f.detections.is_empty(), "frame {i}: skipped frame has detections");
         }
     }
     for r in &gated.raw {
         let u = &ungated.raw[r.frame];
-        assert!(
-            r.loc == u.loc && r.conf == u.conf,
-            "frame {}: head outputs differ from the ungated run",
-            r.frame
-        );
+        assert!(r.loc == u.loc && r.conf == u.conf, "frame {}: head outputs differ from the ungated run", r.frame);
     }
 
-    let off = det(GateMode::Off, 0.5)
-        .run(&images, true)
-        .expect("default-SSD run");
+    let off = det(GateMode::Off, 0.5).run(&images, true).expect("default-SSD run");
     assert_eq!(off.raw.len(), images.len());
     for (r, u) in off.raw.iter().zip(&ungated.raw) {
-        assert!(
-            r.loc == u.loc && r.conf == u.conf,
-            "frame {}: default SSD differs from ungated",
-            r.frame
-        );
+        assert!(r.loc == u.loc && r.conf == u.conf, "frame {}: default SSD differs from ungated", r.frame);
     }
-    assert!(off
-        .frames
-        .iter()
-        .all(|f| f.as_ref().unwrap().gate_prob.is_none()));
+    assert!(off.frames.iter().all(|f| f.as_ref().unwrap().gate_prob.is_none()));
 
     // Nothing above the threshold: no frame dispatched, nothing computed past the gate.
-    let none = det(GateMode::Gated, 1.0)
-        .run(&images, true)
-        .expect("all-skipped run");
+    let none = det(GateMode::Gated, 1.0).run(&images, true).expect("all-skipped run");
     assert!(none.raw.is_empty() && none.frames.iter().all(|f| !f.as_ref().unwrap().dispatched));
 }

@@ -16,18 +16,10 @@ use gated_ssd::{Detection, Detector, DetectorOptions, GateMode};
 const TOL: f64 = 5e-4;
 
 fn detector(config: &str, opts: DetectorOptions) -> Detector {
-    Detector::from_bytes(ctx(), common::synth_weights(config), config, opts)
-        .expect("synth weights load")
+    Detector::from_bytes(ctx(), common::synth_weights(config), config, opts).expect("synth weights load")
 }
 
-fn match_detections(
-    what: &str,
-    ours: &[Detection],
-    boxes: &[f32],
-    scores: &[f32],
-    labels: &[f32],
-    size: (u32, u32),
-) {
+fn match_detections(what: &str, ours: &[Detection], boxes: &[f32], scores: &[f32], labels: &[f32], size: (u32, u32)) {
     let n = scores.len();
     assert_eq!(ours.len(), n, "{what}: number of detections");
     let tol_px = 1e-3 * size.0.max(size.1) as f32;
@@ -55,13 +47,7 @@ fn match_detections(
         });
         used[j] = true;
         worst_s = worst_s.max((d.score - scores[i]).abs());
-        worst_b = worst_b.max(
-            d.bbox
-                .iter()
-                .zip(g)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f32::max),
-        );
+        worst_b = worst_b.max(d.bbox.iter().zip(g).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max));
     }
     eprintln!("{what}: {n} detections matched; worst score diff {worst_s:.2e}, worst box diff {worst_b:.2e} px");
 }
@@ -70,19 +56,9 @@ fn check_config(config: &str) {
     let golden = Golden::open(config);
     let paths = golden.images();
     let images: Vec<_> = paths.iter().map(|p| common::load_image(p)).collect();
-    let det = detector(
-        config,
-        DetectorOptions {
-            gate: GateMode::Ungated,
-            ..Default::default()
-        },
-    );
+    let det = detector(config, DetectorOptions { gate: GateMode::Ungated, ..Default::default() });
     let report = det.run(&images, true).expect("batch runs");
-    let frames: Vec<_> = report
-        .frames
-        .into_iter()
-        .map(|f| f.expect("frame ok"))
-        .collect();
+    let frames: Vec<_> = report.frames.into_iter().map(|f| f.expect("frame ok")).collect();
     let n = images.len();
 
     let (_, gl) = golden.get("gate_logits");
@@ -96,32 +72,15 @@ fn check_config(config: &str) {
     let cf = conf.len() / n;
     for (i, r) in report.raw.iter().enumerate() {
         assert_eq!(r.frame, i);
-        assert_close(
-            &format!("{config} frame {i} loc"),
-            &r.loc,
-            &loc[i * lf..(i + 1) * lf],
-            TOL,
-        );
-        assert_close(
-            &format!("{config} frame {i} conf"),
-            &r.conf,
-            &conf[i * cf..(i + 1) * cf],
-            TOL,
-        );
+        assert_close(&format!("{config} frame {i} loc"), &r.loc, &loc[i * lf..(i + 1) * lf], TOL);
+        assert_close(&format!("{config} frame {i} conf"), &r.conf, &conf[i * cf..(i + 1) * cf], TOL);
     }
     for (i, f) in frames.iter().enumerate() {
         assert!(f.dispatched);
         let (_, b) = golden.get(&format!("det{i}_boxes"));
         let (_, s) = golden.get(&format!("det{i}_scores"));
         let (_, l) = golden.get(&format!("det{i}_labels"));
-        match_detections(
-            &format!("{config} frame {i}"),
-            &f.detections,
-            &b,
-            &s,
-            &l,
-            (f.width, f.height),
-        );
+        match_detections(&format!("{config} frame {i}"), &f.detections, &b, &s, &l, (f.width, f.height));
     }
 }
 
@@ -147,16 +106,9 @@ fn check_intermediates(config: &str) {
     let img = common::load_image(&golden.images()[0]);
     let det = detector(
         config,
-        DetectorOptions {
-            gate: GateMode::Ungated,
-            keep_intermediates: true,
-            max_batch: 1,
-            ..Default::default()
-        },
+        DetectorOptions { gate: GateMode::Ungated, keep_intermediates: true, max_batch: 1, ..Default::default() },
     );
-    det.detect(&[img]).expect("runs")[0]
-        .as_ref()
-        .expect("frame ok");
+    det.detect(&[img]).expect("runs")[0].as_ref().expect("frame ok");
     let mut compared = 0;
     for (ours, theirs, c) in [
         ("input", "dbg_input", 3),
@@ -175,10 +127,7 @@ fn check_intermediates(config: &str) {
         };
         let (_, g) = golden.get(theirs);
         let cp = gated_ssd::kernels::pad4(c) as usize;
-        let unpadded: Vec<f32> = v
-            .chunks(cp)
-            .flat_map(|p| p[..c as usize].to_vec())
-            .collect();
+        let unpadded: Vec<f32> = v.chunks(cp).flat_map(|p| p[..c as usize].to_vec()).collect();
         assert_close(&format!("{config} {ours}"), &unpadded, &g, 2e-3);
         compared += 1;
     }

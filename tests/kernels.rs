@@ -9,9 +9,7 @@
 mod common;
 
 use common::{ctx, SplitMix64};
-use gated_ssd::kernels::{
-    pad4, run_kernel, Act, Conv2d, Depthwise, Kernel, Linear, Pointwise, PoolMean, Preprocess,
-};
+use gated_ssd::kernels::{pad4, run_kernel, Act, Conv2d, Depthwise, Kernel, Linear, Pointwise, PoolMean, Preprocess};
 
 struct Rng(SplitMix64);
 
@@ -54,10 +52,7 @@ struct Expect {
 
 impl Expect {
     fn zeros(n: usize) -> Self {
-        Expect {
-            v: vec![0.0; n],
-            tol: vec![0.0; n],
-        }
+        Expect { v: vec![0.0; n], tol: vec![0.0; n] }
     }
     fn set(&mut self, i: usize, pre: f64, abs_sum: f64, act: Act) {
         let tol_pre = 1e-5 * abs_sum + 1e-6;
@@ -70,10 +65,7 @@ impl Expect {
         let mut worst = (0.0f64, 0usize);
         for (i, (&g, (&v, &t))) in got.iter().zip(self.v.iter().zip(&self.tol)).enumerate() {
             let d = (g as f64 - v).abs();
-            assert!(
-                d <= t,
-                "{what}: output {i}: gpu {g} vs reference {v} (|d| {d:.3e} > tol {t:.3e})"
-            );
+            assert!(d <= t, "{what}: output {i}: gpu {g} vs reference {v} (|d| {d:.3e} > tol {t:.3e})");
             if t > 0.0 && d / t > worst.0 {
                 worst = (d / t, i);
             }
@@ -99,40 +91,19 @@ fn check_pointwise(p: &Pointwise, frames: u32, slots: u32, seed: u64) {
         }
     }
     let mut b = vec![0f32; n4];
-    b[..p.n as usize]
-        .iter_mut()
-        .for_each(|v| *v = rng.f() * 0.1);
+    b[..p.n as usize].iter_mut().for_each(|v| *v = rng.f() * 0.1);
     // SE scales are sigmoid outputs: in (0, 1); zero in the padded channels.
     let s: Vec<f32> = if p.scale {
-        (0..slots as usize * k4)
-            .map(|i| {
-                if i % k4 < p.k as usize {
-                    0.5 + 0.5 * rng.f()
-                } else {
-                    0.0
-                }
-            })
-            .collect()
+        (0..slots as usize * k4).map(|i| if i % k4 < p.k as usize { 0.5 + 0.5 * rng.f() } else { 0.0 }).collect()
     } else {
         vec![0f32; 4]
     };
-    let r = if p.residual {
-        rng.padded(frames as usize, m, p.n, 1.0)
-    } else {
-        vec![0f32; 4]
-    };
+    let r = if p.residual { rng.padded(frames as usize, m, p.n, 1.0) } else { vec![0f32; 4] };
     let fl = frame_list(&mut rng, frames, slots);
     let out = run_kernel(
         &ctx(),
         &Kernel::Pointwise(p.clone()),
-        &[
-            bytes(&x),
-            bytes(&w),
-            bytes(&b),
-            bytes(&s),
-            bytes(&r),
-            bytemuck::cast_slice(&fl),
-        ],
+        &[bytes(&x), bytes(&w), bytes(&b), bytes(&s), bytes(&r), bytemuck::cast_slice(&fl)],
         slots as usize * m * n4 * 4,
         slots,
     )
@@ -169,13 +140,7 @@ fn check_pointwise(p: &Pointwise, frames: u32, slots: u32, seed: u64) {
 fn check_depthwise(p: &Depthwise, frames: u32, slots: u32, seed: u64) {
     let mut rng = Rng::new(seed);
     let cp = pad4(p.c) as usize;
-    let (h, w, ho, wo, ks) = (
-        p.h as usize,
-        p.w as usize,
-        p.ho as usize,
-        p.wo as usize,
-        p.ks as usize,
-    );
+    let (h, w, ho, wo, ks) = (p.h as usize, p.w as usize, p.ho as usize, p.wo as usize, p.ks as usize);
     let x = rng.padded(frames as usize, h * w, p.c, 1.0);
     let wt = rng.padded(ks * ks, 1, p.c, 1.0 / ks as f32);
     let b = rng.padded(1, 1, p.c, 0.1);
@@ -219,14 +184,8 @@ fn check_depthwise(p: &Depthwise, frames: u32, slots: u32, seed: u64) {
 fn check_conv(p: &Conv2d, frames: u32, slots: u32, seed: u64) {
     let mut rng = Rng::new(seed);
     let (cip, cop) = (pad4(p.ci) as usize, pad4(p.co) as usize);
-    let (h, w, ho, wo, kh, kw) = (
-        p.h as usize,
-        p.w as usize,
-        p.ho as usize,
-        p.wo as usize,
-        p.kh as usize,
-        p.kw as usize,
-    );
+    let (h, w, ho, wo, kh, kw) =
+        (p.h as usize, p.w as usize, p.ho as usize, p.wo as usize, p.kh as usize, p.kw as usize);
     let x = rng.padded(frames as usize, h * w, p.ci, 1.0);
     let ws = (3.0 / (p.ci as f32 * (kh * kw) as f32)).sqrt();
     let mut wt = vec![0f32; kh * kw * cip * cop];
@@ -263,18 +222,14 @@ fn check_conv(p: &Conv2d, frames: u32, slots: u32, seed: u64) {
                                 continue;
                             }
                             for ci in 0..p.ci as usize {
-                                let t = x[((f * h + iy as usize) * w + ix as usize) * cip + ci]
-                                    as f64
+                                let t = x[((f * h + iy as usize) * w + ix as usize) * cip + ci] as f64
                                     * wt[((ky * kw + kx) * cip + ci) * cop + co] as f64;
                                 acc += t;
                                 abs += t.abs();
                             }
                         }
                     }
-                    let i = k * p.out_frame as usize
-                        + p.out_offset as usize
-                        + (oy * wo + ox) * p.out_pix as usize
-                        + co;
+                    let i = k * p.out_frame as usize + p.out_offset as usize + (oy * wo + ox) * p.out_pix as usize + co;
                     e.set(i, acc, abs, p.act);
                 }
             }
@@ -300,16 +255,9 @@ fn check_pool(p: &PoolMean, frames: u32, slots: u32, seed: u64) {
     let mut e = Expect::zeros(slots as usize * cp);
     for k in 0..slots as usize {
         for c in 0..p.c as usize {
-            let vals: Vec<f64> = (0..hw)
-                .map(|q| x[(fl[k] as usize * hw + q) * cp + c] as f64)
-                .collect();
+            let vals: Vec<f64> = (0..hw).map(|q| x[(fl[k] as usize * hw + q) * cp + c] as f64).collect();
             let abs: f64 = vals.iter().map(|v| v.abs()).sum::<f64>() / hw as f64;
-            e.set(
-                k * cp + c,
-                vals.iter().sum::<f64>() / hw as f64,
-                abs,
-                Act::None,
-            );
+            e.set(k * cp + c, vals.iter().sum::<f64>() / hw as f64, abs, Act::None);
         }
     }
     e.check(&format!("{p:?}"), &to_f32(&out));
@@ -347,12 +295,8 @@ fn check_linear(p: &Linear, slots: u32, seed: u64) {
 fn check_preprocess(p: &Preprocess, slots: u32, seed: u64) {
     let mut rng = Rng::new(seed);
     let (oh, ow) = (p.oh as usize, p.ow as usize);
-    let px: Vec<u32> = (0..slots as usize * 4 * oh * ow)
-        .map(|_| (rng.0.next() & 0xFF_FFFF) as u32)
-        .collect();
-    let lam: Vec<f32> = (0..slots as usize * (oh + ow))
-        .map(|_| 0.5 + 0.5 * rng.f())
-        .collect();
+    let px: Vec<u32> = (0..slots as usize * 4 * oh * ow).map(|_| (rng.0.next() & 0xFF_FFFF) as u32).collect();
+    let lam: Vec<f32> = (0..slots as usize * (oh + ow)).map(|_| 0.5 + 0.5 * rng.f()).collect();
     let out = run_kernel(
         &ctx(),
         &Kernel::Preprocess(p.clone()),
@@ -373,10 +317,8 @@ fn check_preprocess(p: &Preprocess, slots: u32, seed: u64) {
                         ((u >> (8 * c)) & 255) as f64 / 255.0
                     };
                     let n = |v: f64| (v - p.mean[c] as f64) / p.std[c] as f64;
-                    let r = (1.0 - h1)
-                        * ((1.0 - w1) * n(v(2 * y, 2 * x)) + w1 * n(v(2 * y, 2 * x + 1)))
-                        + h1 * ((1.0 - w1) * n(v(2 * y + 1, 2 * x))
-                            + w1 * n(v(2 * y + 1, 2 * x + 1)));
+                    let r = (1.0 - h1) * ((1.0 - w1) * n(v(2 * y, 2 * x)) + w1 * n(v(2 * y, 2 * x + 1)))
+                        + h1 * ((1.0 - w1) * n(v(2 * y + 1, 2 * x)) + w1 * n(v(2 * y + 1, 2 * x + 1)));
                     e.set(((k * oh + y) * ow + x) * 4 + c, r, 3.0, Act::None);
                 }
             }
@@ -412,18 +354,7 @@ fn depthwise_random_shapes() {
         let pad = rng.below(ks);
         let ho = (h + 2 * pad).saturating_sub(ks) / stride + 1;
         let wo = (w + 2 * pad).saturating_sub(ks) / stride + 1;
-        let p = Depthwise {
-            h,
-            w,
-            c,
-            ho,
-            wo,
-            ks,
-            stride,
-            pad_t: pad,
-            pad_l: pad,
-            act: ACTS[rng.below(4) as usize],
-        };
+        let p = Depthwise { h, w, c, ho, wo, ks, stride, pad_t: pad, pad_l: pad, act: ACTS[rng.below(4) as usize] };
         check_depthwise(&p, 3, 2, 200 + i);
     }
 }
@@ -433,21 +364,12 @@ fn conv2d_random_shapes() {
     let mut rng = Rng::new(3);
     for i in 0..10u64 {
         let (k, stride) = (1 + 2 * rng.below(2), 1 + rng.below(2));
-        let (h, w, ci, co) = (
-            1 + rng.below(12),
-            1 + rng.below(12),
-            1 + rng.below(20),
-            1 + rng.below(30),
-        );
+        let (h, w, ci, co) = (1 + rng.below(12), 1 + rng.below(12), 1 + rng.below(20), 1 + rng.below(30));
         let pad = rng.below(k);
         let ho = (h + 2 * pad).saturating_sub(k) / stride + 1;
         let wo = (w + 2 * pad).saturating_sub(k) / stride + 1;
         // Heads write at an offset inside a larger frame slot with exact channel stride.
-        let (out_pix, out_offset) = if rng.below(2) == 1 {
-            (co, 3 + rng.below(20))
-        } else {
-            (pad4(co), 0)
-        };
+        let (out_pix, out_offset) = if rng.below(2) == 1 { (co, 3 + rng.below(20)) } else { (pad4(co), 0) };
         let out_frame = out_offset + ho * wo * out_pix + rng.below(9);
         let p = Conv2d {
             h,
@@ -474,21 +396,9 @@ fn conv2d_random_shapes() {
 fn pool_and_linear_random_shapes() {
     let mut rng = Rng::new(4);
     for i in 0..8u64 {
-        check_pool(
-            &PoolMean {
-                hw: 1 + rng.below(900),
-                c: 1 + rng.below(300),
-            },
-            3,
-            2,
-            400 + i,
-        );
+        check_pool(&PoolMean { hw: 1 + rng.below(900), c: 1 + rng.below(300) }, 3, 2, 400 + i);
         check_linear(
-            &Linear {
-                i: 1 + rng.below(300),
-                o: 1 + rng.below(40),
-                act: ACTS[rng.below(5) as usize],
-            },
+            &Linear { i: 1 + rng.below(300), o: 1 + rng.below(40), act: ACTS[rng.below(5) as usize] },
             3,
             500 + i,
         );
@@ -497,33 +407,14 @@ fn pool_and_linear_random_shapes() {
 
 #[test]
 fn preprocess_random_weights() {
-    check_preprocess(
-        &Preprocess {
-            oh: 300,
-            ow: 300,
-            mean: [0.485, 0.456, 0.406],
-            std: [0.229, 0.224, 0.225],
-        },
-        2,
-        600,
-    );
-    check_preprocess(
-        &Preprocess {
-            oh: 17,
-            ow: 9,
-            mean: [0.5, 0.25, 0.0],
-            std: [0.5, 1.0, 2.0],
-        },
-        3,
-        601,
-    );
+    check_preprocess(&Preprocess { oh: 300, ow: 300, mean: [0.485, 0.456, 0.406], std: [0.229, 0.224, 0.225] }, 2, 600);
+    check_preprocess(&Preprocess { oh: 17, ow: 9, mean: [0.5, 0.25, 0.0], std: [0.5, 1.0, 2.0] }, 3, 601);
 }
 
 /// Every kernel launch of the real model (both backbones), one slot each, random data.
 fn every_real_layer(config: &str) {
     let bytes = common::synth_weights(config);
-    let wf =
-        gated_ssd::weights::WeightFile::from_bytes(bytes, config).expect("synth weights parse");
+    let wf = gated_ssd::weights::WeightFile::from_bytes(bytes, config).expect("synth weights parse");
     let graph = gated_ssd::model::build(&wf).expect("graph builds");
     let mut seen = std::collections::HashSet::new();
     for (i, op) in graph.ops.iter().enumerate() {

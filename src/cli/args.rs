@@ -12,11 +12,7 @@ pub struct Args {
 impl Args {
     /// `with_value`: options that take a value; `switches`: options that do not.
     pub fn parse(argv: &[String], with_value: &[&str], switches: &[&str]) -> Result<Self, String> {
-        let mut a = Args {
-            values: BTreeMap::new(),
-            flags: Vec::new(),
-            positional: Vec::new(),
-        };
+        let mut a = Args { values: BTreeMap::new(), flags: Vec::new(), positional: Vec::new() };
         let mut it = argv.iter();
         while let Some(arg) = it.next() {
             if arg == "--" {
@@ -31,10 +27,7 @@ impl Args {
                 if with_value.contains(&name) {
                     let v = match inline {
                         Some(v) => v,
-                        None => it
-                            .next()
-                            .cloned()
-                            .ok_or_else(|| format!("--{name} needs a value"))?,
+                        None => it.next().cloned().ok_or_else(|| format!("--{name} needs a value"))?,
                     };
                     a.values.entry(name.to_string()).or_default().push(v);
                 } else if switches.contains(&name) && inline.is_none() {
@@ -54,19 +47,13 @@ impl Args {
     }
 
     pub fn value(&self, name: &str) -> Option<&str> {
-        self.values
-            .get(name)
-            .and_then(|v| v.last())
-            .map(|s| s.as_str())
+        self.values.get(name).and_then(|v| v.last()).map(|s| s.as_str())
     }
 
     pub fn parsed<T: std::str::FromStr>(&self, name: &str) -> Result<Option<T>, String> {
         match self.value(name) {
             None => Ok(None),
-            Some(v) => v
-                .parse()
-                .map(Some)
-                .map_err(|_| format!("--{name}: cannot parse {v:?}")),
+            Some(v) => v.parse().map(Some).map_err(|_| format!("--{name}: cannot parse {v:?}")),
         }
     }
 }

@@ -39,16 +39,7 @@ struct Outcome {
 pub fn run(argv: &[String]) -> Result<i32, String> {
     let a = Args::parse(
         argv,
-        &[
-            "weights",
-            "gate-threshold",
-            "score-threshold",
-            "iou",
-            "max-detections",
-            "max-batch",
-            "json",
-            "raw",
-        ],
+        &["weights", "gate-threshold", "score-threshold", "iou", "max-detections", "max-batch", "json", "raw"],
         &["no-gate", "quiet", "help"],
     )?;
     if a.flag("help") {
@@ -61,10 +52,7 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     if a.flag("no-gate") && a.value("gate-threshold").is_some() {
         return Err("--no-gate and --gate-threshold exclude each other".into());
     }
-    let mut opts = DetectorOptions {
-        gate_threshold: a.parsed("gate-threshold")?,
-        ..Default::default()
-    };
+    let mut opts = DetectorOptions { gate_threshold: a.parsed("gate-threshold")?, ..Default::default() };
     if a.flag("no-gate") {
         opts.gate = GateMode::Ungated;
     }
@@ -80,10 +68,7 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     if let Some(n) = a.parsed("max-batch")? {
         opts.max_batch = n;
     }
-    let weights = a
-        .value("weights")
-        .map(PathBuf::from)
-        .unwrap_or_else(super::default_weights);
+    let weights = a.value("weights").map(PathBuf::from).unwrap_or_else(super::default_weights);
     let ctx = GpuContext::new().map_err(|e| e.to_string())?;
     let det = Detector::from_path(ctx.clone(), &weights, opts).map_err(|e| e.to_string())?;
     for note in &det.info().notes {
@@ -99,15 +84,9 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     // Decode one batch at a time so memory stays bounded however many files are given.
     for chunk in paths.chunks(det.max_batch() as usize) {
         let base = outcomes.len();
-        let decoded: Vec<(usize, Result<image::DynamicImage, Error>)> = chunk
-            .iter()
-            .enumerate()
-            .map(|(i, p)| (base + i, super::images::decode(p)))
-            .collect();
-        let good: Vec<&image::DynamicImage> = decoded
-            .iter()
-            .filter_map(|(_, r)| r.as_ref().ok())
-            .collect();
+        let decoded: Vec<(usize, Result<image::DynamicImage, Error>)> =
+            chunk.iter().enumerate().map(|(i, p)| (base + i, super::images::decode(p))).collect();
+        let good: Vec<&image::DynamicImage> = decoded.iter().filter_map(|(_, r)| r.as_ref().ok()).collect();
         let report = det.run(&good, want_raw).map_err(|e| e.to_string())?;
         let mut frames = report.frames.into_iter();
         let mut good_index = Vec::new();
@@ -119,19 +98,12 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
                 }
                 Err(e) => Err(e),
             };
-            let logits = result
-                .as_ref()
-                .ok()
-                .and_then(|f| f.gate_logits)
-                .unwrap_or([f32::NAN; 2]);
+            let logits = result.as_ref().ok().and_then(|f| f.gate_logits).unwrap_or([f32::NAN; 2]);
             gate_logits.extend(logits);
             if let Err(e) = &result {
                 eprintln!("error: {e}");
             }
-            outcomes.push(Outcome {
-                path: paths[i].clone(),
-                result,
-            });
+            outcomes.push(Outcome { path: paths[i].clone(), result });
         }
         for r in report.raw {
             raw.push((good_index[r.frame], r.loc, r.conf));
@@ -148,14 +120,8 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
         write_json(out, &outcomes).map_err(|e| format!("--json {out}: {e}"))?;
     }
     if let Some(out) = a.value("raw") {
-        write_raw(
-            Path::new(out),
-            &gate_logits,
-            &raw,
-            det.num_anchors(),
-            det.classes().len(),
-        )
-        .map_err(|e| format!("--raw {out}: {e}"))?;
+        write_raw(Path::new(out), &gate_logits, &raw, det.num_anchors(), det.classes().len())
+            .map_err(|e| format!("--raw {out}: {e}"))?;
     }
     if failed > 0 {
         eprintln!("{failed} of {total} images failed");
@@ -175,11 +141,7 @@ fn print_table(outcomes: &[Outcome], threshold: f32, mode: GateMode) {
             Err(e) => println!("{}: ERROR {e}", o.path.display()),
             Ok(f) => {
                 let p = f.gate_prob.map_or("-".into(), |p| format!("{p:.3}"));
-                let state = if f.dispatched {
-                    "dispatched"
-                } else {
-                    "skipped"
-                };
+                let state = if f.dispatched { "dispatched" } else { "skipped" };
                 println!(
                     "{} ({}x{}): p(person) {p}, {state}, {} detections",
                     o.path.display(),
@@ -265,26 +227,12 @@ fn write_raw(
     let loc: Vec<f32> = raw.iter().flat_map(|r| r.1.iter().copied()).collect();
     let conf: Vec<f32> = raw.iter().flat_map(|r| r.2.iter().copied()).collect();
     let b = |v: &[f32]| bytemuck::cast_slice::<f32, u8>(v).to_vec();
-    let (gb, ib, lb, cb) = (
-        b(gate),
-        bytemuck::cast_slice::<i64, u8>(&idx).to_vec(),
-        b(&loc),
-        b(&conf),
-    );
+    let (gb, ib, lb, cb) = (b(gate), bytemuck::cast_slice::<i64, u8>(&idx).to_vec(), b(&loc), b(&conf));
     let tensors = vec![
-        (
-            "gate_logits".to_string(),
-            view(Dtype::F32, vec![n, 2], &gb)?,
-        ),
+        ("gate_logits".to_string(), view(Dtype::F32, vec![n, 2], &gb)?),
         ("frame_index".to_string(), view(Dtype::I64, vec![k], &ib)?),
-        (
-            "loc".to_string(),
-            view(Dtype::F32, vec![k, anchors, 4], &lb)?,
-        ),
-        (
-            "conf".to_string(),
-            view(Dtype::F32, vec![k, anchors, classes], &cb)?,
-        ),
+        ("loc".to_string(), view(Dtype::F32, vec![k, anchors, 4], &lb)?),
+        ("conf".to_string(), view(Dtype::F32, vec![k, anchors, classes], &cb)?),
     ];
     safetensors::serialize_to_file(tensors, None, out).map_err(|e| e.to_string())
 }

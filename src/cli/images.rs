@@ -8,10 +8,7 @@ use gated_ssd::Error;
 pub const MAX_DECODE_BYTES: u64 = 1 << 30;
 
 pub fn decode(path: &Path) -> Result<image::DynamicImage, Error> {
-    let err = |reason: String| Error::ImageFile {
-        path: path.to_path_buf(),
-        reason,
-    };
+    let err = |reason: String| Error::ImageFile { path: path.to_path_buf(), reason };
     let mut reader = image::ImageReader::open(path)
         .map_err(|e| err(e.to_string()))?
         .with_guessed_format()

@@ -25,12 +25,8 @@ pub fn info(argv: &[String]) -> Result<i32, String> {
     for o in &r.others {
         println!("  also found: {o}");
     }
-    let weights = a
-        .value("weights")
-        .map(PathBuf::from)
-        .unwrap_or_else(default_weights);
-    let det = gated_ssd::Detector::from_path(ctx, &weights, Default::default())
-        .map_err(|e| e.to_string())?;
+    let weights = a.value("weights").map(PathBuf::from).unwrap_or_else(default_weights);
+    let det = gated_ssd::Detector::from_path(ctx, &weights, Default::default()).map_err(|e| e.to_string())?;
     let i = det.info();
     println!("weights: {}", weights.display());
     println!(

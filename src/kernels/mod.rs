@@ -5,6 +5,7 @@
 
 mod conv2d;
 mod depthwise;
+mod fma_peak;
 mod linear;
 mod pointwise;
 mod pool;
@@ -13,6 +14,7 @@ mod runner;
 
 pub use conv2d::Conv2d;
 pub use depthwise::Depthwise;
+pub use fma_peak::measure_fma_peak;
 pub use linear::Linear;
 pub use pointwise::Pointwise;
 pub use pool::PoolMean;
@@ -71,26 +73,19 @@ pub static CONV2D: Shader = Shader {
     source: include_str!("../../shaders/conv2d.wgsl"),
     writable: &[false, false, false, false, true],
 };
-pub static POOL_MEAN: Shader = Shader {
-    name: "pool_mean",
-    source: include_str!("../../shaders/pool_mean.wgsl"),
-    writable: &[false, false, true],
-};
+pub static POOL_MEAN: Shader =
+    Shader { name: "pool_mean", source: include_str!("../../shaders/pool_mean.wgsl"), writable: &[false, false, true] };
 pub static LINEAR: Shader = Shader {
     name: "linear",
     source: include_str!("../../shaders/linear.wgsl"),
     writable: &[false, false, false, true],
 };
 
+pub static FMA_PEAK: Shader =
+    Shader { name: "fma_peak", source: include_str!("../../shaders/fma_peak.wgsl"), writable: &[false, true] };
+
 /// Every shader of the crate (validated by naga in `cargo test`).
-pub static ALL_SHADERS: &[&Shader] = &[
-    &PREPROCESS,
-    &POINTWISE,
-    &DEPTHWISE,
-    &CONV2D,
-    &POOL_MEAN,
-    &LINEAR,
-];
+pub static ALL_SHADERS: &[&Shader] = &[&PREPROCESS, &POINTWISE, &DEPTHWISE, &CONV2D, &POOL_MEAN, &LINEAR, &FMA_PEAK];
 
 /// One kernel launch description: which shader, its constants, its workgroup grid per slot.
 #[derive(Debug, Clone, PartialEq)]

@@ -19,12 +19,7 @@ impl PoolMean {
 
     pub fn constants(&self) -> Vec<(&'static str, f64)> {
         let tc = self.tc();
-        vec![
-            ("HW", self.hw as f64),
-            ("C4", (pad4(self.c) / 4) as f64),
-            ("TC", tc as f64),
-            ("TR", (256 / tc) as f64),
-        ]
+        vec![("HW", self.hw as f64), ("C4", (pad4(self.c) / 4) as f64), ("TC", tc as f64), ("TR", (256 / tc) as f64)]
     }
 
     pub fn workgroups(&self) -> (u32, u32) {

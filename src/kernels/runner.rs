@@ -34,21 +34,11 @@ pub fn run_kernel(
         let make = |bytes: &[u8], usage| {
             let mut v = bytes.to_vec();
             v.resize(v.len().max(16).div_ceil(4) * 4, 0);
-            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: None,
-                contents: &v,
-                usage,
-            })
+            device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: None, contents: &v, usage })
         };
-        let bufs: Vec<wgpu::Buffer> = inputs
-            .iter()
-            .map(|b| make(b, wgpu::BufferUsages::STORAGE))
-            .collect();
+        let bufs: Vec<wgpu::Buffer> = inputs.iter().map(|b| make(b, wgpu::BufferUsages::STORAGE)).collect();
         let out_size = (out_bytes.max(16).div_ceil(4) * 4) as u64;
-        let out = make(
-            &vec![0u8; out_size as usize],
-            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-        );
+        let out = make(&vec![0u8; out_size as usize], wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC);
         let read = device.create_buffer(&wgpu::BufferDescriptor {
             label: None,
             size: out_size,
@@ -58,15 +48,9 @@ pub fn run_kernel(
         let mut entries: Vec<wgpu::BindGroupEntry> = bufs
             .iter()
             .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: b.as_entire_binding(),
-            })
+            .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
             .collect();
-        entries.push(wgpu::BindGroupEntry {
-            binding: n_in as u32,
-            resource: out.as_entire_binding(),
-        });
+        entries.push(wgpu::BindGroupEntry { binding: n_in as u32, resource: out.as_entire_binding() });
         let bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: None,
             layout: &compiled.layout,
@@ -86,8 +70,6 @@ pub fn run_kernel(
     })
     .and_then(|read| {
         let len = out_bytes.max(16).div_ceil(4) as u64 * 4;
-        crate::readback::map_read_with(ctx, &read, 0, len, "run_kernel", |b| {
-            b[..out_bytes].to_vec()
-        })
+        crate::readback::map_read_with(ctx, &read, 0, len, "run_kernel", |b| b[..out_bytes].to_vec())
     })
 }

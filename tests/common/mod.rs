@@ -18,8 +18,7 @@ pub fn fixtures() -> PathBuf {
 pub fn ctx() -> Arc<GpuContext> {
     static CTX: OnceLock<Arc<GpuContext>> = OnceLock::new();
     CTX.get_or_init(|| {
-        let c =
-            GpuContext::new().expect("a GPU adapter (install mesa-vulkan-drivers for lavapipe)");
+        let c = GpuContext::new().expect("a GPU adapter (install mesa-vulkan-drivers for lavapipe)");
         eprintln!("adapter: {}", c.report());
         c
     })
@@ -81,28 +80,15 @@ pub struct OwnedTensor {
 }
 
 pub fn f32_tensor(name: &str, shape: &[usize], v: &[f32]) -> OwnedTensor {
-    OwnedTensor {
-        name: name.into(),
-        shape: shape.to_vec(),
-        dtype: Dtype::F32,
-        data: bytemuck::cast_slice(v).to_vec(),
-    }
+    OwnedTensor { name: name.into(), shape: shape.to_vec(), dtype: Dtype::F32, data: bytemuck::cast_slice(v).to_vec() }
 }
 
 pub fn serialize(tensors: &[OwnedTensor], metadata: &[(&str, &str)]) -> Vec<u8> {
     let views: Vec<(String, TensorView)> = tensors
         .iter()
-        .map(|t| {
-            (
-                t.name.clone(),
-                TensorView::new(t.dtype, t.shape.clone(), &t.data).expect("valid tensor"),
-            )
-        })
+        .map(|t| (t.name.clone(), TensorView::new(t.dtype, t.shape.clone(), &t.data).expect("valid tensor")))
         .collect();
-    let md: HashMap<String, String> = metadata
-        .iter()
-        .map(|(k, v)| (k.to_string(), v.to_string()))
-        .collect();
+    let md: HashMap<String, String> = metadata.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
     safetensors::serialize(views, Some(md)).expect("serialise")
 }
 
@@ -112,8 +98,7 @@ pub struct Manifest {
 }
 
 pub fn manifest(config: &str) -> Manifest {
-    let text = std::fs::read_to_string(fixtures().join(format!("synth_{config}.manifest.json")))
-        .expect("manifest");
+    let text = std::fs::read_to_string(fixtures().join(format!("synth_{config}.manifest.json"))).expect("manifest");
     let json: serde_json::Value = serde_json::from_str(&text).expect("manifest json");
     let tensors = json["tensors"]
         .as_array()
@@ -121,12 +106,7 @@ pub fn manifest(config: &str) -> Manifest {
         .iter()
         .map(|t| {
             let name = t[0].as_str().unwrap().to_string();
-            let shape = t[1]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|d| d.as_u64().unwrap() as usize)
-                .collect();
+            let shape = t[1].as_array().unwrap().iter().map(|d| d.as_u64().unwrap() as usize).collect();
             (name, shape, t[2].as_str().unwrap().to_string())
         })
         .collect();
@@ -138,18 +118,12 @@ pub fn manifest(config: &str) -> Manifest {
 pub fn synth_tensors(config: &str) -> (Vec<OwnedTensor>, Manifest) {
     let m = manifest(config);
     let seed = m.json["seed"].as_u64().unwrap();
-    let bn_bytes =
-        std::fs::read(fixtures().join(m.json["bnstats"].as_str().unwrap())).expect("bnstats");
+    let bn_bytes = std::fs::read(fixtures().join(m.json["bnstats"].as_str().unwrap())).expect("bnstats");
     let bn = SafeTensors::deserialize(&bn_bytes).expect("bnstats safetensors");
     let mut out = Vec::new();
     for (name, shape, dtype) in &m.tensors {
         if name.ends_with("num_batches_tracked") {
-            out.push(OwnedTensor {
-                name: name.clone(),
-                shape: shape.clone(),
-                dtype: Dtype::I64,
-                data: vec![0u8; 8],
-            });
+            out.push(OwnedTensor { name: name.clone(), shape: shape.clone(), dtype: Dtype::I64, data: vec![0u8; 8] });
             assert_eq!(dtype, "I64");
         } else if name.ends_with("running_mean") || name.ends_with("running_var") {
             let t = bn.tensor(name).expect("bn stat");
@@ -169,20 +143,10 @@ pub fn synth_tensors(config: &str) -> (Vec<OwnedTensor>, Manifest) {
 /// synth-v1 weights file bytes of a fixture config, with its arch/classes metadata.
 pub fn synth_weights(config: &str) -> Vec<u8> {
     let (tensors, m) = synth_tensors(config);
-    let classes: Vec<String> = m.json["classes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|c| c.as_str().unwrap().to_string())
-        .collect();
+    let classes: Vec<String> =
+        m.json["classes"].as_array().unwrap().iter().map(|c| c.as_str().unwrap().to_string()).collect();
     let classes = classes.join(",");
-    serialize(
-        &tensors,
-        &[
-            ("arch", m.json["arch"].as_str().unwrap()),
-            ("classes", &classes),
-        ],
-    )
+    serialize(&tensors, &[("arch", m.json["arch"].as_str().unwrap()), ("classes", &classes)])
 }
 
 // ---- goldens --------------------------------------------------------------------------
@@ -193,10 +157,7 @@ pub struct Golden {
 
 impl Golden {
     pub fn open(config: &str) -> Self {
-        Golden {
-            bytes: std::fs::read(fixtures().join(format!("golden_{config}.safetensors")))
-                .expect("golden file"),
-        }
+        Golden { bytes: std::fs::read(fixtures().join(format!("golden_{config}.safetensors"))).expect("golden file") }
     }
 
     fn st(&self) -> SafeTensors<'_> {
@@ -209,34 +170,17 @@ impl Golden {
 
     pub fn metadata(&self, key: &str) -> String {
         let (_, md) = SafeTensors::read_metadata(&self.bytes).unwrap();
-        md.metadata()
-            .as_ref()
-            .and_then(|m| m.get(key).cloned())
-            .unwrap_or_default()
+        md.metadata().as_ref().and_then(|m| m.get(key).cloned()).unwrap_or_default()
     }
 
     /// A tensor as f32 (F32, F16 or I64 stored).
     pub fn get(&self, name: &str) -> (Vec<usize>, Vec<f32>) {
         let st = self.st();
-        let t = st
-            .tensor(name)
-            .unwrap_or_else(|_| panic!("golden tensor {name}"));
+        let t = st.tensor(name).unwrap_or_else(|_| panic!("golden tensor {name}"));
         let v = match t.dtype() {
-            Dtype::F32 => t
-                .data()
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-                .collect(),
-            Dtype::F16 => t
-                .data()
-                .chunks_exact(2)
-                .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
-                .collect(),
-            Dtype::I64 => t
-                .data()
-                .chunks_exact(8)
-                .map(|c| i64::from_le_bytes(c.try_into().unwrap()) as f32)
-                .collect(),
+            Dtype::F32 => t.data().chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect(),
+            Dtype::F16 => t.data().chunks_exact(2).map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32()).collect(),
+            Dtype::I64 => t.data().chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().unwrap()) as f32).collect(),
             d => panic!("unexpected dtype {d:?}"),
         };
         (t.shape().to_vec(), v)
@@ -244,9 +188,7 @@ impl Golden {
 
     pub fn images(&self) -> Vec<PathBuf> {
         let list: Vec<String> = serde_json::from_str(&self.metadata("images")).unwrap();
-        list.iter()
-            .map(|n| fixtures().join("images").join(n))
-            .collect()
+        list.iter().map(|n| fixtures().join("images").join(n)).collect()
     }
 }
 
@@ -254,10 +196,7 @@ impl Golden {
 pub fn scaled_error(a: &[f32], b: &[f32]) -> f64 {
     assert_eq!(a.len(), b.len(), "length mismatch");
     let scale = b.iter().fold(0f64, |m, v| m.max(v.abs() as f64)).max(1e-30);
-    let err = a
-        .iter()
-        .zip(b)
-        .fold(0f64, |m, (x, y)| m.max((*x as f64 - *y as f64).abs()));
+    let err = a.iter().zip(b).fold(0f64, |m, (x, y)| m.max((*x as f64 - *y as f64).abs()));
     err / scale
 }
 
