@@ -68,7 +68,20 @@ impl WeightFile {
         let (header_len, meta): (usize, Metadata) = SafeTensors::read_metadata(storage.bytes())
             .map_err(|e| Error::weights(&name, WeightsProblem::Format(format!("{e:?}"))))?;
         let metadata = meta.metadata().clone().unwrap_or_default();
-        let tensors = meta.tensors().into_iter().map(|(k, v)| (k, v.clone())).collect();
+        let tensors: HashMap<String, TensorInfo> = meta.tensors().into_iter().map(|(k, v)| (k, v.clone())).collect();
+        // A zero-element tensor costs no bytes whatever its other dimensions claim
+        // (`[2^40, 0, 3, 3]`), and widths are read from shapes: refuse empty tensors (none of
+        // these models has one) so every dimension stays bounded by the file's size.
+        if let Some((t, info)) = tensors.iter().filter(|(_, i)| i.shape.contains(&0)).min_by_key(|(k, _)| *k) {
+            return Err(Error::weights(
+                &name,
+                WeightsProblem::Shape {
+                    tensor: t.clone(),
+                    expected: "at least one element".into(),
+                    found: info.shape.clone(),
+                },
+            ));
+        }
         Ok(WeightFile {
             name,
             storage,
