@@ -1,0 +1,305 @@
+//! The command line meets broken files (issue 7): corrupt weights and broken images are fed to
+//! `gated-ssd detect --weights W --json - IMG...` beside good ones. Exit status 1 when some
+//! image failed, 2 on a weights, GPU or usage error; always a message naming the file; never
+//! "panicked"; every good image's result present, and the same as without the broken ones.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_gated-ssd");
+
+/// `target/tmp/reliability_cli`, rebuilt once per run of this test binary.
+fn dir() -> &'static Path {
+    static D: OnceLock<PathBuf> = OnceLock::new();
+    D.get_or_init(|| {
+        let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("reliability_cli");
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    })
+}
+
+fn write(name: &str, bytes: &[u8]) -> PathBuf {
+    let p = dir().join(name);
+    std::fs::write(&p, bytes).unwrap();
+    p
+}
+
+fn good_weights() -> &'static Path {
+    static W: OnceLock<PathBuf> = OnceLock::new();
+    W.get_or_init(|| write("good.safetensors", &common::synth_weights("efficientnet_b0")))
+}
+
+fn fixture(name: &str) -> PathBuf {
+    common::fixtures().join("images").join(name)
+}
+
+fn run(args: &[&Path], env: &[(&str, &str)]) -> Output {
+    let mut cmd = Command::new(BIN);
+    cmd.args(args);
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let out = cmd.output().expect("run gated-ssd");
+    let (so, se) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(!so.contains("panicked") && !se.contains("panicked"), "a panic:\nstdout:\n{so}\nstderr:\n{se}");
+    assert!(out.status.code().is_some(), "killed by a signal: {:?}\nstderr:\n{se}", out.status);
+    out
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn detect(weights: &Path, images: &[PathBuf], env: &[(&str, &str)]) -> Output {
+    let mut args: Vec<&Path> =
+        vec![Path::new("detect"), Path::new("--weights"), weights, Path::new("--json"), Path::new("-")];
+    args.extend(images.iter().map(|p| p.as_path()));
+    run(&args, env)
+}
+
+fn json(o: &Output) -> Vec<Value> {
+    let v: Value = serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|e| panic!("stdout is not JSON ({e}):\n{}", String::from_utf8_lossy(&o.stdout)));
+    v["images"].as_array().expect("images array").clone()
+}
+
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut c = 0xffff_ffffu32;
+    for &b in bytes {
+        c ^= b as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
+    out.extend_from_slice(&(data.len() as u32).to_be_bytes());
+    let mut body = kind.to_vec();
+    body.extend_from_slice(data);
+    out.extend_from_slice(&body);
+    out.extend_from_slice(&crc32(&body).to_be_bytes());
+}
+
+/// A well-formed PNG header claiming `w`x`h` RGB8 (30 GB for 100000x100000), a few bytes of
+/// data and IEND: the decoder must refuse it by its limits, not try to allocate it.
+fn png_claiming(w: u32, h: u32) -> Vec<u8> {
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut ihdr = Vec::new();
+    ihdr.extend_from_slice(&w.to_be_bytes());
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
+    chunk(&mut out, b"IHDR", &ihdr);
+    chunk(&mut out, b"IDAT", &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01]);
+    chunk(&mut out, b"IEND", &[]);
+    out
+}
+
+fn encode(img: &image::DynamicImage, format: image::ImageFormat) -> Vec<u8> {
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, format).expect("encode");
+    out.into_inner()
+}
+
+struct Case {
+    path: PathBuf,
+    good: bool,
+    /// Width and height a good image must report.
+    size: (u32, u32),
+}
+
+/// Good images in every colour type and size that decodes, and broken ones of every kind.
+fn image_cases() -> Vec<Case> {
+    let rgb = common::load_image(&fixture("rgb_640x480.png"));
+    let png = std::fs::read(fixture("rgb_300x300.png")).unwrap();
+    let mut corrupt_png = png.clone();
+    let mid = corrupt_png.len() / 2;
+    for b in &mut corrupt_png[mid..mid + 64] {
+        *b ^= 0x5a;
+    }
+    let jpeg = encode(&rgb, image::ImageFormat::Jpeg);
+    let mut corrupt_jpeg = jpeg[..2].to_vec();
+    corrupt_jpeg.extend((0..4000u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8));
+    let big = image::DynamicImage::ImageRgb8(image::RgbImage::from_fn(4000, 3000, |x, y| {
+        image::Rgb([(x / 16) as u8, (y / 12) as u8, ((x ^ y) & 0xff) as u8])
+    }));
+    let good = |path: PathBuf, size| Case { path, good: true, size };
+    let bad = |name: &str, bytes: &[u8]| Case { path: write(name, bytes), good: false, size: (0, 0) };
+    vec![
+        good(fixture("rgb_300x300.png"), (300, 300)),
+        bad("truncated.png", &png[..png.len() / 2]),
+        good(fixture("gray_64x48.png"), (64, 48)),
+        bad("corrupt.png", &corrupt_png),
+        good(write("rgb16.png", &encode(&rgb.to_rgb16().into(), image::ImageFormat::Png)), (640, 480)),
+        bad("not-an-image.png", b"this is a text file, not a PNG\n"),
+        good(write("gray-alpha.png", &encode(&rgb.to_luma_alpha8().into(), image::ImageFormat::Png)), (640, 480)),
+        bad("empty.jpg", b""),
+        good(fixture("rgba_120x90.png"), (120, 90)),
+        bad("corrupt.jpg", &corrupt_jpeg),
+        good(write("one-pixel.png", &encode(&rgb.crop_imm(5, 5, 1, 1), image::ImageFormat::Png)), (1, 1)),
+        bad("huge-claim.png", &png_claiming(100_000, 100_000)),
+        good(write("large-4000x3000.jpg", &encode(&big, image::ImageFormat::Jpeg)), (4000, 3000)),
+        Case { path: dir().join("does-not-exist.png"), good: false, size: (0, 0) },
+        good(write("photo.jpg", &jpeg), (640, 480)),
+    ]
+}
+
+#[test]
+fn broken_images_fail_alone_and_every_good_result_is_kept() {
+    let cases = image_cases();
+    let paths: Vec<PathBuf> = cases.iter().map(|c| c.path.clone()).collect();
+    let out = detect(good_weights(), &paths, &[]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "exit status 1 when some image failed\n{err}");
+    let images = json(&out);
+    assert_eq!(images.len(), cases.len(), "one entry per input, in order");
+    let failed = cases.iter().filter(|c| !c.good).count();
+    assert!(err.contains(&format!("{failed} of {} images failed", cases.len())), "{err}");
+    for (c, j) in cases.iter().zip(&images) {
+        let shown = c.path.display().to_string();
+        assert_eq!(j["path"], Value::String(shown.clone()));
+        if c.good {
+            assert!(j.get("error").is_none(), "{shown} failed: {}", j["error"]);
+            assert_eq!(
+                (j["width"].as_u64(), j["height"].as_u64()),
+                (Some(c.size.0 as u64), Some(c.size.1 as u64)),
+                "{shown}"
+            );
+            assert!(j["gate_prob"].as_f64().is_some_and(|p| (0.0..=1.0).contains(&p)), "{shown}: {}", j["gate_prob"]);
+            assert!(j["detections"].is_array());
+        } else {
+            let e = j["error"].as_str().unwrap_or_else(|| panic!("{shown} did not fail: {j}"));
+            assert!(e.contains(&shown), "the error names the file: {e}");
+            assert!(err.contains(&format!("error: image {shown}: ")), "stderr reports {shown}:\n{err}");
+            assert_eq!(j["detections"], Value::Array(vec![]));
+        }
+    }
+    let huge = images.iter().find(|j| j["path"].as_str().unwrap().ends_with("huge-claim.png")).unwrap();
+    assert!(
+        huge["error"].as_str().unwrap().to_lowercase().contains("limit"),
+        "refused by its limits: {}",
+        huge["error"]
+    );
+
+    // The good images alone give exactly the same results: nothing lost or shifted.
+    let good: Vec<PathBuf> = cases.iter().filter(|c| c.good).map(|c| c.path.clone()).collect();
+    let alone = detect(good_weights(), &good, &[]);
+    assert_eq!(alone.status.code(), Some(0), "{}", stderr(&alone));
+    let alone = json(&alone);
+    let mixed: Vec<&Value> = cases.iter().zip(&images).filter(|(c, _)| c.good).map(|(_, j)| j).collect();
+    assert_eq!(mixed.len(), alone.len());
+    for (m, a) in mixed.iter().zip(&alone) {
+        assert_eq!(*m, a, "{}: result differs when broken images are beside it", a["path"]);
+    }
+}
+
+/// A truncated JPEG may be decoded leniently (the missing part gray) or refused; either way it
+/// is reported, the run goes on, and the good image is processed.
+#[test]
+fn truncated_jpeg_is_decoded_or_refused_alone() {
+    let rgb = common::load_image(&fixture("rgb_640x480.png"));
+    let jpeg = encode(&rgb, image::ImageFormat::Jpeg);
+    let cut = write("truncated.jpg", &jpeg[..jpeg.len() / 3]);
+    let out = detect(good_weights(), &[cut.clone(), fixture("rgb_300x300.png")], &[]);
+    let images = json(&out);
+    assert_eq!(images.len(), 2);
+    match images[0].get("error") {
+        Some(e) => {
+            assert_eq!(out.status.code(), Some(1));
+            assert!(e.as_str().unwrap().contains(&cut.display().to_string()));
+        }
+        None => {
+            assert_eq!(out.status.code(), Some(0));
+            assert_eq!(images[0]["width"].as_u64(), Some(640));
+        }
+    }
+    assert!(images[1].get("error").is_none() && images[1]["width"].as_u64() == Some(300));
+}
+
+/// Broken weights files: exit status 2, a message naming the file (and the tensor where
+/// there is one), no panic, nothing on stdout.
+#[test]
+fn broken_weights_exit_2_naming_the_file_and_tensor() {
+    let good = std::fs::read(good_weights()).unwrap();
+    let header = u64::from_le_bytes(good[..8].try_into().unwrap()) as usize;
+    let (mut tensors, _) = common::synth_tensors("efficientnet_b0");
+    let meta = [("arch", "efficientnet_b0"), ("classes", "background,person")];
+    let nan_name = "backbone.features.6.0.block.3.0.weight";
+    let t = tensors.iter_mut().find(|t| t.name == nan_name).unwrap();
+    t.data[40..44].copy_from_slice(&f32::NAN.to_le_bytes());
+    let nan = common::serialize(&tensors, &meta);
+    let mut absurd = good[..64].to_vec();
+    absurd[..8].copy_from_slice(&u64::MAX.to_le_bytes());
+    let mut corrupt = good.clone();
+    corrupt[8 + header / 2..8 + header / 2 + 4].copy_from_slice(b"\"\"}{");
+    let arch = {
+        let (t, _) = common::synth_tensors("efficientnet_b0");
+        common::serialize(&t, &[("arch", "yolo_v9"), ("classes", "background,person")])
+    };
+    let cases: Vec<(PathBuf, &str)> = vec![
+        (dir().join("no-such-weights.safetensors"), "cannot read the file"),
+        (
+            write("weights-is-a-png.safetensors", &std::fs::read(fixture("gray_64x48.png")).unwrap()),
+            "not a valid safetensors",
+        ),
+        (write("weights-truncated.safetensors", &good[..good.len() - 4096]), "not a valid safetensors"),
+        (write("weights-corrupt-header.safetensors", &corrupt), "not a valid safetensors"),
+        (write("weights-absurd-header.safetensors", &absurd), "not a valid safetensors"),
+        (write("weights-nan.safetensors", &nan), nan_name),
+        (write("weights-unknown-arch.safetensors", &arch), "unknown arch \"yolo_v9\""),
+    ];
+    let img = vec![fixture("rgb_300x300.png")];
+    for (w, want) in &cases {
+        let out = detect(w, &img, &[]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{}: exit status\n{err}", w.display());
+        assert!(err.contains(&format!("error: weights {}: ", w.display())), "{}: names the file\n{err}", w.display());
+        assert!(err.contains(want), "{}: says {want:?}\n{err}", w.display());
+        assert!(out.stdout.is_empty(), "no partial JSON on a weights error");
+    }
+}
+
+#[test]
+fn no_adapter_exits_2_with_the_install_hint() {
+    let out = detect(good_weights(), &[fixture("rgb_300x300.png")], &[("GATED_SSD_ADAPTER", "no-such-adapter-7f3a9c")]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("no GPU adapter found") && err.contains("mesa-vulkan-drivers"), "{err}");
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    for args in [
+        vec!["detect"],
+        vec!["detect", "--max-batch", "many", "x.png"],
+        vec!["detect", "--no-gate", "--gate-threshold", "0.3", "x.png"],
+        vec!["detect", "--bogus", "x.png"],
+        vec!["frobnicate"],
+    ] {
+        let paths: Vec<&Path> = args.iter().map(Path::new).collect();
+        let out = run(&paths, &[]);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+        assert!(stderr(&out).starts_with("error: "), "{args:?}: {}", stderr(&out));
+    }
+    // An option the detector refuses is a usage error too, not a panic.
+    let out = run(
+        &[
+            Path::new("detect"),
+            Path::new("--weights"),
+            good_weights(),
+            Path::new("--iou"),
+            Path::new("7"),
+            &fixture("rgb_300x300.png"),
+        ],
+        &[],
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("nms_iou"), "{}", stderr(&out));
+}
