@@ -10,6 +10,7 @@ use crate::anchors;
 use crate::arch::INPUT_SIZE;
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
+use crate::kernels::KernelProfile;
 use crate::model::{self, Graph, ModelInfo, Stage, GATE_STRIDE};
 use crate::plan::{Plan, PlanStats};
 use crate::postprocess::{self, Detection, PostprocessOptions, Scratch};
@@ -40,6 +41,9 @@ pub struct DetectorOptions {
     pub max_batch: u32,
     /// Record GPU time per stage with timestamp queries (when the adapter has them).
     pub profile: bool,
+    /// Kernel family; `None` picks by adapter (register-blocked on CPU adapters, tiled on GPUs;
+    /// `GATED_SSD_KERNELS=tiled|blocked` overrides).
+    pub kernels: Option<KernelProfile>,
     /// Keep every intermediate tensor in its own buffer so [`Detector::debug_tensor`] can read
     /// it after a batch (debugging; costs memory).
     pub keep_intermediates: bool,
@@ -53,6 +57,7 @@ impl Default for DetectorOptions {
             postprocess: PostprocessOptions::default(),
             max_batch: 6,
             profile: false,
+            kernels: None,
             keep_intermediates: false,
         }
     }
@@ -103,6 +108,17 @@ pub struct Timing {
     pub total_ms: f64,
     /// GPU time per stage (`preprocess`, `backbone`, `gate`, `extras+heads`).
     pub gpu_ms: BTreeMap<&'static str, f64>,
+}
+
+/// Per-call knobs of [`Detector::run_with`].
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions<'a> {
+    /// Return the raw head outputs of dispatched frames.
+    pub keep_raw: bool,
+    /// With [`GateMode::Gated`]: dispatch exactly these frames (one flag per input image)
+    /// instead of what the gate decides. The gate still runs and is reported; for benchmarks
+    /// on synthetic inputs.
+    pub force_dispatch: Option<&'a [bool]>,
 }
 
 /// Everything one call produced.
@@ -171,7 +187,8 @@ impl Detector {
     }
 
     pub fn from_weights(ctx: Arc<GpuContext>, wf: &WeightFile, opts: DetectorOptions) -> Result<Self> {
-        let graph = model::build(wf)?;
+        let profile = opts.kernels.unwrap_or_else(|| KernelProfile::for_adapter(&ctx.report().device_type));
+        let graph = model::build_with(wf, profile)?;
         let threshold = opts.gate_threshold.or(graph.info.gate_threshold).unwrap_or(0.5);
         check_unit("gate_threshold", threshold)?;
         check_unit("score_threshold", opts.postprocess.score_threshold)?;
@@ -263,6 +280,19 @@ impl Detector {
 
     /// Like [`Detector::detect`], with timing and optionally the raw head outputs.
     pub fn run<I: FrameSource>(&self, images: &[I], keep_raw: bool) -> Result<BatchReport> {
+        self.run_with(images, &RunOptions { keep_raw, force_dispatch: None })
+    }
+
+    /// [`Detector::run`] with every knob: raw outputs, and a forced gate decision.
+    pub fn run_with<I: FrameSource>(&self, images: &[I], ro: &RunOptions) -> Result<BatchReport> {
+        if let Some(f) = ro.force_dispatch {
+            if f.len() != images.len() {
+                return Err(Error::InvalidOption {
+                    option: "force_dispatch",
+                    reason: format!("{} decisions for {} images", f.len(), images.len()),
+                });
+            }
+        }
         let t0 = Instant::now();
         let mut frames: Vec<Option<Result<Frame>>> = (0..images.len()).map(|_| None).collect();
         let mut valid = Vec::new();
@@ -285,7 +315,8 @@ impl Detector {
             .map_err(|_| Error::Gpu { context: "detector".into(), message: "a previous call panicked".into() })?;
         for chunk in valid.chunks(self.stats.max_batch as usize) {
             let srcs: Vec<&dyn FrameSource> = chunk.iter().map(|&i| &images[i] as &dyn FrameSource).collect();
-            let out = self.run_chunk(&mut rt, &srcs, keep_raw, &mut timing)?;
+            let force: Option<Vec<bool>> = ro.force_dispatch.map(|f| chunk.iter().map(|&i| f[i]).collect());
+            let out = self.run_chunk(&mut rt, &srcs, ro.keep_raw, force.as_deref(), &mut timing)?;
             for (j, (frame, r)) in out.into_iter().enumerate() {
                 frames[chunk[j]] = Some(Ok(frame));
                 if let Some((loc, conf)) = r {
@@ -304,6 +335,7 @@ impl Detector {
         rt: &mut Runtime,
         imgs: &[&dyn FrameSource],
         keep_raw: bool,
+        force: Option<&[bool]>,
         timing: &mut Timing,
     ) -> Result<Vec<(Frame, Option<(Vec<f32>, Vec<f32>)>)>> {
         let ctx = &*self.ctx;
@@ -338,7 +370,10 @@ impl Detector {
             rt.plan.read_gate(ctx, &mut rt.gate[..n as usize * GATE_STRIDE])?;
             timing.backbone_gate_ms += ms(t);
             let t = Instant::now();
-            dispatched = (0..n).filter(|&i| gate_prob(&rt.gate, i as usize) > self.threshold).collect();
+            dispatched = match force {
+                Some(f) => (0..n).filter(|&i| f[i as usize]).collect(),
+                None => (0..n).filter(|&i| gate_prob(&rt.gate, i as usize) > self.threshold).collect(),
+            };
             rt.plan.write_dispatched(ctx, &dispatched);
             timing.decide_ms += ms(t);
             let k = dispatched.len() as u32;
@@ -435,6 +470,19 @@ impl Detector {
         }
         timing.postprocess_ms += ms(t);
         Ok(out)
+    }
+
+    /// Run `images` once (buffers get real data), then time each kernel launch separately
+    /// over all of their frames with timestamp queries (every stage over every frame, whatever
+    /// the gate decided). Empty when the adapter has no timestamp queries.
+    pub fn profile_ops<I: FrameSource>(&self, images: &[I]) -> Result<Vec<crate::plan::OpTime>> {
+        let n = images.len().min(self.stats.max_batch as usize);
+        self.run(&images[..n], false)?;
+        let rt = self
+            .rt
+            .lock()
+            .map_err(|_| Error::Gpu { context: "detector".into(), message: "a previous call panicked".into() })?;
+        rt.plan.profile_ops(&self.ctx, |_| n as u32)
     }
 
     /// Read an intermediate tensor of the last batch by name (`input`, `backbone.features.3.1.block.3`,

@@ -35,10 +35,10 @@ pub mod preprocess;
 mod readback;
 pub mod weights;
 
-pub use detector::{BatchReport, Detector, DetectorOptions, Frame, GateMode, RawHeads, Timing};
+pub use detector::{BatchReport, Detector, DetectorOptions, Frame, GateMode, RawHeads, RunOptions, Timing};
 pub use error::{Error, Result, WeightsProblem};
 pub use gpu::{AdapterReport, GpuContext, GpuOptions, ENV_ADAPTER, ENV_BACKEND};
 pub use model::ModelInfo;
-pub use plan::PlanStats;
+pub use plan::{OpTime, PlanStats};
 pub use postprocess::{Detection, PostprocessOptions};
 pub use preprocess::FrameSource;

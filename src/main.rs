@@ -7,6 +7,7 @@ gated-ssd — gated EfficientNet-B0 SSD300 pedestrian detector on the GPU (wgpu)
 
 usage:
   gated-ssd detect [OPTIONS] IMAGE...   detect pedestrians (see `gated-ssd detect --help`)
+  gated-ssd bench [OPTIONS]             the paper's Table I on this adapter (see --help)
   gated-ssd info [--weights FILE]       adapter, model and execution plan
 
 environment:
@@ -24,6 +25,7 @@ fn main() {
     };
     let result = match cmd {
         "detect" => cli::detect::run(rest),
+        "bench" => cli::bench::run(rest),
         "info" => cli::info(rest),
         "-h" | "--help" | "help" => {
             println!("{USAGE}");

@@ -5,7 +5,7 @@
 
 use crate::arch::{self, Arch, EXTRAS, HEAD_CHANNELS, INPUT_SIZE, STEM_CHANNELS, TAP_FEATURES};
 use crate::error::{Result, WeightsProblem};
-use crate::kernels::{pad4, Act, Conv2d, Depthwise, Kernel, Linear, Pointwise, PoolMean, Preprocess};
+use crate::kernels::{pad4, Act, Conv2d, Depthwise, Kernel, KernelProfile, Linear, Pointwise, PoolMean, Preprocess};
 use crate::weights::WeightFile;
 
 /// Which compute pass an op belongs to (one pass per stage, timed separately).
@@ -126,6 +126,7 @@ pub const GATE_STRIDE: usize = 4;
 struct Builder<'a> {
     wf: &'a WeightFile,
     arch: &'static Arch,
+    profile: KernelProfile,
     tensors: Vec<TensorDesc>,
     ops: Vec<Op>,
     weights: Vec<f32>,
@@ -224,6 +225,7 @@ impl<'a> Builder<'a> {
             act,
             scale: scale.is_some(),
             residual: residual.is_some(),
+            variant: self.profile.gemm_variant(x.h * x.w, cout),
         });
         let binds = vec![
             Bind::Tensor(x.t),
@@ -273,6 +275,7 @@ impl<'a> Builder<'a> {
             out_frame: ho * wo * pad4(cout),
             out_offset: 0,
             out_pix: pad4(cout),
+            variant: self.profile.gemm_variant(ho * wo, cout),
         };
         self.conv_into(name, stage, x, frames, wb, kern, y.t);
         y
@@ -317,6 +320,7 @@ impl<'a> Builder<'a> {
             pad_t: pad,
             pad_l: pad,
             act: self.arch.act,
+            variant: self.profile.depthwise_variant(),
         });
         self.op(
             prefix,
@@ -515,8 +519,13 @@ fn model_info(wf: &WeightFile, num_classes: usize, gate_width: u32) -> Result<Mo
     })
 }
 
-/// Build the whole graph from a weights file.
+/// Build the whole graph from a weights file (tiled kernels).
 pub fn build(wf: &WeightFile) -> Result<Graph> {
+    build_with(wf, KernelProfile::Tiled)
+}
+
+/// Build the whole graph from a weights file, with the kernel family `profile`.
+pub fn build_with(wf: &WeightFile, profile: KernelProfile) -> Result<Graph> {
     // Widths read from shapes: classes from the first classification head, gate width from
     // the gate's conv.
     let cls0 = wf.shape("head.classification_head.module_list.0.weight")?;
@@ -540,7 +549,7 @@ pub fn build(wf: &WeightFile) -> Result<Graph> {
     let gate_width = gshape[0] as u32;
     let info = model_info(wf, num_classes, gate_width)?;
     let arch = arch::arch_by_name(info.arch).expect("model_info returns a known arch");
-    let mut b = Builder { wf, arch, tensors: Vec::new(), ops: Vec::new(), weights: Vec::new() };
+    let mut b = Builder { wf, arch, profile, tensors: Vec::new(), ops: Vec::new(), weights: Vec::new() };
 
     // Preprocess: host-gathered pixels -> normalised 300x300 NHWC.
     let s = INPUT_SIZE;
@@ -645,6 +654,7 @@ pub fn build(wf: &WeightFile) -> Result<Graph> {
                 out_frame: num_anchors as u32 * width,
                 out_offset: anchor_off * width,
                 out_pix: a * width,
+                variant: b.profile.gemm_variant(m.h * m.w, a * width),
             };
             b.conv_into(&p, Stage::Heads, *m, *fs, wb, kern, out);
         }

@@ -16,6 +16,9 @@ use crate::model::{Bind, FrameSet, Graph, Stage, GATE_STRIDE};
 use crate::pipelines::{Compiled, PipelineCache};
 
 struct Dispatch {
+    name: String,
+    kernel: String,
+    macs: u64,
     stage: Stage,
     compiled: Arc<Compiled>,
     bind_group: wgpu::BindGroup,
@@ -28,6 +31,17 @@ struct Timestamps {
     resolve: wgpu::Buffer,
     read: wgpu::Buffer,
     period_ns: f64,
+}
+
+/// GPU time of one dispatch (from [`crate::Detector::profile_ops`]).
+#[derive(Debug, Clone)]
+pub struct OpTime {
+    pub name: String,
+    pub kernel: String,
+    pub stage: &'static str,
+    /// Multiply-adds of the dispatch (all its frame slots).
+    pub macs: u64,
+    pub ms: f64,
 }
 
 /// Memory and launch counts of a plan, for reports.
@@ -198,7 +212,15 @@ impl Plan {
                     });
                     *stats.dispatches.entry(op.stage.name()).or_default() += 1;
                     *stats.macs.entry(op.stage.name()).or_default() += op.kernel.macs();
-                    Dispatch { stage: op.stage, compiled, bind_group, workgroups: op.kernel.workgroups() }
+                    Dispatch {
+                        name: op.name.clone(),
+                        kernel: op.kernel.shader().name.to_string(),
+                        macs: op.kernel.macs(),
+                        stage: op.stage,
+                        compiled,
+                        bind_group,
+                        workgroups: op.kernel.workgroups(),
+                    }
                 })
                 .collect();
             stats.pipelines = cache.len();
@@ -222,7 +244,7 @@ impl Plan {
                     resolve: buffer(
                         device,
                         "timestamps",
-                        n as u64 * 8,
+                        wgpu::QUERY_RESOLVE_BUFFER_ALIGNMENT * Stage::ALL.len() as u64,
                         wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
                     ),
                     read: buffer(device, "timestamps.read", n as u64 * 8, read),
@@ -290,8 +312,10 @@ impl Plan {
                 for &(stage, slots) in stages {
                     let si = Stage::ALL.iter().position(|s| *s == stage).unwrap_or(0) as u32;
                     if slots > 0 {
-                        enc.resolve_query_set(&t.set, 2 * si..2 * si + 2, &t.resolve, 16 * si as u64);
-                        enc.copy_buffer_to_buffer(&t.resolve, 16 * si as u64, &t.read, 16 * si as u64, 16);
+                        // Resolve offsets must be 256-byte aligned: one 256-byte slot per stage.
+                        let slot = wgpu::QUERY_RESOLVE_BUFFER_ALIGNMENT * si as u64;
+                        enc.resolve_query_set(&t.set, 2 * si..2 * si + 2, &t.resolve, slot);
+                        enc.copy_buffer_to_buffer(&t.resolve, slot, &t.read, 16 * si as u64, 16);
                     }
                 }
             }
@@ -336,6 +360,55 @@ impl Plan {
             out.insert(*s, b.saturating_sub(a) as f64 * t.period_ns / 1e6);
         }
         Ok(out)
+    }
+
+    /// Time every dispatch on its own (one pass with timestamps each) over `slots(stage)`
+    /// frame slots, after a batch has filled the buffers. Diagnostics only: allocates.
+    pub fn profile_ops(&self, ctx: &GpuContext, slots: impl Fn(Stage) -> u32) -> Result<Vec<OpTime>> {
+        let Some(t) = &self.timestamps else { return Ok(Vec::new()) };
+        let device = &ctx.device;
+        let n = self.dispatches.len() as u32;
+        let set = device.create_query_set(&wgpu::QuerySetDescriptor {
+            label: Some("op timestamps"),
+            ty: wgpu::QueryType::Timestamp,
+            count: 2 * n,
+        });
+        let bytes = 16 * n as u64;
+        let resolve =
+            buffer(device, "op.resolve", bytes, wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC);
+        let read = buffer(device, "op.read", bytes, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
+        let mut enc = device.create_command_encoder(&Default::default());
+        for (i, d) in self.dispatches.iter().enumerate() {
+            let ts = wgpu::ComputePassTimestampWrites {
+                query_set: &set,
+                beginning_of_pass_write_index: Some(2 * i as u32),
+                end_of_pass_write_index: Some(2 * i as u32 + 1),
+            };
+            let mut pass =
+                enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: Some(ts) });
+            pass.set_pipeline(&d.compiled.pipeline);
+            pass.set_bind_group(0, &d.bind_group, &[]);
+            pass.dispatch_workgroups(d.workgroups.0, d.workgroups.1, slots(d.stage).max(1));
+        }
+        enc.resolve_query_set(&set, 0..2 * n, &resolve, 0);
+        enc.copy_buffer_to_buffer(&resolve, 0, &read, 0, bytes);
+        ctx.queue.submit([enc.finish()]);
+        let mut ticks = vec![0u64; 2 * n as usize];
+        crate::readback::map_read_with(ctx, &read, 0, bytes, "reading op timestamps", |b| {
+            ticks.copy_from_slice(bytemuck::cast_slice(b))
+        })?;
+        Ok(self
+            .dispatches
+            .iter()
+            .enumerate()
+            .map(|(i, d)| OpTime {
+                name: d.name.clone(),
+                kernel: d.kernel.clone(),
+                stage: d.stage.name(),
+                macs: d.macs * slots(d.stage).max(1) as u64,
+                ms: ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * t.period_ns / 1e6,
+            })
+            .collect())
     }
 
     /// Read any tensor of the last batch (tests and debugging; meaningful for tensors still

@@ -11,6 +11,7 @@
 mod common;
 
 use common::{assert_close, ctx, Golden};
+use gated_ssd::kernels::KernelProfile;
 use gated_ssd::{Detection, Detector, DetectorOptions, GateMode};
 
 const TOL: f64 = 5e-4;
@@ -53,10 +54,14 @@ fn match_detections(what: &str, ours: &[Detection], boxes: &[f32], scores: &[f32
 }
 
 fn check_config(config: &str) {
+    check_config_with(config, None)
+}
+
+fn check_config_with(config: &str, kernels: Option<KernelProfile>) {
     let golden = Golden::open(config);
     let paths = golden.images();
     let images: Vec<_> = paths.iter().map(|p| common::load_image(p)).collect();
-    let det = detector(config, DetectorOptions { gate: GateMode::Ungated, ..Default::default() });
+    let det = detector(config, DetectorOptions { gate: GateMode::Ungated, kernels, ..Default::default() });
     let report = det.run(&images, true).expect("batch runs");
     let frames: Vec<_> = report.frames.into_iter().map(|f| f.expect("frame ok")).collect();
     let n = images.len();
@@ -87,6 +92,14 @@ fn check_config(config: &str) {
 #[test]
 fn b0_matches_torchvision() {
     check_config("efficientnet_b0");
+}
+
+/// The other kernel family than the adapter's default (tiled on lavapipe), end to end.
+#[test]
+fn b0_with_the_other_kernel_family_matches_torchvision() {
+    let default = KernelProfile::for_adapter(&ctx().report().device_type);
+    let other = if default == KernelProfile::Tiled { KernelProfile::RegisterBlocked } else { KernelProfile::Tiled };
+    check_config_with("efficientnet_b0", Some(other));
 }
 
 #[test]

@@ -9,7 +9,9 @@
 mod common;
 
 use common::{ctx, SplitMix64};
-use gated_ssd::kernels::{pad4, run_kernel, Act, Conv2d, Depthwise, Kernel, Linear, Pointwise, PoolMean, Preprocess};
+use gated_ssd::kernels::{
+    pad4, run_kernel, Act, Conv2d, Depthwise, Kernel, KernelProfile, Linear, Pointwise, PoolMean, Preprocess, Variant,
+};
 
 struct Rng(SplitMix64);
 
@@ -329,6 +331,18 @@ fn check_preprocess(p: &Preprocess, slots: u32, seed: u64) {
 
 const ACTS: [Act; 5] = [Act::None, Act::Relu, Act::Relu6, Act::Silu, Act::Sigmoid];
 
+/// Every GEMM-like kernel variant: the tiled one and each register block the shaders support.
+const GEMM_VARIANTS: [Variant; 7] = [
+    Variant::Tiled,
+    Variant::RegisterBlocked { rm: 4, cn: 1 },
+    Variant::RegisterBlocked { rm: 4, cn: 2 },
+    Variant::RegisterBlocked { rm: 8, cn: 1 },
+    Variant::RegisterBlocked { rm: 8, cn: 2 },
+    Variant::RegisterBlocked { rm: 16, cn: 1 },
+    Variant::RegisterBlocked { rm: 16, cn: 2 },
+];
+const DEPTHWISE_VARIANTS: [Variant; 2] = [Variant::Tiled, Variant::RegisterBlocked { rm: 4, cn: 1 }];
+
 #[test]
 fn pointwise_random_shapes() {
     let mut rng = Rng::new(1);
@@ -340,8 +354,12 @@ fn pointwise_random_shapes() {
             act: ACTS[rng.below(5) as usize],
             scale: rng.below(2) == 1,
             residual: rng.below(2) == 1,
+            variant: Variant::Tiled,
         };
-        check_pointwise(&p, 3, 1 + rng.below(3), 100 + i);
+        let slots = 1 + rng.below(3);
+        for variant in GEMM_VARIANTS {
+            check_pointwise(&Pointwise { variant, ..p.clone() }, 3, slots, 100 + i);
+        }
     }
 }
 
@@ -354,8 +372,11 @@ fn depthwise_random_shapes() {
         let pad = rng.below(ks);
         let ho = (h + 2 * pad).saturating_sub(ks) / stride + 1;
         let wo = (w + 2 * pad).saturating_sub(ks) / stride + 1;
-        let p = Depthwise { h, w, c, ho, wo, ks, stride, pad_t: pad, pad_l: pad, act: ACTS[rng.below(4) as usize] };
-        check_depthwise(&p, 3, 2, 200 + i);
+        let act = ACTS[rng.below(4) as usize];
+        for variant in DEPTHWISE_VARIANTS {
+            let p = Depthwise { h, w, c, ho, wo, ks, stride, pad_t: pad, pad_l: pad, act, variant };
+            check_depthwise(&p, 3, 2, 200 + i);
+        }
     }
 }
 
@@ -387,8 +408,11 @@ fn conv2d_random_shapes() {
             out_frame,
             out_offset,
             out_pix,
+            variant: Variant::Tiled,
         };
-        check_conv(&p, 3, 2, 300 + i);
+        for variant in GEMM_VARIANTS {
+            check_conv(&Conv2d { variant, ..p.clone() }, 3, 2, 300 + i);
+        }
     }
 }
 
@@ -411,13 +435,16 @@ fn preprocess_random_weights() {
     check_preprocess(&Preprocess { oh: 17, ow: 9, mean: [0.5, 0.25, 0.0], std: [0.5, 1.0, 2.0] }, 3, 601);
 }
 
-/// Every kernel launch of the real model (both backbones), one slot each, random data.
+/// Every kernel launch of the real model with both kernel families, one slot each, random data.
 fn every_real_layer(config: &str) {
     let bytes = common::synth_weights(config);
     let wf = gated_ssd::weights::WeightFile::from_bytes(bytes, config).expect("synth weights parse");
-    let graph = gated_ssd::model::build(&wf).expect("graph builds");
+    let mut ops = Vec::new();
+    for profile in [KernelProfile::Tiled, KernelProfile::RegisterBlocked] {
+        ops.extend(gated_ssd::model::build_with(&wf, profile).expect("graph builds").ops);
+    }
     let mut seen = std::collections::HashSet::new();
-    for (i, op) in graph.ops.iter().enumerate() {
+    for (i, op) in ops.iter().enumerate() {
         let key = format!("{:?}", op.kernel);
         if !seen.insert(key) {
             continue;

@@ -1,6 +1,7 @@
 //! The `gated-ssd` command line.
 
 pub mod args;
+pub mod bench;
 pub mod detect;
 pub mod images;
 

@@ -3,7 +3,7 @@
 //! into the `[frame, anchor, value]` layout torchvision returns.
 //! Bindings: x, w [KH*KW*Cin4*4][Cout4] (vec4), bias, frames, y (f32).
 
-use super::{ceil_div, pad4, Act};
+use super::{ceil_div, pad4, Act, Variant};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Conv2d {
@@ -27,11 +27,12 @@ pub struct Conv2d {
     pub out_offset: u32,
     /// Floats per output pixel.
     pub out_pix: u32,
+    pub variant: Variant,
 }
 
 impl Conv2d {
     pub fn constants(&self) -> Vec<(&'static str, f64)> {
-        vec![
+        let mut c = vec![
             ("H", self.h as f64),
             ("W", self.w as f64),
             ("C4", (pad4(self.ci) / 4) as f64),
@@ -47,10 +48,20 @@ impl Conv2d {
             ("OUT_FRAME", self.out_frame as f64),
             ("OUT_OFFSET", self.out_offset as f64),
             ("OUT_PIX", self.out_pix as f64),
-        ]
+        ];
+        if let Variant::RegisterBlocked { rm, cn } = self.variant {
+            c.extend([("RM", rm as f64), ("CN", cn as f64)]);
+        }
+        c
     }
 
     pub fn workgroups(&self) -> (u32, u32) {
-        (ceil_div(self.ho * self.wo * pad4(self.co) / 4, 64), 1)
+        let co4 = pad4(self.co) / 4;
+        match self.variant {
+            Variant::Tiled => (ceil_div(self.ho * self.wo * co4, 64), 1),
+            Variant::RegisterBlocked { rm, cn } => {
+                (ceil_div(ceil_div(self.ho * self.wo, rm) * ceil_div(co4, cn), 64), 1)
+            }
+        }
     }
 }

@@ -1,7 +1,7 @@
 //! Depthwise KSxKS convolution (`shaders/depthwise.wgsl`) with bias and activation.
 //! Bindings: x, w [KS*KS][C4] (vec4), bias, frames, y.
 
-use super::{ceil_div, pad4, Act};
+use super::{ceil_div, pad4, Act, Variant};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Depthwise {
@@ -15,6 +15,7 @@ pub struct Depthwise {
     pub pad_t: u32,
     pub pad_l: u32,
     pub act: Act,
+    pub variant: Variant,
 }
 
 impl Depthwise {
@@ -34,6 +35,11 @@ impl Depthwise {
     }
 
     pub fn workgroups(&self) -> (u32, u32) {
-        (ceil_div(self.ho * self.wo * pad4(self.c) / 4, 64), 1)
+        let c4 = pad4(self.c) / 4;
+        match self.variant {
+            Variant::Tiled => (ceil_div(self.ho * self.wo * c4, 64), 1),
+            // Four output pixels along x per thread.
+            Variant::RegisterBlocked { .. } => (ceil_div(self.ho * ceil_div(self.wo, 4) * c4, 64), 1),
+        }
     }
 }

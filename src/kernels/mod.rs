@@ -84,8 +84,90 @@ pub static LINEAR: Shader = Shader {
 pub static FMA_PEAK: Shader =
     Shader { name: "fma_peak", source: include_str!("../../shaders/fma_peak.wgsl"), writable: &[false, true] };
 
+pub static POINTWISE_RB: Shader = Shader {
+    name: "pointwise_rb",
+    source: include_str!("../../shaders/pointwise_rb.wgsl"),
+    writable: &[false, false, false, false, false, false, true],
+};
+pub static DEPTHWISE_RB: Shader = Shader {
+    name: "depthwise_rb",
+    source: include_str!("../../shaders/depthwise_rb.wgsl"),
+    writable: &[false, false, false, false, true],
+};
+pub static CONV2D_RB: Shader = Shader {
+    name: "conv2d_rb",
+    source: include_str!("../../shaders/conv2d_rb.wgsl"),
+    writable: &[false, false, false, false, true],
+};
+
 /// Every shader of the crate (validated by naga in `cargo test`).
-pub static ALL_SHADERS: &[&Shader] = &[&PREPROCESS, &POINTWISE, &DEPTHWISE, &CONV2D, &POOL_MEAN, &LINEAR, &FMA_PEAK];
+pub static ALL_SHADERS: &[&Shader] = &[
+    &PREPROCESS,
+    &POINTWISE,
+    &DEPTHWISE,
+    &CONV2D,
+    &POOL_MEAN,
+    &LINEAR,
+    &POINTWISE_RB,
+    &DEPTHWISE_RB,
+    &CONV2D_RB,
+    &FMA_PEAK,
+];
+
+/// Which family of kernels a plan uses. GPUs get workgroup-tiled kernels; CPU adapters
+/// (lavapipe), where every storage load is a per-lane scalar loop, get register-blocked ones
+/// that reuse each loaded value many times. Both compute the same function and are tested
+/// against the same references.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Variant {
+    Tiled,
+    /// Each thread computes `rm` pixels x `cn` vec4 output channels (depthwise: 4 pixels).
+    RegisterBlocked {
+        rm: u32,
+        cn: u32,
+    },
+}
+
+/// Kernel family for a whole plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum KernelProfile {
+    Tiled,
+    RegisterBlocked,
+}
+
+impl KernelProfile {
+    /// Environment override `GATED_SSD_KERNELS` (`tiled` | `blocked`).
+    pub const ENV: &'static str = "GATED_SSD_KERNELS";
+
+    /// Register-blocked on CPU adapters, tiled elsewhere, unless the environment says otherwise.
+    pub fn for_adapter(device_type: &str) -> Self {
+        match std::env::var(Self::ENV).map(|v| v.to_ascii_lowercase()).as_deref() {
+            Ok("tiled") => KernelProfile::Tiled,
+            Ok("blocked") | Ok("register-blocked") => KernelProfile::RegisterBlocked,
+            _ if device_type == "Cpu" => KernelProfile::RegisterBlocked,
+            _ => KernelProfile::Tiled,
+        }
+    }
+
+    /// Block for a GEMM-like layer of `m` pixels and `n` output channels.
+    pub fn gemm_variant(self, m: u32, n: u32) -> Variant {
+        match self {
+            KernelProfile::Tiled => Variant::Tiled,
+            KernelProfile::RegisterBlocked => {
+                let cn = if pad4(n) / 4 >= 2 { 2 } else { 1 };
+                let rm = if m >= 64 { 8 } else { 4 };
+                Variant::RegisterBlocked { rm, cn }
+            }
+        }
+    }
+
+    pub fn depthwise_variant(self) -> Variant {
+        match self {
+            KernelProfile::Tiled => Variant::Tiled,
+            KernelProfile::RegisterBlocked => Variant::RegisterBlocked { rm: 4, cn: 1 },
+        }
+    }
+}
 
 /// One kernel launch description: which shader, its constants, its workgroup grid per slot.
 #[derive(Debug, Clone, PartialEq)]
@@ -102,8 +184,11 @@ impl Kernel {
     pub fn shader(&self) -> &'static Shader {
         match self {
             Kernel::Preprocess(_) => &PREPROCESS,
+            Kernel::Pointwise(k) if k.variant != Variant::Tiled => &POINTWISE_RB,
             Kernel::Pointwise(_) => &POINTWISE,
+            Kernel::Depthwise(k) if k.variant != Variant::Tiled => &DEPTHWISE_RB,
             Kernel::Depthwise(_) => &DEPTHWISE,
+            Kernel::Conv2d(k) if k.variant != Variant::Tiled => &CONV2D_RB,
             Kernel::Conv2d(_) => &CONV2D,
             Kernel::PoolMean(_) => &POOL_MEAN,
             Kernel::Linear(_) => &LINEAR,

@@ -2,7 +2,7 @@
 //! optional per-(frame, input channel) scale (fused squeeze-excitation) and an optional
 //! residual add. Bindings: x, w [Cin4*4][Cout4] (vec4), bias, scale, residual, frames, y.
 
-use super::{ceil_div, pad4, Act};
+use super::{ceil_div, pad4, Act, Variant};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pointwise {
@@ -15,6 +15,7 @@ pub struct Pointwise {
     pub act: Act,
     pub scale: bool,
     pub residual: bool,
+    pub variant: Variant,
 }
 
 impl Pointwise {
@@ -36,20 +37,30 @@ impl Pointwise {
     }
 
     pub fn constants(&self) -> Vec<(&'static str, f64)> {
-        vec![
+        let mut c = vec![
             ("M", self.m as f64),
             ("K4", (pad4(self.k) / 4) as f64),
             ("N4", (pad4(self.n) / 4) as f64),
             ("ACT", self.act as u32 as f64),
             ("HAS_SCALE", self.scale as u32 as f64),
             ("HAS_RES", self.residual as u32 as f64),
-            ("TX", self.tx() as f64),
-            ("TK4", self.tk4() as f64),
-        ]
+        ];
+        match self.variant {
+            Variant::Tiled => c.extend([("TX", self.tx() as f64), ("TK4", self.tk4() as f64)]),
+            Variant::RegisterBlocked { rm, cn } => c.extend([("RM", rm as f64), ("CN", cn as f64)]),
+        }
+        c
     }
 
     pub fn workgroups(&self) -> (u32, u32) {
-        let tm = 4 * (256 / self.tx());
-        (ceil_div(self.m, tm), ceil_div(pad4(self.n) / 4, self.tx()))
+        match self.variant {
+            Variant::Tiled => {
+                let tm = 4 * (256 / self.tx());
+                (ceil_div(self.m, tm), ceil_div(pad4(self.n) / 4, self.tx()))
+            }
+            Variant::RegisterBlocked { rm, cn } => {
+                (ceil_div(ceil_div(self.m, rm) * ceil_div(pad4(self.n) / 4, cn), 64), 1)
+            }
+        }
     }
 }
