@@ -105,6 +105,7 @@ def main():
     ap.add_argument("--split", default="held")
     ap.add_argument("--threshold", type=float, default=None, help="gate threshold (default: from metadata, else chosen)")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     items = [it for it in json.load(open(a.manifest)) if it["split"] == a.split]
@@ -123,11 +124,17 @@ def main():
     for spec in a.model:
         name, path = spec.split("=", 1)
         m, meta = load_model(path)
-        res = []
-        torch.set_num_threads(2)
-        for it in tqdm(items, desc=name):
-            x = torch.from_numpy(np.asarray(Image.open(it["path"]).convert("RGB")).copy()).permute(2, 0, 1).float() / 255
-            res.extend(gated_infer(m, [x]))
+        cache = os.path.join(a.out, f"dets_{name}.pt")  # raw results, reused if the weights are unchanged
+        stamp = (os.path.abspath(path), os.path.getmtime(path), len(items))
+        if os.path.exists(cache) and torch.load(cache, weights_only=False)["stamp"] == stamp:
+            res = torch.load(cache, weights_only=False)["res"]
+        else:
+            res = []
+            torch.set_num_threads(a.threads)
+            for it in tqdm(items, desc=name):
+                x = torch.from_numpy(np.asarray(Image.open(it["path"]).convert("RGB")).copy()).permute(2, 0, 1).float() / 255
+                res.extend(gated_infer(m, [x]))
+            torch.save(dict(stamp=stamp, res=res), cache)
         allres[name] = res
         report["models"][name] = dict(path=path, arch=meta.get("arch"), meta_threshold=meta.get("gate_threshold"))
     for name, res in allres.items():

@@ -65,7 +65,7 @@ def init_model(a):
     else:
         m.load_state_dict(torch.load(a.mimic, weights_only=True), strict=False)
     if a.init:  # e.g. the trained lite0 for b0: features.6.. + extras/head/gate
-        src = torch.load(a.init, weights_only=True)["model"]
+        src = torch.load(a.init, weights_only=False)["model"]
         if a.arch == "efficientnet_b0":
             feats = {k: v for k, v in src.items() if k.startswith("backbone.features")}
             mapped = lite0_to_b0(feats)
@@ -78,8 +78,28 @@ def init_model(a):
 
 
 @torch.no_grad()
+def recal_bn(a, v):
+    """b0 from lite0 convs without `mimic`: re-estimate features.0..5 BN statistics under SiLU/SE
+    (cumulative average over `--recal_bn` views); writes the backbone to --mimic."""
+    m = build("efficientnet_b0")
+    m.load_state_dict(lite0_to_b0(lite0_backbone_sd()), strict=False)
+    f = m.backbone.features[:a.freeze + 1]
+    for mod in f.modules():
+        if isinstance(mod, torch.nn.BatchNorm2d):
+            mod.reset_running_stats()
+            mod.momentum = None
+    f.train()
+    idx = torch.randperm(len(v["imgs"]), generator=torch.Generator().manual_seed(a.seed))[:a.recal_bn]
+    for i in tqdm(range(0, len(idx), 32), desc="recal bn"):
+        f((v["imgs"][idx[i:i + 32]].float() / 255 - MEAN) / STD)
+    torch.save({k: t for k, t in m.state_dict().items() if k.startswith("backbone.features")}, a.mimic)
+
+
+@torch.no_grad()
 def cmd_cache(a):
     v = torch.load(a.views, weights_only=False)
+    if a.arch == "efficientnet_b0" and a.recal_bn:
+        recal_bn(a, v)
     m = init_model(a).eval()
     t3, t5 = [], []
     for i in tqdm(range(0, len(v["imgs"]), 32), desc="cache"):
@@ -196,6 +216,7 @@ def cmd_train(a):
             loss = l_reg + l_cls + a.beta * l_gate
             opt.zero_grad(set_to_none=True)
             loss.backward()
+            torch.nn.utils.clip_grad_norm_([p for gr in opt.param_groups for p in gr["params"]], a.clip)
             opt.step()
             sums += [loss.item(), l_reg.item(), l_cls.item(), l_gate.item()]
             k = s_ + 1
@@ -209,6 +230,52 @@ def cmd_train(a):
     torch.save(dict(model=m.state_dict(), log=log, args=vars(a)), os.path.join(run_dir, "final.pt"))
 
 
+def cmd_gate(a):
+    """Second stage for the binary term: features.8 outputs of the trained detector are cached
+    for every view and the gate (conv 1x1 + fc) alone is trained on them with beta * L_binary
+    (the multibox part is unaffected since nothing it uses changes)."""
+    c = torch.load(a.cache, weights_only=False)
+    ck = torch.load(a.init, weights_only=False)  # the trained detector (same arch)
+    m = build(ck["args"]["arch"])
+    m.load_state_dict(ck["model"])
+    m.eval()
+    f8 = []
+    with torch.no_grad():
+        for i in tqdm(range(0, len(c["boxes"]), 64), desc="features.8"):
+            x = c["t5"][i:i + 64].float()
+            for f in m.backbone.features[a.freeze + 1:]:
+                x = f(x)
+            f8.append(x.half())
+    f8 = torch.cat(f8)
+    y = torch.tensor([int(len(b) > 0) for b in c["boxes"]])
+    src = torch.tensor([mt["source"] == "vtest" for mt in c["meta"]])
+    w = torch.where(y == 1, 1.0, a.empty_w) * torch.where(src, a.vtest_w, 1.0)
+    g = m.gate
+    g.train()
+    opt = torch.optim.SGD(g.parameters(), lr=a.lr, momentum=0.9, weight_decay=5e-4)
+    n, t0, log = len(y), time.time(), []
+    steps = a.epochs * math.ceil(n / a.bs)
+    st = 0
+    for ep in range(a.epochs):
+        order = torch.multinomial(w, n, replacement=True, generator=torch.Generator().manual_seed(a.seed + ep))
+        tot = 0.0
+        for i in range(0, n, a.bs):
+            for gr in opt.param_groups:
+                gr["lr"] = a.lr * 0.5 * (1 + math.cos(math.pi * st / steps))
+            idx = order[i:i + a.bs]
+            loss = a.beta * F.cross_entropy(g(f8[idx].float()), y[idx])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            st += 1
+            tot += loss.item() * len(idx)
+        log.append(dict(epoch=ep + 1, gate=tot / n, wall_s=round(time.time() - t0, 1)))
+        print(json.dumps(log[-1]), flush=True)
+    out = dict(model=m.state_dict(), log=ck.get("log", []) + [dict(stage="gate", **r) for r in log],
+               args={**ck["args"], "gate_stage": vars(a)})
+    torch.save(out, a.out)
+
+
 def cmd_mimic(a):
     """b0 features.0..5 (from lite0 convs, SE identity, SiLU) regress the lite0 taps (MSE)."""
     v = torch.load(a.views, weights_only=False)
@@ -218,7 +285,8 @@ def cmd_mimic(a):
     m.load_state_dict(sd, strict=False)
     f = m.backbone.features[:6]
     f.train()
-    opt = torch.optim.SGD(f.parameters(), lr=a.lr, momentum=0.9, weight_decay=5e-4)
+    opt = torch.optim.Adam(f.parameters(), lr=a.lr) if a.opt == "adam" else \
+        torch.optim.SGD(f.parameters(), lr=a.lr, momentum=0.9, weight_decay=5e-4)
     n = len(v["imgs"])
     steps = a.epochs * math.ceil(n / a.bs)
     st, t0 = 0, time.time()
@@ -235,10 +303,13 @@ def cmd_mimic(a):
             for j, mod in enumerate(f):
                 x = mod(x)
                 if j == 3:
-                    l3 = F.mse_loss(x, tc["t3"][idx].float())
-            loss = l3 + F.mse_loss(x, tc["t5"][idx].float())
+                    y3 = tc["t3"][idx].float()
+                    l3 = F.mse_loss(x, y3) / y3.pow(2).mean()
+            y5 = tc["t5"][idx].float()
+            loss = l3 + F.mse_loss(x, y5) / y5.pow(2).mean()  # relative squared error per tap
             opt.zero_grad(set_to_none=True)
             loss.backward()
+            torch.nn.utils.clip_grad_norm_(f.parameters(), 10.0)
             opt.step()
             st += 1
             tot += loss.item()
@@ -250,7 +321,7 @@ def cmd_mimic(a):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("cmd", choices=["views", "cache", "train", "mimic"])
+    ap.add_argument("cmd", choices=["views", "cache", "train", "mimic", "gate"])
     ap.add_argument("--manifest", default=os.path.join(SCRATCH, "data/manifest.json"))
     ap.add_argument("--arch", default="efficientnet_lite0")
     ap.add_argument("--views", default=os.path.join(SCRATCH, "views.pt"))
@@ -262,17 +333,22 @@ def main():
     ap.add_argument("--freeze", type=int, default=5, help="last frozen features index")
     ap.add_argument("--epochs", type=int, default=20)
     ap.add_argument("--bs", type=int, default=32)
-    ap.add_argument("--lr", type=float, default=0.02)
+    ap.add_argument("--lr", type=float, default=0.003)
     ap.add_argument("--bb_lr_mult", type=float, default=0.5)
     ap.add_argument("--warmup", type=int, default=100)
     ap.add_argument("--beta", type=float, default=1.0)
     ap.add_argument("--min_neg", type=int, default=8)
     ap.add_argument("--empty_w", type=float, default=1.5)
     ap.add_argument("--vtest_w", type=float, default=0.5)
+    ap.add_argument("--recal_bn", type=int, default=0, help="b0 cache: recalibrate BN on N views")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--opt", default="sgd", choices=["sgd", "adam"], help="mimic only")
+    ap.add_argument("--clip", type=float, default=10.0, help="max grad norm")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--fresh", action="store_true")
     a = ap.parse_args()
-    dict(views=cmd_views, cache=cmd_cache, train=cmd_train, mimic=cmd_mimic)[a.cmd](a)
+    torch.set_num_threads(a.threads)
+    dict(views=cmd_views, cache=cmd_cache, train=cmd_train, mimic=cmd_mimic, gate=cmd_gate)[a.cmd](a)
 
 
 if __name__ == "__main__":
