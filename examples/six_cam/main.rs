@@ -514,7 +514,9 @@ fn median(v: &[f64]) -> f64 {
     }
 }
 
-/// Per-field medians (each field on its own; counts from the first run).
+/// Per-field medians (each field on its own; counts from the first run). The update syntax
+/// keeps fields that later versions of `Timing` add.
+#[allow(clippy::needless_update)]
 fn median_timing(ts: &[Timing]) -> Timing {
     let f = |g: fn(&Timing) -> f64| median(&ts.iter().map(g).collect::<Vec<_>>());
     let mut gpu = std::collections::BTreeMap::new();
@@ -533,6 +535,7 @@ fn median_timing(ts: &[Timing]) -> Timing {
         postprocess_ms: f(|t| t.postprocess_ms),
         total_ms: f(|t| t.total_ms),
         gpu_ms: gpu,
+        ..ts[0].clone()
     }
 }
 
