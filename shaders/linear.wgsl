@@ -1,6 +1,7 @@
 // Fully connected layer on per-frame vectors (squeeze-excitation fc1/fc2, gate classifier).
 //   y[k][o] = act(b[o] + dot(x[k][:], w[o][:]))      for o < O;  0 for O <= o < OUT_STRIDE
-// One thread per (output, slot); x rows are vec4-padded with zeros.
+// A workgroup covers 8 outputs with 8 lanes each splitting the input; the lanes' partial sums
+// are added in a fixed order, so results are the same on every run.
 
 override I4: u32;           // inputs / 4
 override O: u32;            // outputs
@@ -11,6 +12,8 @@ override ACT: u32 = 0u;     // 0 none, 1 relu, 2 relu6, 3 silu, 4 sigmoid
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> bias: array<f32>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
+
+var<workgroup> part: array<f32, 64>;
 
 fn act(v: f32) -> f32 {
     switch ACT {
@@ -23,19 +26,23 @@ fn act(v: f32) -> f32 {
 }
 
 @compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let o = gid.x;
-    let k = gid.z;
-    if (o >= OUT_STRIDE) {
-        return;
-    }
-    if (o >= O) {
-        y[k * OUT_STRIDE + o] = 0.0;
-        return;
-    }
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) tid: u32) {
+    let lane = tid % 8u;
+    let o = wid.x * 8u + tid / 8u;
+    let k = wid.z;
     var acc = 0.0;
-    for (var i = 0u; i < I4; i++) {
-        acc += dot(x[k * I4 + i], w[o * I4 + i]);
+    if (o < O) {
+        for (var i = lane; i < I4; i += 8u) {
+            acc += dot(x[k * I4 + i], w[o * I4 + i]);
+        }
     }
-    y[k * OUT_STRIDE + o] = act(acc + bias[o]);
+    part[tid] = acc;
+    workgroupBarrier();
+    if (lane == 0u && o < OUT_STRIDE) {
+        var s = 0.0;
+        for (var j = 0u; j < 8u; j++) {
+            s += part[tid + j];
+        }
+        y[k * OUT_STRIDE + o] = select(0.0, act(s + bias[min(o, O - 1u)]), o < O);
+    }
 }

@@ -12,7 +12,7 @@ use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
 use crate::kernels::KernelProfile;
 use crate::model::{self, Graph, ModelInfo, Stage, GATE_STRIDE};
-use crate::plan::{Plan, PlanStats};
+use crate::plan::{Launch, Launch::Direct, Plan, PlanStats};
 use crate::postprocess::{self, Detection, PostprocessOptions, Scratch};
 use crate::preprocess::{self, FrameSource};
 use crate::weights::WeightFile;
@@ -41,6 +41,9 @@ pub struct DetectorOptions {
     pub max_batch: u32,
     /// Record GPU time per stage with timestamp queries (when the adapter has them).
     pub profile: bool,
+    /// With [`GateMode::Gated`]: let the GPU compact the dispatched frames and launch extras
+    /// and heads indirectly, in one submission (no host round trip between gate and heads).
+    pub gpu_gate: bool,
     /// Kernel family; `None` picks by adapter (register-blocked on CPU adapters, tiled on GPUs;
     /// `GATED_SSD_KERNELS=tiled|blocked` overrides).
     pub kernels: Option<KernelProfile>,
@@ -57,6 +60,7 @@ impl Default for DetectorOptions {
             postprocess: PostprocessOptions::default(),
             max_batch: 6,
             profile: false,
+            gpu_gate: false,
             kernels: None,
             keep_intermediates: false,
         }
@@ -249,6 +253,11 @@ impl Detector {
         self.opts.gate = mode;
     }
 
+    /// Switch between the GPU-driven gate and the host-readback gate (see [`DetectorOptions::gpu_gate`]).
+    pub fn set_gpu_gate(&mut self, on: bool) {
+        self.opts.gpu_gate = on;
+    }
+
     pub fn set_gate_threshold(&mut self, t: f32) -> Result<()> {
         check_unit("gate_threshold", t)?;
         self.threshold = t;
@@ -359,11 +368,40 @@ impl Detector {
         let mut stages_run = vec![Stage::Preprocess, Stage::Backbone];
         let dispatched: Vec<u32>;
         let t = Instant::now();
-        if mode == GateMode::Gated {
+        if mode == GateMode::Gated && self.opts.gpu_gate && force.is_none() {
+            // The GPU decides and compacts; extras and heads launch indirectly over the K
+            // dispatched frames in the same submission: no round trip in the middle.
+            stages_run.extend([Stage::Gate, Stage::Heads]);
+            let mut enc = ctx.device.create_command_encoder(&Default::default());
+            ctx.scoped("running the GPU-gated network", || {
+                rt.plan.encode(
+                    &mut enc,
+                    &[(Stage::Preprocess, Direct(n)), (Stage::Backbone, Direct(n)), (Stage::Gate, Direct(n))],
+                    profile,
+                );
+                rt.plan.encode_gate_compaction(ctx, &mut enc, n, self.threshold);
+                rt.plan.encode(&mut enc, &[(Stage::Heads, Launch::Indirect)], profile);
+                rt.plan.copy_gate(&mut enc, n);
+                rt.plan.copy_heads(&mut enc, n);
+                ctx.queue.submit([enc.finish()]);
+            })?;
+            rt.plan.read_gate(ctx, &mut rt.gate[..n as usize * GATE_STRIDE])?;
+            let mut list = Vec::with_capacity(n as usize);
+            rt.plan.read_compaction(ctx, n, &mut list)?;
+            dispatched = list;
+            let k = dispatched.len();
+            let (lf, cf) = (rt.plan.loc_floats, rt.plan.conf_floats);
+            rt.plan.read_heads(ctx, &mut rt.loc[..k * lf], &mut rt.conf[..k * cf])?;
+            timing.heads_ms += ms(t);
+        } else if mode == GateMode::Gated {
             stages_run.push(Stage::Gate);
             let mut enc = ctx.device.create_command_encoder(&Default::default());
             ctx.scoped("running backbone and gate", || {
-                rt.plan.encode(&mut enc, &[(Stage::Preprocess, n), (Stage::Backbone, n), (Stage::Gate, n)], profile);
+                rt.plan.encode(
+                    &mut enc,
+                    &[(Stage::Preprocess, Direct(n)), (Stage::Backbone, Direct(n)), (Stage::Gate, Direct(n))],
+                    profile,
+                );
                 rt.plan.copy_gate(&mut enc, n);
                 ctx.queue.submit([enc.finish()]);
             })?;
@@ -382,7 +420,7 @@ impl Detector {
                 stages_run.push(Stage::Heads);
                 let mut enc = ctx.device.create_command_encoder(&Default::default());
                 ctx.scoped("running extras and heads", || {
-                    rt.plan.encode(&mut enc, &[(Stage::Heads, k)], profile);
+                    rt.plan.encode(&mut enc, &[(Stage::Heads, Direct(k))], profile);
                     rt.plan.copy_heads(&mut enc, k);
                     ctx.queue.submit([enc.finish()]);
                 })?;
@@ -394,12 +432,12 @@ impl Detector {
             // Every frame dispatched: one submission, no round trip in the middle.
             dispatched = (0..n).collect();
             rt.plan.write_dispatched(ctx, &dispatched);
-            let mut stages = vec![(Stage::Preprocess, n), (Stage::Backbone, n)];
+            let mut stages = vec![(Stage::Preprocess, Direct(n)), (Stage::Backbone, Direct(n))];
             if mode == GateMode::Ungated {
-                stages.push((Stage::Gate, n));
+                stages.push((Stage::Gate, Direct(n)));
                 stages_run.push(Stage::Gate);
             }
-            stages.push((Stage::Heads, n));
+            stages.push((Stage::Heads, Direct(n)));
             stages_run.push(Stage::Heads);
             let mut enc = ctx.device.create_command_encoder(&Default::default());
             ctx.scoped("running the network", || {

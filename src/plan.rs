@@ -33,6 +33,28 @@ struct Timestamps {
     period_ns: f64,
 }
 
+/// How a stage's launches get their number of frame slots.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Launch {
+    /// Over this many slots, known on the host.
+    Direct(u32),
+    /// Over the count the GPU gate wrote (extras and heads only).
+    Indirect,
+}
+
+/// The GPU-driven gate's pipeline and buffers.
+struct GpuGate {
+    compiled: Arc<Compiled>,
+    bind_group: wgpu::BindGroup,
+    params: wgpu::Buffer,
+    info: wgpu::Buffer,
+    info_read: wgpu::Buffer,
+    args: wgpu::Buffer,
+    /// For each dispatch of the plan, its index among the indirect launches.
+    launch_of: Vec<Option<usize>>,
+    _dims: wgpu::Buffer,
+}
+
 /// GPU time of one dispatch (from [`crate::Detector::profile_ops`]).
 #[derive(Debug, Clone)]
 pub struct OpTime {
@@ -66,6 +88,7 @@ pub(crate) struct Plan {
     loc_read: wgpu::Buffer,
     conf_read: wgpu::Buffer,
     timestamps: Option<Timestamps>,
+    gpu_gate: GpuGate,
     pub loc_floats: usize,
     pub conf_floats: usize,
     pub stats: PlanStats,
@@ -223,7 +246,6 @@ impl Plan {
                     }
                 })
                 .collect();
-            stats.pipelines = cache.len();
             stats.arena_buffers = buffers.len();
             stats.arena_bytes = sizes.iter().map(|&f| f as u64 * 4 * mb).sum();
             stats.weight_bytes = graph.weights.len() as u64 * 4;
@@ -251,8 +273,50 @@ impl Plan {
                     period_ns: ctx.queue.get_timestamp_period() as f64,
                 }
             });
+            // The GPU-driven gate: indirect arguments for every extras/heads launch.
+            let mut launch_of = vec![None; dispatches.len()];
+            let mut dims: Vec<[u32; 2]> = Vec::new();
+            for (i, d) in dispatches.iter().enumerate() {
+                if d.stage == Stage::Heads {
+                    launch_of[i] = Some(dims.len());
+                    dims.push([d.workgroups.0, d.workgroups.1]);
+                }
+            }
+            let compact =
+                crate::kernels::Kernel::GateCompact(crate::kernels::GateCompact { launches: dims.len() as u32 });
+            let compiled = cache.get(device, &compact);
+            let dims_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("gate.dims"),
+                contents: bytemuck::cast_slice(&dims),
+                usage: wgpu::BufferUsages::STORAGE,
+            });
+            let params = buffer(device, "gate.params", 8, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST);
+            let info =
+                buffer(device, "gate.info", 4 * (1 + mb), wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC);
+            let info_read = buffer(device, "gate.info.read", 4 * (1 + mb), read);
+            let args = buffer(
+                device,
+                "gate.args",
+                12 * dims.len() as u64,
+                wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT,
+            );
+            let entries =
+                [&buffers[assign[graph.io.gate_logits]], &params, &dims_buf, &frames_dispatched, &info, &args];
+            let entries: Vec<wgpu::BindGroupEntry> = entries
+                .iter()
+                .enumerate()
+                .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
+                .collect();
+            let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("gate compaction"),
+                layout: &compiled.layout,
+                entries: &entries,
+            });
+            let gpu_gate = GpuGate { compiled, bind_group, params, info, info_read, args, launch_of, _dims: dims_buf };
+            stats.pipelines = cache.len();
             Plan {
                 tensor_buffer: assign,
+                gpu_gate,
                 buffers,
                 frames_dispatched,
                 dispatches,
@@ -286,11 +350,11 @@ impl Plan {
         }
     }
 
-    /// Encode the passes of `stages`, each over `slots` frame slots (one compute pass per
-    /// stage, with timestamps when the adapter has them and `profile` is set).
-    pub fn encode(&self, enc: &mut wgpu::CommandEncoder, stages: &[(Stage, u32)], profile: bool) {
-        for &(stage, slots) in stages {
-            if slots == 0 {
+    /// Encode the passes of `stages` (one compute pass per stage, with timestamps when the
+    /// adapter has them and `profile` is set).
+    pub fn encode(&self, enc: &mut wgpu::CommandEncoder, stages: &[(Stage, Launch)], profile: bool) {
+        for &(stage, launch) in stages {
+            if launch == Launch::Direct(0) {
                 continue;
             }
             let si = Stage::ALL.iter().position(|s| *s == stage).unwrap_or(0) as u32;
@@ -301,17 +365,23 @@ impl Plan {
             });
             let mut pass = enc
                 .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(stage.name()), timestamp_writes: ts });
-            for d in self.dispatches.iter().filter(|d| d.stage == stage) {
+            for (i, d) in self.dispatches.iter().enumerate().filter(|(_, d)| d.stage == stage) {
                 pass.set_pipeline(&d.compiled.pipeline);
                 pass.set_bind_group(0, &d.bind_group, &[]);
-                pass.dispatch_workgroups(d.workgroups.0, d.workgroups.1, slots);
+                match launch {
+                    Launch::Direct(slots) => pass.dispatch_workgroups(d.workgroups.0, d.workgroups.1, slots),
+                    Launch::Indirect => {
+                        let slot = self.gpu_gate.launch_of[i].expect("only extras/heads launch indirectly");
+                        pass.dispatch_workgroups_indirect(&self.gpu_gate.args, 12 * slot as u64);
+                    }
+                }
             }
         }
         if profile {
             if let Some(t) = &self.timestamps {
-                for &(stage, slots) in stages {
+                for &(stage, launch) in stages {
                     let si = Stage::ALL.iter().position(|s| *s == stage).unwrap_or(0) as u32;
-                    if slots > 0 {
+                    if launch != Launch::Direct(0) {
                         // Resolve offsets must be 256-byte aligned: one 256-byte slot per stage.
                         let slot = wgpu::QUERY_RESOLVE_BUFFER_ALIGNMENT * si as u64;
                         enc.resolve_query_set(&t.set, 2 * si..2 * si + 2, &t.resolve, slot);
@@ -320,6 +390,34 @@ impl Plan {
                 }
             }
         }
+    }
+
+    /// The GPU-driven gate for `n` frames: compact the dispatched frames, write the indirect
+    /// arguments of every extras/heads launch, and copy the compacted list for the host.
+    pub fn encode_gate_compaction(&self, ctx: &GpuContext, enc: &mut wgpu::CommandEncoder, n: u32, threshold: f32) {
+        let g = &self.gpu_gate;
+        ctx.queue.write_buffer(&g.params, 0, bytemuck::cast_slice(&[threshold.to_bits(), n]));
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("gate compaction"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&g.compiled.pipeline);
+            pass.set_bind_group(0, &g.bind_group, &[]);
+            pass.dispatch_workgroups(1, 1, 1);
+        }
+        enc.copy_buffer_to_buffer(&g.info, 0, &g.info_read, 0, 4 * (1 + n as u64));
+    }
+
+    /// The compacted list the GPU gate wrote in the last batch.
+    pub fn read_compaction(&self, ctx: &GpuContext, n: u32, out: &mut Vec<u32>) -> Result<()> {
+        let g = &self.gpu_gate;
+        crate::readback::map_read_with(ctx, &g.info_read, 0, 4 * (1 + n as u64), "reading the gate's frame list", |b| {
+            let v: &[u32] = bytemuck::cast_slice(b);
+            let k = (v[0] as usize).min(n as usize);
+            out.clear();
+            out.extend_from_slice(&v[1..1 + k]);
+        })
     }
 
     pub fn copy_gate(&self, enc: &mut wgpu::CommandEncoder, n: u32) {

@@ -63,3 +63,30 @@ fn only_frames_above_threshold_are_dispatched_and_match_ungated() {
     let none = det(GateMode::Gated, 1.0).run(&images, true).expect("all-skipped run");
     assert!(none.raw.is_empty() && none.frames.iter().all(|f| !f.as_ref().unwrap().dispatched));
 }
+
+/// The GPU-driven gate (compaction + indirect launches in one submission) decides and computes
+/// exactly what the host-readback path does.
+#[test]
+fn gpu_driven_gate_matches_host_readback() {
+    let golden = Golden::open("efficientnet_b0");
+    let mut images: Vec<_> = golden.images().iter().map(|p| common::load_image(p)).collect();
+    images.extend(images.clone());
+    let det = |gpu_gate, thr| {
+        let opts = DetectorOptions { gate_threshold: Some(thr), gpu_gate, max_batch: 4, ..Default::default() };
+        Detector::from_bytes(ctx(), common::synth_weights("efficientnet_b0"), "synth", opts).expect("loads")
+    };
+    // 0.45 splits the fixture images (gate probabilities 0.35 .. 0.46); 1.0 dispatches none,
+    // 0.0 all.
+    for thr in [0.45f32, 1.0, 0.0] {
+        let host = det(false, thr).run(&images, true).expect("host path");
+        let gpu = det(true, thr).run(&images, true).expect("gpu path");
+        let frames = |r: &gated_ssd::BatchReport| r.raw.iter().map(|x| x.frame).collect::<Vec<_>>();
+        assert_eq!(frames(&gpu), frames(&host), "threshold {thr}: dispatched frames");
+        for (a, b) in gpu.raw.iter().zip(&host.raw) {
+            assert!(a.loc == b.loc && a.conf == b.conf, "threshold {thr}, frame {}: outputs differ", a.frame);
+        }
+        for (a, b) in gpu.frames.iter().zip(&host.frames) {
+            assert_eq!(a.as_ref().unwrap(), b.as_ref().unwrap());
+        }
+    }
+}

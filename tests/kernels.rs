@@ -457,6 +457,7 @@ fn every_real_layer(config: &str) {
             Kernel::PoolMean(p) => check_pool(p, 2, 1, seed),
             Kernel::Linear(p) => check_linear(p, 1, seed),
             Kernel::Preprocess(p) => check_preprocess(p, 1, seed),
+            Kernel::GateCompact(_) => unreachable!("the plan adds gate compaction, the model has none"),
         }
     }
     eprintln!("{config}: {} distinct layer shapes checked", seen.len());
@@ -475,4 +476,42 @@ fn every_real_layer_lite0() {
 #[test]
 fn every_real_layer_three_classes() {
     every_real_layer("efficientnet_b0_c3w64");
+}
+
+#[test]
+fn gate_compaction_matches_reference() {
+    use gated_ssd::kernels::{run_kernel_io, GateCompact};
+    let mut rng = Rng::new(7);
+    for case in 0..6 {
+        let n = 1 + rng.below(15);
+        let thr = [0.5f32, 0.0, 1.0, 0.3, 0.7, 0.5][case];
+        let logits: Vec<f32> = (0..n).flat_map(|_| [2.0 * rng.f(), 2.0 * rng.f(), 0.0, 0.0]).collect();
+        let dims: Vec<u32> = (0..5).flat_map(|j| [10 + j, 1 + j]).collect();
+        let params = [thr.to_bits(), n];
+        let k = Kernel::GateCompact(GateCompact { launches: 5 });
+        let zeros = vec![0u8; 64 * 4];
+        let out = run_kernel_io(
+            &ctx(),
+            &k,
+            &[bytes(&logits), bytemuck::cast_slice(&params), bytemuck::cast_slice(&dims), &zeros, &zeros, &zeros[..60]],
+            1,
+        )
+        .expect("runs");
+        let as_u32 = |b: &[u8]| bytemuck::cast_slice::<u8, u32>(b).to_vec();
+        let (frames, info, args) = (as_u32(&out[0]), as_u32(&out[1]), as_u32(&out[2]));
+        // Reference: the host's rule, p = softmax(l)[1] > thr, in frame order.
+        let expect: Vec<u32> = (0..n)
+            .filter(|&i| {
+                let (l0, l1) = (logits[4 * i as usize] as f64, logits[4 * i as usize + 1] as f64);
+                1.0 / (1.0 + (l0 - l1).exp()) > thr as f64
+            })
+            .collect();
+        let kk = expect.len();
+        assert_eq!(info[0] as usize, kk, "case {case}: count");
+        assert_eq!(&info[1..1 + kk], &expect[..], "case {case}: info list");
+        assert_eq!(&frames[..kk], &expect[..], "case {case}: frames list");
+        for j in 0..5 {
+            assert_eq!(&args[3 * j..3 * j + 3], &[dims[2 * j], dims[2 * j + 1], kk as u32], "case {case}: args {j}");
+        }
+    }
 }

@@ -267,6 +267,7 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     for &k in &cases {
         let mut default = Series::default();
         let mut gated = Series::default();
+        let mut gated_gpu = Series::default();
         for b in 0..warmup + runs {
             let flags: Vec<bool> = (0..6).map(|c| ((c + b) % 6) < k as usize).collect();
             let batch: Vec<&DynamicImage> = flags
@@ -285,9 +286,22 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
             if g.timing.dispatched != k as usize {
                 return Err(format!("case k={k}, batch {b}: the gate dispatched {} frames", g.timing.dispatched));
             }
+            // The GPU-driven gate (no host round trip) on the same batch, when the decision is
+            // the gate's own.
+            let gg = if forced {
+                None
+            } else {
+                det.set_gpu_gate(true);
+                let r = det.run(&batch, false).map_err(|e| e.to_string());
+                det.set_gpu_gate(false);
+                Some(r?)
+            };
             if b >= warmup {
                 default.push(&d.timing);
                 gated.push(&g.timing);
+                if let Some(gg) = &gg {
+                    gated_gpu.push(&gg.timing);
+                }
             }
         }
         let (dm, gm) = (default.main().unwrap_or_default(), gated.main().unwrap_or_default());
@@ -297,11 +311,20 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
             gm.mean,
             100.0 * (gm.mean / dm.mean - 1.0)
         );
-        results.push((k, default, gated));
+        if let Some(w) = Stats::of(&gated_gpu.wall) {
+            let med = |s: &Series| Stats::of(&s.wall).unwrap_or_default().median;
+            eprintln!(
+                "      wall medians: default {:.2} ms, gated (host readback) {:.2} ms, gated (GPU-driven) {:.2} ms",
+                med(&default),
+                med(&gated),
+                w.median
+            );
+        }
+        results.push((k, default, gated, gated_gpu));
     }
 
     let macs = det.plan_stats().macs.clone();
-    let has_gpu = results.iter().all(|(_, d, g)| !d.gpu.is_empty() && !g.gpu.is_empty());
+    let has_gpu = results.iter().all(|(_, d, g, _)| !d.gpu.is_empty() && !g.gpu.is_empty());
     let clock = if has_gpu { "GPU time (timestamp queries)" } else { "wall time (no timestamp queries)" };
     let mut md = String::new();
     md += &format!(
@@ -315,7 +338,7 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     md += "| Case | frames with / without people | Equipment | default mean, ms | min | max | SD | gated mean, ms | min | max | SD | gain, % |\n";
     md += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     let short = ctx.report().name.clone();
-    for (k, d, g) in &results {
+    for (k, d, g, _) in &results {
         let case = format!("{}", k + 1);
         let comp = format!("{k} / {}", 6 - k);
         let row = |label: String, dm: Stats, gm: Stats| {
@@ -392,8 +415,16 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     eprintln!("wrote {}", out_dir.join("table.md").display());
 
     if let Some(out) = a.value("json") {
-        let cases_json: Vec<Value> =
-            results.iter().map(|(k, d, g)| json!({"k": k, "default": d.json(), "gated": g.json()})).collect();
+        let cases_json: Vec<Value> = results
+            .iter()
+            .map(|(k, d, g, gg)| {
+                let mut c = json!({"k": k, "default": d.json(), "gated": g.json()});
+                if !gg.wall.is_empty() {
+                    c["gated_gpu_driven"] = gg.json();
+                }
+                c
+            })
+            .collect();
         let doc = json!({
             "adapter": adapter,
             "forced_gate": forced,

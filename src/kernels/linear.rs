@@ -22,6 +22,6 @@ impl Linear {
     }
 
     pub fn workgroups(&self) -> (u32, u32) {
-        (ceil_div(pad4(self.o), 64), 1)
+        (ceil_div(pad4(self.o), 8), 1)
     }
 }

@@ -6,6 +6,7 @@
 mod conv2d;
 mod depthwise;
 mod fma_peak;
+mod gate_compact;
 mod linear;
 mod pointwise;
 mod pool;
@@ -15,11 +16,12 @@ mod runner;
 pub use conv2d::Conv2d;
 pub use depthwise::Depthwise;
 pub use fma_peak::measure_fma_peak;
+pub use gate_compact::GateCompact;
 pub use linear::Linear;
 pub use pointwise::Pointwise;
 pub use pool::PoolMean;
 pub use preprocess::Preprocess;
-pub use runner::run_kernel;
+pub use runner::{run_kernel, run_kernel_io};
 
 /// Activation fused into the producing kernel (the shader's `ACT` constant).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -81,6 +83,11 @@ pub static LINEAR: Shader = Shader {
     writable: &[false, false, false, true],
 };
 
+pub static GATE_COMPACT: Shader = Shader {
+    name: "gate_compact",
+    source: include_str!("../../shaders/gate_compact.wgsl"),
+    writable: &[false, false, false, true, true, true],
+};
 pub static FMA_PEAK: Shader =
     Shader { name: "fma_peak", source: include_str!("../../shaders/fma_peak.wgsl"), writable: &[false, true] };
 
@@ -178,6 +185,7 @@ pub enum Kernel {
     Conv2d(Conv2d),
     PoolMean(PoolMean),
     Linear(Linear),
+    GateCompact(GateCompact),
 }
 
 impl Kernel {
@@ -192,6 +200,7 @@ impl Kernel {
             Kernel::Conv2d(_) => &CONV2D,
             Kernel::PoolMean(_) => &POOL_MEAN,
             Kernel::Linear(_) => &LINEAR,
+            Kernel::GateCompact(_) => &GATE_COMPACT,
         }
     }
 
@@ -204,6 +213,7 @@ impl Kernel {
             Kernel::Conv2d(k) => k.constants(),
             Kernel::PoolMean(k) => k.constants(),
             Kernel::Linear(k) => k.constants(),
+            Kernel::GateCompact(k) => vec![("LAUNCHES", k.launches as f64)],
         }
     }
 
@@ -216,13 +226,14 @@ impl Kernel {
             Kernel::Conv2d(k) => k.workgroups(),
             Kernel::PoolMean(k) => k.workgroups(),
             Kernel::Linear(k) => k.workgroups(),
+            Kernel::GateCompact(_) => (1, 1),
         }
     }
 
     /// Multiply-adds per frame slot (for GFLOP/s reports).
     pub fn macs(&self) -> u64 {
         match self {
-            Kernel::Preprocess(_) | Kernel::PoolMean(_) => 0,
+            Kernel::Preprocess(_) | Kernel::PoolMean(_) | Kernel::GateCompact(_) => 0,
             Kernel::Pointwise(k) => k.m as u64 * k.k as u64 * k.n as u64,
             Kernel::Depthwise(k) => (k.ho * k.wo * k.c * k.ks * k.ks) as u64,
             Kernel::Conv2d(k) => (k.ho * k.wo) as u64 * k.co as u64 * (k.kh * k.kw * k.ci) as u64,

@@ -18,39 +18,43 @@ pub fn run_kernel(
     out_bytes: usize,
     slots: u32,
 ) -> Result<Vec<u8>> {
+    let zeros = vec![0u8; out_bytes];
+    let mut all: Vec<&[u8]> = inputs.to_vec();
+    all.push(&zeros);
+    let mut outs = run_kernel_io(ctx, kernel, &all, slots)?;
+    Ok(outs.pop().unwrap_or_default())
+}
+
+/// Run `kernel` once over `slots` frame slots with the given contents for every binding (in
+/// binding order); returns the contents of the writable bindings afterwards.
+pub fn run_kernel_io(ctx: &GpuContext, kernel: &Kernel, data: &[&[u8]], slots: u32) -> Result<Vec<Vec<u8>>> {
     let shader = kernel.shader();
-    let n_in = shader.writable.len() - 1;
-    if inputs.len() != n_in {
+    if data.len() != shader.writable.len() {
         return Err(Error::InvalidOption {
             option: "inputs",
-            reason: format!("{} takes {n_in} inputs, got {}", shader.name, inputs.len()),
+            reason: format!("{} has {} bindings, got {}", shader.name, shader.writable.len(), data.len()),
         });
     }
     let device = &ctx.device;
-    ctx.scoped("run_kernel", || {
+    let padded = |n: usize| (n.max(16).div_ceil(4) * 4) as u64;
+    let reads = ctx.scoped("run_kernel", || {
         let mut cache = PipelineCache::default();
         let compiled = cache.get(device, kernel);
         // Zero-length bindings are not allowed; pad every buffer to at least 16 bytes.
-        let make = |bytes: &[u8], usage| {
-            let mut v = bytes.to_vec();
-            v.resize(v.len().max(16).div_ceil(4) * 4, 0);
-            device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: None, contents: &v, usage })
-        };
-        let bufs: Vec<wgpu::Buffer> = inputs.iter().map(|b| make(b, wgpu::BufferUsages::STORAGE)).collect();
-        let out_size = (out_bytes.max(16).div_ceil(4) * 4) as u64;
-        let out = make(&vec![0u8; out_size as usize], wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC);
-        let read = device.create_buffer(&wgpu::BufferDescriptor {
-            label: None,
-            size: out_size,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let mut entries: Vec<wgpu::BindGroupEntry> = bufs
+        let bufs: Vec<wgpu::Buffer> = data
+            .iter()
+            .map(|bytes| {
+                let mut v = bytes.to_vec();
+                v.resize(padded(v.len()) as usize, 0);
+                let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
+                device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: None, contents: &v, usage })
+            })
+            .collect();
+        let entries: Vec<wgpu::BindGroupEntry> = bufs
             .iter()
             .enumerate()
             .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
             .collect();
-        entries.push(wgpu::BindGroupEntry { binding: n_in as u32, resource: out.as_entire_binding() });
         let bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: None,
             layout: &compiled.layout,
@@ -64,12 +68,25 @@ pub fn run_kernel(
             let (x, y) = kernel.workgroups();
             pass.dispatch_workgroups(x, y, slots);
         }
-        enc.copy_buffer_to_buffer(&out, 0, &read, 0, out_size);
+        let mut reads = Vec::new();
+        for (i, b) in bufs.iter().enumerate().filter(|(i, _)| shader.writable[*i]) {
+            let size = padded(data[i].len());
+            let read = device.create_buffer(&wgpu::BufferDescriptor {
+                label: None,
+                size,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            enc.copy_buffer_to_buffer(b, 0, &read, 0, size);
+            reads.push((read, size, data[i].len()));
+        }
         ctx.queue.submit([enc.finish()]);
-        read
-    })
-    .and_then(|read| {
-        let len = out_bytes.max(16).div_ceil(4) as u64 * 4;
-        crate::readback::map_read_with(ctx, &read, 0, len, "run_kernel", |b| b[..out_bytes].to_vec())
-    })
+        reads
+    })?;
+    reads
+        .iter()
+        .map(|(read, size, len)| {
+            crate::readback::map_read_with(ctx, read, 0, *size, "run_kernel", |b| b[..*len].to_vec())
+        })
+        .collect()
 }
