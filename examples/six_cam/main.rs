@@ -38,7 +38,7 @@ pub const CAMERAS: [(&str, f32); 6] = [
 pub const DEFAULT_FRAMES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/six_cam/frames");
 pub const DEFAULT_OUT: &str = "out/six_cam";
 pub const DEFAULT_SCORE: f32 = 0.5;
-pub const DEFAULT_RUNS: usize = 3;
+pub const DEFAULT_RUNS: usize = 5;
 
 const FONT_REGULAR: &[u8] = include_bytes!("fonts/DejaVuSans.ttf");
 const FONT_BOLD: &[u8] = include_bytes!("fonts/DejaVuSans-Bold.ttf");
@@ -62,7 +62,7 @@ cargo run --release --example six_cam -- [OPTIONS] [IMAGE x6]
   --score-threshold S  draw and list detections scoring above S (default 0.5)
   --max-detections N   at most N detections per frame, best first (default 200)
   --runs N             timed runs per mode for default SSD vs gated, after a warm-up
-                       (default 3; 0 skips the comparison; not done with --sequence)
+                       (default 5; 0 skips the comparison; not done with --sequence)
 
 Writes camN.png, overview.png and summary.json. Exit status: 0 on success, 1 when a frame is
 missing or unreadable or the number of frames is wrong, 2 on a usage, weights or GPU error.";
@@ -1059,11 +1059,28 @@ fn overview(
                 let tw = text_width(&fonts.bold, 17.0, &t);
                 draw_text(&mut sheet, &fonts.bold, 17.0, mx + MID_W as f32 - 24.0 - tw, y, col, &t);
             }
-            line(&mut sheet, &fonts.regular, 15.0, WHITE, &format!("{:+.1}% with the gate", 100.0 * (g / o - 1.0)));
+            line(
+                &mut sheet,
+                &fonts.regular,
+                15.0,
+                WHITE,
+                &format!("{:+.1}% batch time with the gate", 100.0 * (g / o - 1.0)),
+            );
             if !c.gated.gpu_ms.is_empty() {
                 let gpu: f64 = c.gated.gpu_ms.values().sum();
                 let gpu_o: f64 = c.default_ssd.gpu_ms.values().sum();
                 line(&mut sheet, &fonts.regular, 15.0, grey, &format!("GPU time: {gpu_o:.1} → {gpu:.1} ms"));
+                let stage = |t: &Timing, k: &str| t.gpu_ms.get(k).copied();
+                if let (Some(a), Some(b)) = (stage(&c.default_ssd, "extras+heads"), stage(&c.gated, "extras+heads")) {
+                    let gate = stage(&c.gated, "gate").map_or(String::new(), |v| format!(", gate {v:.1}"));
+                    line(
+                        &mut sheet,
+                        &fonts.regular,
+                        15.0,
+                        grey,
+                        &format!("of which extras+heads {a:.1} → {b:.1}{gate}"),
+                    );
+                }
             }
         }
         None => {
