@@ -39,6 +39,6 @@ pub use detector::{BatchReport, Detector, DetectorOptions, Frame, GateMode, RawH
 pub use error::{Error, Result, WeightsProblem};
 pub use gpu::{AdapterReport, GpuContext, GpuOptions, ENV_ADAPTER, ENV_BACKEND};
 pub use model::ModelInfo;
-pub use plan::{OpTime, PlanStats};
+pub use plan::{OpSummary, OpTime, PlanStats};
 pub use postprocess::{Detection, PostprocessOptions};
 pub use preprocess::FrameSource;

@@ -77,6 +77,21 @@ pub struct PlanStats {
     pub dispatches: BTreeMap<&'static str, usize>,
     /// Multiply-adds per frame per stage.
     pub macs: BTreeMap<&'static str, u64>,
+    /// Every launch in order: what runs, what it writes and where.
+    pub ops: Vec<OpSummary>,
+}
+
+/// One launch of the plan, for `gated-ssd info --ops` and docs/ARCHITECTURE.md.
+#[derive(Debug, Clone)]
+pub struct OpSummary {
+    pub stage: &'static str,
+    pub name: String,
+    pub shader: &'static str,
+    /// The tensor it writes and that tensor's arena buffer.
+    pub output: String,
+    pub buffer: usize,
+    pub floats_per_frame: usize,
+    pub macs_per_frame: u64,
 }
 
 pub(crate) struct Plan {
@@ -234,6 +249,16 @@ impl Plan {
                         entries: &entries,
                     });
                     *stats.dispatches.entry(op.stage.name()).or_default() += 1;
+                    let out = op.output();
+                    stats.ops.push(OpSummary {
+                        stage: op.stage.name(),
+                        name: op.name.clone(),
+                        shader: op.kernel.shader().name,
+                        output: graph.tensors[out].name.clone(),
+                        buffer: assign[out],
+                        floats_per_frame: graph.tensors[out].floats,
+                        macs_per_frame: op.kernel.macs(),
+                    });
                     *stats.macs.entry(op.stage.name()).or_default() += op.kernel.macs();
                     Dispatch {
                         name: op.name.clone(),

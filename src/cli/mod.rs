@@ -17,9 +17,10 @@ pub fn default_weights() -> PathBuf {
     }
 }
 
-/// `gated-ssd info`: what the GPU context chose and what the weights and plan look like.
+/// `gated-ssd info [--ops]`: what the GPU context chose, what the weights and plan look like,
+/// and with `--ops` every launch with the buffer it writes.
 pub fn info(argv: &[String]) -> Result<i32, String> {
-    let a = args::Args::parse(argv, &["weights"], &[])?;
+    let a = args::Args::parse(argv, &["weights"], &["ops"])?;
     let ctx = gated_ssd::GpuContext::new().map_err(|e| e.to_string())?;
     let r = ctx.report();
     println!("adapter: {r}");
@@ -59,6 +60,16 @@ pub fn info(argv: &[String]) -> Result<i32, String> {
             "  {stage:<13} {n:>3} dispatches, {:>7.1} MMAC per frame",
             s.macs.get(stage).copied().unwrap_or(0) as f64 / 1e6
         );
+    }
+    if a.flag("ops") {
+        println!("\n| # | stage | launch | shader | writes | buffer | floats/frame | MMAC/frame |\n|---|---|---|---|---|---|---|---|");
+        for (i, o) in s.ops.iter().enumerate() {
+            let writes = if o.output == o.name { "(same)".to_string() } else { o.output.clone() };
+            println!(
+                "| {i} | {} | {} | {} | {writes} | {} | {} | {:.1} |",
+                o.stage, o.name, o.shader, o.buffer, o.floats_per_frame, o.macs_per_frame as f64 / 1e6
+            );
+        }
     }
     Ok(0)
 }
