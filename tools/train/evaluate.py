@@ -72,10 +72,12 @@ def gate_metrics(res, items, thr):
     disp = p > thr
     n05 = np.array([int((r[1] >= 0.5).sum()) for r in res])
     lost = n05[~disp].sum() / max(1, n05.sum())
+    lost_p = n05[~disp & person].sum()
     return dict(threshold=thr, person_frames=int(person.sum()), empty_frames=int((~person).sum()),
                 person_dispatched=float(disp[person].mean()) if person.any() else None,
                 empty_skipped=float((~disp[~person]).mean()) if (~person).any() else None,
-                dets05=int(n05.sum()), dets05_lost=int(n05[~disp].sum()), lost_to_gating=float(lost))
+                dets05=int(n05.sum()), dets05_lost=int(n05[~disp].sum()), lost_to_gating=float(lost),
+                dets05_lost_on_person_frames=int(lost_p))
 
 
 def auc(scores, labels):
@@ -182,14 +184,14 @@ def main():
                  f"{r.get('AP50 coco128-held gated', float('nan')):.3f} | {r['AP50 vtest-held (teacher boxes)']:.3f} | "
                  f"{(r['frame AUC (p vs has-person)'] or float('nan')):.3f} |")
     L += ["", "Frame AUC: gate probability (teacher: its max detection score) vs 'frame has a person'.", "",
-          "| model | gate threshold | person frames dispatched | empty frames skipped | detections (score>=0.5) lost to gating | threshold giving lost<=1% |",
-          "| --- | --- | --- | --- | --- | --- |"]
+          "| model | gate threshold | person frames dispatched | empty frames skipped | detections (score>=0.5) lost to gating | of which on person frames | threshold giving lost<=1% |",
+          "| --- | --- | --- | --- | --- | --- | --- |"]
     for name, r in report["models"].items():
         if "gate" in r:
             g = r["gate"]
             L.append(f"| {name} | {g['threshold']} | {g['person_dispatched']:.3f} ({g['person_frames']}) | "
                      f"{g['empty_skipped']:.3f} ({g['empty_frames']}) | {g['lost_to_gating']:.4f} "
-                     f"({g['dets05_lost']}/{g['dets05']}) | {r['threshold_for_lost<=1%']} |")
+                     f"({g['dets05_lost']}/{g['dets05']}) | {g['dets05_lost_on_person_frames']} | {r['threshold_for_lost<=1%']} |")
     L += ["", "![PR](pr.png)", ""]
     open(os.path.join(a.out, "report.md"), "w").write("\n".join(L))
     print("\n".join(L))
