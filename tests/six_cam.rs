@@ -67,11 +67,14 @@ fn make_weights(frames: &[PathBuf]) -> (PathBuf, Vec<String>, bool) {
     if real.exists() {
         return (real, Vec::new(), true);
     }
-    let dir = scratch("weights");
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"));
     eprintln!("{} is missing: testing the demo with synth-v1 random weights", real.display());
     let bytes = common::synth_weights("efficientnet_b0");
-    let path = dir.join("synth.safetensors");
-    std::fs::write(&path, &bytes).unwrap();
+    // One file for every run (written whole, then renamed, so parallel runs never see half).
+    let path = dir.join("six_cam-synth_b0.safetensors");
+    let part = dir.join(format!("six_cam-synth_b0.{}.part", std::process::id()));
+    std::fs::write(&part, &bytes).unwrap();
+    std::fs::rename(&part, &path).unwrap();
     let imgs: Vec<_> = frames.iter().map(|p| common::load_image(p)).collect();
     let opts = DetectorOptions { gate: GateMode::Ungated, ..Default::default() };
     let det = Detector::from_bytes(common::ctx(), bytes, "synth", opts).expect("synth loads");

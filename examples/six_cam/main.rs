@@ -181,6 +181,16 @@ fn unit(name: &str, v: &str) -> Result<f32, Failure> {
     }
 }
 
+/// `examples/six_cam/frames` in the working directory, else the one in this source tree.
+fn default_frames() -> PathBuf {
+    let local = PathBuf::from("examples/six_cam/frames");
+    if local.is_dir() {
+        local
+    } else {
+        PathBuf::from(DEFAULT_FRAMES)
+    }
+}
+
 /// `weights/person.safetensors` in the working directory, else the one in this source tree.
 fn default_weights() -> PathBuf {
     let local = PathBuf::from("weights/person.safetensors");
@@ -310,7 +320,7 @@ pub fn run(argv: &[String]) -> Result<PathBuf, Failure> {
         let paths = if !o.images.is_empty() {
             o.images.clone()
         } else {
-            let dir = o.frames.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_FRAMES));
+            let dir = o.frames.clone().unwrap_or_else(default_frames);
             let files = image_files(&dir)?;
             check_six(&files, &format!("--frames {}", dir.display()))?;
             files
