@@ -3,8 +3,11 @@
 # software Vulkan adapter (lavapipe) and the Vulkan loader. Idempotent; uses sudo when not root.
 set -euo pipefail
 have_icd() {
-  ls /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json /usr/local/share/vulkan/icd.d/*.json 2>/dev/null | grep -q . &&
-    ldconfig -p 2>/dev/null | grep -q 'libvulkan.so.1'
+  local found=""
+  for f in /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json /usr/local/share/vulkan/icd.d/*.json; do
+    [ -e "$f" ] && found=1
+  done
+  [ -n "$found" ] && { ldconfig -p 2>/dev/null || true; } | grep -q 'libvulkan.so.1'
 }
 if have_icd || [ -n "${GATED_SSD_SKIP_SETUP:-}" ]; then
   exit 0
