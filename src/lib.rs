@@ -24,6 +24,7 @@
 pub mod anchors;
 pub mod arch;
 mod detector;
+pub mod draw;
 mod error;
 mod gpu;
 pub mod kernels;

@@ -409,10 +409,50 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
         );
     }
     md += &op_table;
+    // The paper's Fig. 7: gain of the gated SSD over the default, against k.
+    let gain = |d: &[f64], g: &[f64]| match (Stats::of(d), Stats::of(g)) {
+        (Some(d), Some(g)) => 100.0 * (g.mean / d.mean - 1.0),
+        _ => f64::NAN,
+    };
+    let mut series = Vec::new();
+    if has_gpu {
+        series.push(gated_ssd::draw::chart::Series {
+            label: format!("{short}, GPU time"),
+            color: [220, 60, 30],
+            points: results.iter().map(|(k, d, g, _)| (*k as f64, gain(&d.gpu, &g.gpu))).collect(),
+            dashed: false,
+        });
+    }
+    series.push(gated_ssd::draw::chart::Series {
+        label: format!("{short}, wall time"),
+        color: [240, 150, 30],
+        points: results.iter().map(|(k, d, g, _)| (*k as f64, gain(&d.wall, &g.wall))).collect(),
+        dashed: false,
+    });
+    for (label, table, color) in
+        [("paper: GTX 1070", &PAPER_1070, [40, 110, 200]), ("paper: Jetson Xavier", &PAPER_XAVIER, [60, 160, 80])]
+    {
+        series.push(gated_ssd::draw::chart::Series {
+            label: label.into(),
+            color,
+            points: table.iter().map(|(k, p)| (*k as f64, 100.0 * (p[4] / p[0] - 1.0))).collect(),
+            dashed: true,
+        });
+    }
+    let chart = gated_ssd::draw::chart::Chart {
+        title: "Gated vs default SSD, batches of six frames".into(),
+        x_label: "frames with people (of 6)".into(),
+        y_label: "time change, %".into(),
+        series,
+    };
     std::fs::create_dir_all(&out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
     std::fs::write(out_dir.join("table.md"), &md).map_err(|e| e.to_string())?;
+    chart
+        .render(900, 560)
+        .save(out_dir.join("gain.png"))
+        .map_err(|e| format!("{}: {e}", out_dir.join("gain.png").display()))?;
     println!("{md}");
-    eprintln!("wrote {}", out_dir.join("table.md").display());
+    eprintln!("wrote {} and {}", out_dir.join("table.md").display(), out_dir.join("gain.png").display());
 
     if let Some(out) = a.value("json") {
         let cases_json: Vec<Value> = results

@@ -161,6 +161,15 @@ impl KernelProfile {
         match self {
             KernelProfile::Tiled => Variant::Tiled,
             KernelProfile::RegisterBlocked => {
+                // Tuning knob: GATED_SSD_RB=rm,cn forces one block for every layer.
+                if let Some((rm, cn)) = std::env::var("GATED_SSD_RB").ok().and_then(|v| {
+                    let (a, b) = v.split_once(',')?;
+                    Some((a.trim().parse().ok()?, b.trim().parse().ok()?))
+                }) {
+                    if matches!(rm, 4 | 8 | 16) && matches!(cn, 1 | 2) {
+                        return Variant::RegisterBlocked { rm, cn };
+                    }
+                }
                 let cn = if pad4(n) / 4 >= 2 { 2 } else { 1 };
                 let rm = if m >= 64 { 8 } else { 4 };
                 Variant::RegisterBlocked { rm, cn }
