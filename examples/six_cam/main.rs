@@ -18,7 +18,7 @@
 
 use std::path::{Path, PathBuf};
 
-use ab_glyph::{point, Font, FontRef, PxScale, ScaleFont};
+use gated_ssd::draw::{draw_text, fill, frame_rect, text_width, FontRef, Fonts};
 use gated_ssd::{Detection, Detector, DetectorOptions, Frame, GateMode, GpuContext, Timing};
 use image::{Rgb, RgbImage};
 use serde_json::json;
@@ -39,9 +39,6 @@ pub const DEFAULT_FRAMES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/
 pub const DEFAULT_OUT: &str = "out/six_cam";
 pub const DEFAULT_SCORE: f32 = 0.5;
 pub const DEFAULT_RUNS: usize = 5;
-
-const FONT_REGULAR: &[u8] = include_bytes!("fonts/DejaVuSans.ttf");
-const FONT_BOLD: &[u8] = include_bytes!("fonts/DejaVuSans-Bold.ttf");
 
 pub const USAGE: &str = "\
 six_cam: the six-camera demo (gated EfficientNet-B0 SSD300), writing annotated PNGs
@@ -762,20 +759,6 @@ pub fn box_color(class_id: usize) -> [u8; 3] {
     PALETTE[class_id.saturating_sub(1) % PALETTE.len()]
 }
 
-struct Fonts {
-    regular: FontRef<'static>,
-    bold: FontRef<'static>,
-}
-
-impl Fonts {
-    fn load() -> Self {
-        Fonts {
-            regular: FontRef::try_from_slice(FONT_REGULAR).expect("shipped font parses"),
-            bold: FontRef::try_from_slice(FONT_BOLD).expect("shipped font parses"),
-        }
-    }
-}
-
 /// Sizes that scale with the image.
 struct Style {
     /// Text size of the banner's first line, px.
@@ -797,79 +780,6 @@ impl Style {
             pad: (text * 0.3).round() as u32,
         }
     }
-}
-
-/// Width in px of `text` at `px`.
-fn text_width(font: &FontRef, px: f32, text: &str) -> f32 {
-    let f = font.as_scaled(PxScale::from(px));
-    let mut w = 0.0;
-    let mut prev = None;
-    for ch in text.chars() {
-        let g = f.glyph_id(ch);
-        if let Some(p) = prev {
-            w += f.kern(p, g);
-        }
-        w += f.h_advance(g);
-        prev = Some(g);
-    }
-    w
-}
-
-/// Draw `text` with its top-left at (x, y), blending by glyph coverage.
-fn draw_text(img: &mut RgbImage, font: &FontRef, px: f32, x: f32, y: f32, color: Rgb<u8>, text: &str) {
-    let f = font.as_scaled(PxScale::from(px));
-    let base = y + f.ascent();
-    let mut caret = x;
-    let mut prev = None;
-    let (w, h) = img.dimensions();
-    for ch in text.chars() {
-        let id = f.glyph_id(ch);
-        if let Some(p) = prev {
-            caret += f.kern(p, id);
-        }
-        let glyph = id.with_scale_and_position(PxScale::from(px), point(caret, base));
-        caret += f.h_advance(id);
-        prev = Some(id);
-        if let Some(outline) = font.outline_glyph(glyph) {
-            let b = outline.px_bounds();
-            outline.draw(|gx, gy, cov| {
-                let (px_, py_) = (b.min.x as i32 + gx as i32, b.min.y as i32 + gy as i32);
-                if px_ >= 0 && py_ >= 0 && (px_ as u32) < w && (py_ as u32) < h {
-                    blend(img.get_pixel_mut(px_ as u32, py_ as u32), color, cov.min(1.0));
-                }
-            });
-        }
-    }
-}
-
-fn blend(p: &mut Rgb<u8>, c: Rgb<u8>, a: f32) {
-    for k in 0..3 {
-        p.0[k] = (p.0[k] as f32 * (1.0 - a) + c.0[k] as f32 * a).round() as u8;
-    }
-}
-
-/// Fill [x0, x1) x [y0, y1), clipped; `alpha` 1 paints, less blends.
-fn fill(img: &mut RgbImage, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb<u8>, alpha: f32) {
-    let (w, h) = (img.width() as i64, img.height() as i64);
-    for y in y0.max(0)..y1.min(h) {
-        for x in x0.max(0)..x1.min(w) {
-            let p = img.get_pixel_mut(x as u32, y as u32);
-            if alpha >= 1.0 {
-                *p = c;
-            } else {
-                blend(p, c, alpha);
-            }
-        }
-    }
-}
-
-/// A rectangle's border `t` px wide, inside [x0, x1] x [y0, y1] (inclusive).
-fn frame_rect(img: &mut RgbImage, r: [i64; 4], t: i64, c: Rgb<u8>) {
-    let [x0, y0, x1, y1] = r;
-    fill(img, x0, y0, x1 + 1, y0 + t, c, 1.0);
-    fill(img, x0, y1 - t + 1, x1 + 1, y1 + 1, c, 1.0);
-    fill(img, x0, y0, x0 + t, y1 + 1, c, 1.0);
-    fill(img, x1 - t + 1, y0, x1 + 1, y1 + 1, c, 1.0);
 }
 
 struct Drawn {

@@ -4,7 +4,8 @@
 
 pub mod chart;
 
-use ab_glyph::{point, Font, FontRef, PxScale, ScaleFont};
+pub use ab_glyph::FontRef;
+use ab_glyph::{point, Font, PxScale, ScaleFont};
 use image::{Rgb, RgbImage};
 
 const FONT_REGULAR: &[u8] = include_bytes!("fonts/DejaVuSans.ttf");
