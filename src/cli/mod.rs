@@ -67,7 +67,12 @@ pub fn info(argv: &[String]) -> Result<i32, String> {
             let writes = if o.output == o.name { "(same)".to_string() } else { o.output.clone() };
             println!(
                 "| {i} | {} | {} | {} | {writes} | {} | {} | {:.1} |",
-                o.stage, o.name, o.shader, o.buffer, o.floats_per_frame, o.macs_per_frame as f64 / 1e6
+                o.stage,
+                o.name,
+                o.shader,
+                o.buffer,
+                o.floats_per_frame,
+                o.macs_per_frame as f64 / 1e6
             );
         }
     }
