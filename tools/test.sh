@@ -5,4 +5,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash tools/setup-vulkan.sh
-exec cargo test --locked "$@"
+# Release: the f64 references of the kernel tests run ~7x faster, and the build is shared
+# with the demo and the benchmark.
+exec cargo test --locked --release "$@"
