@@ -341,7 +341,8 @@ const GEMM_VARIANTS: [Variant; 7] = [
     Variant::RegisterBlocked { rm: 16, cn: 1 },
     Variant::RegisterBlocked { rm: 16, cn: 2 },
 ];
-const DEPTHWISE_VARIANTS: [Variant; 2] = [Variant::Tiled, Variant::RegisterBlocked { rm: 4, cn: 1 }];
+const DEPTHWISE_VARIANTS: [Variant; 3] =
+    [Variant::Tiled, Variant::RegisterBlocked { rm: 4, cn: 1 }, Variant::RegisterBlocked { rm: 8, cn: 1 }];
 
 #[test]
 fn pointwise_random_shapes() {

@@ -20,7 +20,7 @@ pub struct Depthwise {
 
 impl Depthwise {
     pub fn constants(&self) -> Vec<(&'static str, f64)> {
-        vec![
+        let mut c = vec![
             ("H", self.h as f64),
             ("W", self.w as f64),
             ("C4", (pad4(self.c) / 4) as f64),
@@ -31,15 +31,19 @@ impl Depthwise {
             ("PAD_T", self.pad_t as f64),
             ("PAD_L", self.pad_l as f64),
             ("ACT", self.act as u32 as f64),
-        ]
+        ];
+        if let Variant::RegisterBlocked { rm, .. } = self.variant {
+            c.push(("RX", rm as f64));
+        }
+        c
     }
 
     pub fn workgroups(&self) -> (u32, u32) {
         let c4 = pad4(self.c) / 4;
         match self.variant {
             Variant::Tiled => (ceil_div(self.ho * self.wo * c4, 64), 1),
-            // Four output pixels along x per thread.
-            Variant::RegisterBlocked { .. } => (ceil_div(self.ho * ceil_div(self.wo, 4) * c4, 64), 1),
+            // `rm` output pixels along x per thread.
+            Variant::RegisterBlocked { rm, .. } => (ceil_div(self.ho * ceil_div(self.wo, rm) * c4, 64), 1),
         }
     }
 }

@@ -128,7 +128,8 @@ pub static ALL_SHADERS: &[&Shader] = &[
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Variant {
     Tiled,
-    /// Each thread computes `rm` pixels x `cn` vec4 output channels (depthwise: 4 pixels).
+    /// Each thread computes `rm` pixels x `cn` vec4 output channels (depthwise: `rm` pixels
+    /// along x).
     RegisterBlocked {
         rm: u32,
         cn: u32,
@@ -177,10 +178,18 @@ impl KernelProfile {
         }
     }
 
+    /// Depthwise: `rm` output pixels along x per thread (4 or 8).
     pub fn depthwise_variant(self) -> Variant {
         match self {
             KernelProfile::Tiled => Variant::Tiled,
-            KernelProfile::RegisterBlocked => Variant::RegisterBlocked { rm: 4, cn: 1 },
+            KernelProfile::RegisterBlocked => {
+                let rm = match std::env::var("GATED_SSD_DW_RX").ok().and_then(|v| v.parse().ok()) {
+                    Some(r @ (4 | 8)) => r,
+                    // 8 measured no faster than 4 on lavapipe (GATED_SSD_DW_RX=8 to try).
+                    _ => 4,
+                };
+                Variant::RegisterBlocked { rm, cn: 1 }
+            }
         }
     }
 }

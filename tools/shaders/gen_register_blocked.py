@@ -229,16 +229,16 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     return "\n".join(L) + "\n"
 
 
-RX = 4        # output pixels along x per thread
+MAX_RX = 8    # output pixels along x per thread (override RX: 4 or 8)
 MAX_KS = 5
-MAX_SEG = (RX - 1) * 2 + MAX_KS  # input pixels a row segment needs at stride 2
+MAX_SEG = (MAX_RX - 1) * 2 + MAX_KS  # input pixels a row segment needs at stride 2
 
 
 def depthwise():
-    L = [HEADER, """// Depthwise KSxKS convolution for CPU adapters: each thread computes 4 consecutive output
+    L = [HEADER, """// Depthwise KSxKS convolution for CPU adapters: each thread computes RX consecutive output
 // pixels along x for one vec4 of channels, loading each input row segment once into
-// registers and reusing it for every tap and pixel (4 pixels x KS taps per row from
-// 3*STRIDE + KS loads instead of 4*KS). Same contract and bindings as depthwise.wgsl.
+// registers and reusing it for every tap and pixel (RX pixels x KS taps per row from
+// (RX-1)*STRIDE + KS loads instead of RX*KS). Same contract and bindings as depthwise.wgsl.
 //   y[k][oy][ox][c] = act(b[c] + sum_{ky,kx} x[f][oy*S-PT+ky][ox*S-PL+kx][c] * w[ky][kx][c])
 
 override H: u32;
@@ -251,6 +251,7 @@ override STRIDE: u32;
 override PAD_T: u32;
 override PAD_L: u32;
 override ACT: u32 = 0u;
+override RX: u32 = 4u;      // output pixels per thread: 4 or 8
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
@@ -261,21 +262,21 @@ override ACT: u32 = 0u;
 """ + ACT.replace("        case 4u: { return vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-v)); }\n", "") + f"""
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
-    let xb = (WO + {RX - 1}u) / {RX}u;
+    let xb = (WO + RX - 1u) / RX;
     let i = gid.x;
     if (i >= HO * xb * C4) {{
         return;
     }}
     let c = i % C4;
     let q = i / C4;
-    let ox0 = (q % xb) * {RX}u;
+    let ox0 = (q % xb) * RX;
     let oy = q / xb;
     let k = gid.z;
     let xbase = frames[k] * H * W * C4;
     let ix0 = i32(ox0 * STRIDE) - i32(PAD_L);
     let b = bias[c];
 """]
-    for p in range(RX):
+    for p in range(MAX_RX):
         L.append(f"    var acc{p} = b;")
     L.append("    for (var ky = 0u; ky < KS; ky++) {")
     L.append("        let iy = i32(oy * STRIDE + ky) - i32(PAD_T);")
@@ -289,18 +290,19 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
                 f"if (ix >= 0 && ix < i32(W)) {{",
                 f"    v[{s}] = x[row + u32(ix) * C4];",
                 "}"]
-        cond = f"{3}u * STRIDE + KS > {s}u" if s >= 3 + 1 else None
+        cond = f"(RX - 1u) * STRIDE + KS > {s}u" if s >= 3 + 1 else None
         L += wrap(cond, body, 8)
     L.append("        let wr = ky * KS * C4 + c;")
     for kx in range(MAX_KS):
         body = [f"let wk = w[wr + {kx}u * C4];"]
-        for p in range(RX):
-            body.append(f"acc{p} = fma(v[{p}u * STRIDE + {kx}u], wk, acc{p});")
+        for p in range(MAX_RX):
+            fma = f"acc{p} = fma(v[{p}u * STRIDE + {kx}u], wk, acc{p});"
+            body += [fma] if p < 4 else [f"if (RX > {p}u) {{", "    " + fma, "}"]
         L += wrap(f"KS > {kx}u" if kx >= 3 else None, body, 8)
     L.append("    }")
     L.append("    let ybase = (k * HO + oy) * WO;")
-    for p in range(RX):
-        L.append(f"    if (ox0 + {p}u < WO) {{")
+    for p in range(MAX_RX):
+        L.append(f"    if (RX > {p}u && ox0 + {p}u < WO) {{")
         L.append(f"        y[(ybase + ox0 + {p}u) * C4 + c] = act(acc{p});")
         L.append("    }")
     L.append("}")
