@@ -97,18 +97,22 @@ impl Log {
 
 /// Run `total` frames (rounded up to whole batches) through one gated detector, checking
 /// every batch's output against the first and sampling memory every `every` batches.
-fn soak(total: usize, warmup_batches: usize, every: usize) {
+fn soak(total: usize, warmup_batches: usize, every: usize, gpu_gate: bool) {
     let mut log = Log(std::env::var_os("GATED_SSD_SOAK_LOG").map(|p| std::fs::File::create(p).expect("soak log")));
     let images = inputs();
     let mut det = Detector::from_bytes(
         ctx(),
         common::synth_weights("efficientnet_b0"),
         "synth-b0",
-        DetectorOptions { gate: GateMode::Gated, max_batch: images.len() as u32, ..Default::default() },
+        DetectorOptions { gate: GateMode::Gated, gpu_gate, max_batch: images.len() as u32, ..Default::default() },
     )
     .expect("synth weights load");
     assert_eq!(det.max_batch() as usize, images.len(), "one call is one batch");
-    log.line(&format!("adapter: {}", det.context().report()));
+    log.line(&format!(
+        "adapter: {}; gate decided on the {}",
+        det.context().report(),
+        if gpu_gate { "GPU" } else { "host" }
+    ));
 
     // Threshold between the two highest gate probabilities: one frame in six goes through
     // extras, heads and post-processing, the others stop after the gate.
@@ -192,18 +196,22 @@ fn soak(total: usize, warmup_batches: usize, every: usize) {
     }
 }
 
-/// CI-sized: 60 frames (10 batches of 6), about 2.5 minutes on lavapipe (the backbone runs
-/// for every frame, gated or not). The plan holds 24 GPU allocations: one buffer leaked per
-/// batch shows as 8 more after warm-up (+33 %), far past the 5 % allowed.
+/// CI-sized: 60 frames (10 batches of 6) with the gate decided on the host, then 60 with the
+/// GPU-driven gate (`DetectorOptions::gpu_gate`); the backbone runs for every frame, gated or
+/// not. The plan holds a few dozen GPU allocations (24 at the time of writing): one buffer
+/// leaked per batch shows as 8 more after warm-up, far past the 5 % allowed.
 #[test]
 fn soak_ci() {
-    soak(60, 2, 2);
+    soak(60, 2, 2, false);
+    soak(60, 2, 2, true);
 }
 
-/// The full run: 10,000 frames (or `GATED_SSD_SOAK_FRAMES`), sampled every 50 batches.
+/// The full run: 10,000 frames (or `GATED_SSD_SOAK_FRAMES`), sampled every 50 batches; the
+/// GPU-driven gate with `GATED_SSD_SOAK_GPU_GATE=1`.
 #[test]
 #[ignore = "long: about 5 hours on lavapipe with 2 cores; see docs/RELIABILITY.md"]
 fn soak_long() {
     let frames = std::env::var("GATED_SSD_SOAK_FRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(10_000);
-    soak(frames, 5, 50);
+    let gpu_gate = std::env::var_os("GATED_SSD_SOAK_GPU_GATE").is_some_and(|v| v == "1");
+    soak(frames, 5, 50, gpu_gate);
 }
