@@ -209,7 +209,7 @@ fn soak_ci() {
 /// The full run: 10,000 frames (or `GATED_SSD_SOAK_FRAMES`), sampled every 50 batches; the
 /// GPU-driven gate with `GATED_SSD_SOAK_GPU_GATE=1`.
 #[test]
-#[ignore = "long: about 5 hours on lavapipe with 2 cores; see docs/RELIABILITY.md"]
+#[ignore = "long: 10,000 frames, over an hour on lavapipe with 2 cores; see docs/RELIABILITY.md"]
 fn soak_long() {
     let frames = std::env::var("GATED_SSD_SOAK_FRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(10_000);
     let gpu_gate = std::env::var_os("GATED_SSD_SOAK_GPU_GATE").is_some_and(|v| v == "1");
