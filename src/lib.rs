@@ -27,6 +27,7 @@ mod detector;
 pub mod draw;
 mod error;
 mod gpu;
+pub mod image_file;
 pub mod kernels;
 pub mod model;
 mod pipelines;

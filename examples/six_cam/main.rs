@@ -201,21 +201,15 @@ fn default_weights() -> PathBuf {
 // ---- frames ---------------------------------------------------------------------------
 
 /// Decoding refuses images whose pixels would need more than this (about 16k x 16k RGBA).
-const MAX_DECODE_BYTES: u64 = 1 << 30;
-
 fn decode(path: &Path) -> Result<RgbImage, Failure> {
     let err = |why: String| frame_error(format!("frame {}: {why}", path.display()));
     if !path.exists() {
         return Err(err("no such file".into()));
     }
-    let mut reader = image::ImageReader::open(path)
-        .map_err(|e| err(e.to_string()))?
-        .with_guessed_format()
-        .map_err(|e| err(e.to_string()))?;
-    let mut limits = image::Limits::default();
-    limits.max_alloc = Some(MAX_DECODE_BYTES);
-    reader.limits(limits);
-    let img = reader.decode().map_err(|e| err(format!("cannot decode: {e}")))?;
+    let img = gated_ssd::image_file::open(path).map_err(|e| match e {
+        gated_ssd::Error::ImageFile { reason, .. } => err(format!("cannot decode: {reason}")),
+        other => err(other.to_string()),
+    })?;
     if img.width() == 0 || img.height() == 0 {
         return Err(err("the image has no pixels".into()));
     }

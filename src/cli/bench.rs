@@ -145,7 +145,7 @@ fn load_pool(dir: &Path) -> Result<Vec<(PathBuf, DynamicImage)>, String> {
         })
         .collect();
     paths.sort();
-    paths.into_iter().map(|p| super::images::decode(&p).map(|i| (p, i)).map_err(|e| e.to_string())).collect()
+    paths.into_iter().map(|p| gated_ssd::image_file::open(&p).map(|i| (p, i)).map_err(|e| e.to_string())).collect()
 }
 
 pub fn run(argv: &[String]) -> Result<i32, String> {

@@ -85,7 +85,7 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     for chunk in paths.chunks(det.max_batch() as usize) {
         let base = outcomes.len();
         let decoded: Vec<(usize, Result<image::DynamicImage, Error>)> =
-            chunk.iter().enumerate().map(|(i, p)| (base + i, super::images::decode(p))).collect();
+            chunk.iter().enumerate().map(|(i, p)| (base + i, gated_ssd::image_file::open(p))).collect();
         let good: Vec<&image::DynamicImage> = decoded.iter().filter_map(|(_, r)| r.as_ref().ok()).collect();
         let report = det.run(&good, want_raw).map_err(|e| e.to_string())?;
         let mut frames = report.frames.into_iter();

@@ -3,7 +3,6 @@
 pub mod args;
 pub mod bench;
 pub mod detect;
-pub mod images;
 
 use std::path::PathBuf;
 
