@@ -11,6 +11,7 @@ ungated detector's detections with score >= 0.5, the share on frames the gate sk
 import argparse
 import json
 import os
+import time
 
 import numpy as np
 import torch
@@ -19,6 +20,14 @@ from torchvision.ops import box_iou
 from tqdm import tqdm
 
 from common import SCRATCH, build, gated_infer
+
+
+PAUSE = os.environ.get("TRAIN_PAUSE_FILE", "/work/scratch/PAUSE")
+
+
+def pause():
+    while os.path.exists(PAUSE):  # someone is taking benchmark measurements
+        time.sleep(5)
 
 
 def load_model(path):
@@ -133,7 +142,8 @@ def main():
         else:
             res = []
             torch.set_num_threads(a.threads)
-            for it in tqdm(items, desc=name):
+            for it in tqdm(items, desc=name, mininterval=10):
+                pause()
                 x = torch.from_numpy(np.asarray(Image.open(it["path"]).convert("RGB")).copy()).permute(2, 0, 1).float() / 255
                 res.extend(gated_infer(m, [x]))
             torch.save(dict(stamp=stamp, res=res), cache)

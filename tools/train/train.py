@@ -30,6 +30,17 @@ from augment import make_aug
 from common import MEAN, SCRATCH, STD, build, lite0_backbone_sd, lite0_to_b0
 
 torch.set_num_threads(2)
+PAUSE = os.environ.get("TRAIN_PAUSE_FILE", "/work/scratch/PAUSE")
+
+
+def pause():
+    """Sleep while the coordination file exists (someone is taking benchmark measurements)."""
+    waited = False
+    while os.path.exists(PAUSE):
+        if not waited:
+            print("paused (", PAUSE, ")", flush=True)
+            waited = True
+        time.sleep(5)
 
 
 def n_views(it):
@@ -37,7 +48,15 @@ def n_views(it):
     return {"coco128": 16 if person else 6, "vtest": 2, "photos": 12 if person else 8}[it["source"]]
 
 
+def n_views_r2(it):
+    """Round 2: many more real views (same SSD augmentation), plus copy-paste composites."""
+    person = bool(it["boxes"])
+    return {"coco128": 40 if person else 16, "vtest": 4, "photos": 20 if person else 16}[it["source"]]
+
+
 def cmd_views(a):
+    if a.recipe == "r2":
+        return cmd_views_r2(a)
     items = [it for it in json.load(open(a.manifest)) if it["split"] == "train"]
     random.seed(a.seed)
     torch.manual_seed(a.seed)
@@ -55,6 +74,57 @@ def cmd_views(a):
             meta.append(dict(path=it["path"], source=it["source"], view=v))
     torch.save(dict(imgs=torch.stack(imgs), boxes=boxes, meta=meta), a.out)
     print("views", len(imgs), "with person", sum(len(b) > 0 for b in boxes))
+
+
+def load_u8(path):
+    return torch.from_numpy(np.asarray(Image.open(path).convert("RGB")).copy()).permute(2, 0, 1)
+
+
+def cmd_views_r2(a):
+    """Real SSD-augmented views (n_views_r2 per training image) + `--composites` copy-paste views
+    (70 % crops of persons, 15 % whole person images shrunk onto a background, 15 % person-free
+    composites with distractor patches). Only the TRAIN split is read."""
+    from copypaste import CopyPaste
+    items = [it for it in json.load(open(a.manifest)) if it["split"] == "train"]
+    random.seed(a.seed)
+    torch.manual_seed(a.seed)
+    aug = make_aug()
+    imgs, boxes, meta = [], [], []
+    person_items, bg_items, groups = [], [], []
+
+    def add(im, bb, m_):
+        h, w = im.shape[-2:]
+        if (h, w) != (300, 300):
+            im = F.interpolate(im[None].float(), size=(300, 300), mode="bilinear", align_corners=False)[0]
+            bb = bb * torch.tensor([300 / w, 300 / h, 300 / w, 300 / h])
+        imgs.append(im.round().clamp(0, 255).to(torch.uint8))
+        boxes.append(bb.reshape(-1, 4).float())
+        meta.append(m_)
+
+    for it in tqdm(items, desc="real views", mininterval=10):
+        u8 = load_u8(it["path"])
+        b0 = torch.tensor(it["boxes"], dtype=torch.float32).reshape(-1, 4)
+        if len(b0):
+            person_items.append((u8, b0))
+            groups.append("vtest" if it["source"] == "vtest" else "photo")
+        else:
+            bg_items.append((u8, b0))
+        for v in range(n_views_r2(it)):
+            pause()
+            im, bb = (u8, b0) if v == 0 else aug(u8, b0)
+            add(im, bb, dict(path=it["path"], source=it["source"], view=v))
+    cp = CopyPaste(person_items, bg_items, groups, dict(photo=0.6, vtest=0.4), seed=a.seed)
+    print("person crops", {g: len(v) for g, v in cp.crops.items()}, "person images", len(person_items),
+          "backgrounds", len(bg_items))
+    for k in tqdm(range(a.composites), desc="composites", mininterval=10):
+        pause()
+        r = random.random()
+        kind = "paste" if r < 0.7 else "zoom" if r < 0.85 else "negative"
+        im, bb = cp.composite() if kind == "paste" else cp.zoom_paste() if kind == "zoom" else cp.negative()
+        add(im, bb, dict(path=f"composite/{kind}/{k}", source="composite", view=k))
+    torch.save(dict(imgs=torch.stack(imgs), boxes=boxes, meta=meta), a.out)
+    print("views", len(imgs), "with person", sum(len(b) > 0 for b in boxes),
+          "boxes", sum(len(b) for b in boxes))
 
 
 def init_model(a):
@@ -101,15 +171,22 @@ def cmd_cache(a):
     if a.arch == "efficientnet_b0" and a.recal_bn:
         recal_bn(a, v)
     m = init_model(a).eval()
-    t3, t5 = [], []
-    for i in tqdm(range(0, len(v["imgs"]), 32), desc="cache"):
+    t3, t5, t8 = [], [], []
+    for i in tqdm(range(0, len(v["imgs"]), 32), desc="cache", mininterval=10):
+        pause()
         x = (v["imgs"][i:i + 32].float() / 255 - MEAN) / STD
         for j, f in enumerate(m.backbone.features[:a.freeze + 1]):
             x = f(x)
             if j == 3:
                 t3.append(x.half())
-        t5.append(x.half())
-    torch.save(dict(t3=torch.cat(t3), t5=torch.cat(t5), boxes=v["boxes"], meta=v["meta"]), a.out)
+            if j == 5:
+                t5.append(x.half())
+        if a.freeze == 8:
+            t8.append(x.half())
+    out = dict(t3=torch.cat(t3), t5=torch.cat(t5), boxes=v["boxes"], meta=v["meta"], freeze=a.freeze)
+    if t8:
+        out["t8"] = torch.cat(t8)
+    torch.save(out, a.out)
 
 
 def multibox_loss(m, targets, head, anchors, min_neg):
@@ -150,9 +227,9 @@ def multibox_loss(m, targets, head, anchors, min_neg):
     return bbox_loss.sum() / N, (cls_loss[fg_idx].sum() + cls_loss[bg_idx].sum()) / N
 
 
-def forward_from_cache(m, t3, t5, freeze):
-    x = t5
-    for f in m.backbone.features[freeze + 1:]:
+def forward_from_cache(m, t3, t5, freeze, t8=None):
+    x = t5 if t8 is None else t8
+    for f in m.backbone.features[freeze + 1:] if t8 is None else []:
         x = f(x)
     taps = [t3, t5, x]
     gate = m.gate(x)
@@ -171,8 +248,11 @@ def cmd_train(a):
             p.requires_grad_(False)
     bb = [p for i in range(a.freeze + 1, 9) for p in m.backbone.features[i].parameters()]
     new = [p for n_, p in m.named_parameters() if not n_.startswith("backbone.features")]
-    opt = torch.optim.SGD([dict(params=bb, lr=a.lr * a.bb_lr_mult), dict(params=new, lr=a.lr)],
-                          momentum=0.9, weight_decay=5e-4)
+    groups = ([dict(params=bb, lr=a.lr * a.bb_lr_mult)] if bb else []) + [dict(params=new, lr=a.lr)]
+    opt = torch.optim.SGD(groups, momentum=0.9, weight_decay=5e-4)
+    use_t8 = a.freeze == 8
+    if use_t8:
+        assert "t8" in c, "--freeze 8 needs a cache made with --freeze 8"
     base = [g["lr"] for g in opt.param_groups]
     steps_per_epoch = math.ceil(n / a.bs)
     total = a.epochs * steps_per_epoch
@@ -187,6 +267,9 @@ def cmd_train(a):
     # sample weights: balance empty vs person views a bit, favour real-GT photos over vtest
     w = torch.tensor([(1.0 if len(b) else a.empty_w) * (a.vtest_w if mt["source"] == "vtest" else 1.0)
                       for b, mt in zip(c["boxes"], c["meta"])])
+    if a.steps:  # size the run in steps (epochs = passes of n samples)
+        a.epochs = math.ceil(a.steps / steps_per_epoch)
+        total = a.steps
     ilist_anchor = None
     t0 = time.time()
     for ep in range(start_epoch, a.epochs):
@@ -195,18 +278,23 @@ def cmd_train(a):
             m.backbone.features[i].eval()
         g = torch.Generator().manual_seed(a.seed + ep)
         order = torch.multinomial(w, n, replacement=True, generator=g)
-        pbar = tqdm(range(steps_per_epoch), desc=f"{a.run} ep{ep + 1}/{a.epochs}")
+        pbar = tqdm(range(steps_per_epoch), desc=f"{a.run} ep{ep + 1}/{a.epochs}", mininterval=30)
         sums = np.zeros(4)
+        k = 0
         for s_ in pbar:
             it = ep * steps_per_epoch + s_
+            if it >= total:
+                break
+            pause()
             lr_f = min(1.0, (it + 1) / a.warmup) * 0.5 * (1 + math.cos(math.pi * it / total))
             for gr, b_ in zip(opt.param_groups, base):
                 gr["lr"] = b_ * lr_f
             idx = order[s_ * a.bs:(s_ + 1) * a.bs]
             t3, t5 = c["t3"][idx].float(), c["t5"][idx].float()
+            t8 = c["t8"][idx].float() if use_t8 else None
             tg = [dict(boxes=c["boxes"][j], labels=torch.ones(len(c["boxes"][j]), dtype=torch.int64))
                   for j in idx.tolist()]
-            gate, head, feats = forward_from_cache(m, t3, t5, a.freeze)
+            gate, head, feats = forward_from_cache(m, t3, t5, a.freeze, t8)
             if ilist_anchor is None or len(ilist_anchor) != len(idx):
                 il = ImageList(torch.zeros(1, 3, 300, 300).expand(len(idx), -1, -1, -1), [(300, 300)] * len(idx))
                 ilist_anchor = m.anchor_generator(il, feats)
@@ -216,13 +304,17 @@ def cmd_train(a):
             loss = l_reg + l_cls + a.beta * l_gate
             opt.zero_grad(set_to_none=True)
             loss.backward()
-            torch.nn.utils.clip_grad_norm_([p for gr in opt.param_groups for p in gr["params"]], a.clip)
+            gn = torch.nn.utils.clip_grad_norm_([p for gr in opt.param_groups for p in gr["params"]], a.clip)
+            if not torch.isfinite(loss):
+                raise SystemExit(f"non-finite loss at step {it}: diverged")
             opt.step()
             sums += [loss.item(), l_reg.item(), l_cls.item(), l_gate.item()]
             k = s_ + 1
             pbar.set_postfix(loss=f"{sums[0] / k:.3f}", reg=f"{sums[1] / k:.3f}", cls=f"{sums[2] / k:.3f}",
                              gate=f"{sums[3] / k:.3f}")
-        log.append(dict(epoch=ep + 1, loss=sums[0] / k, reg=sums[1] / k, cls=sums[2] / k, gate=sums[3] / k,
+        k = max(k, 1)
+        log.append(dict(epoch=ep + 1, step=min(total, (ep + 1) * steps_per_epoch), loss=sums[0] / k, reg=sums[1] / k,
+                        cls=sums[2] / k, gate=sums[3] / k, lr=opt.param_groups[-1]["lr"], grad_norm=float(gn),
                         wall_s=round(time.time() - t0, 1)))
         print(json.dumps(log[-1]), flush=True)
         torch.save(dict(model=m.state_dict(), opt=opt.state_dict(), epoch=ep + 1, log=log, args=vars(a)), ck + ".tmp")
@@ -346,6 +438,9 @@ def main():
     ap.add_argument("--clip", type=float, default=10.0, help="max grad norm")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--fresh", action="store_true")
+    ap.add_argument("--recipe", default="r1", choices=["r1", "r2"], help="views: r1 (round 1) or r2 (copy-paste)")
+    ap.add_argument("--composites", type=int, default=4000, help="views r2: number of copy-paste views")
+    ap.add_argument("--steps", type=int, default=0, help="train: total steps (overrides --epochs)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     dict(views=cmd_views, cache=cmd_cache, train=cmd_train, mimic=cmd_mimic, gate=cmd_gate)[a.cmd](a)
