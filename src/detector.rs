@@ -191,7 +191,7 @@ impl Detector {
     }
 
     pub fn from_weights(ctx: Arc<GpuContext>, wf: &WeightFile, opts: DetectorOptions) -> Result<Self> {
-        let profile = opts.kernels.unwrap_or_else(|| KernelProfile::for_adapter(&ctx.report().device_type));
+        let profile = opts.kernels.unwrap_or_else(|| KernelProfile::for_adapter(ctx.report()));
         let graph = model::build_with(wf, profile)?;
         let threshold = opts.gate_threshold.or(graph.info.gate_threshold).unwrap_or(0.5);
         check_unit("gate_threshold", threshold)?;
@@ -202,7 +202,8 @@ impl Detector {
         }
         let max_batch = opts.max_batch.min(Plan::batch_limit(&graph, ctx.limits()));
         let plan = Plan::new(&ctx, &graph, max_batch, opts.keep_intermediates)?;
-        let stats = plan.stats.clone();
+        let mut stats = plan.stats.clone();
+        stats.kernels = Some(profile);
         let mb = max_batch as usize;
         let side = INPUT_SIZE as usize;
         let rt = Runtime {

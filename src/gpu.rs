@@ -86,6 +86,8 @@ pub struct AdapterReport {
     pub f16: bool,
     pub subgroups: bool,
     pub timestamps: bool,
+    /// Subgroup size range (min, max) the adapter reports.
+    pub subgroup_sizes: (u32, u32),
     /// Other adapters that were found and not chosen, best first.
     pub others: Vec<String>,
 }
@@ -96,7 +98,15 @@ impl fmt::Display for AdapterReport {
         if !self.driver.is_empty() {
             write!(f, ", {}", self.driver)?;
         }
-        write!(f, "; f16 {}, subgroups {}, timestamps {})", yes(self.f16), yes(self.subgroups), yes(self.timestamps))
+        write!(
+            f,
+            "; f16 {}, subgroups {} (size {}..{}), timestamps {})",
+            yes(self.f16),
+            yes(self.subgroups),
+            self.subgroup_sizes.0,
+            self.subgroup_sizes.1,
+            yes(self.timestamps)
+        )
     }
 }
 
@@ -245,6 +255,7 @@ impl GpuContext {
             f16: features.contains(wgpu::Features::SHADER_F16),
             subgroups: features.contains(wgpu::Features::SUBGROUP),
             timestamps: features.contains(wgpu::Features::TIMESTAMP_QUERY),
+            subgroup_sizes: (info.subgroup_min_size, info.subgroup_max_size),
             others,
         };
         Ok(GpuContext { device, queue, report, features, limits, lost, uncaptured })

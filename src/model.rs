@@ -225,7 +225,7 @@ impl<'a> Builder<'a> {
             act,
             scale: scale.is_some(),
             residual: residual.is_some(),
-            variant: self.profile.gemm_variant(x.h * x.w, cout),
+            variant: self.profile.pointwise_variant(x.h * x.w, cout),
         });
         let binds = vec![
             Bind::Tensor(x.t),

@@ -69,6 +69,8 @@ pub struct OpTime {
 /// Memory and launch counts of a plan, for reports.
 #[derive(Debug, Clone, Default)]
 pub struct PlanStats {
+    /// The kernel family the plan was built with.
+    pub kernels: Option<crate::kernels::KernelProfile>,
     pub max_batch: u32,
     pub arena_buffers: usize,
     pub arena_bytes: u64,

@@ -97,7 +97,7 @@ fn b0_matches_torchvision() {
 /// The other kernel family than the adapter's default (tiled on lavapipe), end to end.
 #[test]
 fn b0_with_the_other_kernel_family_matches_torchvision() {
-    let default = KernelProfile::for_adapter(&ctx().report().device_type);
+    let default = KernelProfile::for_adapter(ctx().report());
     let other = if default == KernelProfile::Tiled { KernelProfile::RegisterBlocked } else { KernelProfile::Tiled };
     check_config_with("efficientnet_b0", Some(other));
 }

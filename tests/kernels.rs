@@ -331,6 +331,19 @@ fn check_preprocess(p: &Preprocess, slots: u32, seed: u64) {
 
 const ACTS: [Act; 5] = [Act::None, Act::Relu, Act::Relu6, Act::Silu, Act::Sigmoid];
 
+/// Subgroup-broadcast 1x1 kernels, run only where the adapter's subgroups are exactly 8 wide.
+const SUBGROUP_VARIANTS: [Variant; 4] = [
+    Variant::SubgroupBlocked { rm: 4, cn: 1 },
+    Variant::SubgroupBlocked { rm: 8, cn: 2 },
+    Variant::SubgroupBlocked { rm: 16, cn: 1 },
+    Variant::SubgroupBlocked { rm: 16, cn: 2 },
+];
+
+fn subgroups_of_8() -> bool {
+    let r = ctx().report().clone();
+    r.subgroups && r.subgroup_sizes == (8, 8)
+}
+
 /// Every GEMM-like kernel variant: the tiled one and each register block the shaders support.
 const GEMM_VARIANTS: [Variant; 7] = [
     Variant::Tiled,
@@ -360,6 +373,11 @@ fn pointwise_random_shapes() {
         let slots = 1 + rng.below(3);
         for variant in GEMM_VARIANTS {
             check_pointwise(&Pointwise { variant, ..p.clone() }, 3, slots, 100 + i);
+        }
+        if subgroups_of_8() {
+            for variant in SUBGROUP_VARIANTS {
+                check_pointwise(&Pointwise { variant, ..p.clone() }, 3, slots, 100 + i);
+            }
         }
     }
 }
@@ -441,7 +459,11 @@ fn every_real_layer(config: &str) {
     let bytes = common::synth_weights(config);
     let wf = gated_ssd::weights::WeightFile::from_bytes(bytes, config).expect("synth weights parse");
     let mut ops = Vec::new();
-    for profile in [KernelProfile::Tiled, KernelProfile::RegisterBlocked] {
+    let mut profiles = vec![KernelProfile::Tiled, KernelProfile::RegisterBlocked];
+    if subgroups_of_8() {
+        profiles.push(KernelProfile::RegisterBlockedSubgroup);
+    }
+    for profile in profiles {
         ops.extend(gated_ssd::model::build_with(&wf, profile).expect("graph builds").ops);
     }
     let mut seen = std::collections::HashSet::new();

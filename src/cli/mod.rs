@@ -47,7 +47,8 @@ pub fn info(argv: &[String]) -> Result<i32, String> {
     }
     let s = det.plan_stats();
     println!(
-        "plan: max batch {}, {} pipelines, {} arena buffers ({:.1} MiB), weights {:.1} MiB",
+        "plan: {} kernels, max batch {}, {} pipelines, {} arena buffers ({:.1} MiB), weights {:.1} MiB",
+        s.kernels.map_or("?".to_string(), |k| format!("{k:?}")),
         s.max_batch,
         s.pipelines,
         s.arena_buffers,

@@ -49,7 +49,7 @@ impl Conv2d {
             ("OUT_OFFSET", self.out_offset as f64),
             ("OUT_PIX", self.out_pix as f64),
         ];
-        if let Variant::RegisterBlocked { rm, cn } = self.variant {
+        if let Variant::RegisterBlocked { rm, cn } | Variant::SubgroupBlocked { rm, cn } = self.variant {
             c.extend([("RM", rm as f64), ("CN", cn as f64)]);
         }
         c
@@ -59,7 +59,7 @@ impl Conv2d {
         let co4 = pad4(self.co) / 4;
         match self.variant {
             Variant::Tiled => (ceil_div(self.ho * self.wo * co4, 64), 1),
-            Variant::RegisterBlocked { rm, cn } => {
+            Variant::RegisterBlocked { rm, cn } | Variant::SubgroupBlocked { rm, cn } => {
                 (ceil_div(ceil_div(self.ho * self.wo, rm) * ceil_div(co4, cn), 64), 1)
             }
         }

@@ -32,7 +32,7 @@ impl Depthwise {
             ("PAD_L", self.pad_l as f64),
             ("ACT", self.act as u32 as f64),
         ];
-        if let Variant::RegisterBlocked { rm, .. } = self.variant {
+        if let Variant::RegisterBlocked { rm, .. } | Variant::SubgroupBlocked { rm, .. } = self.variant {
             c.push(("RX", rm as f64));
         }
         c
@@ -43,7 +43,9 @@ impl Depthwise {
         match self.variant {
             Variant::Tiled => (ceil_div(self.ho * self.wo * c4, 64), 1),
             // `rm` output pixels along x per thread.
-            Variant::RegisterBlocked { rm, .. } => (ceil_div(self.ho * ceil_div(self.wo, rm) * c4, 64), 1),
+            Variant::RegisterBlocked { rm, .. } | Variant::SubgroupBlocked { rm, .. } => {
+                (ceil_div(self.ho * ceil_div(self.wo, rm) * c4, 64), 1)
+            }
         }
     }
 }

@@ -96,6 +96,11 @@ pub static POINTWISE_RB: Shader = Shader {
     source: include_str!("../../shaders/pointwise_rb.wgsl"),
     writable: &[false, false, false, false, false, false, true],
 };
+pub static POINTWISE_SG: Shader = Shader {
+    name: "pointwise_sg",
+    source: include_str!("../../shaders/pointwise_sg.wgsl"),
+    writable: &[false, false, false, false, false, false, true],
+};
 pub static DEPTHWISE_RB: Shader = Shader {
     name: "depthwise_rb",
     source: include_str!("../../shaders/depthwise_rb.wgsl"),
@@ -134,6 +139,12 @@ pub enum Variant {
         rm: u32,
         cn: u32,
     },
+    /// 1x1 convolutions only: register-blocked, weights shared across a subgroup of exactly 8
+    /// consecutive invocations by broadcast.
+    SubgroupBlocked {
+        rm: u32,
+        cn: u32,
+    },
 }
 
 /// Kernel family for a whole plan.
@@ -141,19 +152,36 @@ pub enum Variant {
 pub enum KernelProfile {
     Tiled,
     RegisterBlocked,
+    /// Register-blocked, with subgroup broadcasts for 1x1 convolutions (subgroups of 8).
+    RegisterBlockedSubgroup,
 }
 
 impl KernelProfile {
     /// Environment override `GATED_SSD_KERNELS` (`tiled` | `blocked`).
     pub const ENV: &'static str = "GATED_SSD_KERNELS";
 
-    /// Register-blocked on CPU adapters, tiled elsewhere, unless the environment says otherwise.
-    pub fn for_adapter(device_type: &str) -> Self {
+    /// Register-blocked on CPU adapters (with subgroup broadcasts when their subgroups are
+    /// exactly 8 wide), tiled elsewhere, unless `GATED_SSD_KERNELS` says `tiled`, `blocked` or
+    /// `subgroup`.
+    pub fn for_adapter(report: &crate::AdapterReport) -> Self {
+        let sg8 = report.subgroups && report.subgroup_sizes == (8, 8);
         match std::env::var(Self::ENV).map(|v| v.to_ascii_lowercase()).as_deref() {
             Ok("tiled") => KernelProfile::Tiled,
             Ok("blocked") | Ok("register-blocked") => KernelProfile::RegisterBlocked,
-            _ if device_type == "Cpu" => KernelProfile::RegisterBlocked,
+            Ok("subgroup") if sg8 => KernelProfile::RegisterBlockedSubgroup,
+            _ if report.device_type == "Cpu" && sg8 => KernelProfile::RegisterBlockedSubgroup,
+            _ if report.device_type == "Cpu" => KernelProfile::RegisterBlocked,
             _ => KernelProfile::Tiled,
+        }
+    }
+
+    /// The kernel for a 1x1 convolution of `m` pixels and `n` output channels.
+    pub fn pointwise_variant(self, m: u32, n: u32) -> Variant {
+        match (self, self.gemm_variant(m, n)) {
+            (KernelProfile::RegisterBlockedSubgroup, Variant::RegisterBlocked { rm, cn }) => {
+                Variant::SubgroupBlocked { rm, cn }
+            }
+            (_, v) => v,
         }
     }
 
@@ -161,7 +189,7 @@ impl KernelProfile {
     pub fn gemm_variant(self, m: u32, n: u32) -> Variant {
         match self {
             KernelProfile::Tiled => Variant::Tiled,
-            KernelProfile::RegisterBlocked => {
+            KernelProfile::RegisterBlocked | KernelProfile::RegisterBlockedSubgroup => {
                 // Tuning knob: GATED_SSD_RB=rm,cn forces one block for every layer.
                 if let Some((rm, cn)) = std::env::var("GATED_SSD_RB").ok().and_then(|v| {
                     let (a, b) = v.split_once(',')?;
@@ -182,7 +210,7 @@ impl KernelProfile {
     pub fn depthwise_variant(self) -> Variant {
         match self {
             KernelProfile::Tiled => Variant::Tiled,
-            KernelProfile::RegisterBlocked => {
+            KernelProfile::RegisterBlocked | KernelProfile::RegisterBlockedSubgroup => {
                 let rm = match std::env::var("GATED_SSD_DW_RX").ok().and_then(|v| v.parse().ok()) {
                     Some(r @ (4 | 8)) => r,
                     // 8 measured no faster than 4 on lavapipe (GATED_SSD_DW_RX=8 to try).
@@ -210,6 +238,7 @@ impl Kernel {
     pub fn shader(&self) -> &'static Shader {
         match self {
             Kernel::Preprocess(_) => &PREPROCESS,
+            Kernel::Pointwise(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) => &POINTWISE_SG,
             Kernel::Pointwise(k) if k.variant != Variant::Tiled => &POINTWISE_RB,
             Kernel::Pointwise(_) => &POINTWISE,
             Kernel::Depthwise(k) if k.variant != Variant::Tiled => &DEPTHWISE_RB,

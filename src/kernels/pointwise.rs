@@ -47,7 +47,9 @@ impl Pointwise {
         ];
         match self.variant {
             Variant::Tiled => c.extend([("TX", self.tx() as f64), ("TK4", self.tk4() as f64)]),
-            Variant::RegisterBlocked { rm, cn } => c.extend([("RM", rm as f64), ("CN", cn as f64)]),
+            Variant::RegisterBlocked { rm, cn } | Variant::SubgroupBlocked { rm, cn } => {
+                c.extend([("RM", rm as f64), ("CN", cn as f64)])
+            }
         }
         c
     }
@@ -60,6 +62,10 @@ impl Pointwise {
             }
             Variant::RegisterBlocked { rm, cn } => {
                 (ceil_div(ceil_div(self.m, rm) * ceil_div(pad4(self.n) / 4, cn), 64), 1)
+            }
+            // Subgroups of 8 lanes, each lane `rm` rows: blocks of 8 * rm rows per column block.
+            Variant::SubgroupBlocked { rm, cn } => {
+                (ceil_div(8 * ceil_div(self.m, 8 * rm) * ceil_div(pad4(self.n) / 4, cn), 64), 1)
             }
         }
     }

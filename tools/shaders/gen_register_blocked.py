@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
-"""Writes the register-blocked kernels shaders/pointwise_rb.wgsl, shaders/conv2d_rb.wgsl and
-shaders/depthwise_rb.wgsl.
+"""Writes the register-blocked kernels shaders/pointwise_rb.wgsl, shaders/pointwise_sg.wgsl,
+shaders/conv2d_rb.wgsl and shaders/depthwise_rb.wgsl.
 
 Why generated: WGSL has no macros, and these kernels must be fully unrolled by hand — on CPU
 adapters (lavapipe) every storage-buffer load is a per-lane scalar loop, so a kernel is fast
@@ -55,8 +55,8 @@ def fma_block(a, bname, acc_r, cn_guard=True):
     return out
 
 
-def pointwise():
-    L = [HEADER, """// 1x1 convolution as a register-blocked GEMM for CPU adapters: each thread computes RM rows
+def pointwise(subgroup=False):
+    L = [HEADER, (SG_INTRO if subgroup else "") + """// 1x1 convolution as a register-blocked GEMM for CPU adapters: each thread computes RM rows
 // (pixels) x CN vec4 columns (output channels), reading A = x (vec4 over input channels) and
 // B = w straight from storage, every value reused from registers RM or 4*CN times. Same
 // contract, bindings and fusions (SE scale on the input, bias, activation, residual) as
@@ -81,15 +81,7 @@ override CN: u32 = 2u;      // vec4 columns per thread: 1 or 2
 @group(0) @binding(6) var<storage, read_write> y: array<vec4<f32>>;
 
 """ + ACT + """
-@compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let ncb = (N4 + CN - 1u) / CN;
-    let nb = gid.x % ncb;
-    let m0 = (gid.x / ncb) * RM;
-    if (m0 >= M) {
-        return;
-    }
-    let n0 = nb * CN;
+""" + (SG_MAIN if subgroup else PLAIN_MAIN) + """    let n0 = nb * CN;
     let k = gid.z;
     let f = frames[k];
     // Rows and columns past the edge read the last valid one (in bounds) and are not stored.
@@ -100,11 +92,22 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         L.append(f"    let nc{c} = min(n0 + {c}u, N4 - 1u);")
     for r in range(MAX_RM):
         L.append("    " + " ".join(f"var acc{r}_{c} = vec4<f32>(0.0);" for c in range(MAX_CN)))
+    if subgroup:
+        L.append("    // Lane l loads B value (j, c) = (l % 4, l / 4) of the 4 x CN block; every lane gets all")
+        L.append("    // of them by broadcast (registers) instead of 4*CN loads of its own.")
+        L.append("    let bj = lane % 4u;")
+        L.append("    let bc = min(n0 + lane / 4u, N4 - 1u);")
     L.append("    for (var k4 = 0u; k4 < K4; k4++) {")
     L.append("        let wr = k4 * 4u * N4;")
-    for j in range(4):
-        for c in range(MAX_CN):
-            L.append(f"        let b{j}_{c} = w[wr + {j}u * N4 + nc{c}];")
+    if subgroup:
+        L.append("        let mine = w[wr + bj * N4 + bc];")
+        for j in range(4):
+            for c in range(MAX_CN):
+                L.append(f"        let b{j}_{c} = subgroupBroadcast(mine, {c * 4 + j}u);")
+    else:
+        for j in range(4):
+            for c in range(MAX_CN):
+                L.append(f"        let b{j}_{c} = w[wr + {j}u * N4 + nc{c}];")
     L.append("        var s = vec4<f32>(1.0);")
     L.append("        if (HAS_SCALE) {")
     L.append("            s = scale[k * K4 + k4];")
@@ -129,6 +132,36 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         L += wrap(guard_r(r), body, 4)
     L.append("}")
     return "\n".join(L) + "\n"
+
+
+PLAIN_MAIN = """@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let ncb = (N4 + CN - 1u) / CN;
+    let nb = gid.x % ncb;
+    let m0 = (gid.x / ncb) * RM;
+    if (m0 >= M) {
+        return;
+    }
+"""
+
+SG_INTRO = """// Subgroup variant (pointwise_sg.wgsl), for adapters whose subgroups are exactly 8
+// consecutive invocations (lavapipe on AVX2): the 8 lanes of a subgroup share one column block
+// and take 8 consecutive row blocks; each lane loads one of the block's 8 weight vectors and
+// the others arrive by subgroupBroadcast, so weights cost one load per lane instead of eight.
+"""
+
+SG_MAIN = """@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
+    let ncb = (N4 + CN - 1u) / CN;
+    let sg = gid.x / 8u;
+    let nb = sg % ncb;
+    let mg = sg / ncb;
+    // Leave only when the whole subgroup is past the end: the broadcasts need every lane.
+    if (mg * 8u * RM >= M) {
+        return;
+    }
+    let m0 = (mg * 8u + lane) * RM;
+"""
 
 
 def conv2d():
@@ -310,7 +343,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
 
 
 def main():
-    for name, text in (("pointwise_rb.wgsl", pointwise()), ("conv2d_rb.wgsl", conv2d()), ("depthwise_rb.wgsl", depthwise())):
+    for name, text in (("pointwise_rb.wgsl", pointwise()), ("pointwise_sg.wgsl", pointwise(subgroup=True)),
+                       ("conv2d_rb.wgsl", conv2d()), ("depthwise_rb.wgsl", depthwise())):
         path = os.path.join(ROOT, "shaders", name)
         with open(path, "w") as f:
             f.write(text)
