@@ -225,7 +225,7 @@ impl<'a> Builder<'a> {
             act,
             scale: scale.is_some(),
             residual: residual.is_some(),
-            variant: self.profile.pointwise_variant(x.h * x.w, cout),
+            variant: self.profile.conv_variant(x.h * x.w, cout),
         });
         let binds = vec![
             Bind::Tensor(x.t),
@@ -275,7 +275,7 @@ impl<'a> Builder<'a> {
             out_frame: ho * wo * pad4(cout),
             out_offset: 0,
             out_pix: pad4(cout),
-            variant: self.profile.gemm_variant(ho * wo, cout),
+            variant: self.profile.conv_variant(ho * wo, cout),
         };
         self.conv_into(name, stage, x, frames, wb, kern, y.t);
         y
@@ -654,7 +654,7 @@ pub fn build_with(wf: &WeightFile, profile: KernelProfile) -> Result<Graph> {
                 out_frame: num_anchors as u32 * width,
                 out_offset: anchor_off * width,
                 out_pix: a * width,
-                variant: b.profile.gemm_variant(m.h * m.w, a * width),
+                variant: b.profile.conv_variant(m.h * m.w, a * width),
             };
             b.conv_into(&p, Stage::Heads, *m, *fs, wb, kern, out);
         }

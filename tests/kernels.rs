@@ -331,7 +331,7 @@ fn check_preprocess(p: &Preprocess, slots: u32, seed: u64) {
 
 const ACTS: [Act; 5] = [Act::None, Act::Relu, Act::Relu6, Act::Silu, Act::Sigmoid];
 
-/// Subgroup-broadcast 1x1 kernels, run only where the adapter's subgroups are exactly 8 wide.
+/// Subgroup-broadcast kernels (1x1 and dense), run only where the adapter's subgroups are exactly 8 wide.
 const SUBGROUP_VARIANTS: [Variant; 4] = [
     Variant::SubgroupBlocked { rm: 4, cn: 1 },
     Variant::SubgroupBlocked { rm: 8, cn: 2 },
@@ -431,6 +431,11 @@ fn conv2d_random_shapes() {
         };
         for variant in GEMM_VARIANTS {
             check_conv(&Conv2d { variant, ..p.clone() }, 3, 2, 300 + i);
+        }
+        if subgroups_of_8() {
+            for variant in SUBGROUP_VARIANTS {
+                check_conv(&Conv2d { variant, ..p.clone() }, 3, 2, 300 + i);
+            }
         }
     }
 }

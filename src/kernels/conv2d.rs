@@ -59,8 +59,12 @@ impl Conv2d {
         let co4 = pad4(self.co) / 4;
         match self.variant {
             Variant::Tiled => (ceil_div(self.ho * self.wo * co4, 64), 1),
-            Variant::RegisterBlocked { rm, cn } | Variant::SubgroupBlocked { rm, cn } => {
+            Variant::RegisterBlocked { rm, cn } => {
                 (ceil_div(ceil_div(self.ho * self.wo, rm) * ceil_div(co4, cn), 64), 1)
+            }
+            // Subgroups of 8 lanes, each lane `rm` pixels.
+            Variant::SubgroupBlocked { rm, cn } => {
+                (ceil_div(8 * ceil_div(self.ho * self.wo, 8 * rm) * ceil_div(co4, cn), 64), 1)
             }
         }
     }

@@ -101,6 +101,11 @@ pub static POINTWISE_SG: Shader = Shader {
     source: include_str!("../../shaders/pointwise_sg.wgsl"),
     writable: &[false, false, false, false, false, false, true],
 };
+pub static CONV2D_SG: Shader = Shader {
+    name: "conv2d_sg",
+    source: include_str!("../../shaders/conv2d_sg.wgsl"),
+    writable: &[false, false, false, false, true],
+};
 pub static DEPTHWISE_RB: Shader = Shader {
     name: "depthwise_rb",
     source: include_str!("../../shaders/depthwise_rb.wgsl"),
@@ -152,7 +157,7 @@ pub enum Variant {
 pub enum KernelProfile {
     Tiled,
     RegisterBlocked,
-    /// Register-blocked, with subgroup broadcasts for 1x1 convolutions (subgroups of 8).
+    /// Register-blocked, with subgroup broadcasts for 1x1 and dense convolutions (subgroups of 8).
     RegisterBlockedSubgroup,
 }
 
@@ -175,9 +180,9 @@ impl KernelProfile {
         }
     }
 
-    /// The kernel for a 1x1 convolution of `m` pixels and `n` output channels.
-    pub fn pointwise_variant(self, m: u32, n: u32) -> Variant {
-        match (self, self.gemm_variant(m, n)) {
+    /// The kernel for a 1x1 or dense convolution of `m` pixels and `n` output channels.
+    pub fn conv_variant(self, m: u32, n: u32) -> Variant {
+        match (self, self.blocked(m, n)) {
             (KernelProfile::RegisterBlockedSubgroup, Variant::RegisterBlocked { rm, cn }) => {
                 Variant::SubgroupBlocked { rm, cn }
             }
@@ -185,8 +190,8 @@ impl KernelProfile {
         }
     }
 
-    /// Block for a GEMM-like layer of `m` pixels and `n` output channels.
-    pub fn gemm_variant(self, m: u32, n: u32) -> Variant {
+    /// The register block (or tiling) for a layer of `m` pixels and `n` output channels.
+    fn blocked(self, m: u32, n: u32) -> Variant {
         match self {
             KernelProfile::Tiled => Variant::Tiled,
             KernelProfile::RegisterBlocked | KernelProfile::RegisterBlockedSubgroup => {
@@ -243,6 +248,7 @@ impl Kernel {
             Kernel::Pointwise(_) => &POINTWISE,
             Kernel::Depthwise(k) if k.variant != Variant::Tiled => &DEPTHWISE_RB,
             Kernel::Depthwise(_) => &DEPTHWISE,
+            Kernel::Conv2d(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) => &CONV2D_SG,
             Kernel::Conv2d(k) if k.variant != Variant::Tiled => &CONV2D_RB,
             Kernel::Conv2d(_) => &CONV2D,
             Kernel::PoolMean(_) => &POOL_MEAN,

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes the register-blocked kernels shaders/pointwise_rb.wgsl, shaders/pointwise_sg.wgsl,
-shaders/conv2d_rb.wgsl and shaders/depthwise_rb.wgsl.
+shaders/conv2d_rb.wgsl, shaders/conv2d_sg.wgsl and shaders/depthwise_rb.wgsl.
 
 Why generated: WGSL has no macros, and these kernels must be fully unrolled by hand — on CPU
 adapters (lavapipe) every storage-buffer load is a per-lane scalar loop, so a kernel is fast
@@ -164,8 +164,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
 """
 
 
-def conv2d():
-    L = [HEADER, """// Dense KHxKW convolution for CPU adapters, register-blocked like pointwise_rb.wgsl: each
+PLAIN_CONV_MAIN = """@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let co4n = (CO + 3u) / 4u;
+    let ncb = (co4n + CN - 1u) / CN;
+    let nb = gid.x % ncb;
+    let p0 = (gid.x / ncb) * RM;
+    let npix = HO * WO;
+    if (p0 >= npix) {
+        return;
+    }
+"""
+
+SG_CONV_INTRO = """// Subgroup variant (conv2d_sg.wgsl), for adapters whose subgroups are exactly 8 consecutive
+// invocations: the 8 lanes share one output-channel block and take 8 consecutive pixel
+// blocks; each lane loads one of the 8 weight vectors of a (tap, input vec4) step and gets the
+// others by subgroupBroadcast.
+"""
+
+SG_CONV_MAIN = """@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
+    let co4n = (CO + 3u) / 4u;
+    let ncb = (co4n + CN - 1u) / CN;
+    let sg = gid.x / 8u;
+    let nb = sg % ncb;
+    let pg = sg / ncb;
+    let npix = HO * WO;
+    // Leave only when the whole subgroup is past the end: the broadcasts need every lane.
+    if (pg * 8u * RM >= npix) {
+        return;
+    }
+    let p0 = (pg * 8u + lane) * RM;
+"""
+
+
+def conv2d(subgroup=False):
+    L = [HEADER, (SG_CONV_INTRO if subgroup else "") + """// Dense KHxKW convolution for CPU adapters, register-blocked like pointwise_rb.wgsl: each
 // thread computes RM output pixels x CN vec4 output channels, looping over taps and input
 // channels; per tap the pixels' input offsets and validity (zero padding) are computed once.
 // Same contract and bindings as conv2d.wgsl (scalar output with free strides for the heads):
@@ -205,17 +239,7 @@ fn store(k: u32, p: u32, co4: u32, v: vec4<f32>) {
     }
 }
 
-@compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let co4n = (CO + 3u) / 4u;
-    let ncb = (co4n + CN - 1u) / CN;
-    let nb = gid.x % ncb;
-    let p0 = (gid.x / ncb) * RM;
-    let npix = HO * WO;
-    if (p0 >= npix) {
-        return;
-    }
-    let n0 = nb * CN;
+""" + (SG_CONV_MAIN if subgroup else PLAIN_CONV_MAIN) + """    let n0 = nb * CN;
     let k = gid.z;
     let fbase = frames[k] * H * W;
 """]
@@ -238,12 +262,21 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             "let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);",
             f"xr{r} = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);",
             f"z{r} = select(0.0, 1.0, ok);"], 8)
+    if subgroup:
+        L.append("        let bj = lane % 4u;")
+        L.append("        let bc = min(n0 + lane / 4u, co4n - 1u);")
     L.append("        let wt = t * C4 * 4u;")
     L.append("        for (var ci = 0u; ci < C4; ci++) {")
     L.append("            let wr = (wt + ci * 4u) * co4n;")
-    for j in range(4):
-        for c in range(MAX_CN):
-            L.append(f"            let b{j}_{c} = w[wr + {j}u * co4n + nc{c}];")
+    if subgroup:
+        L.append("            let mine = w[wr + bj * co4n + bc];")
+        for j in range(4):
+            for c in range(MAX_CN):
+                L.append(f"            let b{j}_{c} = subgroupBroadcast(mine, {c * 4 + j}u);")
+    else:
+        for j in range(4):
+            for c in range(MAX_CN):
+                L.append(f"            let b{j}_{c} = w[wr + {j}u * co4n + nc{c}];")
     for r in range(MAX_RM):
         body = [f"let a{r} = x[xr{r} + ci] * z{r};"] + fma_block(f"a{r}", "b", f"acc{r}")
         L += wrap(guard_r(r), body, 12)
@@ -344,7 +377,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {{
 
 def main():
     for name, text in (("pointwise_rb.wgsl", pointwise()), ("pointwise_sg.wgsl", pointwise(subgroup=True)),
-                       ("conv2d_rb.wgsl", conv2d()), ("depthwise_rb.wgsl", depthwise())):
+                       ("conv2d_rb.wgsl", conv2d()), ("conv2d_sg.wgsl", conv2d(subgroup=True)),
+                       ("depthwise_rb.wgsl", depthwise())):
         path = os.path.join(ROOT, "shaders", name)
         with open(path, "w") as f:
             f.write(text)
