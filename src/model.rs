@@ -529,11 +529,14 @@ pub fn build_with(wf: &WeightFile, profile: KernelProfile) -> Result<Graph> {
     // Widths read from shapes: classes from the first classification head, gate width from
     // the gate's conv.
     let cls0 = wf.shape("head.classification_head.module_list.0.weight")?;
+    // The whole shape is checked before the class count is used, so a malformed head never
+    // makes the loader build class names for it. Both archs give tap 0 the same width.
     let a0 = arch::anchors_per_location(0) as usize;
-    if cls0.len() != 4 || cls0[0] % a0 != 0 || cls0[0] / a0 < 2 {
+    let tap0 = arch::EFFICIENTNET_B0.stages[TAP_FEATURES[0] - 1].cout as usize;
+    if cls0.len() != 4 || cls0[0] % a0 != 0 || cls0[0] / a0 < 2 || cls0[1..] != [tap0, 3, 3] {
         return Err(wf.err(WeightsProblem::Shape {
             tensor: "head.classification_head.module_list.0.weight".into(),
-            expected: format!("[{a0}*num_classes (num_classes >= 2), 40, 3, 3]"),
+            expected: format!("[{a0}*num_classes (num_classes >= 2), {tap0}, 3, 3]"),
             found: cls0.to_vec(),
         }));
     }

@@ -197,6 +197,23 @@ fn wrong_shape_is_named_with_expected_and_found() {
         META,
     );
     assert!(matches!(&p, WeightsProblem::Shape { tensor, .. } if tensor == head), "{msg}");
+    // A whole number of classes per anchor but the wrong input width: refused on the whole
+    // shape before the class count is used (no class names are built for a malformed head).
+    let (p, msg) = problem_with(
+        |t| {
+            let h = find(t, head);
+            h.shape = vec![4 * 1000, 1, 1, 1];
+            h.data.resize(4 * 1000 * 4, 0);
+        },
+        META,
+    );
+    match p {
+        WeightsProblem::Shape { tensor, found, .. } => {
+            assert_eq!((tensor.as_str(), found), (head, vec![4000, 1, 1, 1]))
+        }
+        other => panic!("{other:?}: {msg}"),
+    }
+    assert!(msg.contains("40, 3, 3]"), "{msg}");
 }
 
 #[test]

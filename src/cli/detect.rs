@@ -29,7 +29,8 @@ gated-ssd detect [--weights FILE] [--gate-threshold P | --no-gate] [--score-thre
   --quiet              no table on stdout
 
 Exit status: 0 when every image was processed, 1 when some image failed, 2 on a usage,
-weights or GPU error.";
+weights or GPU error (after a GPU error, the results computed before it are still printed
+and written, and the images not reached are listed as not processed).";
 
 struct Outcome {
     path: PathBuf,
@@ -82,30 +83,52 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     let mut gate_logits: Vec<f32> = Vec::with_capacity(total * 2);
     let mut raw: Vec<(usize, Vec<f32>, Vec<f32>)> = Vec::new();
     // Decode one batch at a time so memory stays bounded however many files are given.
+    // A GPU failure (device lost, out of memory) stops the run, but what was computed before
+    // it is still printed and written; the images it did not reach are reported as such.
+    let mut fatal: Option<String> = None;
     for chunk in paths.chunks(det.max_batch() as usize) {
         let base = outcomes.len();
+        if let Some(why) = &fatal {
+            for (i, p) in chunk.iter().enumerate() {
+                let reason = format!("not processed: {why}");
+                outcomes.push(Outcome { path: paths[base + i].clone(), result: Err(not_processed(p, reason)) });
+                gate_logits.extend([f32::NAN; 2]);
+            }
+            continue;
+        }
         let decoded: Vec<(usize, Result<image::DynamicImage, Error>)> =
             chunk.iter().enumerate().map(|(i, p)| (base + i, gated_ssd::image_file::open(p))).collect();
         let good: Vec<&image::DynamicImage> = decoded.iter().filter_map(|(_, r)| r.as_ref().ok()).collect();
-        let report = det.run(&good, want_raw).map_err(|e| e.to_string())?;
-        let mut frames = report.frames.into_iter();
+        let (mut frames, report_raw) = match det.run(&good, want_raw) {
+            Ok(report) => (report.frames.into_iter(), report.raw),
+            Err(e) => {
+                eprintln!("error: {e}");
+                fatal = Some(e.to_string());
+                (Vec::new().into_iter(), Vec::new())
+            }
+        };
         let mut good_index = Vec::new();
         for (i, r) in decoded {
-            let result = match r {
-                Ok(_) => {
+            let result = match (r, &fatal) {
+                (Err(e), _) => Err(e),
+                (Ok(_), Some(why)) => Err(not_processed(&paths[i], format!("not processed: {why}"))),
+                (Ok(_), None) => {
                     good_index.push(i);
-                    frames.next().expect("one frame per decoded image")
+                    frames.next().unwrap_or_else(|| {
+                        Err(not_processed(&paths[i], "internal: the detector returned fewer frames".into()))
+                    })
                 }
-                Err(e) => Err(e),
             };
             let logits = result.as_ref().ok().and_then(|f| f.gate_logits).unwrap_or([f32::NAN; 2]);
             gate_logits.extend(logits);
-            if let Err(e) = &result {
-                eprintln!("error: {e}");
+            if fatal.is_none() {
+                if let Err(e) = &result {
+                    eprintln!("error: {e}");
+                }
             }
             outcomes.push(Outcome { path: paths[i].clone(), result });
         }
-        for r in report.raw {
+        for r in report_raw {
             raw.push((good_index[r.frame], r.loc, r.conf));
         }
         if show_progress {
@@ -123,11 +146,18 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
         write_raw(Path::new(out), &gate_logits, &raw, det.num_anchors(), det.classes().len())
             .map_err(|e| format!("--raw {out}: {e}"))?;
     }
+    if let Some(why) = fatal {
+        return Err(format!("{} of {total} images processed before a GPU error: {why}", total - failed));
+    }
     if failed > 0 {
         eprintln!("{failed} of {total} images failed");
         return Ok(1);
     }
     Ok(0)
+}
+
+fn not_processed(path: &Path, reason: String) -> Error {
+    Error::ImageFile { path: path.to_path_buf(), reason }
 }
 
 fn print_table(outcomes: &[Outcome], threshold: f32, mode: GateMode) {
