@@ -45,8 +45,22 @@ impl Default for GpuOptions {
 }
 
 impl GpuOptions {
+    /// The defaults with the environment applied, refusing a backend name it does not know
+    /// (`Default` / [`GpuOptions::with_env`] ignore such a value).
+    pub fn from_env() -> Result<Self> {
+        if let Some(b) = std::env::var(ENV_BACKEND).or_else(|_| std::env::var("WGPU_BACKEND")).ok() {
+            if parse_backends(&b).is_none() {
+                return Err(Error::InvalidOption {
+                    option: ENV_BACKEND,
+                    reason: format!("unknown backend {b:?}; use vulkan, metal, dx12, gl or all (comma-separated)"),
+                });
+            }
+        }
+        Ok(Self::default())
+    }
+
     /// Apply `GATED_SSD_BACKEND` and `GATED_SSD_ADAPTER` (falling back to wgpu's own
-    /// `WGPU_BACKEND` / `WGPU_ADAPTER_NAME`).
+    /// `WGPU_BACKEND` / `WGPU_ADAPTER_NAME`); an unknown backend name is ignored here.
     pub fn with_env(mut self) -> Self {
         let var = |a: &str, b: &str| std::env::var(a).or_else(|_| std::env::var(b)).ok();
         if let Some(b) = var(ENV_BACKEND, "WGPU_BACKEND") {
@@ -153,8 +167,10 @@ fn rank(info: &wgpu::AdapterInfo) -> (u8, u8) {
 
 impl GpuContext {
     /// Pick the best adapter per `GpuOptions::default()` (environment overrides applied).
+    /// The context the environment asks for (`GATED_SSD_BACKEND`, `GATED_SSD_ADAPTER`); an
+    /// unknown backend name is an error rather than silently trying every backend.
     pub fn new() -> Result<Arc<Self>> {
-        Self::with_options(&GpuOptions::default())
+        Self::with_options(&GpuOptions::from_env()?)
     }
 
     pub fn with_options(opts: &GpuOptions) -> Result<Arc<Self>> {

@@ -156,3 +156,47 @@ fn b0_intermediates_match_torchvision() {
 fn lite0_intermediates_match_torchvision() {
     check_intermediates("efficientnet_lite0");
 }
+
+/// The shipped weights (`weights/person.safetensors`, float16 stored) on real frames against
+/// the PyTorch model in float64 (`tools/fixtures/make_shipped_golden.py`): gate logits, raw
+/// head outputs and detections, with the same tolerances as the synthetic goldens.
+#[test]
+fn shipped_weights_match_torchvision() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let weights = std::fs::read(root.join("weights/person.safetensors")).expect("weights/person.safetensors");
+    let golden = Golden::open("shipped");
+    assert_eq!(
+        golden.metadata("weights_fnv1a64"),
+        format!("{:016x}", common::fnv1a64(&weights)),
+        "tests/fixtures/golden_shipped.safetensors was made from other weights: \
+         rerun python tools/fixtures/make_shipped_golden.py"
+    );
+    let paths = golden.images();
+    let images: Vec<_> = paths.iter().map(|p| common::load_image(p)).collect();
+    let opts = DetectorOptions { gate: GateMode::Ungated, ..Default::default() };
+    let det = Detector::from_bytes(ctx(), weights, "person.safetensors", opts).expect("shipped weights load");
+    let report = det.run(&images, true).expect("batch runs");
+    let frames: Vec<_> = report.frames.into_iter().map(|f| f.expect("frame ok")).collect();
+    let n = images.len();
+    let (_, gl) = golden.get("gate_logits");
+    let ours: Vec<f32> = frames.iter().flat_map(|f| f.gate_logits.unwrap()).collect();
+    assert_close("shipped gate_logits", &ours, &gl, TOL);
+    let (_, loc) = golden.get("loc");
+    let (_, conf) = golden.get("conf");
+    let (lf, cf) = (loc.len() / n, conf.len() / n);
+    assert_eq!(report.raw.len(), n);
+    for (i, r) in report.raw.iter().enumerate() {
+        assert_close(&format!("shipped frame {i} loc"), &r.loc, &loc[i * lf..(i + 1) * lf], TOL);
+        assert_close(&format!("shipped frame {i} conf"), &r.conf, &conf[i * cf..(i + 1) * cf], TOL);
+    }
+    let mut confident = 0;
+    for (i, f) in frames.iter().enumerate() {
+        let (_, b) = golden.get(&format!("det{i}_boxes"));
+        let (_, s) = golden.get(&format!("det{i}_scores"));
+        let (_, l) = golden.get(&format!("det{i}_labels"));
+        confident += s.iter().filter(|&&s| s >= 0.5).count();
+        match_detections(&format!("shipped frame {i}"), &f.detections, &b, &s, &l, (f.width, f.height));
+    }
+    // Real weights on real frames: the comparison covers confident detections, not only noise.
+    assert!(confident > 0, "no detection with score >= 0.5 in the shipped golden");
+}

@@ -275,6 +275,14 @@ fn no_adapter_exits_2_with_the_install_hint() {
 }
 
 #[test]
+fn unknown_backend_name_exits_2_naming_it() {
+    let out = detect(good_weights(), &[fixture("rgb_300x300.png")], &[("GATED_SSD_BACKEND", "vulcan")]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("GATED_SSD_BACKEND") && err.contains("\"vulcan\""), "{err}");
+}
+
+#[test]
 fn usage_errors_exit_2() {
     for args in [
         vec!["detect"],

@@ -40,7 +40,7 @@ def load_model(path):
     else:
         ck = torch.load(path, weights_only=False)
         sd, meta = ck["model"], dict(arch=ck["args"]["arch"])
-    m = build(meta["arch"])
+    m = build(meta["arch"], gate_width=sd["gate.conv.weight"].shape[0])
     m.load_state_dict(sd, strict=False)
     return m.eval(), meta
 

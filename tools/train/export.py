@@ -23,7 +23,7 @@ def main():
     a = ap.parse_args()
     ck = torch.load(a.ckpt, weights_only=False)
     arch = ck["args"]["arch"]
-    m = build(arch)
+    m = build(arch, gate_width=ck["model"]["gate.conv.weight"].shape[0])
     m.load_state_dict(ck["model"])  # strict: the checkpoint is exactly build().state_dict()
     dt = torch.float16 if a.dtype == "f16" else torch.float32
     sd = {k: v.detach().to(dt).contiguous() for k, v in m.state_dict().items() if not k.endswith("num_batches_tracked")}

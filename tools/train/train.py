@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 from augment import make_aug
 from common import MEAN, SCRATCH, STD, build, lite0_backbone_sd, lite0_to_b0
+from gated_ssd.model import Gate
 
 torch.set_num_threads(2)
 PAUSE = os.environ.get("TRAIN_PAUSE_FILE", "/work/scratch/PAUSE")
@@ -328,17 +329,23 @@ def cmd_gate(a):
     (the multibox part is unaffected since nothing it uses changes)."""
     c = torch.load(a.cache, weights_only=False)
     ck = torch.load(a.init, weights_only=False)  # the trained detector (same arch)
-    m = build(ck["args"]["arch"])
+    m = build(ck["args"]["arch"], gate_width=ck["model"]["gate.conv.weight"].shape[0])
     m.load_state_dict(ck["model"])
     m.eval()
-    f8 = []
-    with torch.no_grad():
-        for i in tqdm(range(0, len(c["boxes"]), 64), desc="features.8"):
-            x = c["t5"][i:i + 64].float()
-            for f in m.backbone.features[a.freeze + 1:]:
-                x = f(x)
-            f8.append(x.half())
-    f8 = torch.cat(f8)
+    if a.gate_width and a.gate_width != m.gate.conv.out_channels:
+        m.gate = Gate(1280, a.gate_width)  # a narrower gate costs less on frames it skips
+    if "t8" in c:  # backbone frozen through features.8: the cache holds its output
+        assert c["freeze"] == 8 and ck["args"]["freeze"] == 8, "t8 cache needs a --freeze 8 detector"
+        f8 = c["t8"]
+    else:
+        f8 = []
+        with torch.no_grad():
+            for i in tqdm(range(0, len(c["boxes"]), 64), desc="features.8"):
+                x = c["t5"][i:i + 64].float()
+                for f in m.backbone.features[a.freeze + 1:]:
+                    x = f(x)
+                f8.append(x.half())
+        f8 = torch.cat(f8)
     y = torch.tensor([int(len(b) > 0) for b in c["boxes"]])
     src = torch.tensor([mt["source"] == "vtest" for mt in c["meta"]])
     w = torch.where(y == 1, 1.0, a.empty_w) * torch.where(src, a.vtest_w, 1.0)
@@ -440,6 +447,7 @@ def main():
     ap.add_argument("--fresh", action="store_true")
     ap.add_argument("--recipe", default="r1", choices=["r1", "r2"], help="views: r1 (round 1) or r2 (copy-paste)")
     ap.add_argument("--composites", type=int, default=4000, help="views r2: number of copy-paste views")
+    ap.add_argument("--gate_width", type=int, default=0, help="gate: train a fresh gate of this width")
     ap.add_argument("--steps", type=int, default=0, help="train: total steps (overrides --epochs)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
