@@ -265,6 +265,13 @@ impl Detector {
         Ok(())
     }
 
+    /// Minimum class score of a reported detection (see [`PostprocessOptions::score_threshold`]).
+    pub fn set_score_threshold(&mut self, s: f32) -> Result<()> {
+        check_unit("score_threshold", s)?;
+        self.opts.postprocess.score_threshold = s;
+        Ok(())
+    }
+
     /// Frames per GPU batch after clamping to the device limits.
     pub fn max_batch(&self) -> u32 {
         self.stats.max_batch

@@ -92,6 +92,10 @@ pub struct ModelInfo {
     pub gate_width: u32,
     /// The trained model's recommended gate threshold, when the file has one.
     pub gate_threshold: Option<f32>,
+    /// The trained model's recommended score for showing a detection (metadata
+    /// `score_threshold`), when the file has one. The detector itself keeps torchvision's 0.01
+    /// unless told otherwise; the six-camera demo draws from this score.
+    pub score_threshold: Option<f32>,
     pub image_mean: [f32; 3],
     pub image_std: [f32; 3],
     /// Notes about defaults taken for missing metadata.
@@ -487,13 +491,17 @@ fn model_info(wf: &WeightFile, num_classes: usize, gate_width: u32) -> Result<Mo
             format!("lists {} classes but the classification heads predict {num_classes}", classes.len()),
         ));
     }
-    let gate_threshold = match md.get("gate_threshold") {
-        Some(s) => match s.trim().parse::<f32>() {
-            Ok(t) if (0.0..=1.0).contains(&t) => Some(t),
-            _ => return Err(meta_err("gate_threshold", format!("{s:?} is not a probability in [0, 1]"))),
-        },
-        None => None,
+    let unit = |key: &str| -> Result<Option<f32>> {
+        match md.get(key) {
+            Some(s) => match s.trim().parse::<f32>() {
+                Ok(t) if (0.0..=1.0).contains(&t) => Ok(Some(t)),
+                _ => Err(meta_err(key, format!("{s:?} is not a probability in [0, 1]"))),
+            },
+            None => Ok(None),
+        }
     };
+    let gate_threshold = unit("gate_threshold")?;
+    let score_threshold = unit("score_threshold")?;
     let norm = |key: &str, default: [f32; 3]| -> Result<[f32; 3]> {
         match md.get(key) {
             Some(s) => {
@@ -512,6 +520,7 @@ fn model_info(wf: &WeightFile, num_classes: usize, gate_width: u32) -> Result<Mo
         classes,
         gate_width,
         gate_threshold,
+        score_threshold,
         image_mean,
         image_std,
         notes,

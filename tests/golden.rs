@@ -194,9 +194,10 @@ fn shipped_weights_match_torchvision() {
         let (_, b) = golden.get(&format!("det{i}_boxes"));
         let (_, s) = golden.get(&format!("det{i}_scores"));
         let (_, l) = golden.get(&format!("det{i}_labels"));
-        confident += s.iter().filter(|&&s| s >= 0.5).count();
+        confident += s.iter().filter(|&&s| s >= det.info().score_threshold.unwrap_or(0.5)).count();
         match_detections(&format!("shipped frame {i}"), &f.detections, &b, &s, &l, (f.width, f.height));
     }
-    // Real weights on real frames: the comparison covers confident detections, not only noise.
-    assert!(confident > 0, "no detection with score >= 0.5 in the shipped golden");
+    // Real weights on real frames: the comparison covers detections the weights would show
+    // (their recommended score), not only low-score noise.
+    assert!(confident > 0, "no detection above the recommended score in the shipped golden");
 }

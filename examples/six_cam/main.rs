@@ -56,7 +56,8 @@ cargo run --release --example six_cam -- [OPTIONS] [IMAGE x6]
   --gate-threshold P   dispatch frames whose person probability is above P
                        (default: the weights' recommended value, else 0.5)
   --no-gate            send every frame through extras and heads (gate still reported)
-  --score-threshold S  draw and list detections scoring above S (default 0.5)
+  --score-threshold S  draw and list detections scoring above S (default: the weights'
+                       recommended `score_threshold`, else 0.5)
   --max-detections N   at most N detections per frame, best first (default 200)
   --runs N             timed runs per mode for default SSD vs gated, after a warm-up
                        (default 5; 0 skips the comparison; not done with --sequence)
@@ -101,7 +102,7 @@ struct Options {
     weights: PathBuf,
     gate_threshold: Option<f32>,
     no_gate: bool,
-    score: f32,
+    score: Option<f32>,
     max_detections: Option<usize>,
     runs: usize,
 }
@@ -115,7 +116,7 @@ fn parse(argv: &[String]) -> Result<Option<Options>, Failure> {
         weights: default_weights(),
         gate_threshold: None,
         no_gate: false,
-        score: DEFAULT_SCORE,
+        score: None,
         max_detections: None,
         runs: DEFAULT_RUNS,
     };
@@ -148,7 +149,7 @@ fn parse(argv: &[String]) -> Result<Option<Options>, Failure> {
             "out" => o.out = value()?.into(),
             "weights" => o.weights = value()?.into(),
             "gate-threshold" => o.gate_threshold = Some(unit(name, &value()?)?),
-            "score-threshold" => o.score = unit(name, &value()?)?,
+            "score-threshold" => o.score = Some(unit(name, &value()?)?),
             "runs" => o.runs = count(name, &value()?)?,
             "max-detections" => o.max_detections = Some(count(name, &value()?)?),
             _ => return Err(usage(format!("usage: unknown option --{name}"))),
@@ -342,12 +343,16 @@ pub fn run(argv: &[String]) -> Result<PathBuf, Failure> {
         profile: true,
         ..Default::default()
     };
-    opts.postprocess.score_threshold = o.score;
     if let Some(n) = o.max_detections {
         opts.postprocess.max_detections = n;
     }
+    // Detections are drawn from the score asked for, else the one the weights recommend.
     let load = |opts: DetectorOptions| {
-        Detector::from_path(ctx.clone(), &o.weights, opts).map_err(|e| usage(format!("{}: {e}", o.weights.display())))
+        let fail = |e: gated_ssd::Error| usage(format!("{}: {e}", o.weights.display()));
+        let mut det = Detector::from_path(ctx.clone(), &o.weights, opts).map_err(fail)?;
+        let score = o.score.or(det.info().score_threshold).unwrap_or(DEFAULT_SCORE);
+        det.set_score_threshold(score).map_err(fail)?;
+        Ok::<_, Failure>(det)
     };
     let mut det = load(opts.clone())?;
     // GPU timestamps are a nicety: if the first batch fails with them, go on without.
@@ -379,8 +384,15 @@ pub fn run(argv: &[String]) -> Result<PathBuf, Failure> {
             det.max_batch()
         );
     }
-    let mut s =
-        Setup { det, mode, adapter, adapter_short, score: o.score, weights: o.weights.clone(), fonts: Fonts::load() };
+    let mut s = Setup {
+        score: det.options().postprocess.score_threshold,
+        det,
+        mode,
+        adapter,
+        adapter_short,
+        weights: o.weights.clone(),
+        fonts: Fonts::load(),
+    };
     std::fs::create_dir_all(&o.out).map_err(|e| usage(format!("--out {}: {e}", o.out.display())))?;
 
     if o.sequence.is_some() {

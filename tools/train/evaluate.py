@@ -75,18 +75,47 @@ def ap50(dets, gts):
     return float(np.sum((mrec[idx + 1] - mrec[idx]) * mpre[idx + 1])), rec, prec
 
 
-def gate_metrics(res, items, thr):
+def gate_metrics(res, items, thr, min_score=0.5):
+    """Dispatch shares at gate threshold `thr`, and the share of the ungated detector's
+    detections scoring >= `min_score` that fall on skipped frames ("lost to gating")."""
     person = np.array([len(it["boxes"]) > 0 for it in items])
     p = np.array([r[2] for r in res])
     disp = p > thr
-    n05 = np.array([int((r[1] >= 0.5).sum()) for r in res])
+    n05 = np.array([int((r[1] >= min_score).sum()) for r in res])
     lost = n05[~disp].sum() / max(1, n05.sum())
     lost_p = n05[~disp & person].sum()
-    return dict(threshold=thr, person_frames=int(person.sum()), empty_frames=int((~person).sum()),
+    return dict(threshold=thr, min_score=min_score, person_frames=int(person.sum()), empty_frames=int((~person).sum()),
                 person_dispatched=float(disp[person].mean()) if person.any() else None,
                 empty_skipped=float((~disp[~person]).mean()) if (~person).any() else None,
                 dets05=int(n05.sum()), dets05_lost=int(n05[~disp].sum()), lost_to_gating=float(lost),
                 dets05_lost_on_person_frames=int(lost_p))
+
+
+def max_f1(res, gts):
+    """Score threshold (grid 0.05) with the best F1 over all boxes of the split (IoU 0.5)."""
+    best = dict(f1=0.0, score=0.5, precision=0.0, recall=0.0)
+    npos = sum(len(g) for g in gts)
+    for t in np.arange(0.05, 0.96, 0.05):
+        tp = fp = 0
+        for (b, s, _), g in zip(res, gts):
+            k = s >= t
+            b, s = b[k], s[k]
+            g = torch.as_tensor(g, dtype=torch.float32).reshape(-1, 4)
+            used = set()
+            iou = box_iou(b, g) if len(b) and len(g) else None
+            for i in torch.argsort(s, descending=True).tolist():
+                if iou is not None:
+                    v, j = iou[i].max(0)
+                    if v >= 0.5 and int(j) not in used:
+                        used.add(int(j))
+                        tp += 1
+                        continue
+                fp += 1
+        p, r = tp / max(1, tp + fp), tp / max(1, npos)
+        f = 2 * p * r / max(1e-9, p + r)
+        if f > best["f1"]:
+            best = dict(f1=f, score=round(float(t), 2), precision=p, recall=r)
+    return best
 
 
 def auc(scores, labels):
@@ -97,11 +126,11 @@ def auc(scores, labels):
     return float(((pos[:, None] > neg[None]).sum() + 0.5 * (pos[:, None] == neg[None]).sum()) / (len(pos) * len(neg)))
 
 
-def choose_threshold(res, items, max_lost=0.01):
+def choose_threshold(res, items, max_lost=0.01, min_score=0.5):
     """Largest threshold (grid 0.005) whose detections-lost share is <= max_lost."""
     best = 0.0
     for t in np.arange(0.0, 1.0, 0.005):
-        if gate_metrics(res, items, float(t))["lost_to_gating"] <= max_lost:
+        if gate_metrics(res, items, float(t), min_score)["lost_to_gating"] <= max_lost:
             best = float(t)
         else:
             break
@@ -116,6 +145,9 @@ def main():
     ap.add_argument("--split", default="held")
     ap.add_argument("--threshold", type=float, default=None, help="gate threshold (default: from metadata, else chosen)")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--det_score", type=float, default=None,
+                    help="also measure 'lost to gating' for detections >= this score (default: the "
+                         "model's score_threshold metadata, else its max-F1 score on the split)")
     ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
@@ -148,7 +180,8 @@ def main():
                 res.extend(gated_infer(m, [x]))
             torch.save(dict(stamp=stamp, res=res), cache)
         allres[name] = res
-        report["models"][name] = dict(path=path, arch=meta.get("arch"), meta_threshold=meta.get("gate_threshold"))
+        report["models"][name] = dict(path=path, arch=meta.get("arch"), meta_threshold=meta.get("gate_threshold"),
+                                      meta_score=meta.get("score_threshold"))
     for name, res in allres.items():
         r = report["models"].setdefault(name, dict(arch="ssdlite_mobilenet_v2 (TF)"))
         for sub, idx in subsets.items():
@@ -161,10 +194,17 @@ def main():
         if name != "teacher":
             thr = a.threshold if a.threshold is not None else (
                 float(r["meta_threshold"]) if r.get("meta_threshold") else None)
+            f1 = max_f1(res, gts)
+            r["max_F1"] = f1
+            ds = a.det_score if a.det_score is not None else (
+                float(r["meta_score"]) if r.get("meta_score") else f1["score"])
             chosen = choose_threshold(res, items)
+            chosen_ds = choose_threshold(res, items, min_score=ds)
             r["threshold_for_lost<=1%"] = chosen
-            thr = chosen if thr is None else thr
+            r["threshold_for_lost<=1% at det_score"] = chosen_ds
+            thr = min(chosen, chosen_ds) if thr is None else thr
             r["gate"] = gate_metrics(res, items, thr)
+            r["gate_at_det_score"] = gate_metrics(res, items, thr, ds)
             r["gate_at_0.5"] = gate_metrics(res, items, 0.5)
             idx = subsets["coco128-held (COCO GT)"]
             keep = [(res[i][0], res[i][1]) if res[i][2] > thr else (res[i][0][:0], res[i][1][:0]) for i in idx]
@@ -202,6 +242,13 @@ def main():
             L.append(f"| {name} | {g['threshold']} | {g['person_dispatched']:.3f} ({g['person_frames']}) | "
                      f"{g['empty_skipped']:.3f} ({g['empty_frames']}) | {g['lost_to_gating']:.4f} "
                      f"({g['dets05_lost']}/{g['dets05']}) | {g['dets05_lost_on_person_frames']} | {r['threshold_for_lost<=1%']} |")
+            g = r["gate_at_det_score"]
+            L.append(f"| {name}, detections >= {g['min_score']:g} | {g['threshold']} | {g['person_dispatched']:.3f} | "
+                     f"{g['empty_skipped']:.3f} | {g['lost_to_gating']:.4f} ({g['dets05_lost']}/{g['dets05']}) | "
+                     f"{g['dets05_lost_on_person_frames']} | {r['threshold_for_lost<=1% at det_score']} |")
+    L += ["", "Best F1 over all held-out person boxes (IoU 0.5, score grid 0.05): " + ", ".join(
+        f"{n} {r['max_F1']['f1']:.3f} at score {r['max_F1']['score']:g} (P {r['max_F1']['precision']:.3f}, "
+        f"R {r['max_F1']['recall']:.3f})" for n, r in report["models"].items() if "max_F1" in r)]
     L += ["", "![PR](pr.png)", ""]
     open(os.path.join(a.out, "report.md"), "w").write("\n".join(L))
     print("\n".join(L))

@@ -18,6 +18,8 @@ def main():
     ap.add_argument("--ckpt", required=True)
     ap.add_argument("--threshold", type=float, required=True)
     ap.add_argument("--out", required=True)
+    ap.add_argument("--score_threshold", type=float, default=None,
+                    help="recommended detection score for display (evaluate.py's max-F1 score)")
     ap.add_argument("--dtype", default="f16", choices=["f16", "f32"])
     ap.add_argument("--meta", action="append", default=[], help="extra key=value provenance")
     a = ap.parse_args()
@@ -39,6 +41,8 @@ def main():
             "data": "coco128-train (2/3 split, COCO person boxes), opencv-doc vtest.avi frames 0-599 and photos, "
                     "darknet sample photos",
             "train_args": json.dumps({k: v for k, v in ck["args"].items() if k not in ("cmd",)}, sort_keys=True)}
+    if a.score_threshold is not None:
+        meta["score_threshold"] = f"{a.score_threshold:g}"
     for kv in a.meta:
         k, v = kv.split("=", 1)
         meta[k] = v
