@@ -824,8 +824,9 @@ fn annotate(img: &mut RgbImage, fonts: &Fonts, st: &Style, f: &Frame, scale: f32
         let tw = text_width(&fonts.bold, st.small, &text).ceil() as i64;
         let lh = (st.small * 1.25).ceil() as i64;
         let (lw, x0) = (tw + 2 * st.pad as i64, r[0] - 1);
-        // Above the box, flush with its outline; inside it when that would touch the banner.
-        let y0 = if r[1] - 1 - lh >= banner_h as i64 { r[1] - 1 - lh } else { r[1] + t + 1 };
+        // Above the box, flush with its outline; inside it when that would touch the banner,
+        // and never under the banner (a box may start behind it).
+        let y0 = if r[1] - 1 - lh >= banner_h as i64 { r[1] - 1 - lh } else { (r[1] + t + 1).max(banner_h as i64) };
         let x0 = x0.min(w - lw).max(0);
         fill(img, x0, y0, x0 + lw, y0 + lh, Rgb(box_color(d.class_id)), 1.0);
         let ty = y0 as f32 + (lh as f32 - st.small * 1.16) / 2.0;
