@@ -48,7 +48,7 @@ impl GpuOptions {
     /// The defaults with the environment applied, refusing a backend name it does not know
     /// (`Default` / [`GpuOptions::with_env`] ignore such a value).
     pub fn from_env() -> Result<Self> {
-        if let Some(b) = std::env::var(ENV_BACKEND).or_else(|_| std::env::var("WGPU_BACKEND")).ok() {
+        if let Ok(b) = std::env::var(ENV_BACKEND).or_else(|_| std::env::var("WGPU_BACKEND")) {
             if parse_backends(&b).is_none() {
                 return Err(Error::InvalidOption {
                     option: ENV_BACKEND,
@@ -352,8 +352,8 @@ fn limits_shortfall(want: &wgpu::Limits, have: &wgpu::Limits) -> Option<String> 
     let checks: [(&str, u64, u64); 5] = [
         (
             "max_storage_buffer_binding_size",
-            want.max_storage_buffer_binding_size as u64,
-            have.max_storage_buffer_binding_size as u64,
+            want.max_storage_buffer_binding_size,
+            have.max_storage_buffer_binding_size,
         ),
         ("max_buffer_size", want.max_buffer_size, have.max_buffer_size),
         (

@@ -186,7 +186,7 @@ impl Plan {
     /// Largest batch whose biggest tensor fits one storage binding.
     pub fn batch_limit(graph: &Graph, limits: &wgpu::Limits) -> u32 {
         let biggest = graph.tensors.iter().map(|t| t.floats as u64 * 4).max().unwrap_or(1);
-        let by_binding = limits.max_storage_buffer_binding_size as u64 / biggest;
+        let by_binding = limits.max_storage_buffer_binding_size / biggest;
         let by_buffer = limits.max_buffer_size / biggest;
         by_binding.min(by_buffer).min(limits.max_compute_workgroups_per_dimension as u64).max(1) as u32
     }
