@@ -350,11 +350,7 @@ impl GpuContext {
 
 fn limits_shortfall(want: &wgpu::Limits, have: &wgpu::Limits) -> Option<String> {
     let checks: [(&str, u64, u64); 5] = [
-        (
-            "max_storage_buffer_binding_size",
-            want.max_storage_buffer_binding_size,
-            have.max_storage_buffer_binding_size,
-        ),
+        ("max_storage_buffer_binding_size", want.max_storage_buffer_binding_size, have.max_storage_buffer_binding_size),
         ("max_buffer_size", want.max_buffer_size, have.max_buffer_size),
         (
             "max_storage_buffers_per_shader_stage",
