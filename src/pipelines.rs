@@ -48,6 +48,21 @@ impl PipelineCache {
     }
 }
 
+/// A bind group of whole buffers, binding i = `buffers[i]` (the layout of every shader here).
+pub(crate) fn bind_whole_buffers(
+    device: &wgpu::Device,
+    label: Option<&str>,
+    compiled: &Compiled,
+    buffers: &[&wgpu::Buffer],
+) -> wgpu::BindGroup {
+    let entries: Vec<wgpu::BindGroupEntry> = buffers
+        .iter()
+        .enumerate()
+        .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
+        .collect();
+    device.create_bind_group(&wgpu::BindGroupDescriptor { label, layout: &compiled.layout, entries: &entries })
+}
+
 fn module_for(
     device: &wgpu::Device,
     shader: &Shader,

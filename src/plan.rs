@@ -13,7 +13,7 @@ use wgpu::util::DeviceExt;
 use crate::error::Result;
 use crate::gpu::GpuContext;
 use crate::model::{Bind, FrameSet, Graph, Stage, GATE_STRIDE};
-use crate::pipelines::{Compiled, PipelineCache};
+use crate::pipelines::{bind_whole_buffers, Compiled, PipelineCache};
 
 struct Dispatch {
     name: String,
@@ -327,18 +327,8 @@ impl Plan {
                 12 * dims.len() as u64,
                 wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT,
             );
-            let entries =
-                [&buffers[assign[graph.io.gate_logits]], &params, &dims_buf, &frames_dispatched, &info, &args];
-            let entries: Vec<wgpu::BindGroupEntry> = entries
-                .iter()
-                .enumerate()
-                .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
-                .collect();
-            let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("gate compaction"),
-                layout: &compiled.layout,
-                entries: &entries,
-            });
+            let bound = [&buffers[assign[graph.io.gate_logits]], &params, &dims_buf, &frames_dispatched, &info, &args];
+            let bind_group = bind_whole_buffers(device, Some("gate compaction"), &compiled, &bound);
             let gpu_gate = GpuGate { compiled, bind_group, params, info, info_read, args, launch_of, _dims: dims_buf };
             stats.pipelines = cache.len();
             Plan {

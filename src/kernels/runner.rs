@@ -6,7 +6,7 @@ use wgpu::util::DeviceExt;
 use super::Kernel;
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
-use crate::pipelines::PipelineCache;
+use crate::pipelines::{bind_whole_buffers, PipelineCache};
 
 /// Run `kernel` once over `slots` frame slots. `inputs` are the bytes of each read-only binding
 /// in binding order; the output binding (the last) is `out_bytes` long, zero-initialised, and
@@ -50,16 +50,7 @@ pub fn run_kernel_io(ctx: &GpuContext, kernel: &Kernel, data: &[&[u8]], slots: u
                 device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: None, contents: &v, usage })
             })
             .collect();
-        let entries: Vec<wgpu::BindGroupEntry> = bufs
-            .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
-            .collect();
-        let bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: None,
-            layout: &compiled.layout,
-            entries: &entries,
-        });
+        let bg = bind_whole_buffers(device, None, &compiled, &bufs.iter().collect::<Vec<_>>());
         let mut enc = device.create_command_encoder(&Default::default());
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
