@@ -58,17 +58,22 @@ fn check_config(config: &str) {
 }
 
 fn check_config_with(config: &str, kernels: Option<KernelProfile>) {
-    let golden = Golden::open(config);
+    let det = detector(config, DetectorOptions { gate: GateMode::Ungated, kernels, ..Default::default() });
+    compare_with_golden(config, &det, &Golden::open(config));
+}
+
+/// Run an ungated detector on the golden's images and compare gate logits, raw head outputs
+/// and detections with it.
+fn compare_with_golden(what: &str, det: &Detector, golden: &Golden) {
     let paths = golden.images();
     let images: Vec<_> = paths.iter().map(|p| common::load_image(p)).collect();
-    let det = detector(config, DetectorOptions { gate: GateMode::Ungated, kernels, ..Default::default() });
     let report = det.run(&images, true).expect("batch runs");
     let frames: Vec<_> = report.frames.into_iter().map(|f| f.expect("frame ok")).collect();
     let n = images.len();
 
     let (_, gl) = golden.get("gate_logits");
     let ours: Vec<f32> = frames.iter().flat_map(|f| f.gate_logits.unwrap()).collect();
-    assert_close(&format!("{config} gate_logits"), &ours, &gl, TOL);
+    assert_close(&format!("{what} gate_logits"), &ours, &gl, TOL);
 
     assert_eq!(report.raw.len(), n);
     let (_, loc) = golden.get("loc");
@@ -77,15 +82,15 @@ fn check_config_with(config: &str, kernels: Option<KernelProfile>) {
     let cf = conf.len() / n;
     for (i, r) in report.raw.iter().enumerate() {
         assert_eq!(r.frame, i);
-        assert_close(&format!("{config} frame {i} loc"), &r.loc, &loc[i * lf..(i + 1) * lf], TOL);
-        assert_close(&format!("{config} frame {i} conf"), &r.conf, &conf[i * cf..(i + 1) * cf], TOL);
+        assert_close(&format!("{what} frame {i} loc"), &r.loc, &loc[i * lf..(i + 1) * lf], TOL);
+        assert_close(&format!("{what} frame {i} conf"), &r.conf, &conf[i * cf..(i + 1) * cf], TOL);
     }
     for (i, f) in frames.iter().enumerate() {
         assert!(f.dispatched);
         let (_, b) = golden.get(&format!("det{i}_boxes"));
         let (_, s) = golden.get(&format!("det{i}_scores"));
         let (_, l) = golden.get(&format!("det{i}_labels"));
-        match_detections(&format!("{config} frame {i}"), &f.detections, &b, &s, &l, (f.width, f.height));
+        match_detections(&format!("{what} frame {i}"), &f.detections, &b, &s, &l, (f.width, f.height));
     }
 }
 
@@ -171,32 +176,13 @@ fn shipped_weights_match_torchvision() {
         "tests/fixtures/golden_shipped.safetensors was made from other weights: \
          rerun python tools/fixtures/make_shipped_golden.py"
     );
-    let paths = golden.images();
-    let images: Vec<_> = paths.iter().map(|p| common::load_image(p)).collect();
     let opts = DetectorOptions { gate: GateMode::Ungated, ..Default::default() };
     let det = Detector::from_bytes(ctx(), weights, "person.safetensors", opts).expect("shipped weights load");
-    let report = det.run(&images, true).expect("batch runs");
-    let frames: Vec<_> = report.frames.into_iter().map(|f| f.expect("frame ok")).collect();
-    let n = images.len();
-    let (_, gl) = golden.get("gate_logits");
-    let ours: Vec<f32> = frames.iter().flat_map(|f| f.gate_logits.unwrap()).collect();
-    assert_close("shipped gate_logits", &ours, &gl, TOL);
-    let (_, loc) = golden.get("loc");
-    let (_, conf) = golden.get("conf");
-    let (lf, cf) = (loc.len() / n, conf.len() / n);
-    assert_eq!(report.raw.len(), n);
-    for (i, r) in report.raw.iter().enumerate() {
-        assert_close(&format!("shipped frame {i} loc"), &r.loc, &loc[i * lf..(i + 1) * lf], TOL);
-        assert_close(&format!("shipped frame {i} conf"), &r.conf, &conf[i * cf..(i + 1) * cf], TOL);
-    }
-    let mut confident = 0;
-    for (i, f) in frames.iter().enumerate() {
-        let (_, b) = golden.get(&format!("det{i}_boxes"));
-        let (_, s) = golden.get(&format!("det{i}_scores"));
-        let (_, l) = golden.get(&format!("det{i}_labels"));
-        confident += s.iter().filter(|&&s| s >= det.info().score_threshold.unwrap_or(0.5)).count();
-        match_detections(&format!("shipped frame {i}"), &f.detections, &b, &s, &l, (f.width, f.height));
-    }
+    compare_with_golden("shipped", &det, &golden);
+    let shown = det.info().score_threshold.unwrap_or(0.5);
+    let confident: usize = (0..golden.images().len())
+        .map(|i| golden.get(&format!("det{i}_scores")).1.iter().filter(|&&s| s >= shown).count())
+        .sum();
     // Real weights on real frames: the comparison covers detections the weights would show
     // (their recommended score), not only low-score noise.
     assert!(confident > 0, "no detection above the recommended score in the shipped golden");
