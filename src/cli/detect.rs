@@ -89,9 +89,8 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     for chunk in paths.chunks(det.max_batch() as usize) {
         let base = outcomes.len();
         if let Some(why) = &fatal {
-            for (i, p) in chunk.iter().enumerate() {
-                let reason = format!("not processed: {why}");
-                outcomes.push(Outcome { path: paths[base + i].clone(), result: Err(not_processed(p, reason)) });
+            for p in chunk {
+                outcomes.push(Outcome { path: p.clone(), result: Err(not_processed(p, why)) });
                 gate_logits.extend([f32::NAN; 2]);
             }
             continue;
@@ -111,11 +110,12 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
         for (i, r) in decoded {
             let result = match (r, &fatal) {
                 (Err(e), _) => Err(e),
-                (Ok(_), Some(why)) => Err(not_processed(&paths[i], format!("not processed: {why}"))),
+                (Ok(_), Some(why)) => Err(not_processed(&paths[i], why)),
                 (Ok(_), None) => {
                     good_index.push(i);
                     frames.next().unwrap_or_else(|| {
-                        Err(not_processed(&paths[i], "internal: the detector returned fewer frames".into()))
+                        let reason = "internal: the detector returned fewer frames".into();
+                        Err(Error::ImageFile { path: paths[i].clone(), reason })
                     })
                 }
             };
@@ -156,8 +156,9 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     Ok(0)
 }
 
-fn not_processed(path: &Path, reason: String) -> Error {
-    Error::ImageFile { path: path.to_path_buf(), reason }
+/// An image the run did not reach because of an earlier GPU error `why`.
+fn not_processed(path: &Path, why: &str) -> Error {
+    Error::ImageFile { path: path.to_path_buf(), reason: format!("not processed: {why}") }
 }
 
 fn print_table(outcomes: &[Outcome], threshold: f32, mode: GateMode) {
