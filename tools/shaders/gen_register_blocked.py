@@ -9,7 +9,7 @@ unroll turns its accumulator array into slow indexed memory. The block sizes sta
 constants: every row/column/tap beyond the block is behind an `if` on an override, which the
 driver folds away at pipeline creation.
 
-    python3 tools/shaders/gen_register_blocked.py      # rewrites the three files
+    python3 tools/shaders/gen_register_blocked.py      # rewrites the five files
 """
 import os
 

@@ -14,6 +14,7 @@ import subprocess
 import sys
 
 import torch
+from safetensors import safe_open
 
 from common import SCRATCH
 from evaluate import ap50, auc, choose_threshold, gate_metrics, max_f1
@@ -56,8 +57,6 @@ def main():
     gts = [it["boxes"] for it in items]
     subsets = {"coco128": [i for i, it in enumerate(items) if it["source"] == "coco128"],
                "vtest": [i for i, it in enumerate(items) if it["source"] == "vtest"]}
-    meta_thr = None
-    from safetensors import safe_open
     with safe_open(a.weights, "pt") as f:
         md = f.metadata() or {}
     meta_thr = float(md["gate_threshold"]) if "gate_threshold" in md else 0.5

@@ -45,8 +45,9 @@ def load_model(path):
     return m.eval(), meta
 
 
-def ap50(dets, gts):
-    """dets: list per image of (boxes [N,4], scores [N]); gts: list of [M,4]. VOC all-point AP."""
+def matches(dets, gts):
+    """(score, 1 if a true positive at IoU 0.5 else 0) for every detection, VOC-style greedy
+    matching per image in score order; and the number of ground-truth boxes."""
     recs, npos = [], sum(len(g) for g in gts)
     for (b, s), g in zip(dets, gts):
         g = torch.as_tensor(g, dtype=torch.float32).reshape(-1, 4)
@@ -61,6 +62,12 @@ def ap50(dets, gts):
                 if v >= 0.5 and not used[j]:
                     used[j], tp = True, 1
             recs.append((float(s[i]), tp))
+    return recs, npos
+
+
+def ap50(dets, gts):
+    """dets: list per image of (boxes [N,4], scores [N]); gts: list of [M,4]. VOC all-point AP."""
+    recs, npos = matches(dets, gts)
     if not recs or npos == 0:
         return 0.0, np.zeros(0), np.zeros(0)
     recs.sort(key=lambda r: -r[0])
@@ -92,26 +99,16 @@ def gate_metrics(res, items, thr, min_score=0.5):
 
 
 def max_f1(res, gts):
-    """Score threshold (grid 0.05) with the best F1 over all boxes of the split (IoU 0.5)."""
+    """Score threshold (grid 0.05) with the best F1 over all boxes of the split (IoU 0.5).
+    Greedy matching goes in score order, so the matches above a threshold do not depend on
+    the detections below it."""
+    recs, npos = matches([(r[0], r[1]) for r in res], gts)
+    scores, tps = np.array([r[0] for r in recs]), np.array([r[1] for r in recs])
     best = dict(f1=0.0, score=0.5, precision=0.0, recall=0.0)
-    npos = sum(len(g) for g in gts)
     for t in np.arange(0.05, 0.96, 0.05):
-        tp = fp = 0
-        for (b, s, _), g in zip(res, gts):
-            k = s >= t
-            b, s = b[k], s[k]
-            g = torch.as_tensor(g, dtype=torch.float32).reshape(-1, 4)
-            used = set()
-            iou = box_iou(b, g) if len(b) and len(g) else None
-            for i in torch.argsort(s, descending=True).tolist():
-                if iou is not None:
-                    v, j = iou[i].max(0)
-                    if v >= 0.5 and int(j) not in used:
-                        used.add(int(j))
-                        tp += 1
-                        continue
-                fp += 1
-        p, r = tp / max(1, tp + fp), tp / max(1, npos)
+        k = scores >= t
+        tp = int(tps[k].sum())
+        p, r = tp / max(1, int(k.sum())), tp / max(1, npos)
         f = 2 * p * r / max(1e-9, p + r)
         if f > best["f1"]:
             best = dict(f1=f, score=round(float(t), 2), precision=p, recall=r)
