@@ -5,6 +5,11 @@
 // torchvision's [frame, anchor, value] order at their level's anchor offset:
 //   y[k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co]
 
+// Storage types: XS of the activations read (x, res), YS of the output (y). The host
+// rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.
+alias XS = f32;
+alias YS = f32;
+
 override H: u32;
 override W: u32;
 override C4: u32;           // input channels / 4
@@ -21,11 +26,11 @@ override OUT_FRAME: u32;    // floats per frame slot in y
 override OUT_OFFSET: u32 = 0u;
 override OUT_PIX: u32;      // floats per output pixel in y
 
-@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> frames: array<u32>;
-@group(0) @binding(4) var<storage, read_write> y: array<f32>;
+@group(0) @binding(4) var<storage, read_write> y: array<YS>;
 
 fn act(v: vec4<f32>) -> vec4<f32> {
     switch ACT {
@@ -63,7 +68,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let xrow = xbase + (u32(iy) * W + u32(ix)) * C4;
             let wrow = (ky * KW + kx) * C4 * 4u;
             for (var ci = 0u; ci < C4; ci++) {
-                let v = x[xrow + ci];
+                let v = vec4<f32>(x[xrow + ci]);
                 let wb = (wrow + ci * 4u) * co4n + co4;
                 acc = fma(vec4<f32>(v.x), w[wb], acc);
                 acc = fma(vec4<f32>(v.y), w[wb + co4n], acc);
@@ -76,7 +81,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let base = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co4 * 4u;
     for (var j = 0u; j < 4u; j++) {
         if (co4 * 4u + j < CO) {
-            y[base + j] = o[j];
+            y[base + j] = YS(o[j]);
         }
     }
 }

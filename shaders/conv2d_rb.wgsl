@@ -6,6 +6,11 @@
 // Same contract and bindings as conv2d.wgsl (scalar output with free strides for the heads):
 //   y[k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co] = act(b[co] + sum x[f][iy][ix][ci] * w[ky][kx][ci][co])
 
+// Storage types: XS of the activations read (x, res), YS of the output (y). The host
+// rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.
+alias XS = f32;
+alias YS = f32;
+
 override H: u32;
 override W: u32;
 override C4: u32;
@@ -24,11 +29,11 @@ override OUT_PIX: u32;
 override RM: u32 = 8u;      // output pixels per thread: 4, 8 or 16
 override CN: u32 = 2u;      // vec4 output channels per thread: 1 or 2
 
-@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> frames: array<u32>;
-@group(0) @binding(4) var<storage, read_write> y: array<f32>;
+@group(0) @binding(4) var<storage, read_write> y: array<YS>;
 
 fn act(v: vec4<f32>) -> vec4<f32> {
     switch ACT {
@@ -44,7 +49,7 @@ fn store(k: u32, p: u32, co4: u32, v: vec4<f32>) {
     let base = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co4 * 4u;
     for (var j = 0u; j < 4u; j++) {
         if (co4 * 4u + j < CO) {
-            y[base + j] = v[j];
+            y[base + j] = YS(v[j]);
         }
     }
 }
@@ -288,7 +293,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let b3_0 = w[wr + 3u * co4n + nc0];
             let b3_1 = w[wr + 3u * co4n + nc1];
             {
-                let a0 = x[xr0 + ci] * z0;
+                let a0 = vec4<f32>(x[xr0 + ci]) * z0;
                 {
                     acc0_0 = fma(vec4<f32>(a0.x), b0_0, acc0_0);
                     acc0_0 = fma(vec4<f32>(a0.y), b1_0, acc0_0);
@@ -303,7 +308,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             {
-                let a1 = x[xr1 + ci] * z1;
+                let a1 = vec4<f32>(x[xr1 + ci]) * z1;
                 {
                     acc1_0 = fma(vec4<f32>(a1.x), b0_0, acc1_0);
                     acc1_0 = fma(vec4<f32>(a1.y), b1_0, acc1_0);
@@ -318,7 +323,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             {
-                let a2 = x[xr2 + ci] * z2;
+                let a2 = vec4<f32>(x[xr2 + ci]) * z2;
                 {
                     acc2_0 = fma(vec4<f32>(a2.x), b0_0, acc2_0);
                     acc2_0 = fma(vec4<f32>(a2.y), b1_0, acc2_0);
@@ -333,7 +338,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             {
-                let a3 = x[xr3 + ci] * z3;
+                let a3 = vec4<f32>(x[xr3 + ci]) * z3;
                 {
                     acc3_0 = fma(vec4<f32>(a3.x), b0_0, acc3_0);
                     acc3_0 = fma(vec4<f32>(a3.y), b1_0, acc3_0);
@@ -348,7 +353,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             if (RM > 4u) {
-                let a4 = x[xr4 + ci] * z4;
+                let a4 = vec4<f32>(x[xr4 + ci]) * z4;
                 {
                     acc4_0 = fma(vec4<f32>(a4.x), b0_0, acc4_0);
                     acc4_0 = fma(vec4<f32>(a4.y), b1_0, acc4_0);
@@ -363,7 +368,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             if (RM > 5u) {
-                let a5 = x[xr5 + ci] * z5;
+                let a5 = vec4<f32>(x[xr5 + ci]) * z5;
                 {
                     acc5_0 = fma(vec4<f32>(a5.x), b0_0, acc5_0);
                     acc5_0 = fma(vec4<f32>(a5.y), b1_0, acc5_0);
@@ -378,7 +383,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             if (RM > 6u) {
-                let a6 = x[xr6 + ci] * z6;
+                let a6 = vec4<f32>(x[xr6 + ci]) * z6;
                 {
                     acc6_0 = fma(vec4<f32>(a6.x), b0_0, acc6_0);
                     acc6_0 = fma(vec4<f32>(a6.y), b1_0, acc6_0);
@@ -393,7 +398,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             if (RM > 7u) {
-                let a7 = x[xr7 + ci] * z7;
+                let a7 = vec4<f32>(x[xr7 + ci]) * z7;
                 {
                     acc7_0 = fma(vec4<f32>(a7.x), b0_0, acc7_0);
                     acc7_0 = fma(vec4<f32>(a7.y), b1_0, acc7_0);
@@ -408,7 +413,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             if (RM > 8u) {
-                let a8 = x[xr8 + ci] * z8;
+                let a8 = vec4<f32>(x[xr8 + ci]) * z8;
                 {
                     acc8_0 = fma(vec4<f32>(a8.x), b0_0, acc8_0);
                     acc8_0 = fma(vec4<f32>(a8.y), b1_0, acc8_0);
@@ -423,7 +428,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             if (RM > 9u) {
-                let a9 = x[xr9 + ci] * z9;
+                let a9 = vec4<f32>(x[xr9 + ci]) * z9;
                 {
                     acc9_0 = fma(vec4<f32>(a9.x), b0_0, acc9_0);
                     acc9_0 = fma(vec4<f32>(a9.y), b1_0, acc9_0);
@@ -438,7 +443,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             if (RM > 10u) {
-                let a10 = x[xr10 + ci] * z10;
+                let a10 = vec4<f32>(x[xr10 + ci]) * z10;
                 {
                     acc10_0 = fma(vec4<f32>(a10.x), b0_0, acc10_0);
                     acc10_0 = fma(vec4<f32>(a10.y), b1_0, acc10_0);
@@ -453,7 +458,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             if (RM > 11u) {
-                let a11 = x[xr11 + ci] * z11;
+                let a11 = vec4<f32>(x[xr11 + ci]) * z11;
                 {
                     acc11_0 = fma(vec4<f32>(a11.x), b0_0, acc11_0);
                     acc11_0 = fma(vec4<f32>(a11.y), b1_0, acc11_0);
@@ -468,7 +473,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             if (RM > 12u) {
-                let a12 = x[xr12 + ci] * z12;
+                let a12 = vec4<f32>(x[xr12 + ci]) * z12;
                 {
                     acc12_0 = fma(vec4<f32>(a12.x), b0_0, acc12_0);
                     acc12_0 = fma(vec4<f32>(a12.y), b1_0, acc12_0);
@@ -483,7 +488,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             if (RM > 13u) {
-                let a13 = x[xr13 + ci] * z13;
+                let a13 = vec4<f32>(x[xr13 + ci]) * z13;
                 {
                     acc13_0 = fma(vec4<f32>(a13.x), b0_0, acc13_0);
                     acc13_0 = fma(vec4<f32>(a13.y), b1_0, acc13_0);
@@ -498,7 +503,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             if (RM > 14u) {
-                let a14 = x[xr14 + ci] * z14;
+                let a14 = vec4<f32>(x[xr14 + ci]) * z14;
                 {
                     acc14_0 = fma(vec4<f32>(a14.x), b0_0, acc14_0);
                     acc14_0 = fma(vec4<f32>(a14.y), b1_0, acc14_0);
@@ -513,7 +518,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 }
             }
             if (RM > 15u) {
-                let a15 = x[xr15 + ci] * z15;
+                let a15 = vec4<f32>(x[xr15 + ci]) * z15;
                 {
                     acc15_0 = fma(vec4<f32>(a15.x), b0_0, acc15_0);
                     acc15_0 = fma(vec4<f32>(a15.y), b1_0, acc15_0);

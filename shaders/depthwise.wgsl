@@ -2,6 +2,11 @@
 //   y[k][oy][ox][c] = act(b[c] + sum_{ky,kx} x[f][oy*S-PT+ky][ox*S-PL+kx][c] * w[ky][kx][c])
 // Zero padding outside the image; PT/PL allow the asymmetric "SAME" padding of TF checkpoints.
 
+// Storage types: XS of the activations read (x, res), YS of the output (y). The host
+// rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.
+alias XS = f32;
+alias YS = f32;
+
 override H: u32;
 override W: u32;
 override C4: u32;
@@ -13,11 +18,11 @@ override PAD_T: u32;
 override PAD_L: u32;
 override ACT: u32 = 0u;
 
-@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> frames: array<u32>;
-@group(0) @binding(4) var<storage, read_write> y: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> y: array<vec4<YS>>;
 
 fn act(v: vec4<f32>) -> vec4<f32> {
     switch ACT {
@@ -51,8 +56,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (ix < 0 || ix >= i32(W)) {
                 continue;
             }
-            acc = fma(x[xbase + (u32(iy) * W + u32(ix)) * C4 + c], w[(ky * KS + kx) * C4 + c], acc);
+            acc = fma(vec4<f32>(x[xbase + (u32(iy) * W + u32(ix)) * C4 + c]), w[(ky * KS + kx) * C4 + c], acc);
         }
     }
-    y[(k * HO * WO + p) * C4 + c] = act(acc);
+    y[(k * HO * WO + p) * C4 + c] = vec4<YS>(act(acc));
 }

@@ -6,6 +6,11 @@
 // (RX-1)*STRIDE + KS loads instead of RX*KS). Same contract and bindings as depthwise.wgsl.
 //   y[k][oy][ox][c] = act(b[c] + sum_{ky,kx} x[f][oy*S-PT+ky][ox*S-PL+kx][c] * w[ky][kx][c])
 
+// Storage types: XS of the activations read (x, res), YS of the output (y). The host
+// rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.
+alias XS = f32;
+alias YS = f32;
+
 override H: u32;
 override W: u32;
 override C4: u32;
@@ -18,11 +23,11 @@ override PAD_L: u32;
 override ACT: u32 = 0u;
 override RX: u32 = 4u;      // output pixels per thread: 4 or 8
 
-@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> frames: array<u32>;
-@group(0) @binding(4) var<storage, read_write> y: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> y: array<vec4<YS>>;
 
 fn act(v: vec4<f32>) -> vec4<f32> {
     switch ACT {
@@ -67,115 +72,115 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         {
             let ix = ix0 + 0;
             if (ix >= 0 && ix < i32(W)) {
-                v[0] = x[row + u32(ix) * C4];
+                v[0] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         {
             let ix = ix0 + 1;
             if (ix >= 0 && ix < i32(W)) {
-                v[1] = x[row + u32(ix) * C4];
+                v[1] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         {
             let ix = ix0 + 2;
             if (ix >= 0 && ix < i32(W)) {
-                v[2] = x[row + u32(ix) * C4];
+                v[2] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         {
             let ix = ix0 + 3;
             if (ix >= 0 && ix < i32(W)) {
-                v[3] = x[row + u32(ix) * C4];
+                v[3] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 4u) {
             let ix = ix0 + 4;
             if (ix >= 0 && ix < i32(W)) {
-                v[4] = x[row + u32(ix) * C4];
+                v[4] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 5u) {
             let ix = ix0 + 5;
             if (ix >= 0 && ix < i32(W)) {
-                v[5] = x[row + u32(ix) * C4];
+                v[5] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 6u) {
             let ix = ix0 + 6;
             if (ix >= 0 && ix < i32(W)) {
-                v[6] = x[row + u32(ix) * C4];
+                v[6] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 7u) {
             let ix = ix0 + 7;
             if (ix >= 0 && ix < i32(W)) {
-                v[7] = x[row + u32(ix) * C4];
+                v[7] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 8u) {
             let ix = ix0 + 8;
             if (ix >= 0 && ix < i32(W)) {
-                v[8] = x[row + u32(ix) * C4];
+                v[8] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 9u) {
             let ix = ix0 + 9;
             if (ix >= 0 && ix < i32(W)) {
-                v[9] = x[row + u32(ix) * C4];
+                v[9] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 10u) {
             let ix = ix0 + 10;
             if (ix >= 0 && ix < i32(W)) {
-                v[10] = x[row + u32(ix) * C4];
+                v[10] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 11u) {
             let ix = ix0 + 11;
             if (ix >= 0 && ix < i32(W)) {
-                v[11] = x[row + u32(ix) * C4];
+                v[11] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 12u) {
             let ix = ix0 + 12;
             if (ix >= 0 && ix < i32(W)) {
-                v[12] = x[row + u32(ix) * C4];
+                v[12] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 13u) {
             let ix = ix0 + 13;
             if (ix >= 0 && ix < i32(W)) {
-                v[13] = x[row + u32(ix) * C4];
+                v[13] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 14u) {
             let ix = ix0 + 14;
             if (ix >= 0 && ix < i32(W)) {
-                v[14] = x[row + u32(ix) * C4];
+                v[14] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 15u) {
             let ix = ix0 + 15;
             if (ix >= 0 && ix < i32(W)) {
-                v[15] = x[row + u32(ix) * C4];
+                v[15] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 16u) {
             let ix = ix0 + 16;
             if (ix >= 0 && ix < i32(W)) {
-                v[16] = x[row + u32(ix) * C4];
+                v[16] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 17u) {
             let ix = ix0 + 17;
             if (ix >= 0 && ix < i32(W)) {
-                v[17] = x[row + u32(ix) * C4];
+                v[17] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         if ((RX - 1u) * STRIDE + KS > 18u) {
             let ix = ix0 + 18;
             if (ix >= 0 && ix < i32(W)) {
-                v[18] = x[row + u32(ix) * C4];
+                v[18] = vec4<f32>(x[row + u32(ix) * C4]);
             }
         }
         let wr = ky * KS * C4 + c;
@@ -277,27 +282,27 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let ybase = (k * HO + oy) * WO;
     if (RX > 0u && ox0 + 0u < WO) {
-        y[(ybase + ox0 + 0u) * C4 + c] = act(acc0);
+        y[(ybase + ox0 + 0u) * C4 + c] = vec4<YS>(act(acc0));
     }
     if (RX > 1u && ox0 + 1u < WO) {
-        y[(ybase + ox0 + 1u) * C4 + c] = act(acc1);
+        y[(ybase + ox0 + 1u) * C4 + c] = vec4<YS>(act(acc1));
     }
     if (RX > 2u && ox0 + 2u < WO) {
-        y[(ybase + ox0 + 2u) * C4 + c] = act(acc2);
+        y[(ybase + ox0 + 2u) * C4 + c] = vec4<YS>(act(acc2));
     }
     if (RX > 3u && ox0 + 3u < WO) {
-        y[(ybase + ox0 + 3u) * C4 + c] = act(acc3);
+        y[(ybase + ox0 + 3u) * C4 + c] = vec4<YS>(act(acc3));
     }
     if (RX > 4u && ox0 + 4u < WO) {
-        y[(ybase + ox0 + 4u) * C4 + c] = act(acc4);
+        y[(ybase + ox0 + 4u) * C4 + c] = vec4<YS>(act(acc4));
     }
     if (RX > 5u && ox0 + 5u < WO) {
-        y[(ybase + ox0 + 5u) * C4 + c] = act(acc5);
+        y[(ybase + ox0 + 5u) * C4 + c] = vec4<YS>(act(acc5));
     }
     if (RX > 6u && ox0 + 6u < WO) {
-        y[(ybase + ox0 + 6u) * C4 + c] = act(acc6);
+        y[(ybase + ox0 + 6u) * C4 + c] = vec4<YS>(act(acc6));
     }
     if (RX > 7u && ox0 + 7u < WO) {
-        y[(ybase + ox0 + 7u) * C4 + c] = act(acc7);
+        y[(ybase + ox0 + 7u) * C4 + c] = vec4<YS>(act(acc7));
     }
 }

@@ -5,6 +5,11 @@
 // Squeeze-excitation is fused: its per-channel scale s is applied where the projection reads x.
 // Each workgroup computes a (RM*TY) x (4*TX) tile; each thread RM rows x one vec4 of columns.
 
+// Storage types: XS of the activations read (x, res), YS of the output (y). The host
+// rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.
+alias XS = f32;
+alias YS = f32;
+
 override M: u32;            // pixels per frame
 override K4: u32;           // input channels / 4
 override N4: u32;           // output channels / 4
@@ -18,13 +23,13 @@ const WG: u32 = 256u;
 override TY: u32 = WG / TX;
 override TM: u32 = RM * TY;
 
-@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> scale: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> res: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> res: array<vec4<XS>>;
 @group(0) @binding(5) var<storage, read> frames: array<u32>;
-@group(0) @binding(6) var<storage, read_write> y: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read_write> y: array<vec4<YS>>;
 
 var<workgroup> ta: array<vec4<f32>, TM * TK4>;
 var<workgroup> tb: array<vec4<f32>, TK4 * 4u * TX>;
@@ -55,7 +60,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
             let c = kt + i % TK4;
             var v = vec4<f32>(0.0);
             if (m0 + r < M && c < K4) {
-                v = x[xbase + (m0 + r) * K4 + c];
+                v = vec4<f32>(x[xbase + (m0 + r) * K4 + c]);
                 if (HAS_SCALE) {
                     v = v * scale[k * K4 + c];
                 }
@@ -97,9 +102,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         if (m < M) {
             var v = act(acc[r] + b);
             if (HAS_RES) {
-                v = v + res[(f * M + m) * N4 + n];
+                v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
             }
-            y[(k * M + m) * N4 + n] = v;
+            y[(k * M + m) * N4 + n] = vec4<YS>(v);
         }
     }
 }

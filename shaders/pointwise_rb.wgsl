@@ -7,6 +7,11 @@
 // pointwise.wgsl, which stays the kernel for GPUs.
 //   y[k][m][n] = act(sum_c (x[f][m][c] * s[k][c]) * w[c][n] + b[n]) (+ r[f][m][n]),  f = frames[k]
 
+// Storage types: XS of the activations read (x, res), YS of the output (y). The host
+// rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.
+alias XS = f32;
+alias YS = f32;
+
 override M: u32;
 override K4: u32;
 override N4: u32;
@@ -16,13 +21,13 @@ override HAS_RES: bool = false;
 override RM: u32 = 8u;      // rows per thread: 4, 8 or 16
 override CN: u32 = 2u;      // vec4 columns per thread: 1 or 2
 
-@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> scale: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> res: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> res: array<vec4<XS>>;
 @group(0) @binding(5) var<storage, read> frames: array<u32>;
-@group(0) @binding(6) var<storage, read_write> y: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read_write> y: array<vec4<YS>>;
 
 fn act(v: vec4<f32>) -> vec4<f32> {
     switch ACT {
@@ -96,7 +101,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             s = scale[k * K4 + k4];
         }
         {
-            let a0 = x[xr0 + k4] * s;
+            let a0 = vec4<f32>(x[xr0 + k4]) * s;
             {
                 acc0_0 = fma(vec4<f32>(a0.x), b0_0, acc0_0);
                 acc0_0 = fma(vec4<f32>(a0.y), b1_0, acc0_0);
@@ -111,7 +116,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         {
-            let a1 = x[xr1 + k4] * s;
+            let a1 = vec4<f32>(x[xr1 + k4]) * s;
             {
                 acc1_0 = fma(vec4<f32>(a1.x), b0_0, acc1_0);
                 acc1_0 = fma(vec4<f32>(a1.y), b1_0, acc1_0);
@@ -126,7 +131,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         {
-            let a2 = x[xr2 + k4] * s;
+            let a2 = vec4<f32>(x[xr2 + k4]) * s;
             {
                 acc2_0 = fma(vec4<f32>(a2.x), b0_0, acc2_0);
                 acc2_0 = fma(vec4<f32>(a2.y), b1_0, acc2_0);
@@ -141,7 +146,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         {
-            let a3 = x[xr3 + k4] * s;
+            let a3 = vec4<f32>(x[xr3 + k4]) * s;
             {
                 acc3_0 = fma(vec4<f32>(a3.x), b0_0, acc3_0);
                 acc3_0 = fma(vec4<f32>(a3.y), b1_0, acc3_0);
@@ -156,7 +161,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (RM > 4u) {
-            let a4 = x[xr4 + k4] * s;
+            let a4 = vec4<f32>(x[xr4 + k4]) * s;
             {
                 acc4_0 = fma(vec4<f32>(a4.x), b0_0, acc4_0);
                 acc4_0 = fma(vec4<f32>(a4.y), b1_0, acc4_0);
@@ -171,7 +176,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (RM > 5u) {
-            let a5 = x[xr5 + k4] * s;
+            let a5 = vec4<f32>(x[xr5 + k4]) * s;
             {
                 acc5_0 = fma(vec4<f32>(a5.x), b0_0, acc5_0);
                 acc5_0 = fma(vec4<f32>(a5.y), b1_0, acc5_0);
@@ -186,7 +191,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (RM > 6u) {
-            let a6 = x[xr6 + k4] * s;
+            let a6 = vec4<f32>(x[xr6 + k4]) * s;
             {
                 acc6_0 = fma(vec4<f32>(a6.x), b0_0, acc6_0);
                 acc6_0 = fma(vec4<f32>(a6.y), b1_0, acc6_0);
@@ -201,7 +206,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (RM > 7u) {
-            let a7 = x[xr7 + k4] * s;
+            let a7 = vec4<f32>(x[xr7 + k4]) * s;
             {
                 acc7_0 = fma(vec4<f32>(a7.x), b0_0, acc7_0);
                 acc7_0 = fma(vec4<f32>(a7.y), b1_0, acc7_0);
@@ -216,7 +221,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (RM > 8u) {
-            let a8 = x[xr8 + k4] * s;
+            let a8 = vec4<f32>(x[xr8 + k4]) * s;
             {
                 acc8_0 = fma(vec4<f32>(a8.x), b0_0, acc8_0);
                 acc8_0 = fma(vec4<f32>(a8.y), b1_0, acc8_0);
@@ -231,7 +236,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (RM > 9u) {
-            let a9 = x[xr9 + k4] * s;
+            let a9 = vec4<f32>(x[xr9 + k4]) * s;
             {
                 acc9_0 = fma(vec4<f32>(a9.x), b0_0, acc9_0);
                 acc9_0 = fma(vec4<f32>(a9.y), b1_0, acc9_0);
@@ -246,7 +251,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (RM > 10u) {
-            let a10 = x[xr10 + k4] * s;
+            let a10 = vec4<f32>(x[xr10 + k4]) * s;
             {
                 acc10_0 = fma(vec4<f32>(a10.x), b0_0, acc10_0);
                 acc10_0 = fma(vec4<f32>(a10.y), b1_0, acc10_0);
@@ -261,7 +266,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (RM > 11u) {
-            let a11 = x[xr11 + k4] * s;
+            let a11 = vec4<f32>(x[xr11 + k4]) * s;
             {
                 acc11_0 = fma(vec4<f32>(a11.x), b0_0, acc11_0);
                 acc11_0 = fma(vec4<f32>(a11.y), b1_0, acc11_0);
@@ -276,7 +281,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (RM > 12u) {
-            let a12 = x[xr12 + k4] * s;
+            let a12 = vec4<f32>(x[xr12 + k4]) * s;
             {
                 acc12_0 = fma(vec4<f32>(a12.x), b0_0, acc12_0);
                 acc12_0 = fma(vec4<f32>(a12.y), b1_0, acc12_0);
@@ -291,7 +296,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (RM > 13u) {
-            let a13 = x[xr13 + k4] * s;
+            let a13 = vec4<f32>(x[xr13 + k4]) * s;
             {
                 acc13_0 = fma(vec4<f32>(a13.x), b0_0, acc13_0);
                 acc13_0 = fma(vec4<f32>(a13.y), b1_0, acc13_0);
@@ -306,7 +311,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (RM > 14u) {
-            let a14 = x[xr14 + k4] * s;
+            let a14 = vec4<f32>(x[xr14 + k4]) * s;
             {
                 acc14_0 = fma(vec4<f32>(a14.x), b0_0, acc14_0);
                 acc14_0 = fma(vec4<f32>(a14.y), b1_0, acc14_0);
@@ -321,7 +326,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (RM > 15u) {
-            let a15 = x[xr15 + k4] * s;
+            let a15 = vec4<f32>(x[xr15 + k4]) * s;
             {
                 acc15_0 = fma(vec4<f32>(a15.x), b0_0, acc15_0);
                 acc15_0 = fma(vec4<f32>(a15.y), b1_0, acc15_0);
@@ -344,9 +349,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc0_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -354,9 +359,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc0_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -369,9 +374,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc1_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -379,9 +384,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc1_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -394,9 +399,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc2_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -404,9 +409,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc2_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -419,9 +424,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc3_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -429,9 +434,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc3_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -444,9 +449,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc4_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -454,9 +459,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc4_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -469,9 +474,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc5_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -479,9 +484,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc5_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -494,9 +499,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc6_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -504,9 +509,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc6_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -519,9 +524,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc7_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -529,9 +534,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc7_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -544,9 +549,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc8_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -554,9 +559,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc8_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -569,9 +574,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc9_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -579,9 +584,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc9_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -594,9 +599,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc10_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -604,9 +609,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc10_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -619,9 +624,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc11_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -629,9 +634,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc11_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -644,9 +649,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc12_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -654,9 +659,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc12_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -669,9 +674,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc13_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -679,9 +684,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc13_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -694,9 +699,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc14_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -704,9 +709,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc14_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -719,9 +724,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc15_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -729,9 +734,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc15_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }

@@ -11,6 +11,11 @@
 // pointwise.wgsl, which stays the kernel for GPUs.
 //   y[k][m][n] = act(sum_c (x[f][m][c] * s[k][c]) * w[c][n] + b[n]) (+ r[f][m][n]),  f = frames[k]
 
+// Storage types: XS of the activations read (x, res), YS of the output (y). The host
+// rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.
+alias XS = f32;
+alias YS = f32;
+
 override M: u32;
 override K4: u32;
 override N4: u32;
@@ -20,13 +25,13 @@ override HAS_RES: bool = false;
 override RM: u32 = 8u;      // rows per thread: 4, 8 or 16
 override CN: u32 = 2u;      // vec4 columns per thread: 1 or 2
 
-@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> scale: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> res: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> res: array<vec4<XS>>;
 @group(0) @binding(5) var<storage, read> frames: array<u32>;
-@group(0) @binding(6) var<storage, read_write> y: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read_write> y: array<vec4<YS>>;
 
 fn act(v: vec4<f32>) -> vec4<f32> {
     switch ACT {
@@ -108,7 +113,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             s = scale[k * K4 + k4];
         }
         {
-            let a0 = x[xr0 + k4] * s;
+            let a0 = vec4<f32>(x[xr0 + k4]) * s;
             {
                 acc0_0 = fma(vec4<f32>(a0.x), b0_0, acc0_0);
                 acc0_0 = fma(vec4<f32>(a0.y), b1_0, acc0_0);
@@ -123,7 +128,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         {
-            let a1 = x[xr1 + k4] * s;
+            let a1 = vec4<f32>(x[xr1 + k4]) * s;
             {
                 acc1_0 = fma(vec4<f32>(a1.x), b0_0, acc1_0);
                 acc1_0 = fma(vec4<f32>(a1.y), b1_0, acc1_0);
@@ -138,7 +143,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         {
-            let a2 = x[xr2 + k4] * s;
+            let a2 = vec4<f32>(x[xr2 + k4]) * s;
             {
                 acc2_0 = fma(vec4<f32>(a2.x), b0_0, acc2_0);
                 acc2_0 = fma(vec4<f32>(a2.y), b1_0, acc2_0);
@@ -153,7 +158,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         {
-            let a3 = x[xr3 + k4] * s;
+            let a3 = vec4<f32>(x[xr3 + k4]) * s;
             {
                 acc3_0 = fma(vec4<f32>(a3.x), b0_0, acc3_0);
                 acc3_0 = fma(vec4<f32>(a3.y), b1_0, acc3_0);
@@ -168,7 +173,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         if (RM > 4u) {
-            let a4 = x[xr4 + k4] * s;
+            let a4 = vec4<f32>(x[xr4 + k4]) * s;
             {
                 acc4_0 = fma(vec4<f32>(a4.x), b0_0, acc4_0);
                 acc4_0 = fma(vec4<f32>(a4.y), b1_0, acc4_0);
@@ -183,7 +188,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         if (RM > 5u) {
-            let a5 = x[xr5 + k4] * s;
+            let a5 = vec4<f32>(x[xr5 + k4]) * s;
             {
                 acc5_0 = fma(vec4<f32>(a5.x), b0_0, acc5_0);
                 acc5_0 = fma(vec4<f32>(a5.y), b1_0, acc5_0);
@@ -198,7 +203,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         if (RM > 6u) {
-            let a6 = x[xr6 + k4] * s;
+            let a6 = vec4<f32>(x[xr6 + k4]) * s;
             {
                 acc6_0 = fma(vec4<f32>(a6.x), b0_0, acc6_0);
                 acc6_0 = fma(vec4<f32>(a6.y), b1_0, acc6_0);
@@ -213,7 +218,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         if (RM > 7u) {
-            let a7 = x[xr7 + k4] * s;
+            let a7 = vec4<f32>(x[xr7 + k4]) * s;
             {
                 acc7_0 = fma(vec4<f32>(a7.x), b0_0, acc7_0);
                 acc7_0 = fma(vec4<f32>(a7.y), b1_0, acc7_0);
@@ -228,7 +233,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         if (RM > 8u) {
-            let a8 = x[xr8 + k4] * s;
+            let a8 = vec4<f32>(x[xr8 + k4]) * s;
             {
                 acc8_0 = fma(vec4<f32>(a8.x), b0_0, acc8_0);
                 acc8_0 = fma(vec4<f32>(a8.y), b1_0, acc8_0);
@@ -243,7 +248,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         if (RM > 9u) {
-            let a9 = x[xr9 + k4] * s;
+            let a9 = vec4<f32>(x[xr9 + k4]) * s;
             {
                 acc9_0 = fma(vec4<f32>(a9.x), b0_0, acc9_0);
                 acc9_0 = fma(vec4<f32>(a9.y), b1_0, acc9_0);
@@ -258,7 +263,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         if (RM > 10u) {
-            let a10 = x[xr10 + k4] * s;
+            let a10 = vec4<f32>(x[xr10 + k4]) * s;
             {
                 acc10_0 = fma(vec4<f32>(a10.x), b0_0, acc10_0);
                 acc10_0 = fma(vec4<f32>(a10.y), b1_0, acc10_0);
@@ -273,7 +278,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         if (RM > 11u) {
-            let a11 = x[xr11 + k4] * s;
+            let a11 = vec4<f32>(x[xr11 + k4]) * s;
             {
                 acc11_0 = fma(vec4<f32>(a11.x), b0_0, acc11_0);
                 acc11_0 = fma(vec4<f32>(a11.y), b1_0, acc11_0);
@@ -288,7 +293,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         if (RM > 12u) {
-            let a12 = x[xr12 + k4] * s;
+            let a12 = vec4<f32>(x[xr12 + k4]) * s;
             {
                 acc12_0 = fma(vec4<f32>(a12.x), b0_0, acc12_0);
                 acc12_0 = fma(vec4<f32>(a12.y), b1_0, acc12_0);
@@ -303,7 +308,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         if (RM > 13u) {
-            let a13 = x[xr13 + k4] * s;
+            let a13 = vec4<f32>(x[xr13 + k4]) * s;
             {
                 acc13_0 = fma(vec4<f32>(a13.x), b0_0, acc13_0);
                 acc13_0 = fma(vec4<f32>(a13.y), b1_0, acc13_0);
@@ -318,7 +323,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         if (RM > 14u) {
-            let a14 = x[xr14 + k4] * s;
+            let a14 = vec4<f32>(x[xr14 + k4]) * s;
             {
                 acc14_0 = fma(vec4<f32>(a14.x), b0_0, acc14_0);
                 acc14_0 = fma(vec4<f32>(a14.y), b1_0, acc14_0);
@@ -333,7 +338,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
         if (RM > 15u) {
-            let a15 = x[xr15 + k4] * s;
+            let a15 = vec4<f32>(x[xr15 + k4]) * s;
             {
                 acc15_0 = fma(vec4<f32>(a15.x), b0_0, acc15_0);
                 acc15_0 = fma(vec4<f32>(a15.y), b1_0, acc15_0);
@@ -356,9 +361,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -366,9 +371,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -381,9 +386,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -391,9 +396,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -406,9 +411,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -416,9 +421,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -431,9 +436,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -441,9 +446,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -456,9 +461,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -466,9 +471,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -481,9 +486,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -491,9 +496,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -506,9 +511,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -516,9 +521,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -531,9 +536,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -541,9 +546,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -556,9 +561,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc8_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -566,9 +571,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc8_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -581,9 +586,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc9_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -591,9 +596,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc9_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -606,9 +611,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc10_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -616,9 +621,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc10_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -631,9 +636,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc11_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -641,9 +646,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc11_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -656,9 +661,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc12_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -666,9 +671,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc12_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -681,9 +686,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc13_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -691,9 +696,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc13_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -706,9 +711,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc14_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -716,9 +721,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc14_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
@@ -731,9 +736,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc15_0 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -741,9 +746,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc15_1 + bias[n]);
                     if (HAS_RES) {
-                        v = v + res[(f * M + m) * N4 + n];
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = v;
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
         }

@@ -3,14 +3,19 @@
 // A workgroup covers TC vec4 channels with TR partial sums each, then reduces in a fixed
 // order, so the result is the same on every run.
 
+// Storage types: XS of the activations read (x, res), YS of the output (y). The host
+// rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.
+alias XS = f32;
+alias YS = f32;
+
 override HW: u32;
 override C4: u32;
 override TC: u32 = 64u;     // vec4 channels per workgroup (TC * TR = 256)
 override TR: u32 = 4u;      // partial sums per channel, a power of two
 
-@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> frames: array<u32>;
-@group(0) @binding(2) var<storage, read_write> y: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> y: array<vec4<YS>>;
 
 var<workgroup> part: array<vec4<f32>, 256>;
 
@@ -24,7 +29,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     var s = vec4<f32>(0.0);
     if (c < C4 && r < TR) {
         for (var p = r; p < HW; p += TR) {
-            s += x[xbase + p * C4 + c];
+            s += vec4<f32>(x[xbase + p * C4 + c]);
         }
     }
     part[tid] = s;
@@ -36,6 +41,6 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         workgroupBarrier();
     }
     if (r == 0u && c < C4) {
-        y[k * C4 + c] = part[tid] / f32(HW);
+        y[k * C4 + c] = vec4<YS>(part[tid] / f32(HW));
     }
 }

@@ -6,6 +6,11 @@
 //   lam[k][oy] = row weight lambda1,  lam[k][OH + ox] = column weight lambda1
 // y is NHWC with 4 channels, the 4th zero.
 
+// Storage types: XS of the activations read (x, res), YS of the output (y). The host
+// rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.
+alias XS = f32;
+alias YS = f32;
+
 override OH: u32 = 300u;
 override OW: u32 = 300u;
 override MEAN_R: f32 = 0.485;
@@ -17,7 +22,7 @@ override STD_B: f32 = 0.225;
 
 @group(0) @binding(0) var<storage, read> px: array<u32>;
 @group(0) @binding(1) var<storage, read> lam: array<f32>;
-@group(0) @binding(2) var<storage, read_write> y: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> y: array<vec4<YS>>;
 
 fn load(k: u32, r: u32, c: u32) -> vec3<f32> {
     let u = px[(k * 2u * OH + r) * 2u * OW + c];
@@ -42,5 +47,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let v10 = load(k, 2u * oy + 1u, 2u * ox);
     let v11 = load(k, 2u * oy + 1u, 2u * ox + 1u);
     let v = h0 * (w0 * v00 + w1 * v01) + h1 * (w0 * v10 + w1 * v11);
-    y[(k * OH + oy) * OW + ox] = vec4<f32>(v, 0.0);
+    y[(k * OH + oy) * OW + ox] = vec4<YS>(vec4<f32>(v, 0.0));
 }

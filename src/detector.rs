@@ -10,7 +10,7 @@ use crate::anchors;
 use crate::arch::INPUT_SIZE;
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
-use crate::kernels::KernelProfile;
+use crate::kernels::{Dtype, KernelProfile};
 use crate::model::{self, Graph, ModelInfo, Stage, GATE_STRIDE};
 use crate::plan::{Launch, Launch::Direct, Plan, PlanStats};
 use crate::postprocess::{self, Detection, PostprocessOptions, Scratch};
@@ -50,6 +50,25 @@ pub struct DetectorOptions {
     /// Keep every intermediate tensor in its own buffer so [`Detector::debug_tensor`] can read
     /// it after a batch (debugging; costs memory).
     pub keep_intermediates: bool,
+    /// Store feature maps as f16 (arithmetic stays f32; weights, gate logits and head outputs
+    /// stay f32) where the adapter has `shader-f16`, f32 elsewhere. `None`: the environment
+    /// variable `GATED_SSD_F16` (`1`/`0`), else off. Off by default: see docs/PERFORMANCE.md
+    /// for its measured accuracy. [`PlanStats::maps`] says what was used.
+    pub f16_storage: Option<bool>,
+}
+
+/// Environment override for [`DetectorOptions::f16_storage`].
+pub const F16_ENV: &str = "GATED_SSD_F16";
+
+fn f16_from_env() -> Result<bool> {
+    match std::env::var(F16_ENV) {
+        Err(_) => Ok(false),
+        Ok(v) => match v.trim().to_ascii_lowercase().as_str() {
+            "" | "0" | "off" | "false" | "no" => Ok(false),
+            "1" | "on" | "true" | "yes" => Ok(true),
+            other => Err(Error::InvalidOption { option: F16_ENV, reason: format!("{other:?} is not 1 or 0") }),
+        },
+    }
 }
 
 impl Default for DetectorOptions {
@@ -63,6 +82,7 @@ impl Default for DetectorOptions {
             gpu_gate: false,
             kernels: None,
             keep_intermediates: false,
+            f16_storage: None,
         }
     }
 }
@@ -192,7 +212,12 @@ impl Detector {
 
     pub fn from_weights(ctx: Arc<GpuContext>, wf: &WeightFile, opts: DetectorOptions) -> Result<Self> {
         let profile = opts.kernels.unwrap_or_else(|| KernelProfile::for_adapter(ctx.report()));
-        let graph = model::build_with(wf, profile)?;
+        let f16_requested = match opts.f16_storage {
+            Some(on) => on,
+            None => f16_from_env()?,
+        };
+        let maps = if f16_requested && ctx.report().f16 { Dtype::F16 } else { Dtype::F32 };
+        let graph = model::build_stored(wf, profile, maps)?;
         let threshold = opts.gate_threshold.or(graph.info.gate_threshold).unwrap_or(0.5);
         check_unit("gate_threshold", threshold)?;
         check_unit("score_threshold", opts.postprocess.score_threshold)?;
@@ -204,6 +229,8 @@ impl Detector {
         let plan = Plan::new(&ctx, &graph, max_batch, opts.keep_intermediates)?;
         let mut stats = plan.stats.clone();
         stats.kernels = Some(profile);
+        stats.maps = maps;
+        stats.f16_requested = f16_requested;
         let mb = max_batch as usize;
         let side = INPUT_SIZE as usize;
         let rt = Runtime {
@@ -548,7 +575,7 @@ impl Detector {
             .rt
             .lock()
             .map_err(|_| Error::Gpu { context: "detector".into(), message: "a previous call panicked".into() })?;
-        rt.plan.read_tensor(&self.ctx, id, graph.tensors[id].floats * slots)
+        rt.plan.read_tensor(&self.ctx, id, graph.tensors[id].dtype, graph.tensors[id].floats * slots)
     }
 }
 

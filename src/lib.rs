@@ -37,7 +37,7 @@ pub mod preprocess;
 mod readback;
 pub mod weights;
 
-pub use detector::{BatchReport, Detector, DetectorOptions, Frame, GateMode, RawHeads, RunOptions, Timing};
+pub use detector::{BatchReport, Detector, DetectorOptions, Frame, GateMode, RawHeads, RunOptions, Timing, F16_ENV};
 pub use error::{Error, Result, WeightsProblem};
 pub use gpu::{AdapterReport, GpuContext, GpuOptions, ENV_ADAPTER, ENV_BACKEND};
 pub use model::ModelInfo;

@@ -8,11 +8,13 @@ gated-ssd — gated EfficientNet-B0 SSD300 pedestrian detector on the GPU (wgpu)
 usage:
   gated-ssd detect [OPTIONS] IMAGE...   detect pedestrians (see `gated-ssd detect --help`)
   gated-ssd bench [OPTIONS]             the paper's Table I on this adapter (see --help)
-  gated-ssd info [--weights FILE]       adapter, model and execution plan
+  gated-ssd info [--weights FILE] [--ops] [--f16]
+                                       adapter, model and execution plan
 
 environment:
   GATED_SSD_BACKEND   vulkan | metal | dx12 | gl | all
-  GATED_SSD_ADAPTER   substring of the adapter name to use";
+  GATED_SSD_ADAPTER   substring of the adapter name to use
+  GATED_SSD_F16       1: store feature maps as f16 (as --f16)";
 
 fn main() {
     let argv: Vec<String> = std::env::args().skip(1).collect();

@@ -5,7 +5,9 @@
 
 use crate::arch::{self, Arch, EXTRAS, HEAD_CHANNELS, INPUT_SIZE, STEM_CHANNELS, TAP_FEATURES};
 use crate::error::{Result, WeightsProblem};
-use crate::kernels::{pad4, Act, Conv2d, Depthwise, Kernel, KernelProfile, Linear, Pointwise, PoolMean, Preprocess};
+use crate::kernels::{
+    pad4, Act, Conv2d, Depthwise, Dtype, Kernel, KernelProfile, Linear, Pointwise, PoolMean, Preprocess, Storage,
+};
 use crate::weights::WeightFile;
 
 /// Which compute pass an op belongs to (one pass per stage, timed separately).
@@ -40,13 +42,22 @@ pub enum FrameSet {
     Dispatched,
 }
 
-/// A tensor: `floats` 4-byte words per frame slot, for `max_batch` slots.
+/// A tensor: `floats` values per frame slot, for `max_batch` slots, each stored as `dtype`.
 #[derive(Debug, Clone)]
 pub struct TensorDesc {
     pub name: String,
     pub floats: usize,
     /// Written by the host (inputs) or read back by it (outputs): never aliased.
     pub pinned: bool,
+    /// Feature maps take the graph's activation storage; everything else is f32.
+    pub dtype: Dtype,
+}
+
+impl TensorDesc {
+    /// Bytes per frame slot.
+    pub fn bytes(&self) -> usize {
+        self.floats * self.dtype.bytes()
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -70,6 +81,8 @@ pub struct Op {
     pub name: String,
     pub stage: Stage,
     pub kernel: Kernel,
+    /// Storage of the activations it reads (its first binding) and of its output.
+    pub storage: Storage,
     /// In the shader's binding order, output last.
     pub binds: Vec<Bind>,
 }
@@ -131,6 +144,8 @@ struct Builder<'a> {
     wf: &'a WeightFile,
     arch: &'static Arch,
     profile: KernelProfile,
+    /// Storage of feature maps (f16 storage: [`Dtype::F16`]).
+    maps: Dtype,
     tensors: Vec<TensorDesc>,
     ops: Vec<Op>,
     weights: Vec<f32>,
@@ -147,12 +162,13 @@ struct Fm {
 
 impl<'a> Builder<'a> {
     fn tensor(&mut self, name: &str, floats: usize, pinned: bool) -> usize {
-        self.tensors.push(TensorDesc { name: name.to_string(), floats, pinned });
+        self.tensors.push(TensorDesc { name: name.to_string(), floats, pinned, dtype: Dtype::F32 });
         self.tensors.len() - 1
     }
 
     fn fm(&mut self, name: &str, h: u32, w: u32, c: u32) -> Fm {
         let t = self.tensor(name, (h * w * pad4(c)) as usize, false);
+        self.tensors[t].dtype = self.maps;
         Fm { t, h, w, c }
     }
 
@@ -165,7 +181,14 @@ impl<'a> Builder<'a> {
     }
 
     fn op(&mut self, name: &str, stage: Stage, kernel: Kernel, binds: Vec<Bind>) {
-        self.ops.push(Op { name: name.to_string(), stage, kernel, binds });
+        let dtype = |b: Option<&Bind>| match b {
+            Some(Bind::Tensor(t)) => self.tensors[*t].dtype,
+            _ => Dtype::F32,
+        };
+        // The preprocess reads host pixels, not activations: only its output is typed.
+        let x = if matches!(kernel, Kernel::Preprocess(_)) { Dtype::F32 } else { dtype(binds.first()) };
+        let storage = Storage { x, y: dtype(binds.last()) };
+        self.ops.push(Op { name: name.to_string(), stage, kernel, storage, binds });
     }
 
     fn take(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>> {
@@ -535,6 +558,12 @@ pub fn build(wf: &WeightFile) -> Result<Graph> {
 
 /// Build the whole graph from a weights file, with the kernel family `profile`.
 pub fn build_with(wf: &WeightFile, profile: KernelProfile) -> Result<Graph> {
+    build_stored(wf, profile, Dtype::F32)
+}
+
+/// [`build_with`], with feature maps stored as `maps` (f16 storage: [`Dtype::F16`]; gate
+/// logits, head outputs and pooled vectors stay f32).
+pub fn build_stored(wf: &WeightFile, profile: KernelProfile, maps: Dtype) -> Result<Graph> {
     // Widths read from shapes: classes from the first classification head, gate width from
     // the gate's conv.
     let cls0 = wf.shape("head.classification_head.module_list.0.weight")?;
@@ -561,7 +590,7 @@ pub fn build_with(wf: &WeightFile, profile: KernelProfile) -> Result<Graph> {
     let gate_width = gshape[0] as u32;
     let info = model_info(wf, num_classes, gate_width)?;
     let arch = arch::arch_by_name(info.arch).expect("model_info returns a known arch");
-    let mut b = Builder { wf, arch, profile, tensors: Vec::new(), ops: Vec::new(), weights: Vec::new() };
+    let mut b = Builder { wf, arch, profile, maps, tensors: Vec::new(), ops: Vec::new(), weights: Vec::new() };
 
     // Preprocess: host-gathered pixels -> normalised 300x300 NHWC.
     let s = INPUT_SIZE;

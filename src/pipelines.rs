@@ -4,7 +4,8 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
-use crate::kernels::{Kernel, Shader};
+use crate::error::{Error, Result};
+use crate::kernels::{Kernel, Shader, Storage};
 
 pub(crate) struct Compiled {
     pub pipeline: wgpu::ComputePipeline,
@@ -13,19 +14,25 @@ pub(crate) struct Compiled {
 
 #[derive(Default)]
 pub(crate) struct PipelineCache {
-    modules: HashMap<&'static str, (wgpu::ShaderModule, wgpu::BindGroupLayout, wgpu::PipelineLayout)>,
-    pipelines: HashMap<(&'static str, Vec<(&'static str, u64)>), Arc<Compiled>>,
+    modules: HashMap<(&'static str, Storage), (wgpu::ShaderModule, wgpu::BindGroupLayout, wgpu::PipelineLayout)>,
+    pipelines: HashMap<(&'static str, Storage, Vec<(&'static str, u64)>), Arc<Compiled>>,
 }
 
 impl PipelineCache {
-    pub fn get(&mut self, device: &wgpu::Device, kernel: &Kernel) -> Arc<Compiled> {
+    /// The pipeline of `kernel` with activations stored as `storage`.
+    pub fn get(&mut self, device: &wgpu::Device, kernel: &Kernel, storage: Storage) -> Result<Arc<Compiled>> {
         let shader = kernel.shader();
         let constants = kernel.constants();
-        let key = (shader.name, constants.iter().map(|(k, v)| (*k, v.to_bits())).collect::<Vec<_>>());
+        let key = (shader.name, storage, constants.iter().map(|(k, v)| (*k, v.to_bits())).collect::<Vec<_>>());
         if let Some(p) = self.pipelines.get(&key) {
-            return p.clone();
+            return Ok(p.clone());
         }
-        let (module, bgl, layout) = self.modules.entry(shader.name).or_insert_with(|| module_for(device, shader));
+        if !self.modules.contains_key(&(shader.name, storage)) {
+            let source =
+                shader.source_for(storage).map_err(|reason| Error::InvalidOption { option: "storage", reason })?;
+            self.modules.insert((shader.name, storage), module_for(device, shader, &source));
+        }
+        let (module, bgl, layout) = &self.modules[&(shader.name, storage)];
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(shader.name),
             layout: Some(layout),
@@ -40,7 +47,7 @@ impl PipelineCache {
         });
         let compiled = Arc::new(Compiled { pipeline, layout: bgl.clone() });
         self.pipelines.insert(key, compiled.clone());
-        compiled
+        Ok(compiled)
     }
 
     pub fn len(&self) -> usize {
@@ -66,10 +73,11 @@ pub(crate) fn bind_whole_buffers(
 fn module_for(
     device: &wgpu::Device,
     shader: &Shader,
+    source: &str,
 ) -> (wgpu::ShaderModule, wgpu::BindGroupLayout, wgpu::PipelineLayout) {
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(shader.name),
-        source: wgpu::ShaderSource::Wgsl(shader.source.into()),
+        source: wgpu::ShaderSource::Wgsl(source.to_string().into()),
     });
     let entries: Vec<wgpu::BindGroupLayoutEntry> = shader
         .writable

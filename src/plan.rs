@@ -12,6 +12,7 @@ use wgpu::util::DeviceExt;
 
 use crate::error::Result;
 use crate::gpu::GpuContext;
+use crate::kernels::Dtype;
 use crate::model::{Bind, FrameSet, Graph, Stage, GATE_STRIDE};
 use crate::pipelines::{bind_whole_buffers, Compiled, PipelineCache};
 
@@ -71,6 +72,10 @@ pub struct OpTime {
 pub struct PlanStats {
     /// The kernel family the plan was built with.
     pub kernels: Option<crate::kernels::KernelProfile>,
+    /// How feature maps are stored (f16 storage, or f32).
+    pub maps: Dtype,
+    /// f16 storage was asked for (it falls back to f32 where the adapter lacks `shader-f16`).
+    pub f16_requested: bool,
     pub max_batch: u32,
     pub arena_buffers: usize,
     pub arena_bytes: u64,
@@ -123,7 +128,7 @@ fn buffer(device: &wgpu::Device, label: &str, size: u64, usage: wgpu::BufferUsag
 }
 
 /// Assign tensors to arena buffers by liveness: a tensor's buffer is free again after the last
-/// op that touches it. Returns (tensor -> buffer, buffer sizes in floats per slot).
+/// op that touches it. Returns (tensor -> buffer, buffer sizes in bytes per slot).
 fn allocate(graph: &Graph, keep_all: bool) -> (Vec<usize>, Vec<usize>) {
     let n = graph.tensors.len();
     let mut last_use = vec![0usize; n];
@@ -140,7 +145,7 @@ fn allocate(graph: &Graph, keep_all: bool) -> (Vec<usize>, Vec<usize>) {
     for (i, op) in graph.ops.iter().enumerate() {
         let out = op.output();
         if assign[out] == usize::MAX {
-            let need = graph.tensors[out].floats;
+            let need = graph.tensors[out].bytes();
             let pinned = keep_all || graph.tensors[out].pinned;
             // Best fit among free buffers; otherwise grow the largest free one; otherwise new.
             let pick = if pinned {
@@ -175,7 +180,7 @@ fn allocate(graph: &Graph, keep_all: bool) -> (Vec<usize>, Vec<usize>) {
     // Host inputs are written, not produced by an op: give each its own buffer.
     for t in 0..n {
         if assign[t] == usize::MAX {
-            sizes.push(graph.tensors[t].floats);
+            sizes.push(graph.tensors[t].bytes());
             assign[t] = sizes.len() - 1;
         }
     }
@@ -185,7 +190,7 @@ fn allocate(graph: &Graph, keep_all: bool) -> (Vec<usize>, Vec<usize>) {
 impl Plan {
     /// Largest batch whose biggest tensor fits one storage binding.
     pub fn batch_limit(graph: &Graph, limits: &wgpu::Limits) -> u32 {
-        let biggest = graph.tensors.iter().map(|t| t.floats as u64 * 4).max().unwrap_or(1);
+        let biggest = graph.tensors.iter().map(|t| t.bytes() as u64).max().unwrap_or(1);
         let by_binding = limits.max_storage_buffer_binding_size / biggest;
         let by_buffer = limits.max_buffer_size / biggest;
         by_binding.min(by_buffer).min(limits.max_compute_workgroups_per_dimension as u64).max(1) as u32
@@ -200,7 +205,7 @@ impl Plan {
             let buffers: Vec<wgpu::Buffer> = sizes
                 .iter()
                 .enumerate()
-                .map(|(i, &f)| buffer(device, &format!("arena{i}"), f as u64 * 4 * mb, usage))
+                .map(|(i, &b)| buffer(device, &format!("arena{i}"), b as u64 * mb, usage))
                 .collect();
             let weights = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some("weights"),
@@ -225,7 +230,7 @@ impl Plan {
                 .ops
                 .iter()
                 .map(|op| {
-                    let compiled = cache.get(device, &op.kernel);
+                    let compiled = cache.get(device, &op.kernel, op.storage)?;
                     let entries: Vec<wgpu::BindGroupEntry> = op
                         .binds
                         .iter()
@@ -262,7 +267,7 @@ impl Plan {
                         macs_per_frame: op.kernel.macs(),
                     });
                     *stats.macs.entry(op.stage.name()).or_default() += op.kernel.macs();
-                    Dispatch {
+                    Ok(Dispatch {
                         name: op.name.clone(),
                         kernel: op.kernel.shader().name.to_string(),
                         macs: op.kernel.macs(),
@@ -270,11 +275,11 @@ impl Plan {
                         compiled,
                         bind_group,
                         workgroups: op.kernel.workgroups(),
-                    }
+                    })
                 })
-                .collect();
+                .collect::<Result<_>>()?;
             stats.arena_buffers = buffers.len();
-            stats.arena_bytes = sizes.iter().map(|&f| f as u64 * 4 * mb).sum();
+            stats.arena_bytes = sizes.iter().map(|&b| b as u64 * mb).sum();
             stats.weight_bytes = graph.weights.len() as u64 * 4;
             let loc_floats = graph.tensors[graph.io.loc].floats;
             let conf_floats = graph.tensors[graph.io.conf].floats;
@@ -311,7 +316,7 @@ impl Plan {
             }
             let compact =
                 crate::kernels::Kernel::GateCompact(crate::kernels::GateCompact { launches: dims.len() as u32 });
-            let compiled = cache.get(device, &compact);
+            let compiled = cache.get(device, &compact, crate::kernels::Storage::F32)?;
             let dims_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some("gate.dims"),
                 contents: bytemuck::cast_slice(&dims),
@@ -331,7 +336,7 @@ impl Plan {
             let bind_group = bind_whole_buffers(device, Some("gate compaction"), &compiled, &bound);
             let gpu_gate = GpuGate { compiled, bind_group, params, info, info_read, args, launch_of, _dims: dims_buf };
             stats.pipelines = cache.len();
-            Plan {
+            Ok(Plan {
                 tensor_buffer: assign,
                 gpu_gate,
                 buffers,
@@ -346,8 +351,8 @@ impl Plan {
                 stats,
                 io: graph.io,
                 _keep: vec![weights, frames_identity, unused],
-            }
-        })
+            })
+        })?
     }
 
     pub fn has_timestamps(&self) -> bool {
@@ -528,19 +533,20 @@ impl Plan {
 
     /// Read any tensor of the last batch (tests and debugging; meaningful for tensors still
     /// live at the end, or all of them with `keep_all`).
-    pub fn read_tensor(&self, ctx: &GpuContext, tensor: usize, floats: usize) -> Result<Vec<f32>> {
+    /// f16 tensors are widened to f32.
+    pub fn read_tensor(&self, ctx: &GpuContext, tensor: usize, dtype: Dtype, floats: usize) -> Result<Vec<f32>> {
         let src = &self.buffers[self.tensor_buffer[tensor]];
-        let tmp = buffer(
-            &ctx.device,
-            "debug.read",
-            floats as u64 * 4,
-            wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-        );
+        // Copies must be multiples of 4 bytes; f16 tensors hold whole vec4s, so this only pads.
+        let bytes = (floats * dtype.bytes()).div_ceil(4) as u64 * 4;
+        let tmp = buffer(&ctx.device, "debug.read", bytes, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
         let mut enc = ctx.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(src, 0, &tmp, 0, floats as u64 * 4);
+        enc.copy_buffer_to_buffer(src, 0, &tmp, 0, bytes);
         ctx.queue.submit([enc.finish()]);
-        let mut out = vec![0f32; floats];
-        crate::readback::map_read_into(ctx, &tmp, 0, &mut out, "reading a tensor")?;
-        Ok(out)
+        crate::readback::map_read_with(ctx, &tmp, 0, bytes, "reading a tensor", |b| match dtype {
+            Dtype::F32 => bytemuck::cast_slice::<u8, f32>(b)[..floats].to_vec(),
+            Dtype::F16 => {
+                b.chunks_exact(2).take(floats).map(|h| half::f16::from_le_bytes([h[0], h[1]]).to_f32()).collect()
+            }
+        })
     }
 }

@@ -187,3 +187,68 @@ fn shipped_weights_match_torchvision() {
     // (their recommended score), not only low-score noise.
     assert!(confident > 0, "no detection above the recommended score in the shipped golden");
 }
+
+/// f16 storage of feature maps (`DetectorOptions::f16_storage`) with the shipped weights on the
+/// same real frames, against the same float64 golden. Tolerances (stated for f16 storage, the
+/// f32 path keeps the ones above): gate logits, loc and conf within 1e-2 of the tensor's scale
+/// (lavapipe measures 2.1e-3 .. 6.4e-3: every map is rounded to an 11-bit mantissa); the
+/// gate's decision on every frame identical at the weights' threshold; every detection the
+/// weights would show (score >= their score_threshold + 0.02, away from the display cut-off)
+/// matched by one of ours with score within 0.01 and box corners within 0.5 % of the image size.
+#[test]
+fn shipped_weights_f16_storage_match_torchvision() {
+    if !ctx().report().f16 {
+        eprintln!("adapter has no shader-f16: f16 storage falls back to f32 here, nothing to compare");
+        return;
+    }
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let weights = std::fs::read(root.join("weights/person.safetensors")).expect("weights/person.safetensors");
+    let golden = Golden::open("shipped");
+    let opts = DetectorOptions { gate: GateMode::Ungated, f16_storage: Some(true), ..Default::default() };
+    let det = Detector::from_bytes(ctx(), weights, "person.safetensors", opts).expect("shipped weights load");
+    assert_eq!(det.plan_stats().maps, gated_ssd::kernels::Dtype::F16, "f16 storage was not used");
+    let paths = golden.images();
+    let images: Vec<_> = paths.iter().map(|p| common::load_image(p)).collect();
+    let report = det.run(&images, true).expect("batch runs");
+    let frames: Vec<_> = report.frames.into_iter().map(|f| f.expect("frame ok")).collect();
+    let n = images.len();
+    let tol = 1e-2;
+    let (_, gl) = golden.get("gate_logits");
+    let ours: Vec<f32> = frames.iter().flat_map(|f| f.gate_logits.unwrap()).collect();
+    assert_close("f16 gate_logits", &ours, &gl, tol);
+    let threshold = det.gate_threshold();
+    for i in 0..n {
+        let p = |l: &[f32]| 1.0 / (1.0 + (l[0] - l[1]).exp());
+        let (a, b) = (p(&ours[2 * i..2 * i + 2]), p(&gl[2 * i..2 * i + 2]));
+        assert_eq!(a > threshold, b > threshold, "frame {i}: gate p {a} (f16 storage) vs {b} (torch) at {threshold}");
+    }
+    let (_, loc) = golden.get("loc");
+    let (_, conf) = golden.get("conf");
+    let (lf, cf) = (loc.len() / n, conf.len() / n);
+    for (i, r) in report.raw.iter().enumerate() {
+        assert_close(&format!("f16 frame {i} loc"), &r.loc, &loc[i * lf..(i + 1) * lf], tol);
+        assert_close(&format!("f16 frame {i} conf"), &r.conf, &conf[i * cf..(i + 1) * cf], tol);
+    }
+    let shown = det.info().score_threshold.unwrap_or(0.5) + 0.02;
+    let mut matched = 0;
+    for (i, f) in frames.iter().enumerate() {
+        let (_, b) = golden.get(&format!("det{i}_boxes"));
+        let (_, s) = golden.get(&format!("det{i}_scores"));
+        let tol_px = 5e-3 * f.width.max(f.height) as f32;
+        let (mut worst_s, mut worst_b) = (0f32, 0f32);
+        for (j, &score) in s.iter().enumerate().filter(|(_, &sc)| sc >= shown) {
+            let g = &b[4 * j..4 * j + 4];
+            let d = f
+                .detections
+                .iter()
+                .find(|d| (d.score - score).abs() <= 0.01 && d.bbox.iter().zip(g).all(|(a, b)| (a - b).abs() <= tol_px))
+                .unwrap_or_else(|| panic!("frame {i}: torch detection {j} (score {score}, box {g:?}) unmatched"));
+            worst_s = worst_s.max((d.score - score).abs());
+            worst_b = worst_b.max(d.bbox.iter().zip(g).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max));
+            matched += 1;
+        }
+        eprintln!("f16 frame {i}: worst score diff {worst_s:.2e}, worst box diff {worst_b:.2e} px");
+    }
+    assert!(matched > 0, "no shown detection in the shipped golden to compare");
+    eprintln!("f16 storage: {matched} shown detections matched");
+}

@@ -5,12 +5,17 @@
 //! Tolerance: for an output computed from terms t_i (products and bias), the GPU value before
 //! the activation may differ from the f64 reference by 1e-5 * sum |t_i| + 1e-6 (f32
 //! accumulation); after the activation by 1.2x that plus 2e-6 relative (exp/div in f32).
+//!
+//! f16 storage: the reference reads the f16-rounded inputs the kernel reads, and an f16 output
+//! may differ by one more rounding: tol + 2^-11 * (|v| + tol) + 2^-25 (round to nearest f16,
+//! subnormals included). Arithmetic is f32 in both, so nothing else changes.
 
 mod common;
 
 use common::{ctx, SplitMix64};
 use gated_ssd::kernels::{
-    pad4, run_kernel, Act, Conv2d, Depthwise, Kernel, KernelProfile, Linear, Pointwise, PoolMean, Preprocess, Variant,
+    pad4, run_kernel, run_kernel_typed, Act, Conv2d, Depthwise, Dtype, Kernel, KernelProfile, Linear, Pointwise,
+    PoolMean, Preprocess, Storage, Variant,
 };
 
 struct Rng(SplitMix64);
@@ -46,6 +51,25 @@ fn to_f32(b: &[u8]) -> Vec<f32> {
     bytemuck::cast_slice(b).to_vec()
 }
 
+/// The bytes of `v` stored as `d`, and the values the kernel will actually read.
+fn stored(v: &[f32], d: Dtype) -> (Vec<u8>, Vec<f32>) {
+    match d {
+        Dtype::F32 => (bytes(v).to_vec(), v.to_vec()),
+        Dtype::F16 => {
+            let h: Vec<half::f16> = v.iter().map(|&x| half::f16::from_f32(x)).collect();
+            (bytemuck::cast_slice(&h).to_vec(), h.iter().map(|x| x.to_f32()).collect())
+        }
+    }
+}
+
+/// Output bytes of `n` values stored as `d`, as f32.
+fn load(b: &[u8], n: usize, d: Dtype) -> Vec<f32> {
+    match d {
+        Dtype::F32 => to_f32(&b[..n * 4]),
+        Dtype::F16 => b[..n * 2].chunks_exact(2).map(|h| half::f16::from_le_bytes([h[0], h[1]]).to_f32()).collect(),
+    }
+}
+
 /// (reference value, tolerance) per output.
 struct Expect {
     v: Vec<f64>,
@@ -62,6 +86,16 @@ impl Expect {
         self.v[i] = post;
         self.tol[i] = 1.2 * tol_pre + 2e-6 * post.abs();
     }
+    /// Widen the tolerances for an output stored as `d` (one more rounding, see the top).
+    fn stored_as(mut self, d: Dtype) -> Self {
+        if d == Dtype::F16 {
+            for (t, v) in self.tol.iter_mut().zip(&self.v) {
+                *t += (v.abs() + *t) / 2048.0 + 2f64.powi(-25);
+            }
+        }
+        self
+    }
+
     fn check(&self, what: &str, got: &[f32]) {
         assert_eq!(got.len(), self.v.len(), "{what}: output length");
         let mut worst = (0.0f64, 0usize);
@@ -81,10 +115,10 @@ fn frame_list(rng: &mut Rng, frames: u32, slots: u32) -> Vec<u32> {
     (0..slots).map(|k| (k * 2 + off) % frames).collect()
 }
 
-fn check_pointwise(p: &Pointwise, frames: u32, slots: u32, seed: u64) {
+fn check_pointwise(p: &Pointwise, st: Storage, frames: u32, slots: u32, seed: u64) {
     let mut rng = Rng::new(seed);
     let (m, k4, n4) = (p.m as usize, pad4(p.k) as usize, pad4(p.n) as usize);
-    let x = rng.padded(frames as usize, m, p.k, 1.0);
+    let (xb, x) = stored(&rng.padded(frames as usize, m, p.k, 1.0), st.x);
     let ws = (3.0 / p.k as f32).sqrt();
     let mut w = vec![0f32; k4 * n4];
     for c in 0..p.k as usize {
@@ -100,13 +134,14 @@ fn check_pointwise(p: &Pointwise, frames: u32, slots: u32, seed: u64) {
     } else {
         vec![0f32; 4]
     };
-    let r = if p.residual { rng.padded(frames as usize, m, p.n, 1.0) } else { vec![0f32; 4] };
+    let (rb, r) = stored(&if p.residual { rng.padded(frames as usize, m, p.n, 1.0) } else { vec![0f32; 4] }, st.x);
     let fl = frame_list(&mut rng, frames, slots);
-    let out = run_kernel(
+    let out = run_kernel_typed(
         &ctx(),
         &Kernel::Pointwise(p.clone()),
-        &[bytes(&x), bytes(&w), bytes(&b), bytes(&s), bytes(&r), bytemuck::cast_slice(&fl)],
-        slots as usize * m * n4 * 4,
+        st,
+        &[&xb, bytes(&w), bytes(&b), bytes(&s), &rb, bytemuck::cast_slice(&fl)],
+        slots as usize * m * n4 * st.y.bytes(),
         slots,
     )
     .expect("pointwise runs");
@@ -136,22 +171,23 @@ fn check_pointwise(p: &Pointwise, frames: u32, slots: u32, seed: u64) {
             }
         }
     }
-    e.check(&format!("{p:?}"), &to_f32(&out));
+    e.stored_as(st.y).check(&format!("{p:?} {st:?}"), &load(&out, slots as usize * m * n4, st.y));
 }
 
-fn check_depthwise(p: &Depthwise, frames: u32, slots: u32, seed: u64) {
+fn check_depthwise(p: &Depthwise, st: Storage, frames: u32, slots: u32, seed: u64) {
     let mut rng = Rng::new(seed);
     let cp = pad4(p.c) as usize;
     let (h, w, ho, wo, ks) = (p.h as usize, p.w as usize, p.ho as usize, p.wo as usize, p.ks as usize);
-    let x = rng.padded(frames as usize, h * w, p.c, 1.0);
+    let (xb, x) = stored(&rng.padded(frames as usize, h * w, p.c, 1.0), st.x);
     let wt = rng.padded(ks * ks, 1, p.c, 1.0 / ks as f32);
     let b = rng.padded(1, 1, p.c, 0.1);
     let fl = frame_list(&mut rng, frames, slots);
-    let out = run_kernel(
+    let out = run_kernel_typed(
         &ctx(),
         &Kernel::Depthwise(p.clone()),
-        &[bytes(&x), bytes(&wt), bytes(&b), bytemuck::cast_slice(&fl)],
-        slots as usize * ho * wo * cp * 4,
+        st,
+        &[&xb, bytes(&wt), bytes(&b), bytemuck::cast_slice(&fl)],
+        slots as usize * ho * wo * cp * st.y.bytes(),
         slots,
     )
     .expect("depthwise runs");
@@ -180,15 +216,15 @@ fn check_depthwise(p: &Depthwise, frames: u32, slots: u32, seed: u64) {
             }
         }
     }
-    e.check(&format!("{p:?}"), &to_f32(&out));
+    e.stored_as(st.y).check(&format!("{p:?} {st:?}"), &load(&out, slots as usize * ho * wo * cp, st.y));
 }
 
-fn check_conv(p: &Conv2d, frames: u32, slots: u32, seed: u64) {
+fn check_conv(p: &Conv2d, st: Storage, frames: u32, slots: u32, seed: u64) {
     let mut rng = Rng::new(seed);
     let (cip, cop) = (pad4(p.ci) as usize, pad4(p.co) as usize);
     let (h, w, ho, wo, kh, kw) =
         (p.h as usize, p.w as usize, p.ho as usize, p.wo as usize, p.kh as usize, p.kw as usize);
-    let x = rng.padded(frames as usize, h * w, p.ci, 1.0);
+    let (xb, x) = stored(&rng.padded(frames as usize, h * w, p.ci, 1.0), st.x);
     let ws = (3.0 / (p.ci as f32 * (kh * kw) as f32)).sqrt();
     let mut wt = vec![0f32; kh * kw * cip * cop];
     for t in 0..kh * kw {
@@ -201,11 +237,13 @@ fn check_conv(p: &Conv2d, frames: u32, slots: u32, seed: u64) {
     let b = rng.padded(1, 1, p.co, 0.1);
     let fl = frame_list(&mut rng, frames, slots);
     let out_len = slots as usize * p.out_frame as usize;
-    let out = run_kernel(
+    // f16 outputs: round the byte length up to whole 4-byte words (bindings are word-sized).
+    let out = run_kernel_typed(
         &ctx(),
         &Kernel::Conv2d(p.clone()),
-        &[bytes(&x), bytes(&wt), bytes(&b), bytemuck::cast_slice(&fl)],
-        out_len * 4,
+        st,
+        &[&xb, bytes(&wt), bytes(&b), bytemuck::cast_slice(&fl)],
+        (out_len * st.y.bytes()).div_ceil(4) * 4,
         slots,
     )
     .expect("conv2d runs");
@@ -237,20 +275,21 @@ fn check_conv(p: &Conv2d, frames: u32, slots: u32, seed: u64) {
             }
         }
     }
-    e.check(&format!("{p:?}"), &to_f32(&out));
+    e.stored_as(st.y).check(&format!("{p:?} {st:?}"), &load(&out, out_len, st.y));
 }
 
-fn check_pool(p: &PoolMean, frames: u32, slots: u32, seed: u64) {
+fn check_pool(p: &PoolMean, st: Storage, frames: u32, slots: u32, seed: u64) {
     let mut rng = Rng::new(seed);
     let cp = pad4(p.c) as usize;
     let hw = p.hw as usize;
-    let x = rng.padded(frames as usize, hw, p.c, 1.0);
+    let (xb, x) = stored(&rng.padded(frames as usize, hw, p.c, 1.0), st.x);
     let fl = frame_list(&mut rng, frames, slots);
-    let out = run_kernel(
+    let out = run_kernel_typed(
         &ctx(),
         &Kernel::PoolMean(p.clone()),
-        &[bytes(&x), bytemuck::cast_slice(&fl)],
-        slots as usize * cp * 4,
+        st,
+        &[&xb, bytemuck::cast_slice(&fl)],
+        slots as usize * cp * st.y.bytes(),
         slots,
     )
     .expect("pool runs");
@@ -262,7 +301,7 @@ fn check_pool(p: &PoolMean, frames: u32, slots: u32, seed: u64) {
             e.set(k * cp + c, vals.iter().sum::<f64>() / hw as f64, abs, Act::None);
         }
     }
-    e.check(&format!("{p:?}"), &to_f32(&out));
+    e.stored_as(st.y).check(&format!("{p:?} {st:?}"), &load(&out, slots as usize * cp, st.y));
 }
 
 fn check_linear(p: &Linear, slots: u32, seed: u64) {
@@ -294,16 +333,17 @@ fn check_linear(p: &Linear, slots: u32, seed: u64) {
     e.check(&format!("{p:?}"), &to_f32(&out));
 }
 
-fn check_preprocess(p: &Preprocess, slots: u32, seed: u64) {
+fn check_preprocess(p: &Preprocess, st: Storage, slots: u32, seed: u64) {
     let mut rng = Rng::new(seed);
     let (oh, ow) = (p.oh as usize, p.ow as usize);
     let px: Vec<u32> = (0..slots as usize * 4 * oh * ow).map(|_| (rng.0.next() & 0xFF_FFFF) as u32).collect();
     let lam: Vec<f32> = (0..slots as usize * (oh + ow)).map(|_| 0.5 + 0.5 * rng.f()).collect();
-    let out = run_kernel(
+    let out = run_kernel_typed(
         &ctx(),
         &Kernel::Preprocess(p.clone()),
+        st,
         &[bytemuck::cast_slice(&px), bytes(&lam)],
-        slots as usize * oh * ow * 16,
+        slots as usize * oh * ow * 4 * st.y.bytes(),
         slots,
     )
     .expect("preprocess runs");
@@ -326,7 +366,7 @@ fn check_preprocess(p: &Preprocess, slots: u32, seed: u64) {
             }
         }
     }
-    e.check(&format!("{p:?}"), &to_f32(&out));
+    e.stored_as(st.y).check(&format!("{p:?} {st:?}"), &load(&out, slots as usize * oh * ow * 4, st.y));
 }
 
 const ACTS: [Act; 5] = [Act::None, Act::Relu, Act::Relu6, Act::Silu, Act::Sigmoid];
@@ -372,11 +412,11 @@ fn pointwise_random_shapes() {
         };
         let slots = 1 + rng.below(3);
         for variant in GEMM_VARIANTS {
-            check_pointwise(&Pointwise { variant, ..p.clone() }, 3, slots, 100 + i);
+            check_pointwise(&Pointwise { variant, ..p.clone() }, Storage::F32, 3, slots, 100 + i);
         }
         if subgroups_of_8() {
             for variant in SUBGROUP_VARIANTS {
-                check_pointwise(&Pointwise { variant, ..p.clone() }, 3, slots, 100 + i);
+                check_pointwise(&Pointwise { variant, ..p.clone() }, Storage::F32, 3, slots, 100 + i);
             }
         }
     }
@@ -394,7 +434,7 @@ fn depthwise_random_shapes() {
         let act = ACTS[rng.below(4) as usize];
         for variant in DEPTHWISE_VARIANTS {
             let p = Depthwise { h, w, c, ho, wo, ks, stride, pad_t: pad, pad_l: pad, act, variant };
-            check_depthwise(&p, 3, 2, 200 + i);
+            check_depthwise(&p, Storage::F32, 3, 2, 200 + i);
         }
     }
 }
@@ -430,11 +470,11 @@ fn conv2d_random_shapes() {
             variant: Variant::Tiled,
         };
         for variant in GEMM_VARIANTS {
-            check_conv(&Conv2d { variant, ..p.clone() }, 3, 2, 300 + i);
+            check_conv(&Conv2d { variant, ..p.clone() }, Storage::F32, 3, 2, 300 + i);
         }
         if subgroups_of_8() {
             for variant in SUBGROUP_VARIANTS {
-                check_conv(&Conv2d { variant, ..p.clone() }, 3, 2, 300 + i);
+                check_conv(&Conv2d { variant, ..p.clone() }, Storage::F32, 3, 2, 300 + i);
             }
         }
     }
@@ -444,7 +484,7 @@ fn conv2d_random_shapes() {
 fn pool_and_linear_random_shapes() {
     let mut rng = Rng::new(4);
     for i in 0..8u64 {
-        check_pool(&PoolMean { hw: 1 + rng.below(900), c: 1 + rng.below(300) }, 3, 2, 400 + i);
+        check_pool(&PoolMean { hw: 1 + rng.below(900), c: 1 + rng.below(300) }, Storage::F32, 3, 2, 400 + i);
         check_linear(
             &Linear { i: 1 + rng.below(300), o: 1 + rng.below(40), act: ACTS[rng.below(5) as usize] },
             3,
@@ -455,12 +495,18 @@ fn pool_and_linear_random_shapes() {
 
 #[test]
 fn preprocess_random_weights() {
-    check_preprocess(&Preprocess { oh: 300, ow: 300, mean: [0.485, 0.456, 0.406], std: [0.229, 0.224, 0.225] }, 2, 600);
-    check_preprocess(&Preprocess { oh: 17, ow: 9, mean: [0.5, 0.25, 0.0], std: [0.5, 1.0, 2.0] }, 3, 601);
+    check_preprocess(
+        &Preprocess { oh: 300, ow: 300, mean: [0.485, 0.456, 0.406], std: [0.229, 0.224, 0.225] },
+        Storage::F32,
+        2,
+        600,
+    );
+    check_preprocess(&Preprocess { oh: 17, ow: 9, mean: [0.5, 0.25, 0.0], std: [0.5, 1.0, 2.0] }, Storage::F32, 3, 601);
 }
 
-/// Every kernel launch of the real model with both kernel families, one slot each, random data.
-fn every_real_layer(config: &str) {
+/// Every kernel launch of the real model with every kernel family, one slot each, random data,
+/// with feature maps stored as `maps` (each launch with the storage the plan gives it).
+fn every_real_layer(config: &str, maps: Dtype) {
     let bytes = common::synth_weights(config);
     let wf = gated_ssd::weights::WeightFile::from_bytes(bytes, config).expect("synth weights parse");
     let mut ops = Vec::new();
@@ -469,41 +515,135 @@ fn every_real_layer(config: &str) {
         profiles.push(KernelProfile::RegisterBlockedSubgroup);
     }
     for profile in profiles {
-        ops.extend(gated_ssd::model::build_with(&wf, profile).expect("graph builds").ops);
+        ops.extend(gated_ssd::model::build_stored(&wf, profile, maps).expect("graph builds").ops);
     }
     let mut seen = std::collections::HashSet::new();
     for (i, op) in ops.iter().enumerate() {
-        let key = format!("{:?}", op.kernel);
+        let key = format!("{:?} {:?}", op.kernel, op.storage);
         if !seen.insert(key) {
             continue;
         }
         let seed = 1000 + i as u64;
         match &op.kernel {
-            Kernel::Pointwise(p) => check_pointwise(p, 2, 1, seed),
-            Kernel::Depthwise(p) => check_depthwise(p, 2, 1, seed),
-            Kernel::Conv2d(p) => check_conv(p, 2, 1, seed),
-            Kernel::PoolMean(p) => check_pool(p, 2, 1, seed),
-            Kernel::Linear(p) => check_linear(p, 1, seed),
-            Kernel::Preprocess(p) => check_preprocess(p, 1, seed),
+            Kernel::Pointwise(p) => check_pointwise(p, op.storage, 2, 1, seed),
+            Kernel::Depthwise(p) => check_depthwise(p, op.storage, 2, 1, seed),
+            Kernel::Conv2d(p) => check_conv(p, op.storage, 2, 1, seed),
+            Kernel::PoolMean(p) => check_pool(p, op.storage, 2, 1, seed),
+            Kernel::Linear(p) => {
+                assert_eq!(op.storage, Storage::F32, "{}: linear layers read and write f32", op.name);
+                check_linear(p, 1, seed)
+            }
+            Kernel::Preprocess(p) => check_preprocess(p, op.storage, 1, seed),
             Kernel::GateCompact(_) => unreachable!("the plan adds gate compaction, the model has none"),
         }
     }
-    eprintln!("{config}: {} distinct layer shapes checked", seen.len());
+    eprintln!("{config} ({maps:?} maps): {} distinct layer shapes checked", seen.len());
 }
 
 #[test]
 fn every_real_layer_b0() {
-    every_real_layer("efficientnet_b0");
+    every_real_layer("efficientnet_b0", Dtype::F32);
 }
 
 #[test]
 fn every_real_layer_lite0() {
-    every_real_layer("efficientnet_lite0");
+    every_real_layer("efficientnet_lite0", Dtype::F32);
 }
 
 #[test]
 fn every_real_layer_three_classes() {
-    every_real_layer("efficientnet_b0_c3w64");
+    every_real_layer("efficientnet_b0_c3w64", Dtype::F32);
+}
+
+fn has_f16() -> bool {
+    let yes = ctx().report().f16;
+    if !yes {
+        eprintln!("adapter has no shader-f16: f16 storage is not selectable here, nothing to test");
+    }
+    yes
+}
+
+#[test]
+fn every_real_layer_b0_f16_storage() {
+    if has_f16() {
+        every_real_layer("efficientnet_b0", Dtype::F16);
+    }
+}
+
+#[test]
+fn every_real_layer_lite0_f16_storage() {
+    if has_f16() {
+        every_real_layer("efficientnet_lite0", Dtype::F16);
+    }
+}
+
+/// The f16-storage variant of every kernel family on random shapes: f16 in and out, and f16 in
+/// with f32 out (the heads and pooling).
+#[test]
+fn f16_storage_random_shapes() {
+    if !has_f16() {
+        return;
+    }
+    let mut rng = Rng::new(9);
+    let io = [Storage::F16, Storage { x: Dtype::F16, y: Dtype::F32 }];
+    for i in 0..6u64 {
+        let st = io[i as usize % 2];
+        let p = Pointwise {
+            m: 1 + rng.below(300),
+            k: 1 + rng.below(70),
+            n: 1 + rng.below(90),
+            act: ACTS[rng.below(5) as usize],
+            scale: rng.below(2) == 1,
+            residual: rng.below(2) == 1,
+            variant: Variant::Tiled,
+        };
+        let sg: &[Variant] = if subgroups_of_8() { &SUBGROUP_VARIANTS } else { &[] };
+        for &variant in GEMM_VARIANTS.iter().chain(sg) {
+            check_pointwise(&Pointwise { variant, ..p.clone() }, st, 3, 2, 700 + i);
+        }
+        let (ks, stride) = ([3, 5][rng.below(2) as usize], 1 + rng.below(2));
+        let (h, w, c) = (1 + rng.below(23), 1 + rng.below(23), 1 + rng.below(30));
+        let pad = rng.below(ks);
+        let (ho, wo) = ((h + 2 * pad).saturating_sub(ks) / stride + 1, (w + 2 * pad).saturating_sub(ks) / stride + 1);
+        for variant in DEPTHWISE_VARIANTS {
+            let d = Depthwise { h, w, c, ho, wo, ks, stride, pad_t: pad, pad_l: pad, act: Act::Relu6, variant };
+            check_depthwise(&d, st, 3, 2, 800 + i);
+        }
+        let (k, cs) = (1 + 2 * rng.below(2), 1 + rng.below(2));
+        let (ch, cw, ci, co) = (1 + rng.below(12), 1 + rng.below(12), 1 + rng.below(20), 1 + rng.below(30));
+        let cpad = rng.below(k);
+        let (cho, cwo) = ((ch + 2 * cpad).saturating_sub(k) / cs + 1, (cw + 2 * cpad).saturating_sub(k) / cs + 1);
+        // Head-style output (exact channel stride at an offset) when the output is f32.
+        let (out_pix, out_offset) = if st.y == Dtype::F32 { (co, 3 + rng.below(20)) } else { (pad4(co), 0) };
+        let conv = Conv2d {
+            h: ch,
+            w: cw,
+            ci,
+            ho: cho,
+            wo: cwo,
+            kh: k,
+            kw: k,
+            stride: cs,
+            pad_t: cpad,
+            pad_l: cpad,
+            co,
+            act: ACTS[rng.below(4) as usize],
+            out_frame: out_offset + cho * cwo * out_pix,
+            out_offset,
+            out_pix,
+            variant: Variant::Tiled,
+        };
+        for &variant in GEMM_VARIANTS.iter().chain(sg) {
+            check_conv(&Conv2d { variant, ..conv.clone() }, st, 3, 2, 900 + i);
+        }
+        check_pool(&PoolMean { hw: 1 + rng.below(900), c: 1 + rng.below(300) }, io[1], 3, 2, 1000 + i);
+    }
+    check_preprocess(
+        &Preprocess { oh: 17, ow: 9, mean: [0.5, 0.25, 0.0], std: [0.5, 1.0, 2.0] },
+        Storage { x: Dtype::F32, y: Dtype::F16 },
+        3,
+        1100,
+    );
 }
 
 #[test]

@@ -1,24 +1,66 @@
 //! Every shader parses and validates with naga. Shaders are validated with no optional
-//! capability, except the subgroup kernel, which may use subgroup operations (and is only
-//! selected where the adapter has them); the binding tables must match the host's.
+//! capability, except the subgroup kernels, which may use subgroup operations (and are only
+//! selected where the adapter has them), and the f16-storage variants, which need
+//! `shader-f16`; the binding tables must match the host's.
 
-use gated_ssd::kernels::ALL_SHADERS;
+use gated_ssd::kernels::{Dtype, Shader, Storage, ALL_SHADERS};
 use naga::valid::{Capabilities, ShaderStages, SubgroupOperationSet, ValidationFlags, Validator};
+
+fn validate(shader: &Shader, source: &str, extra: Capabilities, what: &str) {
+    let module = naga::front::wgsl::parse_str(source)
+        .unwrap_or_else(|e| panic!("{} ({what}): {}", shader.name, e.emit_to_string(source)));
+    let uses_subgroups = source.contains("subgroup");
+    let caps = extra | if uses_subgroups { Capabilities::SUBGROUP } else { Capabilities::empty() };
+    let mut v = Validator::new(ValidationFlags::all(), caps);
+    if uses_subgroups {
+        v.subgroup_stages(ShaderStages::COMPUTE).subgroup_operations(SubgroupOperationSet::all());
+    }
+    v.validate(&module).unwrap_or_else(|e| panic!("{} ({what}): {e:?}", shader.name));
+    let bindings = module.global_variables.iter().filter(|(_, v)| v.binding.is_some()).count();
+    assert_eq!(bindings, shader.writable.len(), "{} ({what}): binding table does not match the shader", shader.name);
+}
 
 #[test]
 fn every_shader_validates() {
-    assert!(ALL_SHADERS.len() >= 6);
+    assert!(ALL_SHADERS.len() >= 13);
     for shader in ALL_SHADERS {
-        let module = naga::front::wgsl::parse_str(shader.source)
-            .unwrap_or_else(|e| panic!("{}: {}", shader.name, e.emit_to_string(shader.source)));
-        let uses_subgroups = shader.source.contains("subgroup");
-        let caps = if uses_subgroups { Capabilities::SUBGROUP } else { Capabilities::empty() };
-        let mut v = Validator::new(ValidationFlags::all(), caps);
-        if uses_subgroups {
-            v.subgroup_stages(ShaderStages::COMPUTE).subgroup_operations(SubgroupOperationSet::all());
-        }
-        v.validate(&module).unwrap_or_else(|e| panic!("{}: {e:?}", shader.name));
-        let bindings = module.global_variables.iter().filter(|(_, v)| v.binding.is_some()).count();
-        assert_eq!(bindings, shader.writable.len(), "{}: binding table does not match the shader", shader.name);
+        validate(shader, shader.source, Capabilities::empty(), "f32");
     }
+}
+
+/// Every kernel that moves activations has the storage aliases, and each of its f16 variants
+/// (f16 in and out; f16 in, f32 out as the heads and pooling use) validates.
+#[test]
+fn f16_storage_variants_validate() {
+    let typed: Vec<&Shader> = ALL_SHADERS.iter().copied().filter(|s| s.source.contains("alias YS = f32;")).collect();
+    let names: Vec<&str> = typed.iter().map(|s| s.name).collect();
+    for want in [
+        "preprocess",
+        "pointwise",
+        "pointwise_rb",
+        "pointwise_sg",
+        "depthwise",
+        "depthwise_rb",
+        "conv2d",
+        "conv2d_rb",
+        "conv2d_sg",
+        "pool_mean",
+    ] {
+        assert!(names.contains(&want), "{want} has no storage aliases");
+    }
+    for shader in typed {
+        let variants: &[Storage] = if shader.name == "preprocess" {
+            &[Storage { x: Dtype::F32, y: Dtype::F16 }]
+        } else {
+            &[Storage::F16, Storage { x: Dtype::F16, y: Dtype::F32 }]
+        };
+        for &st in variants {
+            let src = shader.source_for(st).unwrap_or_else(|e| panic!("{e}"));
+            assert!(src.contains("alias YS = f16;") || st.y == Dtype::F32, "{}: YS not rewritten", shader.name);
+            validate(shader, &src, Capabilities::SHADER_FLOAT16, &format!("{st:?}"));
+        }
+    }
+    // A shader without the aliases refuses f16 storage instead of silently staying f32.
+    let linear = ALL_SHADERS.iter().find(|s| s.name == "linear").expect("linear shader");
+    assert!(linear.source_for(Storage::F16).is_err());
 }

@@ -15,7 +15,7 @@ use super::args::Args;
 
 pub const USAGE: &str = "\
 gated-ssd bench [--weights FILE] [--frames DIR] [--runs N] [--warmup N] [--cases K,K,..]
-                [--json OUT] [--out DIR] [--forced] [--no-peak]
+                [--json OUT] [--out DIR] [--forced] [--no-peak] [--per-op] [--f16]
 
   --weights FILE   weights (default weights/person.safetensors)
   --frames DIR     pool of real frames; each is classified by the real gate into person /
@@ -29,7 +29,8 @@ gated-ssd bench [--weights FILE] [--frames DIR] [--runs N] [--warmup N] [--cases
                    the frames marked as such by position); labelled as forced in the output
   --no-peak        skip the FMA peak measurement
   --per-op         also time every kernel launch on its own (one batch of six) and list
-                   them by time, with achieved GFLOP/s";
+                   them by time, with achieved GFLOP/s
+  --f16            store feature maps as f16 (where the adapter has shader-f16)";
 
 /// The paper's Table I (ms): (k, default mean, min, max, sd, gated mean, min, max, sd).
 const PAPER_1070: [(u32, [f64; 8]); 7] = [
@@ -152,7 +153,7 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     let a = Args::parse(
         argv,
         &["weights", "frames", "runs", "warmup", "cases", "json", "out"],
-        &["forced", "no-peak", "per-op", "help"],
+        &["forced", "no-peak", "per-op", "f16", "help"],
     )?;
     if a.flag("help") {
         println!("{USAGE}");
@@ -181,8 +182,11 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     let ctx = GpuContext::new().map_err(|e| e.to_string())?;
     let adapter = ctx.report().to_string();
     eprintln!("adapter: {adapter}");
-    let opts = DetectorOptions { profile: true, max_batch: 6, ..Default::default() };
+    let f16 = a.flag("f16").then_some(true);
+    let opts = DetectorOptions { profile: true, max_batch: 6, f16_storage: f16, ..Default::default() };
     let mut det = Detector::from_path(ctx.clone(), &weights, opts).map_err(|e| e.to_string())?;
+    let storage = super::storage_line(det.plan_stats());
+    eprintln!("{storage}");
     let peak = if a.flag("no-peak") {
         None
     } else {
@@ -328,7 +332,7 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     let clock = if has_gpu { "GPU time (timestamp queries)" } else { "wall time (no timestamp queries)" };
     let mut md = String::new();
     md += &format!(
-        "Adapter: {adapter}\n\nInputs: {} frames from {} ({} judged person, {} empty by the gate{}), {runs} batches of six per case, {warmup} warm-up batches; reported clock: {clock}.\n\n",
+        "Adapter: {adapter}\n\n{storage}.\n\nInputs: {} frames from {} ({} judged person, {} empty by the gate{}), {runs} batches of six per case, {warmup} warm-up batches; reported clock: {clock}.\n\n",
         pool.len(),
         frames_dir.display(),
         if forced { pool.len() } else { pos.len() },
@@ -467,6 +471,7 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
             .collect();
         let doc = json!({
             "adapter": adapter,
+            "feature_maps": format!("{:?}", det.plan_stats().maps).to_lowercase(),
             "forced_gate": forced,
             "runs": runs,
             "frames": pool.iter().map(|p| p.0.display().to_string()).collect::<Vec<_>>(),

@@ -13,7 +13,7 @@ use super::args::Args;
 pub const USAGE: &str = "\
 gated-ssd detect [--weights FILE] [--gate-threshold P | --no-gate] [--score-threshold S]
                  [--iou T] [--max-detections N] [--max-batch N] [--json OUT] [--raw OUT]
-                 [--quiet] IMAGE...
+                 [--f16] [--quiet] IMAGE...
 
   --weights FILE       safetensors weights (default: weights/person.safetensors)
   --gate-threshold P   dispatch frames whose person probability is above P
@@ -26,6 +26,7 @@ gated-ssd detect [--weights FILE] [--gate-threshold P | --no-gate] [--score-thre
   --json OUT           write results as JSON (`-` for stdout)
   --raw OUT            write gate logits, dispatched frame indices and raw head outputs
                        (loc, conf) as safetensors
+  --f16                store feature maps as f16 (where the adapter has shader-f16)
   --quiet              no table on stdout
 
 Exit status: 0 when every image was processed, 1 when some image failed, 2 on a usage,
@@ -41,7 +42,7 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     let a = Args::parse(
         argv,
         &["weights", "gate-threshold", "score-threshold", "iou", "max-detections", "max-batch", "json", "raw"],
-        &["no-gate", "quiet", "help"],
+        &["no-gate", "f16", "quiet", "help"],
     )?;
     if a.flag("help") {
         println!("{USAGE}");
@@ -68,6 +69,9 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     }
     if let Some(n) = a.parsed("max-batch")? {
         opts.max_batch = n;
+    }
+    if a.flag("f16") {
+        opts.f16_storage = Some(true);
     }
     let weights = a.value("weights").map(PathBuf::from).unwrap_or_else(super::default_weights);
     let ctx = GpuContext::new().map_err(|e| e.to_string())?;

@@ -16,10 +16,19 @@ pub fn default_weights() -> PathBuf {
     }
 }
 
-/// `gated-ssd info [--ops]`: what the GPU context chose, what the weights and plan look like,
+/// How the plan stores feature maps, in words (what was asked for and what the adapter allowed).
+pub fn storage_line(s: &gated_ssd::PlanStats) -> String {
+    match (s.maps, s.f16_requested) {
+        (gated_ssd::kernels::Dtype::F16, _) => "feature maps: f16 storage, f32 arithmetic".into(),
+        (_, true) => "feature maps: f32 (f16 storage asked for, the adapter lacks shader-f16)".into(),
+        _ => "feature maps: f32".into(),
+    }
+}
+
+/// `gated-ssd info [--ops] [--f16]`: what the GPU context chose, what the weights and plan look like,
 /// and with `--ops` every launch with the buffer it writes.
 pub fn info(argv: &[String]) -> Result<i32, String> {
-    let a = args::Args::parse(argv, &["weights"], &["ops"])?;
+    let a = args::Args::parse(argv, &["weights"], &["ops", "f16"])?;
     let ctx = gated_ssd::GpuContext::new().map_err(|e| e.to_string())?;
     let r = ctx.report();
     println!("adapter: {r}");
@@ -27,7 +36,8 @@ pub fn info(argv: &[String]) -> Result<i32, String> {
         println!("  also found: {o}");
     }
     let weights = a.value("weights").map(PathBuf::from).unwrap_or_else(default_weights);
-    let det = gated_ssd::Detector::from_path(ctx, &weights, Default::default()).map_err(|e| e.to_string())?;
+    let opts = gated_ssd::DetectorOptions { f16_storage: a.flag("f16").then_some(true), ..Default::default() };
+    let det = gated_ssd::Detector::from_path(ctx, &weights, opts).map_err(|e| e.to_string())?;
     let i = det.info();
     println!("weights: {}", weights.display());
     println!(
@@ -55,6 +65,7 @@ pub fn info(argv: &[String]) -> Result<i32, String> {
         s.arena_bytes as f64 / 1048576.0,
         s.weight_bytes as f64 / 1048576.0
     );
+    println!("  {}", storage_line(s));
     for (stage, n) in &s.dispatches {
         println!(
             "  {stage:<13} {n:>3} dispatches, {:>7.1} MMAC per frame",

@@ -21,7 +21,7 @@ pub use linear::Linear;
 pub use pointwise::Pointwise;
 pub use pool::PoolMean;
 pub use preprocess::Preprocess;
-pub use runner::{run_kernel, run_kernel_io};
+pub use runner::{run_kernel, run_kernel_io, run_kernel_typed};
 
 /// Activation fused into the producing kernel (the shader's `ACT` constant).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -46,6 +46,45 @@ impl Act {
     }
 }
 
+/// How a tensor is stored in GPU memory. Arithmetic is f32 either way; `F16` halves the
+/// bytes moved and needs the adapter's `shader-f16`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Dtype {
+    #[default]
+    F32,
+    F16,
+}
+
+impl Dtype {
+    pub fn bytes(self) -> usize {
+        match self {
+            Dtype::F32 => 4,
+            Dtype::F16 => 2,
+        }
+    }
+
+    fn wgsl(self) -> &'static str {
+        match self {
+            Dtype::F32 => "f32",
+            Dtype::F16 => "f16",
+        }
+    }
+}
+
+/// Storage types of one launch: `x` for the activations it reads (x and the residual), `y`
+/// for what it writes. These become the shader's `XS` / `YS` aliases (see
+/// [`Shader::source_for`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct Storage {
+    pub x: Dtype,
+    pub y: Dtype,
+}
+
+impl Storage {
+    pub const F32: Storage = Storage { x: Dtype::F32, y: Dtype::F32 };
+    pub const F16: Storage = Storage { x: Dtype::F16, y: Dtype::F16 };
+}
+
 /// A shader file and the access of its bindings, in binding order (group 0).
 #[derive(Debug)]
 pub struct Shader {
@@ -53,6 +92,32 @@ pub struct Shader {
     pub source: &'static str,
     /// `true` for the (single, last) read-write output binding.
     pub writable: &'static [bool],
+}
+
+impl Shader {
+    /// The source for `storage`. Kernels that move activations declare `alias XS = f32;` and
+    /// `alias YS = f32;` and convert at every load and store; f16 storage rewrites those two
+    /// lines and enables f16 (types cannot be `override` constants, so this is the one textual
+    /// specialisation). Shapes stay `override` constants.
+    pub fn source_for(&self, storage: Storage) -> Result<std::borrow::Cow<'static, str>, String> {
+        if storage == Storage::F32 {
+            return Ok(self.source.into());
+        }
+        let mut src = String::with_capacity(self.source.len() + 16);
+        src.push_str("enable f16;\n");
+        let mut text = self.source.to_string();
+        for (alias, dtype) in [("XS", storage.x), ("YS", storage.y)] {
+            let line = format!("alias {alias} = f32;");
+            if dtype == Dtype::F16 {
+                if !text.contains(&line) {
+                    return Err(format!("shader {} has no {alias} storage alias for f16", self.name));
+                }
+                text = text.replacen(&line, &format!("alias {alias} = {};", dtype.wgsl()), 1);
+            }
+        }
+        src.push_str(&text);
+        Ok(src.into())
+    }
 }
 
 pub static PREPROCESS: Shader = Shader {
@@ -128,6 +193,9 @@ pub static ALL_SHADERS: &[&Shader] = &[
     &POINTWISE_RB,
     &DEPTHWISE_RB,
     &CONV2D_RB,
+    &POINTWISE_SG,
+    &CONV2D_SG,
+    &GATE_COMPACT,
     &FMA_PEAK,
 ];
 

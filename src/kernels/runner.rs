@@ -3,7 +3,7 @@
 
 use wgpu::util::DeviceExt;
 
-use super::Kernel;
+use super::{Kernel, Storage};
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
 use crate::pipelines::{bind_whole_buffers, PipelineCache};
@@ -18,16 +18,33 @@ pub fn run_kernel(
     out_bytes: usize,
     slots: u32,
 ) -> Result<Vec<u8>> {
+    run_kernel_typed(ctx, kernel, Storage::F32, inputs, out_bytes, slots)
+}
+
+/// [`run_kernel`] with activations stored as `storage` (the input and output bytes are then
+/// f16 where `storage` says so).
+pub fn run_kernel_typed(
+    ctx: &GpuContext,
+    kernel: &Kernel,
+    storage: Storage,
+    inputs: &[&[u8]],
+    out_bytes: usize,
+    slots: u32,
+) -> Result<Vec<u8>> {
     let zeros = vec![0u8; out_bytes];
     let mut all: Vec<&[u8]> = inputs.to_vec();
     all.push(&zeros);
-    let mut outs = run_kernel_io(ctx, kernel, &all, slots)?;
+    let mut outs = run_io(ctx, kernel, storage, &all, slots)?;
     Ok(outs.pop().unwrap_or_default())
 }
 
 /// Run `kernel` once over `slots` frame slots with the given contents for every binding (in
 /// binding order); returns the contents of the writable bindings afterwards.
 pub fn run_kernel_io(ctx: &GpuContext, kernel: &Kernel, data: &[&[u8]], slots: u32) -> Result<Vec<Vec<u8>>> {
+    run_io(ctx, kernel, Storage::F32, data, slots)
+}
+
+fn run_io(ctx: &GpuContext, kernel: &Kernel, storage: Storage, data: &[&[u8]], slots: u32) -> Result<Vec<Vec<u8>>> {
     let shader = kernel.shader();
     if data.len() != shader.writable.len() {
         return Err(Error::InvalidOption {
@@ -39,7 +56,7 @@ pub fn run_kernel_io(ctx: &GpuContext, kernel: &Kernel, data: &[&[u8]], slots: u
     let padded = |n: usize| (n.max(16).div_ceil(4) * 4) as u64;
     let reads = ctx.scoped("run_kernel", || {
         let mut cache = PipelineCache::default();
-        let compiled = cache.get(device, kernel);
+        let compiled = cache.get(device, kernel, storage)?;
         // Zero-length bindings are not allowed; pad every buffer to at least 16 bytes.
         let bufs: Vec<wgpu::Buffer> = data
             .iter()
@@ -72,8 +89,8 @@ pub fn run_kernel_io(ctx: &GpuContext, kernel: &Kernel, data: &[&[u8]], slots: u
             reads.push((read, size, data[i].len()));
         }
         ctx.queue.submit([enc.finish()]);
-        reads
-    })?;
+        Ok::<_, Error>(reads)
+    })??;
     reads
         .iter()
         .map(|(read, size, len)| {

@@ -12,6 +12,7 @@ driver folds away at pipeline creation.
     python3 tools/shaders/gen_register_blocked.py      # rewrites the five files
 """
 import os
+import re
 
 ROOT = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 MAX_RM = 16  # rows (pixels) per thread
@@ -29,6 +30,53 @@ ACT = """fn act(v: vec4<f32>) -> vec4<f32> {
     }
 }
 """
+
+
+STORAGE_NOTE = """// Storage types: XS of the activations read (x, res), YS of the output (y). The host
+// rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.
+alias XS = f32;
+alias YS = f32;
+"""
+
+
+def _wrap_loads(code, name):
+    """`name[...]` -> `vec4<f32>(name[...])`, brackets balanced."""
+    out, i = [], 0
+    pat = re.compile(r"\b" + name + r"\[")
+    while True:
+        m = pat.search(code, i)
+        if not m:
+            out.append(code[i:])
+            return "".join(out)
+        j, depth = m.end(), 1
+        while depth:
+            depth += {"[": 1, "]": -1}.get(code[j], 0)
+            j += 1
+        out.append(code[i:m.start()] + "vec4<f32>(" + code[m.start():j] + ")")
+        i = j
+
+
+def typed_storage(text):
+    """Give a kernel storage-typed activations: x/res/y bindings take XS/YS, loads convert to
+    f32, stores convert to YS. Comments are left alone; applied once to every activation kernel
+    (the generated ones here, the hand-written ones in shaders/)."""
+    lines, out, noted = text.split("\n"), [], False
+    for line in lines:
+        code, sep, comment = line.partition("//")
+        if not noted and code.startswith("override "):
+            out += STORAGE_NOTE.rstrip("\n").split("\n") + [""]
+            noted = True
+        if "var<storage" in code:
+            code = re.sub(r"\b(x|res): array<vec4<f32>>", r"\1: array<vec4<XS>>", code)
+            code = code.replace("y: array<vec4<f32>>", "y: array<vec4<YS>>").replace("y: array<f32>", "y: array<YS>")
+        else:
+            m = re.match(r"^(\s*y\[.*\] = )(.*);(\s*)$", code)
+            if m:
+                vec = "y: array<vec4<" in text
+                code = f"{m.group(1)}{'vec4<YS>' if vec else 'YS'}({m.group(2)});{m.group(3)}"
+            code = _wrap_loads(_wrap_loads(code, "x"), "res")
+        out.append(code + sep + comment)
+    return "\n".join(out)
 
 
 def guard_r(r):
@@ -381,7 +429,7 @@ def main():
                        ("depthwise_rb.wgsl", depthwise())):
         path = os.path.join(ROOT, "shaders", name)
         with open(path, "w") as f:
-            f.write(text)
+            f.write(typed_storage(text))
         print(f"wrote {os.path.relpath(path, ROOT)} ({text.count(chr(10))} lines)")
 
 
