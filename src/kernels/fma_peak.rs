@@ -8,8 +8,10 @@ use wgpu::util::DeviceExt;
 use crate::error::Result;
 use crate::gpu::GpuContext;
 
-/// Median GFLOP/s of a pure-FMA kernel over `runs` timed dispatches (after a warm-up), sized
-/// to take tens of milliseconds. GPU timestamps are used when the adapter has them.
+/// Best GFLOP/s of a pure-FMA kernel over `runs` timed dispatches (after a warm-up), sized to
+/// take tens of milliseconds, timed on the host around submit and wait (so launch overhead
+/// counts against it). The best run, not the median: this is the roof the achieved
+/// figures are compared with, and on a shared CPU adapter slow runs are interference.
 pub fn measure_fma_peak(ctx: &GpuContext, runs: usize) -> Result<f64> {
     let device = &ctx.device;
     let iters = 2048u32;
@@ -71,6 +73,6 @@ pub fn measure_fma_peak(ctx: &GpuContext, runs: usize) -> Result<f64> {
             times.push(t.elapsed().as_secs_f64());
         }
     }
-    times.sort_by(f64::total_cmp);
-    Ok(flops / times[times.len() / 2] / 1e9)
+    let best = times.iter().copied().fold(f64::INFINITY, f64::min);
+    Ok(flops / best / 1e9)
 }

@@ -5,7 +5,11 @@ gating), beside the teacher on the same images. No PyTorch model is involved.
 
     cargo build --release
     python tools/train/eval_cli.py [--bin target/release/gated-ssd] [--weights weights/person.safetensors]
-                                   [--split held] [--out DIR]
+                                   [--split held] [--out DIR] [--f16 --baseline DIR]
+
+`--f16` runs the engine with f16 storage of feature maps; `--baseline DIR` (a previous run's
+--out, e.g. the f32 one) then reports the AP50 differences and every frame whose gate decision
+differs at the weights' threshold.
 """
 import argparse
 import json
@@ -30,6 +34,8 @@ def main():
     ap.add_argument("--teacher", default=os.path.join(SCRATCH, "data/teacher_dets.json"))
     ap.add_argument("--split", default="held")
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "eval_cli"))
+    ap.add_argument("--f16", action="store_true", help="f16 storage of feature maps (gated-ssd detect --f16)")
+    ap.add_argument("--baseline", help="a previous run's --out directory to compare with")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     items = [it for it in json.load(open(a.manifest)) if it["split"] == a.split]
@@ -37,6 +43,8 @@ def main():
     # Every frame through the heads (the ungated detector), gate probabilities reported;
     # the gate's decision is then replayed at any threshold.
     cmd = [a.bin, "detect", "--weights", a.weights, "--no-gate", "--quiet", "--json", out_json]
+    if a.f16:
+        cmd.append("--f16")
     r = subprocess.run(cmd + [it["path"] for it in items], capture_output=True, text=True)
     if r.returncode != 0:
         sys.exit(f"gated-ssd detect failed ({r.returncode}):\n{r.stderr}")
@@ -61,7 +69,8 @@ def main():
         md = f.metadata() or {}
     meta_thr = float(md["gate_threshold"]) if "gate_threshold" in md else 0.5
     det_score = float(md["score_threshold"]) if "score_threshold" in md else 0.5
-    report = {"bin": a.bin, "weights": a.weights, "split": a.split, "n_images": len(items), "models": {}}
+    report = {"bin": a.bin, "weights": a.weights, "split": a.split, "n_images": len(items), "f16": a.f16,
+              "gate_probs": {it["path"]: r[2] for it, r in zip(items, res)}, "models": {}}
     for name, rr in (("engine (gated-ssd detect)", res), ("teacher", tres)):
         m = {}
         for sub, idx in subsets.items():
@@ -84,6 +93,19 @@ def main():
     print(f"gate threshold {meta_thr:g}: person frames dispatched {g['person_dispatched']:.3f}, empty skipped "
           f"{g['empty_skipped']:.3f}; lost to gating {g['lost_to_gating']:.4f} ({g['dets05_lost']}/{g['dets05']}) at "
           f"score >= 0.5, {gd['lost_to_gating']:.4f} ({gd['dets05_lost']}/{gd['dets05']}) at score >= {det_score:g}")
+    if a.baseline:
+        base = json.load(open(os.path.join(a.baseline, "report.json")))
+        be = base["models"]["engine (gated-ssd detect)"]
+        for sub in subsets:
+            k = f"AP50 {sub}"
+            print(f"{k}: {e[k]:.4f} here, {be[k]:.4f} baseline, difference {e[k] - be[k]:+.4f}")
+        bp = base["gate_probs"]
+        flips = [(p, bp[p], q) for p, q in report["gate_probs"].items() if (q > meta_thr) != (bp[p] > meta_thr)]
+        dp = max(abs(q - bp[p]) for p, q in report["gate_probs"].items())
+        print(f"gate decisions at {meta_thr:g} differing from the baseline: {len(flips)} of {len(items)} "
+              f"(largest probability difference {dp:.2e})")
+        for p, b0, q in flips:
+            print(f"  {p}: baseline {b0:.4f}, here {q:.4f}")
     print(f"wrote {os.path.join(a.out, 'report.json')}")
 
 
