@@ -28,9 +28,12 @@ gated-ssd bench [--weights FILE] [--frames DIR] [--runs N] [--warmup N] [--cases
   --forced         synthetic use: the gate is run but its decision is forced (positives are
                    the frames marked as such by position); labelled as forced in the output
   --no-peak        skip the FMA peak measurement
-  --per-op         also time every kernel launch on its own (one batch of six) and list
+  --per-op         also time every kernel launch on its own (one batch of six, median of 5) and list
                    them by time, with achieved GFLOP/s
   --f16            store feature maps as f16 (where the adapter has shader-f16)";
+
+/// Profiles of every launch behind `--per-op` (the median is reported).
+const PER_OP_REPS: usize = 5;
 
 /// The paper's Table I (ms): (k, default mean, min, max, sd, gated mean, min, max, sd).
 const PAPER_1070: [(u32, [f64; 8]); 7] = [
@@ -234,7 +237,16 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     let mut op_table = String::new();
     if a.flag("per-op") {
         let batch: Vec<&DynamicImage> = (0..6).map(|i| imgs[i % imgs.len()]).collect();
-        let mut ops = det.profile_ops(&batch).map_err(|e| e.to_string())?;
+        // Each launch's median over PER_OP_REPS profiles: one timing per launch is at the mercy
+        // of this machine's scheduling spikes (single launches measured up to 4x slow).
+        let reps: Vec<Vec<gated_ssd::OpTime>> =
+            (0..PER_OP_REPS).map(|_| det.profile_ops(&batch)).collect::<Result<_, _>>().map_err(|e| e.to_string())?;
+        let mut ops = reps[0].clone();
+        for (i, o) in ops.iter_mut().enumerate() {
+            let mut t: Vec<f64> = reps.iter().map(|r| r[i].ms).collect();
+            t.sort_by(f64::total_cmp);
+            o.ms = t[t.len() / 2];
+        }
         let total: f64 = ops.iter().map(|o| o.ms).sum();
         // Per kernel type, then the 25 most expensive launches.
         let mut by_kernel: std::collections::BTreeMap<String, (f64, u64, usize)> = Default::default();
@@ -244,7 +256,7 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
             e.1 += o.macs;
             e.2 += 1;
         }
-        op_table += &format!("\nPer kernel, one batch of six, each launch timed alone (sum {total:.1} ms):\n\n| kernel | launches | ms | share | GFLOP/s |\n|---|---|---|---|---|\n");
+        op_table += &format!("\nPer kernel, one batch of six, each launch timed alone, median of {PER_OP_REPS} (sum {total:.1} ms):\n\n| kernel | launches | ms | share | GFLOP/s |\n|---|---|---|---|---|\n");
         for (k, (ms, macs, n)) in &by_kernel {
             op_table += &format!(
                 "| {k} | {n} | {ms:.2} | {:.0} % | {:.1} |\n",

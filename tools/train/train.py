@@ -349,6 +349,15 @@ def cmd_gate(a):
     y = torch.tensor([int(len(b) > 0) for b in c["boxes"]])
     src = torch.tensor([mt["source"] == "vtest" for mt in c["meta"]])
     w = torch.where(y == 1, 1.0, a.empty_w) * torch.where(src, a.vtest_w, 1.0)
+    if a.negatives:
+        crops = person_free_crops(a, a.negatives)
+        with torch.no_grad():
+            fn = [m.backbone.features((crops[i:i + 32].float() / 255 - MEAN) / STD).half()
+                  for i in tqdm(range(0, len(crops), 32), desc="negatives features.8", mininterval=10)]
+        f8 = torch.cat([f8] + fn)
+        y = torch.cat([y, torch.zeros(len(crops), dtype=y.dtype)])
+        w = torch.cat([w, torch.full((len(crops),), a.empty_w)])
+        print(f"gate: {len(crops)} person-free crops added as negatives", flush=True)
     g = m.gate
     g.train()
     opt = torch.optim.SGD(g.parameters(), lr=a.lr, momentum=0.9, weight_decay=5e-4)
@@ -373,6 +382,42 @@ def cmd_gate(a):
     out = dict(model=m.state_dict(), log=ck.get("log", []) + [dict(stage="gate", **r) for r in log],
                args={**ck["args"], "gate_stage": vars(a)})
     torch.save(out, a.out)
+
+
+def person_free_crops(a, n, per_image=4, tries=40):
+    """Up to `n` person-free 300x300 views cut from TRAIN-split person images: random crops
+    (30-80 % of the width, aspect 0.6-1.4) that touch no labelled box and no teacher detection
+    scoring >= 0.05 (8 px margin), flipped at random. The scenes people walk in, without them:
+    negatives for the gate, whose training set otherwise has few person-free frames."""
+    items = [it for it in json.load(open(a.manifest)) if it["split"] == "train" and it["boxes"]]
+    teacher = json.load(open(a.teacher))
+    rng = random.Random(a.seed)
+    rng.shuffle(items)
+    out = []
+    for it in items:
+        u8 = load_u8(it["path"])
+        h, w = u8.shape[-2:]
+        avoid = [b[:4] for b in it["boxes"]] + [d[:4] for d in teacher.get(it["path"], []) if d[4] >= 0.05]
+        got = 0
+        for _ in range(tries):
+            cw = int(w * rng.uniform(0.3, 0.8))
+            ch = min(h, int(cw * rng.uniform(0.6, 1.4)))
+            if cw < 96 or ch < 96:
+                continue
+            x0, y0 = rng.randint(0, w - cw), rng.randint(0, h - ch)
+            if any(b[0] - 8 < x0 + cw and x0 < b[2] + 8 and b[1] - 8 < y0 + ch and y0 < b[3] + 8 for b in avoid):
+                continue
+            im = F.interpolate(u8[None, :, y0:y0 + ch, x0:x0 + cw].float(), size=(300, 300), mode="bilinear",
+                               align_corners=False)[0]
+            if rng.random() < 0.5:
+                im = im.flip(-1)
+            out.append(im.round().clamp(0, 255).to(torch.uint8))
+            got += 1
+            if got == per_image or len(out) == n:
+                break
+        if len(out) == n:
+            break
+    return torch.stack(out)
 
 
 def cmd_mimic(a):
@@ -448,6 +493,9 @@ def main():
     ap.add_argument("--recipe", default="r1", choices=["r1", "r2"], help="views: r1 (round 1) or r2 (copy-paste)")
     ap.add_argument("--composites", type=int, default=4000, help="views r2: number of copy-paste views")
     ap.add_argument("--gate_width", type=int, default=0, help="gate: train a fresh gate of this width")
+    ap.add_argument("--negatives", type=int, default=0,
+                    help="gate: add up to N person-free crops of training person images as negatives")
+    ap.add_argument("--teacher", default=os.path.join(SCRATCH, "data/teacher_dets.json"))
     ap.add_argument("--steps", type=int, default=0, help="train: total steps (overrides --epochs)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
