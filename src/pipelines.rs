@@ -12,10 +12,15 @@ pub(crate) struct Compiled {
     pub layout: wgpu::BindGroupLayout,
 }
 
+/// A shader module with its bind-group and pipeline layouts.
+type Module = (wgpu::ShaderModule, wgpu::BindGroupLayout, wgpu::PipelineLayout);
+/// Shader, storage types and the bit patterns of its override constants.
+type PipelineKey = (&'static str, Storage, Vec<(&'static str, u64)>);
+
 #[derive(Default)]
 pub(crate) struct PipelineCache {
-    modules: HashMap<(&'static str, Storage), (wgpu::ShaderModule, wgpu::BindGroupLayout, wgpu::PipelineLayout)>,
-    pipelines: HashMap<(&'static str, Storage, Vec<(&'static str, u64)>), Arc<Compiled>>,
+    modules: HashMap<(&'static str, Storage), Module>,
+    pipelines: HashMap<PipelineKey, Arc<Compiled>>,
 }
 
 impl PipelineCache {
@@ -27,12 +32,14 @@ impl PipelineCache {
         if let Some(p) = self.pipelines.get(&key) {
             return Ok(p.clone());
         }
-        if !self.modules.contains_key(&(shader.name, storage)) {
-            let source =
-                shader.source_for(storage).map_err(|reason| Error::InvalidOption { option: "storage", reason })?;
-            self.modules.insert((shader.name, storage), module_for(device, shader, &source));
-        }
-        let (module, bgl, layout) = &self.modules[&(shader.name, storage)];
+        let (module, bgl, layout) = match self.modules.entry((shader.name, storage)) {
+            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::hash_map::Entry::Vacant(e) => {
+                let source =
+                    shader.source_for(storage).map_err(|reason| Error::InvalidOption { option: "storage", reason })?;
+                e.insert(module_for(device, shader, &source))
+            }
+        };
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(shader.name),
             layout: Some(layout),
@@ -70,11 +77,7 @@ pub(crate) fn bind_whole_buffers(
     device.create_bind_group(&wgpu::BindGroupDescriptor { label, layout: &compiled.layout, entries: &entries })
 }
 
-fn module_for(
-    device: &wgpu::Device,
-    shader: &Shader,
-    source: &str,
-) -> (wgpu::ShaderModule, wgpu::BindGroupLayout, wgpu::PipelineLayout) {
+fn module_for(device: &wgpu::Device, shader: &Shader, source: &str) -> Module {
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(shader.name),
         source: wgpu::ShaderSource::Wgsl(source.to_string().into()),

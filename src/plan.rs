@@ -178,10 +178,10 @@ fn allocate(graph: &Graph, keep_all: bool) -> (Vec<usize>, Vec<usize>) {
         }
     }
     // Host inputs are written, not produced by an op: give each its own buffer.
-    for t in 0..n {
-        if assign[t] == usize::MAX {
-            sizes.push(graph.tensors[t].bytes());
-            assign[t] = sizes.len() - 1;
+    for (a, t) in assign.iter_mut().zip(&graph.tensors) {
+        if *a == usize::MAX {
+            sizes.push(t.bytes());
+            *a = sizes.len() - 1;
         }
     }
     (assign, sizes)

@@ -283,6 +283,31 @@ fn unknown_backend_name_exits_2_naming_it() {
 }
 
 #[test]
+fn malformed_f16_switch_exits_2_naming_it() {
+    let out = detect(good_weights(), &[fixture("rgb_300x300.png")], &[("GATED_SSD_F16", "maybe")]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("GATED_SSD_F16") && err.contains("\"maybe\""), "{err}");
+}
+
+/// `--f16` and `GATED_SSD_F16=1` select the same f16 storage (or the same f32 fallback), and
+/// `info` says which was used.
+#[test]
+fn f16_flag_and_environment_agree() {
+    let img = [fixture("rgb_300x300.png")];
+    let mut args: Vec<&Path> =
+        vec![Path::new("detect"), Path::new("--f16"), Path::new("--weights"), good_weights(), Path::new("--json")];
+    args.extend([Path::new("-"), img[0].as_path()]);
+    let by_flag = run(&args, &[]);
+    let by_env = detect(good_weights(), &img, &[("GATED_SSD_F16", "1")]);
+    assert_eq!(by_flag.status.code(), Some(0), "{}", stderr(&by_flag));
+    assert_eq!(json(&by_flag), json(&by_env), "--f16 and GATED_SSD_F16=1 differ");
+    let info = run(&[Path::new("info"), Path::new("--f16"), Path::new("--weights"), good_weights()], &[]);
+    let text = String::from_utf8_lossy(&info.stdout);
+    assert!(text.contains("feature maps: f16 storage") || text.contains("lacks shader-f16"), "{text}");
+}
+
+#[test]
 fn usage_errors_exit_2() {
     for args in [
         vec!["detect"],

@@ -163,7 +163,7 @@ fn soak(total: usize, warmup_batches: usize, every: usize, gpu_gate: bool) {
             log.line(&format!("after warm-up: {}", fmt(&s)));
             base = Some(s);
         } else if let Some(base) = base {
-            if (b + 1 - warmup_batches) % every == 0 || b + 1 == batches {
+            if (b + 1 - warmup_batches).is_multiple_of(every) || b + 1 == batches {
                 let s = sample(&det, done);
                 let rss = s.rss_kib as f64 / base.rss_kib as f64 - 1.0;
                 let allocs = match (s.gpu, base.gpu) {

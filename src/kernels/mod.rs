@@ -284,11 +284,12 @@ impl KernelProfile {
         match self {
             KernelProfile::Tiled => Variant::Tiled,
             KernelProfile::RegisterBlocked | KernelProfile::RegisterBlockedSubgroup => {
-                let rm = match std::env::var("GATED_SSD_DW_RX").ok().and_then(|v| v.parse().ok()) {
-                    Some(r @ (4 | 8)) => r,
-                    // 8 measured no faster than 4 on lavapipe (GATED_SSD_DW_RX=8 to try).
-                    _ => 4,
-                };
+                // 8 measured no faster than 4 on lavapipe (GATED_SSD_DW_RX=8 to try).
+                let rm = std::env::var("GATED_SSD_DW_RX")
+                    .ok()
+                    .and_then(|v| v.parse().ok())
+                    .filter(|r| matches!(r, 4 | 8))
+                    .unwrap_or(4);
                 Variant::RegisterBlocked { rm, cn: 1 }
             }
         }

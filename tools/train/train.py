@@ -334,15 +334,14 @@ def cmd_gate(a):
     m.eval()
     if a.gate_width and a.gate_width != m.gate.conv.out_channels:
         m.gate = Gate(1280, a.gate_width)  # a narrower gate costs less on frames it skips
-    if "t8" in c:  # backbone frozen through features.8: the cache holds its output
-        assert c["freeze"] == 8 and ck["args"]["freeze"] == 8, "t8 cache needs a --freeze 8 detector"
+    if "t8" in c and ck["args"]["freeze"] == 8:  # backbone frozen through features.8: cached output
         f8 = c["t8"]
     else:
         f8 = []
         with torch.no_grad():
             for i in tqdm(range(0, len(c["boxes"]), 64), desc="features.8"):
-                x = c["t5"][i:i + 64].float()
-                for f in m.backbone.features[a.freeze + 1:]:
+                x = c["t5"][i:i + 64].float()  # features.6..8 of the trained detector
+                for f in m.backbone.features[6:]:
                     x = f(x)
                 f8.append(x.half())
         f8 = torch.cat(f8)
