@@ -275,8 +275,10 @@ def cmd_train(a):
     t0 = time.time()
     for ep in range(start_epoch, a.epochs):
         m.train()
-        for i in range(a.freeze + 1):
-            m.backbone.features[i].eval()
+        # The whole backbone stays in eval mode, trained layers included: BatchNorm keeps its
+        # ImageNet statistics (frozen BN, as torchvision's detection backbones) and stochastic
+        # depth is off, so unfreezing features.6..8 does not shift what the heads were trained on.
+        m.backbone.features.eval()
         g = torch.Generator().manual_seed(a.seed + ep)
         order = torch.multinomial(w, n, replacement=True, generator=g)
         pbar = tqdm(range(steps_per_epoch), desc=f"{a.run} ep{ep + 1}/{a.epochs}", mininterval=30)
