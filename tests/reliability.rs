@@ -654,3 +654,23 @@ fn several_detectors_on_one_context_run_concurrently() {
     assert_eq!(frames(&together.1), frames(&alone.1));
     assert_eq!(c3.classes().len(), 3);
 }
+
+/// f16 storage asked for on a device without `shader-f16` (here: a context that does not
+/// request it) falls back to f32 storage, says so, and gives the f32 results.
+#[test]
+fn f16_storage_falls_back_to_f32_without_shader_f16() {
+    let plain = GpuContext::with_options(&GpuOptions { want_f16: false, ..GpuOptions::default() }).expect("context");
+    assert!(!plain.report().f16, "a context that does not request shader-f16 must not report it");
+    let bytes = common::synth_weights("efficientnet_lite0");
+    let opts = |f16| DetectorOptions { gate: GateMode::Ungated, f16_storage: Some(f16), ..Default::default() };
+    let asked = Detector::from_bytes(plain.clone(), bytes.clone(), "synth", opts(true)).expect("builds");
+    let f32_det = Detector::from_bytes(plain, bytes, "synth", opts(false)).expect("builds");
+    assert_eq!(asked.plan_stats().maps, gated_ssd::kernels::Dtype::F32);
+    assert!(asked.plan_stats().f16_requested);
+    let img = image::DynamicImage::ImageRgb8(image::RgbImage::from_fn(160, 120, |x, y| {
+        image::Rgb([(x * 3 % 256) as u8, (y * 5 % 256) as u8, ((x + y) % 256) as u8])
+    }));
+    let a = asked.detect(std::slice::from_ref(&img)).expect("runs");
+    let b = f32_det.detect(std::slice::from_ref(&img)).expect("runs");
+    assert_eq!(a[0].as_ref().expect("frame"), b[0].as_ref().expect("frame"));
+}
