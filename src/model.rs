@@ -185,9 +185,8 @@ impl<'a> Builder<'a> {
             Some(Bind::Tensor(t)) => self.tensors[*t].dtype,
             _ => Dtype::F32,
         };
-        // The preprocess reads host pixels, not activations: only its output is typed.
-        let x = if matches!(kernel, Kernel::Preprocess(_)) { Dtype::F32 } else { dtype(binds.first()) };
-        let storage = Storage { x, y: dtype(binds.last()) };
+        // Host inputs (the preprocess's pixels) are f32 tensors, so they give `x: F32` too.
+        let storage = Storage { x: dtype(binds.first()), y: dtype(binds.last()) };
         self.ops.push(Op { name: name.to_string(), stage, kernel, storage, binds });
     }
 

@@ -397,27 +397,72 @@ const GEMM_VARIANTS: [Variant; 7] = [
 const DEPTHWISE_VARIANTS: [Variant; 3] =
     [Variant::Tiled, Variant::RegisterBlocked { rm: 4, cn: 1 }, Variant::RegisterBlocked { rm: 8, cn: 1 }];
 
+/// The 1x1 and dense variants this adapter can run: every GEMM variant, plus the subgroup ones
+/// where subgroups are exactly 8 wide.
+fn gemm_variants() -> Vec<Variant> {
+    let sg: &[Variant] = if subgroups_of_8() { &SUBGROUP_VARIANTS } else { &[] };
+    GEMM_VARIANTS.iter().chain(sg).copied().collect()
+}
+
+fn random_pointwise(rng: &mut Rng) -> Pointwise {
+    Pointwise {
+        m: 1 + rng.below(300),
+        k: 1 + rng.below(70),
+        n: 1 + rng.below(90),
+        act: ACTS[rng.below(5) as usize],
+        scale: rng.below(2) == 1,
+        residual: rng.below(2) == 1,
+        variant: Variant::Tiled,
+    }
+}
+
+fn random_depthwise(rng: &mut Rng) -> Depthwise {
+    let (ks, stride) = ([3, 5][rng.below(2) as usize], 1 + rng.below(2));
+    let (h, w, c) = (1 + rng.below(23), 1 + rng.below(23), 1 + rng.below(30));
+    let pad = rng.below(ks);
+    let ho = (h + 2 * pad).saturating_sub(ks) / stride + 1;
+    let wo = (w + 2 * pad).saturating_sub(ks) / stride + 1;
+    let act = ACTS[rng.below(4) as usize];
+    Depthwise { h, w, c, ho, wo, ks, stride, pad_t: pad, pad_l: pad, act, variant: Variant::Tiled }
+}
+
+fn random_conv(rng: &mut Rng) -> Conv2d {
+    let (k, stride) = (1 + 2 * rng.below(2), 1 + rng.below(2));
+    let (h, w, ci, co) = (1 + rng.below(12), 1 + rng.below(12), 1 + rng.below(20), 1 + rng.below(30));
+    let pad = rng.below(k);
+    let ho = (h + 2 * pad).saturating_sub(k) / stride + 1;
+    let wo = (w + 2 * pad).saturating_sub(k) / stride + 1;
+    // Heads write at an offset inside a larger frame slot with exact channel stride.
+    let (out_pix, out_offset) = if rng.below(2) == 1 { (co, 3 + rng.below(20)) } else { (pad4(co), 0) };
+    let out_frame = out_offset + ho * wo * out_pix + rng.below(9);
+    Conv2d {
+        h,
+        w,
+        ci,
+        ho,
+        wo,
+        kh: k,
+        kw: k,
+        stride,
+        pad_t: pad,
+        pad_l: pad,
+        co,
+        act: ACTS[rng.below(4) as usize],
+        out_frame,
+        out_offset,
+        out_pix,
+        variant: Variant::Tiled,
+    }
+}
+
 #[test]
 fn pointwise_random_shapes() {
     let mut rng = Rng::new(1);
     for i in 0..12u64 {
-        let p = Pointwise {
-            m: 1 + rng.below(300),
-            k: 1 + rng.below(70),
-            n: 1 + rng.below(90),
-            act: ACTS[rng.below(5) as usize],
-            scale: rng.below(2) == 1,
-            residual: rng.below(2) == 1,
-            variant: Variant::Tiled,
-        };
+        let p = random_pointwise(&mut rng);
         let slots = 1 + rng.below(3);
-        for variant in GEMM_VARIANTS {
+        for variant in gemm_variants() {
             check_pointwise(&Pointwise { variant, ..p.clone() }, Storage::F32, 3, slots, 100 + i);
-        }
-        if subgroups_of_8() {
-            for variant in SUBGROUP_VARIANTS {
-                check_pointwise(&Pointwise { variant, ..p.clone() }, Storage::F32, 3, slots, 100 + i);
-            }
         }
     }
 }
@@ -426,15 +471,9 @@ fn pointwise_random_shapes() {
 fn depthwise_random_shapes() {
     let mut rng = Rng::new(2);
     for i in 0..10u64 {
-        let (ks, stride) = ([3, 5][rng.below(2) as usize], 1 + rng.below(2));
-        let (h, w, c) = (1 + rng.below(23), 1 + rng.below(23), 1 + rng.below(30));
-        let pad = rng.below(ks);
-        let ho = (h + 2 * pad).saturating_sub(ks) / stride + 1;
-        let wo = (w + 2 * pad).saturating_sub(ks) / stride + 1;
-        let act = ACTS[rng.below(4) as usize];
+        let p = random_depthwise(&mut rng);
         for variant in DEPTHWISE_VARIANTS {
-            let p = Depthwise { h, w, c, ho, wo, ks, stride, pad_t: pad, pad_l: pad, act, variant };
-            check_depthwise(&p, Storage::F32, 3, 2, 200 + i);
+            check_depthwise(&Depthwise { variant, ..p.clone() }, Storage::F32, 3, 2, 200 + i);
         }
     }
 }
@@ -443,39 +482,9 @@ fn depthwise_random_shapes() {
 fn conv2d_random_shapes() {
     let mut rng = Rng::new(3);
     for i in 0..10u64 {
-        let (k, stride) = (1 + 2 * rng.below(2), 1 + rng.below(2));
-        let (h, w, ci, co) = (1 + rng.below(12), 1 + rng.below(12), 1 + rng.below(20), 1 + rng.below(30));
-        let pad = rng.below(k);
-        let ho = (h + 2 * pad).saturating_sub(k) / stride + 1;
-        let wo = (w + 2 * pad).saturating_sub(k) / stride + 1;
-        // Heads write at an offset inside a larger frame slot with exact channel stride.
-        let (out_pix, out_offset) = if rng.below(2) == 1 { (co, 3 + rng.below(20)) } else { (pad4(co), 0) };
-        let out_frame = out_offset + ho * wo * out_pix + rng.below(9);
-        let p = Conv2d {
-            h,
-            w,
-            ci,
-            ho,
-            wo,
-            kh: k,
-            kw: k,
-            stride,
-            pad_t: pad,
-            pad_l: pad,
-            co,
-            act: ACTS[rng.below(4) as usize],
-            out_frame,
-            out_offset,
-            out_pix,
-            variant: Variant::Tiled,
-        };
-        for variant in GEMM_VARIANTS {
+        let p = random_conv(&mut rng);
+        for variant in gemm_variants() {
             check_conv(&Conv2d { variant, ..p.clone() }, Storage::F32, 3, 2, 300 + i);
-        }
-        if subgroups_of_8() {
-            for variant in SUBGROUP_VARIANTS {
-                check_conv(&Conv2d { variant, ..p.clone() }, Storage::F32, 3, 2, 300 + i);
-            }
         }
     }
 }
@@ -588,53 +597,17 @@ fn f16_storage_random_shapes() {
     let io = [Storage::F16, Storage { x: Dtype::F16, y: Dtype::F32 }];
     for i in 0..6u64 {
         let st = io[i as usize % 2];
-        let p = Pointwise {
-            m: 1 + rng.below(300),
-            k: 1 + rng.below(70),
-            n: 1 + rng.below(90),
-            act: ACTS[rng.below(5) as usize],
-            scale: rng.below(2) == 1,
-            residual: rng.below(2) == 1,
-            variant: Variant::Tiled,
-        };
-        let sg: &[Variant] = if subgroups_of_8() { &SUBGROUP_VARIANTS } else { &[] };
-        for &variant in GEMM_VARIANTS.iter().chain(sg) {
+        let p = random_pointwise(&mut rng);
+        for variant in gemm_variants() {
             check_pointwise(&Pointwise { variant, ..p.clone() }, st, 3, 2, 700 + i);
         }
-        let (ks, stride) = ([3, 5][rng.below(2) as usize], 1 + rng.below(2));
-        let (h, w, c) = (1 + rng.below(23), 1 + rng.below(23), 1 + rng.below(30));
-        let pad = rng.below(ks);
-        let (ho, wo) = ((h + 2 * pad).saturating_sub(ks) / stride + 1, (w + 2 * pad).saturating_sub(ks) / stride + 1);
+        let d = random_depthwise(&mut rng);
         for variant in DEPTHWISE_VARIANTS {
-            let d = Depthwise { h, w, c, ho, wo, ks, stride, pad_t: pad, pad_l: pad, act: Act::Relu6, variant };
-            check_depthwise(&d, st, 3, 2, 800 + i);
+            check_depthwise(&Depthwise { variant, ..d.clone() }, st, 3, 2, 800 + i);
         }
-        let (k, cs) = (1 + 2 * rng.below(2), 1 + rng.below(2));
-        let (ch, cw, ci, co) = (1 + rng.below(12), 1 + rng.below(12), 1 + rng.below(20), 1 + rng.below(30));
-        let cpad = rng.below(k);
-        let (cho, cwo) = ((ch + 2 * cpad).saturating_sub(k) / cs + 1, (cw + 2 * cpad).saturating_sub(k) / cs + 1);
-        // Head-style output (exact channel stride at an offset) when the output is f32.
-        let (out_pix, out_offset) = if st.y == Dtype::F32 { (co, 3 + rng.below(20)) } else { (pad4(co), 0) };
-        let conv = Conv2d {
-            h: ch,
-            w: cw,
-            ci,
-            ho: cho,
-            wo: cwo,
-            kh: k,
-            kw: k,
-            stride: cs,
-            pad_t: cpad,
-            pad_l: cpad,
-            co,
-            act: ACTS[rng.below(4) as usize],
-            out_frame: out_offset + cho * cwo * out_pix,
-            out_offset,
-            out_pix,
-            variant: Variant::Tiled,
-        };
-        for &variant in GEMM_VARIANTS.iter().chain(sg) {
-            check_conv(&Conv2d { variant, ..conv.clone() }, st, 3, 2, 900 + i);
+        let c = random_conv(&mut rng);
+        for variant in gemm_variants() {
+            check_conv(&Conv2d { variant, ..c.clone() }, st, 3, 2, 900 + i);
         }
         check_pool(&PoolMean { hw: 1 + rng.below(900), c: 1 + rng.below(300) }, io[1], 3, 2, 1000 + i);
     }

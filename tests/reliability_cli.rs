@@ -274,20 +274,22 @@ fn no_adapter_exits_2_with_the_install_hint() {
     assert!(err.contains("no GPU adapter found") && err.contains("mesa-vulkan-drivers"), "{err}");
 }
 
-#[test]
-fn unknown_backend_name_exits_2_naming_it() {
-    let out = detect(good_weights(), &[fixture("rgb_300x300.png")], &[("GATED_SSD_BACKEND", "vulcan")]);
+/// `detect` with `var=value` in the environment exits 2 with a message naming both.
+fn bad_env_value_exits_2_naming_it(var: &str, value: &str) {
+    let out = detect(good_weights(), &[fixture("rgb_300x300.png")], &[(var, value)]);
     let err = stderr(&out);
     assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(err.contains("GATED_SSD_BACKEND") && err.contains("\"vulcan\""), "{err}");
+    assert!(err.contains(var) && err.contains(&format!("\"{value}\"")), "{err}");
+}
+
+#[test]
+fn unknown_backend_name_exits_2_naming_it() {
+    bad_env_value_exits_2_naming_it("GATED_SSD_BACKEND", "vulcan");
 }
 
 #[test]
 fn malformed_f16_switch_exits_2_naming_it() {
-    let out = detect(good_weights(), &[fixture("rgb_300x300.png")], &[("GATED_SSD_F16", "maybe")]);
-    let err = stderr(&out);
-    assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(err.contains("GATED_SSD_F16") && err.contains("\"maybe\""), "{err}");
+    bad_env_value_exits_2_naming_it("GATED_SSD_F16", "maybe");
 }
 
 /// `--f16` and `GATED_SSD_F16=1` select the same f16 storage (or the same f32 fallback), and
