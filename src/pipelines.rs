@@ -37,7 +37,7 @@ impl PipelineCache {
             std::collections::hash_map::Entry::Vacant(e) => {
                 let source =
                     shader.source_for(storage).map_err(|reason| Error::InvalidOption { option: "storage", reason })?;
-                e.insert(module_for(device, shader, &source))
+                e.insert(module_for(device, shader, source))
             }
         };
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
@@ -77,10 +77,10 @@ pub(crate) fn bind_whole_buffers(
     device.create_bind_group(&wgpu::BindGroupDescriptor { label, layout: &compiled.layout, entries: &entries })
 }
 
-fn module_for(device: &wgpu::Device, shader: &Shader, source: &str) -> Module {
+fn module_for(device: &wgpu::Device, shader: &Shader, source: std::borrow::Cow<'static, str>) -> Module {
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(shader.name),
-        source: wgpu::ShaderSource::Wgsl(source.to_string().into()),
+        source: wgpu::ShaderSource::Wgsl(source),
     });
     let entries: Vec<wgpu::BindGroupLayoutEntry> = shader
         .writable

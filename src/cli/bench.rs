@@ -243,9 +243,8 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
             (0..PER_OP_REPS).map(|_| det.profile_ops(&batch)).collect::<Result<_, _>>().map_err(|e| e.to_string())?;
         let mut ops = reps[0].clone();
         for (i, o) in ops.iter_mut().enumerate() {
-            let mut t: Vec<f64> = reps.iter().map(|r| r[i].ms).collect();
-            t.sort_by(f64::total_cmp);
-            o.ms = t[t.len() / 2];
+            let t: Vec<f64> = reps.iter().map(|r| r[i].ms).collect();
+            o.ms = Stats::of(&t).map_or(o.ms, |s| s.median);
         }
         let total: f64 = ops.iter().map(|o| o.ms).sum();
         // Per kernel type, then the 25 most expensive launches.
