@@ -30,8 +30,8 @@ override ACT: u32 = 0u;
 override OUT_FRAME: u32;
 override OUT_OFFSET: u32 = 0u;
 override OUT_PIX: u32;
-override RM: u32 = 8u;      // output pixels per thread: 4, 8 or 16
-override CN: u32 = 2u;      // vec4 output channels per thread: 1 or 2
+override RM: u32 = 8u;      // output pixels per thread: 4 or 8
+override CN: u32 = 2u;      // vec4 output channels per thread: 1, 2, 4 or 8
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
@@ -99,48 +99,22 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     let pix7 = min(p0 + 7u, npix - 1u);
     let oy7 = i32((pix7 / WO) * STRIDE) - i32(PAD_T);
     let ox7 = i32((pix7 % WO) * STRIDE) - i32(PAD_L);
-    let pix8 = min(p0 + 8u, npix - 1u);
-    let oy8 = i32((pix8 / WO) * STRIDE) - i32(PAD_T);
-    let ox8 = i32((pix8 % WO) * STRIDE) - i32(PAD_L);
-    let pix9 = min(p0 + 9u, npix - 1u);
-    let oy9 = i32((pix9 / WO) * STRIDE) - i32(PAD_T);
-    let ox9 = i32((pix9 % WO) * STRIDE) - i32(PAD_L);
-    let pix10 = min(p0 + 10u, npix - 1u);
-    let oy10 = i32((pix10 / WO) * STRIDE) - i32(PAD_T);
-    let ox10 = i32((pix10 % WO) * STRIDE) - i32(PAD_L);
-    let pix11 = min(p0 + 11u, npix - 1u);
-    let oy11 = i32((pix11 / WO) * STRIDE) - i32(PAD_T);
-    let ox11 = i32((pix11 % WO) * STRIDE) - i32(PAD_L);
-    let pix12 = min(p0 + 12u, npix - 1u);
-    let oy12 = i32((pix12 / WO) * STRIDE) - i32(PAD_T);
-    let ox12 = i32((pix12 % WO) * STRIDE) - i32(PAD_L);
-    let pix13 = min(p0 + 13u, npix - 1u);
-    let oy13 = i32((pix13 / WO) * STRIDE) - i32(PAD_T);
-    let ox13 = i32((pix13 % WO) * STRIDE) - i32(PAD_L);
-    let pix14 = min(p0 + 14u, npix - 1u);
-    let oy14 = i32((pix14 / WO) * STRIDE) - i32(PAD_T);
-    let ox14 = i32((pix14 % WO) * STRIDE) - i32(PAD_L);
-    let pix15 = min(p0 + 15u, npix - 1u);
-    let oy15 = i32((pix15 / WO) * STRIDE) - i32(PAD_T);
-    let ox15 = i32((pix15 % WO) * STRIDE) - i32(PAD_L);
     let nc0 = min(n0 + 0u, co4n - 1u);
     let nc1 = min(n0 + 1u, co4n - 1u);
-    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0);
-    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0);
-    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0);
-    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0);
-    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0);
-    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0);
-    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0);
-    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0);
-    var acc8_0 = vec4<f32>(0.0); var acc8_1 = vec4<f32>(0.0);
-    var acc9_0 = vec4<f32>(0.0); var acc9_1 = vec4<f32>(0.0);
-    var acc10_0 = vec4<f32>(0.0); var acc10_1 = vec4<f32>(0.0);
-    var acc11_0 = vec4<f32>(0.0); var acc11_1 = vec4<f32>(0.0);
-    var acc12_0 = vec4<f32>(0.0); var acc12_1 = vec4<f32>(0.0);
-    var acc13_0 = vec4<f32>(0.0); var acc13_1 = vec4<f32>(0.0);
-    var acc14_0 = vec4<f32>(0.0); var acc14_1 = vec4<f32>(0.0);
-    var acc15_0 = vec4<f32>(0.0); var acc15_1 = vec4<f32>(0.0);
+    let nc2 = min(n0 + 2u, co4n - 1u);
+    let nc3 = min(n0 + 3u, co4n - 1u);
+    let nc4 = min(n0 + 4u, co4n - 1u);
+    let nc5 = min(n0 + 5u, co4n - 1u);
+    let nc6 = min(n0 + 6u, co4n - 1u);
+    let nc7 = min(n0 + 7u, co4n - 1u);
+    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0); var acc0_4 = vec4<f32>(0.0); var acc0_5 = vec4<f32>(0.0); var acc0_6 = vec4<f32>(0.0); var acc0_7 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0); var acc1_4 = vec4<f32>(0.0); var acc1_5 = vec4<f32>(0.0); var acc1_6 = vec4<f32>(0.0); var acc1_7 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0); var acc2_4 = vec4<f32>(0.0); var acc2_5 = vec4<f32>(0.0); var acc2_6 = vec4<f32>(0.0); var acc2_7 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0); var acc3_2 = vec4<f32>(0.0); var acc3_3 = vec4<f32>(0.0); var acc3_4 = vec4<f32>(0.0); var acc3_5 = vec4<f32>(0.0); var acc3_6 = vec4<f32>(0.0); var acc3_7 = vec4<f32>(0.0);
+    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0); var acc4_2 = vec4<f32>(0.0); var acc4_3 = vec4<f32>(0.0); var acc4_4 = vec4<f32>(0.0); var acc4_5 = vec4<f32>(0.0); var acc4_6 = vec4<f32>(0.0); var acc4_7 = vec4<f32>(0.0);
+    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0); var acc5_2 = vec4<f32>(0.0); var acc5_3 = vec4<f32>(0.0); var acc5_4 = vec4<f32>(0.0); var acc5_5 = vec4<f32>(0.0); var acc5_6 = vec4<f32>(0.0); var acc5_7 = vec4<f32>(0.0);
+    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0); var acc6_2 = vec4<f32>(0.0); var acc6_3 = vec4<f32>(0.0); var acc6_4 = vec4<f32>(0.0); var acc6_5 = vec4<f32>(0.0); var acc6_6 = vec4<f32>(0.0); var acc6_7 = vec4<f32>(0.0);
+    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0); var acc7_2 = vec4<f32>(0.0); var acc7_3 = vec4<f32>(0.0); var acc7_4 = vec4<f32>(0.0); var acc7_5 = vec4<f32>(0.0); var acc7_6 = vec4<f32>(0.0); var acc7_7 = vec4<f32>(0.0);
     for (var t = 0u; t < KH * KW; t++) {
         let ky = i32(t / KW);
         let kx = i32(t % KW);
@@ -216,92 +190,62 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             xr7 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
             z7 = select(0.0, 1.0, ok);
         }
-        var xr8 = 0u;
-        var z8 = 0.0;
-        if (RM > 8u) {
-            let iy = oy8 + ky;
-            let ix = ox8 + kx;
-            let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr8 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
-            z8 = select(0.0, 1.0, ok);
-        }
-        var xr9 = 0u;
-        var z9 = 0.0;
-        if (RM > 9u) {
-            let iy = oy9 + ky;
-            let ix = ox9 + kx;
-            let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr9 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
-            z9 = select(0.0, 1.0, ok);
-        }
-        var xr10 = 0u;
-        var z10 = 0.0;
-        if (RM > 10u) {
-            let iy = oy10 + ky;
-            let ix = ox10 + kx;
-            let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr10 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
-            z10 = select(0.0, 1.0, ok);
-        }
-        var xr11 = 0u;
-        var z11 = 0.0;
-        if (RM > 11u) {
-            let iy = oy11 + ky;
-            let ix = ox11 + kx;
-            let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr11 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
-            z11 = select(0.0, 1.0, ok);
-        }
-        var xr12 = 0u;
-        var z12 = 0.0;
-        if (RM > 12u) {
-            let iy = oy12 + ky;
-            let ix = ox12 + kx;
-            let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr12 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
-            z12 = select(0.0, 1.0, ok);
-        }
-        var xr13 = 0u;
-        var z13 = 0.0;
-        if (RM > 13u) {
-            let iy = oy13 + ky;
-            let ix = ox13 + kx;
-            let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr13 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
-            z13 = select(0.0, 1.0, ok);
-        }
-        var xr14 = 0u;
-        var z14 = 0.0;
-        if (RM > 14u) {
-            let iy = oy14 + ky;
-            let ix = ox14 + kx;
-            let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr14 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
-            z14 = select(0.0, 1.0, ok);
-        }
-        var xr15 = 0u;
-        var z15 = 0.0;
-        if (RM > 15u) {
-            let iy = oy15 + ky;
-            let ix = ox15 + kx;
-            let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr15 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
-            z15 = select(0.0, 1.0, ok);
-        }
+        // Lane l loads B values (j, c) = (l % 4, 2q + l / 4), q < max(CN / 2, 1), of the 4 x CN
+        // block; every lane gets all of them by broadcast (registers) instead of 4*CN loads of
+        // its own.
         let bj = lane % 4u;
-        let bc = min(n0 + lane / 4u, co4n - 1u);
+        let bc0 = min(n0 + 0u + lane / 4u, co4n - 1u);
+        let bc1 = min(n0 + 2u + lane / 4u, co4n - 1u);
+        let bc2 = min(n0 + 4u + lane / 4u, co4n - 1u);
+        let bc3 = min(n0 + 6u + lane / 4u, co4n - 1u);
         let wt = t * C4 * 4u;
         for (var ci = 0u; ci < C4; ci++) {
             let wr = (wt + ci * 4u) * co4n;
-            let mine = w[wr + bj * co4n + bc];
-            let b0_0 = subgroupBroadcast(mine, 0u);
-            let b0_1 = subgroupBroadcast(mine, 4u);
-            let b1_0 = subgroupBroadcast(mine, 1u);
-            let b1_1 = subgroupBroadcast(mine, 5u);
-            let b2_0 = subgroupBroadcast(mine, 2u);
-            let b2_1 = subgroupBroadcast(mine, 6u);
-            let b3_0 = subgroupBroadcast(mine, 3u);
-            let b3_1 = subgroupBroadcast(mine, 7u);
+            let mine0 = w[wr + bj * co4n + bc0];
+            var mine1 = mine0;
+            if (CN > 2u) {
+                mine1 = w[wr + bj * co4n + bc1];
+            }
+            var mine2 = mine0;
+            if (CN > 4u) {
+                mine2 = w[wr + bj * co4n + bc2];
+            }
+            var mine3 = mine0;
+            if (CN > 6u) {
+                mine3 = w[wr + bj * co4n + bc3];
+            }
+            let b0_0 = subgroupBroadcast(mine0, 0u);
+            let b0_1 = subgroupBroadcast(mine0, 4u);
+            let b0_2 = subgroupBroadcast(mine1, 0u);
+            let b0_3 = subgroupBroadcast(mine1, 4u);
+            let b0_4 = subgroupBroadcast(mine2, 0u);
+            let b0_5 = subgroupBroadcast(mine2, 4u);
+            let b0_6 = subgroupBroadcast(mine3, 0u);
+            let b0_7 = subgroupBroadcast(mine3, 4u);
+            let b1_0 = subgroupBroadcast(mine0, 1u);
+            let b1_1 = subgroupBroadcast(mine0, 5u);
+            let b1_2 = subgroupBroadcast(mine1, 1u);
+            let b1_3 = subgroupBroadcast(mine1, 5u);
+            let b1_4 = subgroupBroadcast(mine2, 1u);
+            let b1_5 = subgroupBroadcast(mine2, 5u);
+            let b1_6 = subgroupBroadcast(mine3, 1u);
+            let b1_7 = subgroupBroadcast(mine3, 5u);
+            let b2_0 = subgroupBroadcast(mine0, 2u);
+            let b2_1 = subgroupBroadcast(mine0, 6u);
+            let b2_2 = subgroupBroadcast(mine1, 2u);
+            let b2_3 = subgroupBroadcast(mine1, 6u);
+            let b2_4 = subgroupBroadcast(mine2, 2u);
+            let b2_5 = subgroupBroadcast(mine2, 6u);
+            let b2_6 = subgroupBroadcast(mine3, 2u);
+            let b2_7 = subgroupBroadcast(mine3, 6u);
+            let b3_0 = subgroupBroadcast(mine0, 3u);
+            let b3_1 = subgroupBroadcast(mine0, 7u);
+            let b3_2 = subgroupBroadcast(mine1, 3u);
+            let b3_3 = subgroupBroadcast(mine1, 7u);
+            let b3_4 = subgroupBroadcast(mine2, 3u);
+            let b3_5 = subgroupBroadcast(mine2, 7u);
+            let b3_6 = subgroupBroadcast(mine3, 3u);
+            let b3_7 = subgroupBroadcast(mine3, 7u);
             {
                 let a0 = vec4<f32>(x[xr0 + ci]) * z0;
                 {
@@ -315,6 +259,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc0_1 = fma(vec4<f32>(a0.y), b1_1, acc0_1);
                     acc0_1 = fma(vec4<f32>(a0.z), b2_1, acc0_1);
                     acc0_1 = fma(vec4<f32>(a0.w), b3_1, acc0_1);
+                }
+                if (CN > 2u) {
+                    acc0_2 = fma(vec4<f32>(a0.x), b0_2, acc0_2);
+                    acc0_2 = fma(vec4<f32>(a0.y), b1_2, acc0_2);
+                    acc0_2 = fma(vec4<f32>(a0.z), b2_2, acc0_2);
+                    acc0_2 = fma(vec4<f32>(a0.w), b3_2, acc0_2);
+                }
+                if (CN > 3u) {
+                    acc0_3 = fma(vec4<f32>(a0.x), b0_3, acc0_3);
+                    acc0_3 = fma(vec4<f32>(a0.y), b1_3, acc0_3);
+                    acc0_3 = fma(vec4<f32>(a0.z), b2_3, acc0_3);
+                    acc0_3 = fma(vec4<f32>(a0.w), b3_3, acc0_3);
+                }
+                if (CN > 4u) {
+                    acc0_4 = fma(vec4<f32>(a0.x), b0_4, acc0_4);
+                    acc0_4 = fma(vec4<f32>(a0.y), b1_4, acc0_4);
+                    acc0_4 = fma(vec4<f32>(a0.z), b2_4, acc0_4);
+                    acc0_4 = fma(vec4<f32>(a0.w), b3_4, acc0_4);
+                }
+                if (CN > 5u) {
+                    acc0_5 = fma(vec4<f32>(a0.x), b0_5, acc0_5);
+                    acc0_5 = fma(vec4<f32>(a0.y), b1_5, acc0_5);
+                    acc0_5 = fma(vec4<f32>(a0.z), b2_5, acc0_5);
+                    acc0_5 = fma(vec4<f32>(a0.w), b3_5, acc0_5);
+                }
+                if (CN > 6u) {
+                    acc0_6 = fma(vec4<f32>(a0.x), b0_6, acc0_6);
+                    acc0_6 = fma(vec4<f32>(a0.y), b1_6, acc0_6);
+                    acc0_6 = fma(vec4<f32>(a0.z), b2_6, acc0_6);
+                    acc0_6 = fma(vec4<f32>(a0.w), b3_6, acc0_6);
+                }
+                if (CN > 7u) {
+                    acc0_7 = fma(vec4<f32>(a0.x), b0_7, acc0_7);
+                    acc0_7 = fma(vec4<f32>(a0.y), b1_7, acc0_7);
+                    acc0_7 = fma(vec4<f32>(a0.z), b2_7, acc0_7);
+                    acc0_7 = fma(vec4<f32>(a0.w), b3_7, acc0_7);
                 }
             }
             {
@@ -331,6 +311,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc1_1 = fma(vec4<f32>(a1.z), b2_1, acc1_1);
                     acc1_1 = fma(vec4<f32>(a1.w), b3_1, acc1_1);
                 }
+                if (CN > 2u) {
+                    acc1_2 = fma(vec4<f32>(a1.x), b0_2, acc1_2);
+                    acc1_2 = fma(vec4<f32>(a1.y), b1_2, acc1_2);
+                    acc1_2 = fma(vec4<f32>(a1.z), b2_2, acc1_2);
+                    acc1_2 = fma(vec4<f32>(a1.w), b3_2, acc1_2);
+                }
+                if (CN > 3u) {
+                    acc1_3 = fma(vec4<f32>(a1.x), b0_3, acc1_3);
+                    acc1_3 = fma(vec4<f32>(a1.y), b1_3, acc1_3);
+                    acc1_3 = fma(vec4<f32>(a1.z), b2_3, acc1_3);
+                    acc1_3 = fma(vec4<f32>(a1.w), b3_3, acc1_3);
+                }
+                if (CN > 4u) {
+                    acc1_4 = fma(vec4<f32>(a1.x), b0_4, acc1_4);
+                    acc1_4 = fma(vec4<f32>(a1.y), b1_4, acc1_4);
+                    acc1_4 = fma(vec4<f32>(a1.z), b2_4, acc1_4);
+                    acc1_4 = fma(vec4<f32>(a1.w), b3_4, acc1_4);
+                }
+                if (CN > 5u) {
+                    acc1_5 = fma(vec4<f32>(a1.x), b0_5, acc1_5);
+                    acc1_5 = fma(vec4<f32>(a1.y), b1_5, acc1_5);
+                    acc1_5 = fma(vec4<f32>(a1.z), b2_5, acc1_5);
+                    acc1_5 = fma(vec4<f32>(a1.w), b3_5, acc1_5);
+                }
+                if (CN > 6u) {
+                    acc1_6 = fma(vec4<f32>(a1.x), b0_6, acc1_6);
+                    acc1_6 = fma(vec4<f32>(a1.y), b1_6, acc1_6);
+                    acc1_6 = fma(vec4<f32>(a1.z), b2_6, acc1_6);
+                    acc1_6 = fma(vec4<f32>(a1.w), b3_6, acc1_6);
+                }
+                if (CN > 7u) {
+                    acc1_7 = fma(vec4<f32>(a1.x), b0_7, acc1_7);
+                    acc1_7 = fma(vec4<f32>(a1.y), b1_7, acc1_7);
+                    acc1_7 = fma(vec4<f32>(a1.z), b2_7, acc1_7);
+                    acc1_7 = fma(vec4<f32>(a1.w), b3_7, acc1_7);
+                }
             }
             {
                 let a2 = vec4<f32>(x[xr2 + ci]) * z2;
@@ -345,6 +361,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc2_1 = fma(vec4<f32>(a2.y), b1_1, acc2_1);
                     acc2_1 = fma(vec4<f32>(a2.z), b2_1, acc2_1);
                     acc2_1 = fma(vec4<f32>(a2.w), b3_1, acc2_1);
+                }
+                if (CN > 2u) {
+                    acc2_2 = fma(vec4<f32>(a2.x), b0_2, acc2_2);
+                    acc2_2 = fma(vec4<f32>(a2.y), b1_2, acc2_2);
+                    acc2_2 = fma(vec4<f32>(a2.z), b2_2, acc2_2);
+                    acc2_2 = fma(vec4<f32>(a2.w), b3_2, acc2_2);
+                }
+                if (CN > 3u) {
+                    acc2_3 = fma(vec4<f32>(a2.x), b0_3, acc2_3);
+                    acc2_3 = fma(vec4<f32>(a2.y), b1_3, acc2_3);
+                    acc2_3 = fma(vec4<f32>(a2.z), b2_3, acc2_3);
+                    acc2_3 = fma(vec4<f32>(a2.w), b3_3, acc2_3);
+                }
+                if (CN > 4u) {
+                    acc2_4 = fma(vec4<f32>(a2.x), b0_4, acc2_4);
+                    acc2_4 = fma(vec4<f32>(a2.y), b1_4, acc2_4);
+                    acc2_4 = fma(vec4<f32>(a2.z), b2_4, acc2_4);
+                    acc2_4 = fma(vec4<f32>(a2.w), b3_4, acc2_4);
+                }
+                if (CN > 5u) {
+                    acc2_5 = fma(vec4<f32>(a2.x), b0_5, acc2_5);
+                    acc2_5 = fma(vec4<f32>(a2.y), b1_5, acc2_5);
+                    acc2_5 = fma(vec4<f32>(a2.z), b2_5, acc2_5);
+                    acc2_5 = fma(vec4<f32>(a2.w), b3_5, acc2_5);
+                }
+                if (CN > 6u) {
+                    acc2_6 = fma(vec4<f32>(a2.x), b0_6, acc2_6);
+                    acc2_6 = fma(vec4<f32>(a2.y), b1_6, acc2_6);
+                    acc2_6 = fma(vec4<f32>(a2.z), b2_6, acc2_6);
+                    acc2_6 = fma(vec4<f32>(a2.w), b3_6, acc2_6);
+                }
+                if (CN > 7u) {
+                    acc2_7 = fma(vec4<f32>(a2.x), b0_7, acc2_7);
+                    acc2_7 = fma(vec4<f32>(a2.y), b1_7, acc2_7);
+                    acc2_7 = fma(vec4<f32>(a2.z), b2_7, acc2_7);
+                    acc2_7 = fma(vec4<f32>(a2.w), b3_7, acc2_7);
                 }
             }
             {
@@ -361,6 +413,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc3_1 = fma(vec4<f32>(a3.z), b2_1, acc3_1);
                     acc3_1 = fma(vec4<f32>(a3.w), b3_1, acc3_1);
                 }
+                if (CN > 2u) {
+                    acc3_2 = fma(vec4<f32>(a3.x), b0_2, acc3_2);
+                    acc3_2 = fma(vec4<f32>(a3.y), b1_2, acc3_2);
+                    acc3_2 = fma(vec4<f32>(a3.z), b2_2, acc3_2);
+                    acc3_2 = fma(vec4<f32>(a3.w), b3_2, acc3_2);
+                }
+                if (CN > 3u) {
+                    acc3_3 = fma(vec4<f32>(a3.x), b0_3, acc3_3);
+                    acc3_3 = fma(vec4<f32>(a3.y), b1_3, acc3_3);
+                    acc3_3 = fma(vec4<f32>(a3.z), b2_3, acc3_3);
+                    acc3_3 = fma(vec4<f32>(a3.w), b3_3, acc3_3);
+                }
+                if (CN > 4u) {
+                    acc3_4 = fma(vec4<f32>(a3.x), b0_4, acc3_4);
+                    acc3_4 = fma(vec4<f32>(a3.y), b1_4, acc3_4);
+                    acc3_4 = fma(vec4<f32>(a3.z), b2_4, acc3_4);
+                    acc3_4 = fma(vec4<f32>(a3.w), b3_4, acc3_4);
+                }
+                if (CN > 5u) {
+                    acc3_5 = fma(vec4<f32>(a3.x), b0_5, acc3_5);
+                    acc3_5 = fma(vec4<f32>(a3.y), b1_5, acc3_5);
+                    acc3_5 = fma(vec4<f32>(a3.z), b2_5, acc3_5);
+                    acc3_5 = fma(vec4<f32>(a3.w), b3_5, acc3_5);
+                }
+                if (CN > 6u) {
+                    acc3_6 = fma(vec4<f32>(a3.x), b0_6, acc3_6);
+                    acc3_6 = fma(vec4<f32>(a3.y), b1_6, acc3_6);
+                    acc3_6 = fma(vec4<f32>(a3.z), b2_6, acc3_6);
+                    acc3_6 = fma(vec4<f32>(a3.w), b3_6, acc3_6);
+                }
+                if (CN > 7u) {
+                    acc3_7 = fma(vec4<f32>(a3.x), b0_7, acc3_7);
+                    acc3_7 = fma(vec4<f32>(a3.y), b1_7, acc3_7);
+                    acc3_7 = fma(vec4<f32>(a3.z), b2_7, acc3_7);
+                    acc3_7 = fma(vec4<f32>(a3.w), b3_7, acc3_7);
+                }
             }
             if (RM > 4u) {
                 let a4 = vec4<f32>(x[xr4 + ci]) * z4;
@@ -375,6 +463,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc4_1 = fma(vec4<f32>(a4.y), b1_1, acc4_1);
                     acc4_1 = fma(vec4<f32>(a4.z), b2_1, acc4_1);
                     acc4_1 = fma(vec4<f32>(a4.w), b3_1, acc4_1);
+                }
+                if (CN > 2u) {
+                    acc4_2 = fma(vec4<f32>(a4.x), b0_2, acc4_2);
+                    acc4_2 = fma(vec4<f32>(a4.y), b1_2, acc4_2);
+                    acc4_2 = fma(vec4<f32>(a4.z), b2_2, acc4_2);
+                    acc4_2 = fma(vec4<f32>(a4.w), b3_2, acc4_2);
+                }
+                if (CN > 3u) {
+                    acc4_3 = fma(vec4<f32>(a4.x), b0_3, acc4_3);
+                    acc4_3 = fma(vec4<f32>(a4.y), b1_3, acc4_3);
+                    acc4_3 = fma(vec4<f32>(a4.z), b2_3, acc4_3);
+                    acc4_3 = fma(vec4<f32>(a4.w), b3_3, acc4_3);
+                }
+                if (CN > 4u) {
+                    acc4_4 = fma(vec4<f32>(a4.x), b0_4, acc4_4);
+                    acc4_4 = fma(vec4<f32>(a4.y), b1_4, acc4_4);
+                    acc4_4 = fma(vec4<f32>(a4.z), b2_4, acc4_4);
+                    acc4_4 = fma(vec4<f32>(a4.w), b3_4, acc4_4);
+                }
+                if (CN > 5u) {
+                    acc4_5 = fma(vec4<f32>(a4.x), b0_5, acc4_5);
+                    acc4_5 = fma(vec4<f32>(a4.y), b1_5, acc4_5);
+                    acc4_5 = fma(vec4<f32>(a4.z), b2_5, acc4_5);
+                    acc4_5 = fma(vec4<f32>(a4.w), b3_5, acc4_5);
+                }
+                if (CN > 6u) {
+                    acc4_6 = fma(vec4<f32>(a4.x), b0_6, acc4_6);
+                    acc4_6 = fma(vec4<f32>(a4.y), b1_6, acc4_6);
+                    acc4_6 = fma(vec4<f32>(a4.z), b2_6, acc4_6);
+                    acc4_6 = fma(vec4<f32>(a4.w), b3_6, acc4_6);
+                }
+                if (CN > 7u) {
+                    acc4_7 = fma(vec4<f32>(a4.x), b0_7, acc4_7);
+                    acc4_7 = fma(vec4<f32>(a4.y), b1_7, acc4_7);
+                    acc4_7 = fma(vec4<f32>(a4.z), b2_7, acc4_7);
+                    acc4_7 = fma(vec4<f32>(a4.w), b3_7, acc4_7);
                 }
             }
             if (RM > 5u) {
@@ -391,6 +515,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc5_1 = fma(vec4<f32>(a5.z), b2_1, acc5_1);
                     acc5_1 = fma(vec4<f32>(a5.w), b3_1, acc5_1);
                 }
+                if (CN > 2u) {
+                    acc5_2 = fma(vec4<f32>(a5.x), b0_2, acc5_2);
+                    acc5_2 = fma(vec4<f32>(a5.y), b1_2, acc5_2);
+                    acc5_2 = fma(vec4<f32>(a5.z), b2_2, acc5_2);
+                    acc5_2 = fma(vec4<f32>(a5.w), b3_2, acc5_2);
+                }
+                if (CN > 3u) {
+                    acc5_3 = fma(vec4<f32>(a5.x), b0_3, acc5_3);
+                    acc5_3 = fma(vec4<f32>(a5.y), b1_3, acc5_3);
+                    acc5_3 = fma(vec4<f32>(a5.z), b2_3, acc5_3);
+                    acc5_3 = fma(vec4<f32>(a5.w), b3_3, acc5_3);
+                }
+                if (CN > 4u) {
+                    acc5_4 = fma(vec4<f32>(a5.x), b0_4, acc5_4);
+                    acc5_4 = fma(vec4<f32>(a5.y), b1_4, acc5_4);
+                    acc5_4 = fma(vec4<f32>(a5.z), b2_4, acc5_4);
+                    acc5_4 = fma(vec4<f32>(a5.w), b3_4, acc5_4);
+                }
+                if (CN > 5u) {
+                    acc5_5 = fma(vec4<f32>(a5.x), b0_5, acc5_5);
+                    acc5_5 = fma(vec4<f32>(a5.y), b1_5, acc5_5);
+                    acc5_5 = fma(vec4<f32>(a5.z), b2_5, acc5_5);
+                    acc5_5 = fma(vec4<f32>(a5.w), b3_5, acc5_5);
+                }
+                if (CN > 6u) {
+                    acc5_6 = fma(vec4<f32>(a5.x), b0_6, acc5_6);
+                    acc5_6 = fma(vec4<f32>(a5.y), b1_6, acc5_6);
+                    acc5_6 = fma(vec4<f32>(a5.z), b2_6, acc5_6);
+                    acc5_6 = fma(vec4<f32>(a5.w), b3_6, acc5_6);
+                }
+                if (CN > 7u) {
+                    acc5_7 = fma(vec4<f32>(a5.x), b0_7, acc5_7);
+                    acc5_7 = fma(vec4<f32>(a5.y), b1_7, acc5_7);
+                    acc5_7 = fma(vec4<f32>(a5.z), b2_7, acc5_7);
+                    acc5_7 = fma(vec4<f32>(a5.w), b3_7, acc5_7);
+                }
             }
             if (RM > 6u) {
                 let a6 = vec4<f32>(x[xr6 + ci]) * z6;
@@ -405,6 +565,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc6_1 = fma(vec4<f32>(a6.y), b1_1, acc6_1);
                     acc6_1 = fma(vec4<f32>(a6.z), b2_1, acc6_1);
                     acc6_1 = fma(vec4<f32>(a6.w), b3_1, acc6_1);
+                }
+                if (CN > 2u) {
+                    acc6_2 = fma(vec4<f32>(a6.x), b0_2, acc6_2);
+                    acc6_2 = fma(vec4<f32>(a6.y), b1_2, acc6_2);
+                    acc6_2 = fma(vec4<f32>(a6.z), b2_2, acc6_2);
+                    acc6_2 = fma(vec4<f32>(a6.w), b3_2, acc6_2);
+                }
+                if (CN > 3u) {
+                    acc6_3 = fma(vec4<f32>(a6.x), b0_3, acc6_3);
+                    acc6_3 = fma(vec4<f32>(a6.y), b1_3, acc6_3);
+                    acc6_3 = fma(vec4<f32>(a6.z), b2_3, acc6_3);
+                    acc6_3 = fma(vec4<f32>(a6.w), b3_3, acc6_3);
+                }
+                if (CN > 4u) {
+                    acc6_4 = fma(vec4<f32>(a6.x), b0_4, acc6_4);
+                    acc6_4 = fma(vec4<f32>(a6.y), b1_4, acc6_4);
+                    acc6_4 = fma(vec4<f32>(a6.z), b2_4, acc6_4);
+                    acc6_4 = fma(vec4<f32>(a6.w), b3_4, acc6_4);
+                }
+                if (CN > 5u) {
+                    acc6_5 = fma(vec4<f32>(a6.x), b0_5, acc6_5);
+                    acc6_5 = fma(vec4<f32>(a6.y), b1_5, acc6_5);
+                    acc6_5 = fma(vec4<f32>(a6.z), b2_5, acc6_5);
+                    acc6_5 = fma(vec4<f32>(a6.w), b3_5, acc6_5);
+                }
+                if (CN > 6u) {
+                    acc6_6 = fma(vec4<f32>(a6.x), b0_6, acc6_6);
+                    acc6_6 = fma(vec4<f32>(a6.y), b1_6, acc6_6);
+                    acc6_6 = fma(vec4<f32>(a6.z), b2_6, acc6_6);
+                    acc6_6 = fma(vec4<f32>(a6.w), b3_6, acc6_6);
+                }
+                if (CN > 7u) {
+                    acc6_7 = fma(vec4<f32>(a6.x), b0_7, acc6_7);
+                    acc6_7 = fma(vec4<f32>(a6.y), b1_7, acc6_7);
+                    acc6_7 = fma(vec4<f32>(a6.z), b2_7, acc6_7);
+                    acc6_7 = fma(vec4<f32>(a6.w), b3_7, acc6_7);
                 }
             }
             if (RM > 7u) {
@@ -421,125 +617,41 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc7_1 = fma(vec4<f32>(a7.z), b2_1, acc7_1);
                     acc7_1 = fma(vec4<f32>(a7.w), b3_1, acc7_1);
                 }
-            }
-            if (RM > 8u) {
-                let a8 = vec4<f32>(x[xr8 + ci]) * z8;
-                {
-                    acc8_0 = fma(vec4<f32>(a8.x), b0_0, acc8_0);
-                    acc8_0 = fma(vec4<f32>(a8.y), b1_0, acc8_0);
-                    acc8_0 = fma(vec4<f32>(a8.z), b2_0, acc8_0);
-                    acc8_0 = fma(vec4<f32>(a8.w), b3_0, acc8_0);
+                if (CN > 2u) {
+                    acc7_2 = fma(vec4<f32>(a7.x), b0_2, acc7_2);
+                    acc7_2 = fma(vec4<f32>(a7.y), b1_2, acc7_2);
+                    acc7_2 = fma(vec4<f32>(a7.z), b2_2, acc7_2);
+                    acc7_2 = fma(vec4<f32>(a7.w), b3_2, acc7_2);
                 }
-                if (CN > 1u) {
-                    acc8_1 = fma(vec4<f32>(a8.x), b0_1, acc8_1);
-                    acc8_1 = fma(vec4<f32>(a8.y), b1_1, acc8_1);
-                    acc8_1 = fma(vec4<f32>(a8.z), b2_1, acc8_1);
-                    acc8_1 = fma(vec4<f32>(a8.w), b3_1, acc8_1);
+                if (CN > 3u) {
+                    acc7_3 = fma(vec4<f32>(a7.x), b0_3, acc7_3);
+                    acc7_3 = fma(vec4<f32>(a7.y), b1_3, acc7_3);
+                    acc7_3 = fma(vec4<f32>(a7.z), b2_3, acc7_3);
+                    acc7_3 = fma(vec4<f32>(a7.w), b3_3, acc7_3);
                 }
-            }
-            if (RM > 9u) {
-                let a9 = vec4<f32>(x[xr9 + ci]) * z9;
-                {
-                    acc9_0 = fma(vec4<f32>(a9.x), b0_0, acc9_0);
-                    acc9_0 = fma(vec4<f32>(a9.y), b1_0, acc9_0);
-                    acc9_0 = fma(vec4<f32>(a9.z), b2_0, acc9_0);
-                    acc9_0 = fma(vec4<f32>(a9.w), b3_0, acc9_0);
+                if (CN > 4u) {
+                    acc7_4 = fma(vec4<f32>(a7.x), b0_4, acc7_4);
+                    acc7_4 = fma(vec4<f32>(a7.y), b1_4, acc7_4);
+                    acc7_4 = fma(vec4<f32>(a7.z), b2_4, acc7_4);
+                    acc7_4 = fma(vec4<f32>(a7.w), b3_4, acc7_4);
                 }
-                if (CN > 1u) {
-                    acc9_1 = fma(vec4<f32>(a9.x), b0_1, acc9_1);
-                    acc9_1 = fma(vec4<f32>(a9.y), b1_1, acc9_1);
-                    acc9_1 = fma(vec4<f32>(a9.z), b2_1, acc9_1);
-                    acc9_1 = fma(vec4<f32>(a9.w), b3_1, acc9_1);
+                if (CN > 5u) {
+                    acc7_5 = fma(vec4<f32>(a7.x), b0_5, acc7_5);
+                    acc7_5 = fma(vec4<f32>(a7.y), b1_5, acc7_5);
+                    acc7_5 = fma(vec4<f32>(a7.z), b2_5, acc7_5);
+                    acc7_5 = fma(vec4<f32>(a7.w), b3_5, acc7_5);
                 }
-            }
-            if (RM > 10u) {
-                let a10 = vec4<f32>(x[xr10 + ci]) * z10;
-                {
-                    acc10_0 = fma(vec4<f32>(a10.x), b0_0, acc10_0);
-                    acc10_0 = fma(vec4<f32>(a10.y), b1_0, acc10_0);
-                    acc10_0 = fma(vec4<f32>(a10.z), b2_0, acc10_0);
-                    acc10_0 = fma(vec4<f32>(a10.w), b3_0, acc10_0);
+                if (CN > 6u) {
+                    acc7_6 = fma(vec4<f32>(a7.x), b0_6, acc7_6);
+                    acc7_6 = fma(vec4<f32>(a7.y), b1_6, acc7_6);
+                    acc7_6 = fma(vec4<f32>(a7.z), b2_6, acc7_6);
+                    acc7_6 = fma(vec4<f32>(a7.w), b3_6, acc7_6);
                 }
-                if (CN > 1u) {
-                    acc10_1 = fma(vec4<f32>(a10.x), b0_1, acc10_1);
-                    acc10_1 = fma(vec4<f32>(a10.y), b1_1, acc10_1);
-                    acc10_1 = fma(vec4<f32>(a10.z), b2_1, acc10_1);
-                    acc10_1 = fma(vec4<f32>(a10.w), b3_1, acc10_1);
-                }
-            }
-            if (RM > 11u) {
-                let a11 = vec4<f32>(x[xr11 + ci]) * z11;
-                {
-                    acc11_0 = fma(vec4<f32>(a11.x), b0_0, acc11_0);
-                    acc11_0 = fma(vec4<f32>(a11.y), b1_0, acc11_0);
-                    acc11_0 = fma(vec4<f32>(a11.z), b2_0, acc11_0);
-                    acc11_0 = fma(vec4<f32>(a11.w), b3_0, acc11_0);
-                }
-                if (CN > 1u) {
-                    acc11_1 = fma(vec4<f32>(a11.x), b0_1, acc11_1);
-                    acc11_1 = fma(vec4<f32>(a11.y), b1_1, acc11_1);
-                    acc11_1 = fma(vec4<f32>(a11.z), b2_1, acc11_1);
-                    acc11_1 = fma(vec4<f32>(a11.w), b3_1, acc11_1);
-                }
-            }
-            if (RM > 12u) {
-                let a12 = vec4<f32>(x[xr12 + ci]) * z12;
-                {
-                    acc12_0 = fma(vec4<f32>(a12.x), b0_0, acc12_0);
-                    acc12_0 = fma(vec4<f32>(a12.y), b1_0, acc12_0);
-                    acc12_0 = fma(vec4<f32>(a12.z), b2_0, acc12_0);
-                    acc12_0 = fma(vec4<f32>(a12.w), b3_0, acc12_0);
-                }
-                if (CN > 1u) {
-                    acc12_1 = fma(vec4<f32>(a12.x), b0_1, acc12_1);
-                    acc12_1 = fma(vec4<f32>(a12.y), b1_1, acc12_1);
-                    acc12_1 = fma(vec4<f32>(a12.z), b2_1, acc12_1);
-                    acc12_1 = fma(vec4<f32>(a12.w), b3_1, acc12_1);
-                }
-            }
-            if (RM > 13u) {
-                let a13 = vec4<f32>(x[xr13 + ci]) * z13;
-                {
-                    acc13_0 = fma(vec4<f32>(a13.x), b0_0, acc13_0);
-                    acc13_0 = fma(vec4<f32>(a13.y), b1_0, acc13_0);
-                    acc13_0 = fma(vec4<f32>(a13.z), b2_0, acc13_0);
-                    acc13_0 = fma(vec4<f32>(a13.w), b3_0, acc13_0);
-                }
-                if (CN > 1u) {
-                    acc13_1 = fma(vec4<f32>(a13.x), b0_1, acc13_1);
-                    acc13_1 = fma(vec4<f32>(a13.y), b1_1, acc13_1);
-                    acc13_1 = fma(vec4<f32>(a13.z), b2_1, acc13_1);
-                    acc13_1 = fma(vec4<f32>(a13.w), b3_1, acc13_1);
-                }
-            }
-            if (RM > 14u) {
-                let a14 = vec4<f32>(x[xr14 + ci]) * z14;
-                {
-                    acc14_0 = fma(vec4<f32>(a14.x), b0_0, acc14_0);
-                    acc14_0 = fma(vec4<f32>(a14.y), b1_0, acc14_0);
-                    acc14_0 = fma(vec4<f32>(a14.z), b2_0, acc14_0);
-                    acc14_0 = fma(vec4<f32>(a14.w), b3_0, acc14_0);
-                }
-                if (CN > 1u) {
-                    acc14_1 = fma(vec4<f32>(a14.x), b0_1, acc14_1);
-                    acc14_1 = fma(vec4<f32>(a14.y), b1_1, acc14_1);
-                    acc14_1 = fma(vec4<f32>(a14.z), b2_1, acc14_1);
-                    acc14_1 = fma(vec4<f32>(a14.w), b3_1, acc14_1);
-                }
-            }
-            if (RM > 15u) {
-                let a15 = vec4<f32>(x[xr15 + ci]) * z15;
-                {
-                    acc15_0 = fma(vec4<f32>(a15.x), b0_0, acc15_0);
-                    acc15_0 = fma(vec4<f32>(a15.y), b1_0, acc15_0);
-                    acc15_0 = fma(vec4<f32>(a15.z), b2_0, acc15_0);
-                    acc15_0 = fma(vec4<f32>(a15.w), b3_0, acc15_0);
-                }
-                if (CN > 1u) {
-                    acc15_1 = fma(vec4<f32>(a15.x), b0_1, acc15_1);
-                    acc15_1 = fma(vec4<f32>(a15.y), b1_1, acc15_1);
-                    acc15_1 = fma(vec4<f32>(a15.z), b2_1, acc15_1);
-                    acc15_1 = fma(vec4<f32>(a15.w), b3_1, acc15_1);
+                if (CN > 7u) {
+                    acc7_7 = fma(vec4<f32>(a7.x), b0_7, acc7_7);
+                    acc7_7 = fma(vec4<f32>(a7.y), b1_7, acc7_7);
+                    acc7_7 = fma(vec4<f32>(a7.z), b2_7, acc7_7);
+                    acc7_7 = fma(vec4<f32>(a7.w), b3_7, acc7_7);
                 }
             }
         }
@@ -556,6 +668,36 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     store(k, p0 + 0u, n0 + 1u, act(acc0_1 + bias[n0 + 1u]));
                 }
             }
+            if (CN > 2u) {
+                if (n0 + 2u < co4n) {
+                    store(k, p0 + 0u, n0 + 2u, act(acc0_2 + bias[n0 + 2u]));
+                }
+            }
+            if (CN > 3u) {
+                if (n0 + 3u < co4n) {
+                    store(k, p0 + 0u, n0 + 3u, act(acc0_3 + bias[n0 + 3u]));
+                }
+            }
+            if (CN > 4u) {
+                if (n0 + 4u < co4n) {
+                    store(k, p0 + 0u, n0 + 4u, act(acc0_4 + bias[n0 + 4u]));
+                }
+            }
+            if (CN > 5u) {
+                if (n0 + 5u < co4n) {
+                    store(k, p0 + 0u, n0 + 5u, act(acc0_5 + bias[n0 + 5u]));
+                }
+            }
+            if (CN > 6u) {
+                if (n0 + 6u < co4n) {
+                    store(k, p0 + 0u, n0 + 6u, act(acc0_6 + bias[n0 + 6u]));
+                }
+            }
+            if (CN > 7u) {
+                if (n0 + 7u < co4n) {
+                    store(k, p0 + 0u, n0 + 7u, act(acc0_7 + bias[n0 + 7u]));
+                }
+            }
         }
     }
     {
@@ -568,6 +710,36 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
                     store(k, p0 + 1u, n0 + 1u, act(acc1_1 + bias[n0 + 1u]));
+                }
+            }
+            if (CN > 2u) {
+                if (n0 + 2u < co4n) {
+                    store(k, p0 + 1u, n0 + 2u, act(acc1_2 + bias[n0 + 2u]));
+                }
+            }
+            if (CN > 3u) {
+                if (n0 + 3u < co4n) {
+                    store(k, p0 + 1u, n0 + 3u, act(acc1_3 + bias[n0 + 3u]));
+                }
+            }
+            if (CN > 4u) {
+                if (n0 + 4u < co4n) {
+                    store(k, p0 + 1u, n0 + 4u, act(acc1_4 + bias[n0 + 4u]));
+                }
+            }
+            if (CN > 5u) {
+                if (n0 + 5u < co4n) {
+                    store(k, p0 + 1u, n0 + 5u, act(acc1_5 + bias[n0 + 5u]));
+                }
+            }
+            if (CN > 6u) {
+                if (n0 + 6u < co4n) {
+                    store(k, p0 + 1u, n0 + 6u, act(acc1_6 + bias[n0 + 6u]));
+                }
+            }
+            if (CN > 7u) {
+                if (n0 + 7u < co4n) {
+                    store(k, p0 + 1u, n0 + 7u, act(acc1_7 + bias[n0 + 7u]));
                 }
             }
         }
@@ -584,6 +756,36 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     store(k, p0 + 2u, n0 + 1u, act(acc2_1 + bias[n0 + 1u]));
                 }
             }
+            if (CN > 2u) {
+                if (n0 + 2u < co4n) {
+                    store(k, p0 + 2u, n0 + 2u, act(acc2_2 + bias[n0 + 2u]));
+                }
+            }
+            if (CN > 3u) {
+                if (n0 + 3u < co4n) {
+                    store(k, p0 + 2u, n0 + 3u, act(acc2_3 + bias[n0 + 3u]));
+                }
+            }
+            if (CN > 4u) {
+                if (n0 + 4u < co4n) {
+                    store(k, p0 + 2u, n0 + 4u, act(acc2_4 + bias[n0 + 4u]));
+                }
+            }
+            if (CN > 5u) {
+                if (n0 + 5u < co4n) {
+                    store(k, p0 + 2u, n0 + 5u, act(acc2_5 + bias[n0 + 5u]));
+                }
+            }
+            if (CN > 6u) {
+                if (n0 + 6u < co4n) {
+                    store(k, p0 + 2u, n0 + 6u, act(acc2_6 + bias[n0 + 6u]));
+                }
+            }
+            if (CN > 7u) {
+                if (n0 + 7u < co4n) {
+                    store(k, p0 + 2u, n0 + 7u, act(acc2_7 + bias[n0 + 7u]));
+                }
+            }
         }
     }
     {
@@ -596,6 +798,36 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
                     store(k, p0 + 3u, n0 + 1u, act(acc3_1 + bias[n0 + 1u]));
+                }
+            }
+            if (CN > 2u) {
+                if (n0 + 2u < co4n) {
+                    store(k, p0 + 3u, n0 + 2u, act(acc3_2 + bias[n0 + 2u]));
+                }
+            }
+            if (CN > 3u) {
+                if (n0 + 3u < co4n) {
+                    store(k, p0 + 3u, n0 + 3u, act(acc3_3 + bias[n0 + 3u]));
+                }
+            }
+            if (CN > 4u) {
+                if (n0 + 4u < co4n) {
+                    store(k, p0 + 3u, n0 + 4u, act(acc3_4 + bias[n0 + 4u]));
+                }
+            }
+            if (CN > 5u) {
+                if (n0 + 5u < co4n) {
+                    store(k, p0 + 3u, n0 + 5u, act(acc3_5 + bias[n0 + 5u]));
+                }
+            }
+            if (CN > 6u) {
+                if (n0 + 6u < co4n) {
+                    store(k, p0 + 3u, n0 + 6u, act(acc3_6 + bias[n0 + 6u]));
+                }
+            }
+            if (CN > 7u) {
+                if (n0 + 7u < co4n) {
+                    store(k, p0 + 3u, n0 + 7u, act(acc3_7 + bias[n0 + 7u]));
                 }
             }
         }
@@ -612,6 +844,36 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     store(k, p0 + 4u, n0 + 1u, act(acc4_1 + bias[n0 + 1u]));
                 }
             }
+            if (CN > 2u) {
+                if (n0 + 2u < co4n) {
+                    store(k, p0 + 4u, n0 + 2u, act(acc4_2 + bias[n0 + 2u]));
+                }
+            }
+            if (CN > 3u) {
+                if (n0 + 3u < co4n) {
+                    store(k, p0 + 4u, n0 + 3u, act(acc4_3 + bias[n0 + 3u]));
+                }
+            }
+            if (CN > 4u) {
+                if (n0 + 4u < co4n) {
+                    store(k, p0 + 4u, n0 + 4u, act(acc4_4 + bias[n0 + 4u]));
+                }
+            }
+            if (CN > 5u) {
+                if (n0 + 5u < co4n) {
+                    store(k, p0 + 4u, n0 + 5u, act(acc4_5 + bias[n0 + 5u]));
+                }
+            }
+            if (CN > 6u) {
+                if (n0 + 6u < co4n) {
+                    store(k, p0 + 4u, n0 + 6u, act(acc4_6 + bias[n0 + 6u]));
+                }
+            }
+            if (CN > 7u) {
+                if (n0 + 7u < co4n) {
+                    store(k, p0 + 4u, n0 + 7u, act(acc4_7 + bias[n0 + 7u]));
+                }
+            }
         }
     }
     if (RM > 5u) {
@@ -624,6 +886,36 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
                     store(k, p0 + 5u, n0 + 1u, act(acc5_1 + bias[n0 + 1u]));
+                }
+            }
+            if (CN > 2u) {
+                if (n0 + 2u < co4n) {
+                    store(k, p0 + 5u, n0 + 2u, act(acc5_2 + bias[n0 + 2u]));
+                }
+            }
+            if (CN > 3u) {
+                if (n0 + 3u < co4n) {
+                    store(k, p0 + 5u, n0 + 3u, act(acc5_3 + bias[n0 + 3u]));
+                }
+            }
+            if (CN > 4u) {
+                if (n0 + 4u < co4n) {
+                    store(k, p0 + 5u, n0 + 4u, act(acc5_4 + bias[n0 + 4u]));
+                }
+            }
+            if (CN > 5u) {
+                if (n0 + 5u < co4n) {
+                    store(k, p0 + 5u, n0 + 5u, act(acc5_5 + bias[n0 + 5u]));
+                }
+            }
+            if (CN > 6u) {
+                if (n0 + 6u < co4n) {
+                    store(k, p0 + 5u, n0 + 6u, act(acc5_6 + bias[n0 + 6u]));
+                }
+            }
+            if (CN > 7u) {
+                if (n0 + 7u < co4n) {
+                    store(k, p0 + 5u, n0 + 7u, act(acc5_7 + bias[n0 + 7u]));
                 }
             }
         }
@@ -640,6 +932,36 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     store(k, p0 + 6u, n0 + 1u, act(acc6_1 + bias[n0 + 1u]));
                 }
             }
+            if (CN > 2u) {
+                if (n0 + 2u < co4n) {
+                    store(k, p0 + 6u, n0 + 2u, act(acc6_2 + bias[n0 + 2u]));
+                }
+            }
+            if (CN > 3u) {
+                if (n0 + 3u < co4n) {
+                    store(k, p0 + 6u, n0 + 3u, act(acc6_3 + bias[n0 + 3u]));
+                }
+            }
+            if (CN > 4u) {
+                if (n0 + 4u < co4n) {
+                    store(k, p0 + 6u, n0 + 4u, act(acc6_4 + bias[n0 + 4u]));
+                }
+            }
+            if (CN > 5u) {
+                if (n0 + 5u < co4n) {
+                    store(k, p0 + 6u, n0 + 5u, act(acc6_5 + bias[n0 + 5u]));
+                }
+            }
+            if (CN > 6u) {
+                if (n0 + 6u < co4n) {
+                    store(k, p0 + 6u, n0 + 6u, act(acc6_6 + bias[n0 + 6u]));
+                }
+            }
+            if (CN > 7u) {
+                if (n0 + 7u < co4n) {
+                    store(k, p0 + 6u, n0 + 7u, act(acc6_7 + bias[n0 + 7u]));
+                }
+            }
         }
     }
     if (RM > 7u) {
@@ -654,116 +976,34 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     store(k, p0 + 7u, n0 + 1u, act(acc7_1 + bias[n0 + 1u]));
                 }
             }
-        }
-    }
-    if (RM > 8u) {
-        if (p0 + 8u < npix) {
-            {
-                if (n0 + 0u < co4n) {
-                    store(k, p0 + 8u, n0 + 0u, act(acc8_0 + bias[n0 + 0u]));
+            if (CN > 2u) {
+                if (n0 + 2u < co4n) {
+                    store(k, p0 + 7u, n0 + 2u, act(acc7_2 + bias[n0 + 2u]));
                 }
             }
-            if (CN > 1u) {
-                if (n0 + 1u < co4n) {
-                    store(k, p0 + 8u, n0 + 1u, act(acc8_1 + bias[n0 + 1u]));
+            if (CN > 3u) {
+                if (n0 + 3u < co4n) {
+                    store(k, p0 + 7u, n0 + 3u, act(acc7_3 + bias[n0 + 3u]));
                 }
             }
-        }
-    }
-    if (RM > 9u) {
-        if (p0 + 9u < npix) {
-            {
-                if (n0 + 0u < co4n) {
-                    store(k, p0 + 9u, n0 + 0u, act(acc9_0 + bias[n0 + 0u]));
+            if (CN > 4u) {
+                if (n0 + 4u < co4n) {
+                    store(k, p0 + 7u, n0 + 4u, act(acc7_4 + bias[n0 + 4u]));
                 }
             }
-            if (CN > 1u) {
-                if (n0 + 1u < co4n) {
-                    store(k, p0 + 9u, n0 + 1u, act(acc9_1 + bias[n0 + 1u]));
+            if (CN > 5u) {
+                if (n0 + 5u < co4n) {
+                    store(k, p0 + 7u, n0 + 5u, act(acc7_5 + bias[n0 + 5u]));
                 }
             }
-        }
-    }
-    if (RM > 10u) {
-        if (p0 + 10u < npix) {
-            {
-                if (n0 + 0u < co4n) {
-                    store(k, p0 + 10u, n0 + 0u, act(acc10_0 + bias[n0 + 0u]));
+            if (CN > 6u) {
+                if (n0 + 6u < co4n) {
+                    store(k, p0 + 7u, n0 + 6u, act(acc7_6 + bias[n0 + 6u]));
                 }
             }
-            if (CN > 1u) {
-                if (n0 + 1u < co4n) {
-                    store(k, p0 + 10u, n0 + 1u, act(acc10_1 + bias[n0 + 1u]));
-                }
-            }
-        }
-    }
-    if (RM > 11u) {
-        if (p0 + 11u < npix) {
-            {
-                if (n0 + 0u < co4n) {
-                    store(k, p0 + 11u, n0 + 0u, act(acc11_0 + bias[n0 + 0u]));
-                }
-            }
-            if (CN > 1u) {
-                if (n0 + 1u < co4n) {
-                    store(k, p0 + 11u, n0 + 1u, act(acc11_1 + bias[n0 + 1u]));
-                }
-            }
-        }
-    }
-    if (RM > 12u) {
-        if (p0 + 12u < npix) {
-            {
-                if (n0 + 0u < co4n) {
-                    store(k, p0 + 12u, n0 + 0u, act(acc12_0 + bias[n0 + 0u]));
-                }
-            }
-            if (CN > 1u) {
-                if (n0 + 1u < co4n) {
-                    store(k, p0 + 12u, n0 + 1u, act(acc12_1 + bias[n0 + 1u]));
-                }
-            }
-        }
-    }
-    if (RM > 13u) {
-        if (p0 + 13u < npix) {
-            {
-                if (n0 + 0u < co4n) {
-                    store(k, p0 + 13u, n0 + 0u, act(acc13_0 + bias[n0 + 0u]));
-                }
-            }
-            if (CN > 1u) {
-                if (n0 + 1u < co4n) {
-                    store(k, p0 + 13u, n0 + 1u, act(acc13_1 + bias[n0 + 1u]));
-                }
-            }
-        }
-    }
-    if (RM > 14u) {
-        if (p0 + 14u < npix) {
-            {
-                if (n0 + 0u < co4n) {
-                    store(k, p0 + 14u, n0 + 0u, act(acc14_0 + bias[n0 + 0u]));
-                }
-            }
-            if (CN > 1u) {
-                if (n0 + 1u < co4n) {
-                    store(k, p0 + 14u, n0 + 1u, act(acc14_1 + bias[n0 + 1u]));
-                }
-            }
-        }
-    }
-    if (RM > 15u) {
-        if (p0 + 15u < npix) {
-            {
-                if (n0 + 0u < co4n) {
-                    store(k, p0 + 15u, n0 + 0u, act(acc15_0 + bias[n0 + 0u]));
-                }
-            }
-            if (CN > 1u) {
-                if (n0 + 1u < co4n) {
-                    store(k, p0 + 15u, n0 + 1u, act(acc15_1 + bias[n0 + 1u]));
+            if (CN > 7u) {
+                if (n0 + 7u < co4n) {
+                    store(k, p0 + 7u, n0 + 7u, act(acc7_7 + bias[n0 + 7u]));
                 }
             }
         }

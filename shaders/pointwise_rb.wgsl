@@ -18,8 +18,8 @@ override N4: u32;
 override ACT: u32 = 0u;
 override HAS_SCALE: bool = false;
 override HAS_RES: bool = false;
-override RM: u32 = 8u;      // rows per thread: 4, 8 or 16
-override CN: u32 = 2u;      // vec4 columns per thread: 1 or 2
+override RM: u32 = 8u;      // rows per thread: 4 or 8
+override CN: u32 = 2u;      // vec4 columns per thread: 1, 2, 4 or 8
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
@@ -60,42 +60,56 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let xr5 = (f * M + min(m0 + 5u, M - 1u)) * K4;
     let xr6 = (f * M + min(m0 + 6u, M - 1u)) * K4;
     let xr7 = (f * M + min(m0 + 7u, M - 1u)) * K4;
-    let xr8 = (f * M + min(m0 + 8u, M - 1u)) * K4;
-    let xr9 = (f * M + min(m0 + 9u, M - 1u)) * K4;
-    let xr10 = (f * M + min(m0 + 10u, M - 1u)) * K4;
-    let xr11 = (f * M + min(m0 + 11u, M - 1u)) * K4;
-    let xr12 = (f * M + min(m0 + 12u, M - 1u)) * K4;
-    let xr13 = (f * M + min(m0 + 13u, M - 1u)) * K4;
-    let xr14 = (f * M + min(m0 + 14u, M - 1u)) * K4;
-    let xr15 = (f * M + min(m0 + 15u, M - 1u)) * K4;
     let nc0 = min(n0 + 0u, N4 - 1u);
     let nc1 = min(n0 + 1u, N4 - 1u);
-    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0);
-    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0);
-    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0);
-    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0);
-    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0);
-    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0);
-    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0);
-    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0);
-    var acc8_0 = vec4<f32>(0.0); var acc8_1 = vec4<f32>(0.0);
-    var acc9_0 = vec4<f32>(0.0); var acc9_1 = vec4<f32>(0.0);
-    var acc10_0 = vec4<f32>(0.0); var acc10_1 = vec4<f32>(0.0);
-    var acc11_0 = vec4<f32>(0.0); var acc11_1 = vec4<f32>(0.0);
-    var acc12_0 = vec4<f32>(0.0); var acc12_1 = vec4<f32>(0.0);
-    var acc13_0 = vec4<f32>(0.0); var acc13_1 = vec4<f32>(0.0);
-    var acc14_0 = vec4<f32>(0.0); var acc14_1 = vec4<f32>(0.0);
-    var acc15_0 = vec4<f32>(0.0); var acc15_1 = vec4<f32>(0.0);
+    let nc2 = min(n0 + 2u, N4 - 1u);
+    let nc3 = min(n0 + 3u, N4 - 1u);
+    let nc4 = min(n0 + 4u, N4 - 1u);
+    let nc5 = min(n0 + 5u, N4 - 1u);
+    let nc6 = min(n0 + 6u, N4 - 1u);
+    let nc7 = min(n0 + 7u, N4 - 1u);
+    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0); var acc0_4 = vec4<f32>(0.0); var acc0_5 = vec4<f32>(0.0); var acc0_6 = vec4<f32>(0.0); var acc0_7 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0); var acc1_4 = vec4<f32>(0.0); var acc1_5 = vec4<f32>(0.0); var acc1_6 = vec4<f32>(0.0); var acc1_7 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0); var acc2_4 = vec4<f32>(0.0); var acc2_5 = vec4<f32>(0.0); var acc2_6 = vec4<f32>(0.0); var acc2_7 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0); var acc3_2 = vec4<f32>(0.0); var acc3_3 = vec4<f32>(0.0); var acc3_4 = vec4<f32>(0.0); var acc3_5 = vec4<f32>(0.0); var acc3_6 = vec4<f32>(0.0); var acc3_7 = vec4<f32>(0.0);
+    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0); var acc4_2 = vec4<f32>(0.0); var acc4_3 = vec4<f32>(0.0); var acc4_4 = vec4<f32>(0.0); var acc4_5 = vec4<f32>(0.0); var acc4_6 = vec4<f32>(0.0); var acc4_7 = vec4<f32>(0.0);
+    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0); var acc5_2 = vec4<f32>(0.0); var acc5_3 = vec4<f32>(0.0); var acc5_4 = vec4<f32>(0.0); var acc5_5 = vec4<f32>(0.0); var acc5_6 = vec4<f32>(0.0); var acc5_7 = vec4<f32>(0.0);
+    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0); var acc6_2 = vec4<f32>(0.0); var acc6_3 = vec4<f32>(0.0); var acc6_4 = vec4<f32>(0.0); var acc6_5 = vec4<f32>(0.0); var acc6_6 = vec4<f32>(0.0); var acc6_7 = vec4<f32>(0.0);
+    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0); var acc7_2 = vec4<f32>(0.0); var acc7_3 = vec4<f32>(0.0); var acc7_4 = vec4<f32>(0.0); var acc7_5 = vec4<f32>(0.0); var acc7_6 = vec4<f32>(0.0); var acc7_7 = vec4<f32>(0.0);
     for (var k4 = 0u; k4 < K4; k4++) {
         let wr = k4 * 4u * N4;
         let b0_0 = w[wr + 0u * N4 + nc0];
         let b0_1 = w[wr + 0u * N4 + nc1];
+        let b0_2 = w[wr + 0u * N4 + nc2];
+        let b0_3 = w[wr + 0u * N4 + nc3];
+        let b0_4 = w[wr + 0u * N4 + nc4];
+        let b0_5 = w[wr + 0u * N4 + nc5];
+        let b0_6 = w[wr + 0u * N4 + nc6];
+        let b0_7 = w[wr + 0u * N4 + nc7];
         let b1_0 = w[wr + 1u * N4 + nc0];
         let b1_1 = w[wr + 1u * N4 + nc1];
+        let b1_2 = w[wr + 1u * N4 + nc2];
+        let b1_3 = w[wr + 1u * N4 + nc3];
+        let b1_4 = w[wr + 1u * N4 + nc4];
+        let b1_5 = w[wr + 1u * N4 + nc5];
+        let b1_6 = w[wr + 1u * N4 + nc6];
+        let b1_7 = w[wr + 1u * N4 + nc7];
         let b2_0 = w[wr + 2u * N4 + nc0];
         let b2_1 = w[wr + 2u * N4 + nc1];
+        let b2_2 = w[wr + 2u * N4 + nc2];
+        let b2_3 = w[wr + 2u * N4 + nc3];
+        let b2_4 = w[wr + 2u * N4 + nc4];
+        let b2_5 = w[wr + 2u * N4 + nc5];
+        let b2_6 = w[wr + 2u * N4 + nc6];
+        let b2_7 = w[wr + 2u * N4 + nc7];
         let b3_0 = w[wr + 3u * N4 + nc0];
         let b3_1 = w[wr + 3u * N4 + nc1];
+        let b3_2 = w[wr + 3u * N4 + nc2];
+        let b3_3 = w[wr + 3u * N4 + nc3];
+        let b3_4 = w[wr + 3u * N4 + nc4];
+        let b3_5 = w[wr + 3u * N4 + nc5];
+        let b3_6 = w[wr + 3u * N4 + nc6];
+        let b3_7 = w[wr + 3u * N4 + nc7];
         var s = vec4<f32>(1.0);
         if (HAS_SCALE) {
             s = scale[k * K4 + k4];
@@ -114,6 +128,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 acc0_1 = fma(vec4<f32>(a0.z), b2_1, acc0_1);
                 acc0_1 = fma(vec4<f32>(a0.w), b3_1, acc0_1);
             }
+            if (CN > 2u) {
+                acc0_2 = fma(vec4<f32>(a0.x), b0_2, acc0_2);
+                acc0_2 = fma(vec4<f32>(a0.y), b1_2, acc0_2);
+                acc0_2 = fma(vec4<f32>(a0.z), b2_2, acc0_2);
+                acc0_2 = fma(vec4<f32>(a0.w), b3_2, acc0_2);
+            }
+            if (CN > 3u) {
+                acc0_3 = fma(vec4<f32>(a0.x), b0_3, acc0_3);
+                acc0_3 = fma(vec4<f32>(a0.y), b1_3, acc0_3);
+                acc0_3 = fma(vec4<f32>(a0.z), b2_3, acc0_3);
+                acc0_3 = fma(vec4<f32>(a0.w), b3_3, acc0_3);
+            }
+            if (CN > 4u) {
+                acc0_4 = fma(vec4<f32>(a0.x), b0_4, acc0_4);
+                acc0_4 = fma(vec4<f32>(a0.y), b1_4, acc0_4);
+                acc0_4 = fma(vec4<f32>(a0.z), b2_4, acc0_4);
+                acc0_4 = fma(vec4<f32>(a0.w), b3_4, acc0_4);
+            }
+            if (CN > 5u) {
+                acc0_5 = fma(vec4<f32>(a0.x), b0_5, acc0_5);
+                acc0_5 = fma(vec4<f32>(a0.y), b1_5, acc0_5);
+                acc0_5 = fma(vec4<f32>(a0.z), b2_5, acc0_5);
+                acc0_5 = fma(vec4<f32>(a0.w), b3_5, acc0_5);
+            }
+            if (CN > 6u) {
+                acc0_6 = fma(vec4<f32>(a0.x), b0_6, acc0_6);
+                acc0_6 = fma(vec4<f32>(a0.y), b1_6, acc0_6);
+                acc0_6 = fma(vec4<f32>(a0.z), b2_6, acc0_6);
+                acc0_6 = fma(vec4<f32>(a0.w), b3_6, acc0_6);
+            }
+            if (CN > 7u) {
+                acc0_7 = fma(vec4<f32>(a0.x), b0_7, acc0_7);
+                acc0_7 = fma(vec4<f32>(a0.y), b1_7, acc0_7);
+                acc0_7 = fma(vec4<f32>(a0.z), b2_7, acc0_7);
+                acc0_7 = fma(vec4<f32>(a0.w), b3_7, acc0_7);
+            }
         }
         {
             let a1 = vec4<f32>(x[xr1 + k4]) * s;
@@ -128,6 +178,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 acc1_1 = fma(vec4<f32>(a1.y), b1_1, acc1_1);
                 acc1_1 = fma(vec4<f32>(a1.z), b2_1, acc1_1);
                 acc1_1 = fma(vec4<f32>(a1.w), b3_1, acc1_1);
+            }
+            if (CN > 2u) {
+                acc1_2 = fma(vec4<f32>(a1.x), b0_2, acc1_2);
+                acc1_2 = fma(vec4<f32>(a1.y), b1_2, acc1_2);
+                acc1_2 = fma(vec4<f32>(a1.z), b2_2, acc1_2);
+                acc1_2 = fma(vec4<f32>(a1.w), b3_2, acc1_2);
+            }
+            if (CN > 3u) {
+                acc1_3 = fma(vec4<f32>(a1.x), b0_3, acc1_3);
+                acc1_3 = fma(vec4<f32>(a1.y), b1_3, acc1_3);
+                acc1_3 = fma(vec4<f32>(a1.z), b2_3, acc1_3);
+                acc1_3 = fma(vec4<f32>(a1.w), b3_3, acc1_3);
+            }
+            if (CN > 4u) {
+                acc1_4 = fma(vec4<f32>(a1.x), b0_4, acc1_4);
+                acc1_4 = fma(vec4<f32>(a1.y), b1_4, acc1_4);
+                acc1_4 = fma(vec4<f32>(a1.z), b2_4, acc1_4);
+                acc1_4 = fma(vec4<f32>(a1.w), b3_4, acc1_4);
+            }
+            if (CN > 5u) {
+                acc1_5 = fma(vec4<f32>(a1.x), b0_5, acc1_5);
+                acc1_5 = fma(vec4<f32>(a1.y), b1_5, acc1_5);
+                acc1_5 = fma(vec4<f32>(a1.z), b2_5, acc1_5);
+                acc1_5 = fma(vec4<f32>(a1.w), b3_5, acc1_5);
+            }
+            if (CN > 6u) {
+                acc1_6 = fma(vec4<f32>(a1.x), b0_6, acc1_6);
+                acc1_6 = fma(vec4<f32>(a1.y), b1_6, acc1_6);
+                acc1_6 = fma(vec4<f32>(a1.z), b2_6, acc1_6);
+                acc1_6 = fma(vec4<f32>(a1.w), b3_6, acc1_6);
+            }
+            if (CN > 7u) {
+                acc1_7 = fma(vec4<f32>(a1.x), b0_7, acc1_7);
+                acc1_7 = fma(vec4<f32>(a1.y), b1_7, acc1_7);
+                acc1_7 = fma(vec4<f32>(a1.z), b2_7, acc1_7);
+                acc1_7 = fma(vec4<f32>(a1.w), b3_7, acc1_7);
             }
         }
         {
@@ -144,6 +230,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 acc2_1 = fma(vec4<f32>(a2.z), b2_1, acc2_1);
                 acc2_1 = fma(vec4<f32>(a2.w), b3_1, acc2_1);
             }
+            if (CN > 2u) {
+                acc2_2 = fma(vec4<f32>(a2.x), b0_2, acc2_2);
+                acc2_2 = fma(vec4<f32>(a2.y), b1_2, acc2_2);
+                acc2_2 = fma(vec4<f32>(a2.z), b2_2, acc2_2);
+                acc2_2 = fma(vec4<f32>(a2.w), b3_2, acc2_2);
+            }
+            if (CN > 3u) {
+                acc2_3 = fma(vec4<f32>(a2.x), b0_3, acc2_3);
+                acc2_3 = fma(vec4<f32>(a2.y), b1_3, acc2_3);
+                acc2_3 = fma(vec4<f32>(a2.z), b2_3, acc2_3);
+                acc2_3 = fma(vec4<f32>(a2.w), b3_3, acc2_3);
+            }
+            if (CN > 4u) {
+                acc2_4 = fma(vec4<f32>(a2.x), b0_4, acc2_4);
+                acc2_4 = fma(vec4<f32>(a2.y), b1_4, acc2_4);
+                acc2_4 = fma(vec4<f32>(a2.z), b2_4, acc2_4);
+                acc2_4 = fma(vec4<f32>(a2.w), b3_4, acc2_4);
+            }
+            if (CN > 5u) {
+                acc2_5 = fma(vec4<f32>(a2.x), b0_5, acc2_5);
+                acc2_5 = fma(vec4<f32>(a2.y), b1_5, acc2_5);
+                acc2_5 = fma(vec4<f32>(a2.z), b2_5, acc2_5);
+                acc2_5 = fma(vec4<f32>(a2.w), b3_5, acc2_5);
+            }
+            if (CN > 6u) {
+                acc2_6 = fma(vec4<f32>(a2.x), b0_6, acc2_6);
+                acc2_6 = fma(vec4<f32>(a2.y), b1_6, acc2_6);
+                acc2_6 = fma(vec4<f32>(a2.z), b2_6, acc2_6);
+                acc2_6 = fma(vec4<f32>(a2.w), b3_6, acc2_6);
+            }
+            if (CN > 7u) {
+                acc2_7 = fma(vec4<f32>(a2.x), b0_7, acc2_7);
+                acc2_7 = fma(vec4<f32>(a2.y), b1_7, acc2_7);
+                acc2_7 = fma(vec4<f32>(a2.z), b2_7, acc2_7);
+                acc2_7 = fma(vec4<f32>(a2.w), b3_7, acc2_7);
+            }
         }
         {
             let a3 = vec4<f32>(x[xr3 + k4]) * s;
@@ -158,6 +280,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 acc3_1 = fma(vec4<f32>(a3.y), b1_1, acc3_1);
                 acc3_1 = fma(vec4<f32>(a3.z), b2_1, acc3_1);
                 acc3_1 = fma(vec4<f32>(a3.w), b3_1, acc3_1);
+            }
+            if (CN > 2u) {
+                acc3_2 = fma(vec4<f32>(a3.x), b0_2, acc3_2);
+                acc3_2 = fma(vec4<f32>(a3.y), b1_2, acc3_2);
+                acc3_2 = fma(vec4<f32>(a3.z), b2_2, acc3_2);
+                acc3_2 = fma(vec4<f32>(a3.w), b3_2, acc3_2);
+            }
+            if (CN > 3u) {
+                acc3_3 = fma(vec4<f32>(a3.x), b0_3, acc3_3);
+                acc3_3 = fma(vec4<f32>(a3.y), b1_3, acc3_3);
+                acc3_3 = fma(vec4<f32>(a3.z), b2_3, acc3_3);
+                acc3_3 = fma(vec4<f32>(a3.w), b3_3, acc3_3);
+            }
+            if (CN > 4u) {
+                acc3_4 = fma(vec4<f32>(a3.x), b0_4, acc3_4);
+                acc3_4 = fma(vec4<f32>(a3.y), b1_4, acc3_4);
+                acc3_4 = fma(vec4<f32>(a3.z), b2_4, acc3_4);
+                acc3_4 = fma(vec4<f32>(a3.w), b3_4, acc3_4);
+            }
+            if (CN > 5u) {
+                acc3_5 = fma(vec4<f32>(a3.x), b0_5, acc3_5);
+                acc3_5 = fma(vec4<f32>(a3.y), b1_5, acc3_5);
+                acc3_5 = fma(vec4<f32>(a3.z), b2_5, acc3_5);
+                acc3_5 = fma(vec4<f32>(a3.w), b3_5, acc3_5);
+            }
+            if (CN > 6u) {
+                acc3_6 = fma(vec4<f32>(a3.x), b0_6, acc3_6);
+                acc3_6 = fma(vec4<f32>(a3.y), b1_6, acc3_6);
+                acc3_6 = fma(vec4<f32>(a3.z), b2_6, acc3_6);
+                acc3_6 = fma(vec4<f32>(a3.w), b3_6, acc3_6);
+            }
+            if (CN > 7u) {
+                acc3_7 = fma(vec4<f32>(a3.x), b0_7, acc3_7);
+                acc3_7 = fma(vec4<f32>(a3.y), b1_7, acc3_7);
+                acc3_7 = fma(vec4<f32>(a3.z), b2_7, acc3_7);
+                acc3_7 = fma(vec4<f32>(a3.w), b3_7, acc3_7);
             }
         }
         if (RM > 4u) {
@@ -174,6 +332,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 acc4_1 = fma(vec4<f32>(a4.z), b2_1, acc4_1);
                 acc4_1 = fma(vec4<f32>(a4.w), b3_1, acc4_1);
             }
+            if (CN > 2u) {
+                acc4_2 = fma(vec4<f32>(a4.x), b0_2, acc4_2);
+                acc4_2 = fma(vec4<f32>(a4.y), b1_2, acc4_2);
+                acc4_2 = fma(vec4<f32>(a4.z), b2_2, acc4_2);
+                acc4_2 = fma(vec4<f32>(a4.w), b3_2, acc4_2);
+            }
+            if (CN > 3u) {
+                acc4_3 = fma(vec4<f32>(a4.x), b0_3, acc4_3);
+                acc4_3 = fma(vec4<f32>(a4.y), b1_3, acc4_3);
+                acc4_3 = fma(vec4<f32>(a4.z), b2_3, acc4_3);
+                acc4_3 = fma(vec4<f32>(a4.w), b3_3, acc4_3);
+            }
+            if (CN > 4u) {
+                acc4_4 = fma(vec4<f32>(a4.x), b0_4, acc4_4);
+                acc4_4 = fma(vec4<f32>(a4.y), b1_4, acc4_4);
+                acc4_4 = fma(vec4<f32>(a4.z), b2_4, acc4_4);
+                acc4_4 = fma(vec4<f32>(a4.w), b3_4, acc4_4);
+            }
+            if (CN > 5u) {
+                acc4_5 = fma(vec4<f32>(a4.x), b0_5, acc4_5);
+                acc4_5 = fma(vec4<f32>(a4.y), b1_5, acc4_5);
+                acc4_5 = fma(vec4<f32>(a4.z), b2_5, acc4_5);
+                acc4_5 = fma(vec4<f32>(a4.w), b3_5, acc4_5);
+            }
+            if (CN > 6u) {
+                acc4_6 = fma(vec4<f32>(a4.x), b0_6, acc4_6);
+                acc4_6 = fma(vec4<f32>(a4.y), b1_6, acc4_6);
+                acc4_6 = fma(vec4<f32>(a4.z), b2_6, acc4_6);
+                acc4_6 = fma(vec4<f32>(a4.w), b3_6, acc4_6);
+            }
+            if (CN > 7u) {
+                acc4_7 = fma(vec4<f32>(a4.x), b0_7, acc4_7);
+                acc4_7 = fma(vec4<f32>(a4.y), b1_7, acc4_7);
+                acc4_7 = fma(vec4<f32>(a4.z), b2_7, acc4_7);
+                acc4_7 = fma(vec4<f32>(a4.w), b3_7, acc4_7);
+            }
         }
         if (RM > 5u) {
             let a5 = vec4<f32>(x[xr5 + k4]) * s;
@@ -188,6 +382,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 acc5_1 = fma(vec4<f32>(a5.y), b1_1, acc5_1);
                 acc5_1 = fma(vec4<f32>(a5.z), b2_1, acc5_1);
                 acc5_1 = fma(vec4<f32>(a5.w), b3_1, acc5_1);
+            }
+            if (CN > 2u) {
+                acc5_2 = fma(vec4<f32>(a5.x), b0_2, acc5_2);
+                acc5_2 = fma(vec4<f32>(a5.y), b1_2, acc5_2);
+                acc5_2 = fma(vec4<f32>(a5.z), b2_2, acc5_2);
+                acc5_2 = fma(vec4<f32>(a5.w), b3_2, acc5_2);
+            }
+            if (CN > 3u) {
+                acc5_3 = fma(vec4<f32>(a5.x), b0_3, acc5_3);
+                acc5_3 = fma(vec4<f32>(a5.y), b1_3, acc5_3);
+                acc5_3 = fma(vec4<f32>(a5.z), b2_3, acc5_3);
+                acc5_3 = fma(vec4<f32>(a5.w), b3_3, acc5_3);
+            }
+            if (CN > 4u) {
+                acc5_4 = fma(vec4<f32>(a5.x), b0_4, acc5_4);
+                acc5_4 = fma(vec4<f32>(a5.y), b1_4, acc5_4);
+                acc5_4 = fma(vec4<f32>(a5.z), b2_4, acc5_4);
+                acc5_4 = fma(vec4<f32>(a5.w), b3_4, acc5_4);
+            }
+            if (CN > 5u) {
+                acc5_5 = fma(vec4<f32>(a5.x), b0_5, acc5_5);
+                acc5_5 = fma(vec4<f32>(a5.y), b1_5, acc5_5);
+                acc5_5 = fma(vec4<f32>(a5.z), b2_5, acc5_5);
+                acc5_5 = fma(vec4<f32>(a5.w), b3_5, acc5_5);
+            }
+            if (CN > 6u) {
+                acc5_6 = fma(vec4<f32>(a5.x), b0_6, acc5_6);
+                acc5_6 = fma(vec4<f32>(a5.y), b1_6, acc5_6);
+                acc5_6 = fma(vec4<f32>(a5.z), b2_6, acc5_6);
+                acc5_6 = fma(vec4<f32>(a5.w), b3_6, acc5_6);
+            }
+            if (CN > 7u) {
+                acc5_7 = fma(vec4<f32>(a5.x), b0_7, acc5_7);
+                acc5_7 = fma(vec4<f32>(a5.y), b1_7, acc5_7);
+                acc5_7 = fma(vec4<f32>(a5.z), b2_7, acc5_7);
+                acc5_7 = fma(vec4<f32>(a5.w), b3_7, acc5_7);
             }
         }
         if (RM > 6u) {
@@ -204,6 +434,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 acc6_1 = fma(vec4<f32>(a6.z), b2_1, acc6_1);
                 acc6_1 = fma(vec4<f32>(a6.w), b3_1, acc6_1);
             }
+            if (CN > 2u) {
+                acc6_2 = fma(vec4<f32>(a6.x), b0_2, acc6_2);
+                acc6_2 = fma(vec4<f32>(a6.y), b1_2, acc6_2);
+                acc6_2 = fma(vec4<f32>(a6.z), b2_2, acc6_2);
+                acc6_2 = fma(vec4<f32>(a6.w), b3_2, acc6_2);
+            }
+            if (CN > 3u) {
+                acc6_3 = fma(vec4<f32>(a6.x), b0_3, acc6_3);
+                acc6_3 = fma(vec4<f32>(a6.y), b1_3, acc6_3);
+                acc6_3 = fma(vec4<f32>(a6.z), b2_3, acc6_3);
+                acc6_3 = fma(vec4<f32>(a6.w), b3_3, acc6_3);
+            }
+            if (CN > 4u) {
+                acc6_4 = fma(vec4<f32>(a6.x), b0_4, acc6_4);
+                acc6_4 = fma(vec4<f32>(a6.y), b1_4, acc6_4);
+                acc6_4 = fma(vec4<f32>(a6.z), b2_4, acc6_4);
+                acc6_4 = fma(vec4<f32>(a6.w), b3_4, acc6_4);
+            }
+            if (CN > 5u) {
+                acc6_5 = fma(vec4<f32>(a6.x), b0_5, acc6_5);
+                acc6_5 = fma(vec4<f32>(a6.y), b1_5, acc6_5);
+                acc6_5 = fma(vec4<f32>(a6.z), b2_5, acc6_5);
+                acc6_5 = fma(vec4<f32>(a6.w), b3_5, acc6_5);
+            }
+            if (CN > 6u) {
+                acc6_6 = fma(vec4<f32>(a6.x), b0_6, acc6_6);
+                acc6_6 = fma(vec4<f32>(a6.y), b1_6, acc6_6);
+                acc6_6 = fma(vec4<f32>(a6.z), b2_6, acc6_6);
+                acc6_6 = fma(vec4<f32>(a6.w), b3_6, acc6_6);
+            }
+            if (CN > 7u) {
+                acc6_7 = fma(vec4<f32>(a6.x), b0_7, acc6_7);
+                acc6_7 = fma(vec4<f32>(a6.y), b1_7, acc6_7);
+                acc6_7 = fma(vec4<f32>(a6.z), b2_7, acc6_7);
+                acc6_7 = fma(vec4<f32>(a6.w), b3_7, acc6_7);
+            }
         }
         if (RM > 7u) {
             let a7 = vec4<f32>(x[xr7 + k4]) * s;
@@ -219,125 +485,41 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 acc7_1 = fma(vec4<f32>(a7.z), b2_1, acc7_1);
                 acc7_1 = fma(vec4<f32>(a7.w), b3_1, acc7_1);
             }
-        }
-        if (RM > 8u) {
-            let a8 = vec4<f32>(x[xr8 + k4]) * s;
-            {
-                acc8_0 = fma(vec4<f32>(a8.x), b0_0, acc8_0);
-                acc8_0 = fma(vec4<f32>(a8.y), b1_0, acc8_0);
-                acc8_0 = fma(vec4<f32>(a8.z), b2_0, acc8_0);
-                acc8_0 = fma(vec4<f32>(a8.w), b3_0, acc8_0);
+            if (CN > 2u) {
+                acc7_2 = fma(vec4<f32>(a7.x), b0_2, acc7_2);
+                acc7_2 = fma(vec4<f32>(a7.y), b1_2, acc7_2);
+                acc7_2 = fma(vec4<f32>(a7.z), b2_2, acc7_2);
+                acc7_2 = fma(vec4<f32>(a7.w), b3_2, acc7_2);
             }
-            if (CN > 1u) {
-                acc8_1 = fma(vec4<f32>(a8.x), b0_1, acc8_1);
-                acc8_1 = fma(vec4<f32>(a8.y), b1_1, acc8_1);
-                acc8_1 = fma(vec4<f32>(a8.z), b2_1, acc8_1);
-                acc8_1 = fma(vec4<f32>(a8.w), b3_1, acc8_1);
+            if (CN > 3u) {
+                acc7_3 = fma(vec4<f32>(a7.x), b0_3, acc7_3);
+                acc7_3 = fma(vec4<f32>(a7.y), b1_3, acc7_3);
+                acc7_3 = fma(vec4<f32>(a7.z), b2_3, acc7_3);
+                acc7_3 = fma(vec4<f32>(a7.w), b3_3, acc7_3);
             }
-        }
-        if (RM > 9u) {
-            let a9 = vec4<f32>(x[xr9 + k4]) * s;
-            {
-                acc9_0 = fma(vec4<f32>(a9.x), b0_0, acc9_0);
-                acc9_0 = fma(vec4<f32>(a9.y), b1_0, acc9_0);
-                acc9_0 = fma(vec4<f32>(a9.z), b2_0, acc9_0);
-                acc9_0 = fma(vec4<f32>(a9.w), b3_0, acc9_0);
+            if (CN > 4u) {
+                acc7_4 = fma(vec4<f32>(a7.x), b0_4, acc7_4);
+                acc7_4 = fma(vec4<f32>(a7.y), b1_4, acc7_4);
+                acc7_4 = fma(vec4<f32>(a7.z), b2_4, acc7_4);
+                acc7_4 = fma(vec4<f32>(a7.w), b3_4, acc7_4);
             }
-            if (CN > 1u) {
-                acc9_1 = fma(vec4<f32>(a9.x), b0_1, acc9_1);
-                acc9_1 = fma(vec4<f32>(a9.y), b1_1, acc9_1);
-                acc9_1 = fma(vec4<f32>(a9.z), b2_1, acc9_1);
-                acc9_1 = fma(vec4<f32>(a9.w), b3_1, acc9_1);
+            if (CN > 5u) {
+                acc7_5 = fma(vec4<f32>(a7.x), b0_5, acc7_5);
+                acc7_5 = fma(vec4<f32>(a7.y), b1_5, acc7_5);
+                acc7_5 = fma(vec4<f32>(a7.z), b2_5, acc7_5);
+                acc7_5 = fma(vec4<f32>(a7.w), b3_5, acc7_5);
             }
-        }
-        if (RM > 10u) {
-            let a10 = vec4<f32>(x[xr10 + k4]) * s;
-            {
-                acc10_0 = fma(vec4<f32>(a10.x), b0_0, acc10_0);
-                acc10_0 = fma(vec4<f32>(a10.y), b1_0, acc10_0);
-                acc10_0 = fma(vec4<f32>(a10.z), b2_0, acc10_0);
-                acc10_0 = fma(vec4<f32>(a10.w), b3_0, acc10_0);
+            if (CN > 6u) {
+                acc7_6 = fma(vec4<f32>(a7.x), b0_6, acc7_6);
+                acc7_6 = fma(vec4<f32>(a7.y), b1_6, acc7_6);
+                acc7_6 = fma(vec4<f32>(a7.z), b2_6, acc7_6);
+                acc7_6 = fma(vec4<f32>(a7.w), b3_6, acc7_6);
             }
-            if (CN > 1u) {
-                acc10_1 = fma(vec4<f32>(a10.x), b0_1, acc10_1);
-                acc10_1 = fma(vec4<f32>(a10.y), b1_1, acc10_1);
-                acc10_1 = fma(vec4<f32>(a10.z), b2_1, acc10_1);
-                acc10_1 = fma(vec4<f32>(a10.w), b3_1, acc10_1);
-            }
-        }
-        if (RM > 11u) {
-            let a11 = vec4<f32>(x[xr11 + k4]) * s;
-            {
-                acc11_0 = fma(vec4<f32>(a11.x), b0_0, acc11_0);
-                acc11_0 = fma(vec4<f32>(a11.y), b1_0, acc11_0);
-                acc11_0 = fma(vec4<f32>(a11.z), b2_0, acc11_0);
-                acc11_0 = fma(vec4<f32>(a11.w), b3_0, acc11_0);
-            }
-            if (CN > 1u) {
-                acc11_1 = fma(vec4<f32>(a11.x), b0_1, acc11_1);
-                acc11_1 = fma(vec4<f32>(a11.y), b1_1, acc11_1);
-                acc11_1 = fma(vec4<f32>(a11.z), b2_1, acc11_1);
-                acc11_1 = fma(vec4<f32>(a11.w), b3_1, acc11_1);
-            }
-        }
-        if (RM > 12u) {
-            let a12 = vec4<f32>(x[xr12 + k4]) * s;
-            {
-                acc12_0 = fma(vec4<f32>(a12.x), b0_0, acc12_0);
-                acc12_0 = fma(vec4<f32>(a12.y), b1_0, acc12_0);
-                acc12_0 = fma(vec4<f32>(a12.z), b2_0, acc12_0);
-                acc12_0 = fma(vec4<f32>(a12.w), b3_0, acc12_0);
-            }
-            if (CN > 1u) {
-                acc12_1 = fma(vec4<f32>(a12.x), b0_1, acc12_1);
-                acc12_1 = fma(vec4<f32>(a12.y), b1_1, acc12_1);
-                acc12_1 = fma(vec4<f32>(a12.z), b2_1, acc12_1);
-                acc12_1 = fma(vec4<f32>(a12.w), b3_1, acc12_1);
-            }
-        }
-        if (RM > 13u) {
-            let a13 = vec4<f32>(x[xr13 + k4]) * s;
-            {
-                acc13_0 = fma(vec4<f32>(a13.x), b0_0, acc13_0);
-                acc13_0 = fma(vec4<f32>(a13.y), b1_0, acc13_0);
-                acc13_0 = fma(vec4<f32>(a13.z), b2_0, acc13_0);
-                acc13_0 = fma(vec4<f32>(a13.w), b3_0, acc13_0);
-            }
-            if (CN > 1u) {
-                acc13_1 = fma(vec4<f32>(a13.x), b0_1, acc13_1);
-                acc13_1 = fma(vec4<f32>(a13.y), b1_1, acc13_1);
-                acc13_1 = fma(vec4<f32>(a13.z), b2_1, acc13_1);
-                acc13_1 = fma(vec4<f32>(a13.w), b3_1, acc13_1);
-            }
-        }
-        if (RM > 14u) {
-            let a14 = vec4<f32>(x[xr14 + k4]) * s;
-            {
-                acc14_0 = fma(vec4<f32>(a14.x), b0_0, acc14_0);
-                acc14_0 = fma(vec4<f32>(a14.y), b1_0, acc14_0);
-                acc14_0 = fma(vec4<f32>(a14.z), b2_0, acc14_0);
-                acc14_0 = fma(vec4<f32>(a14.w), b3_0, acc14_0);
-            }
-            if (CN > 1u) {
-                acc14_1 = fma(vec4<f32>(a14.x), b0_1, acc14_1);
-                acc14_1 = fma(vec4<f32>(a14.y), b1_1, acc14_1);
-                acc14_1 = fma(vec4<f32>(a14.z), b2_1, acc14_1);
-                acc14_1 = fma(vec4<f32>(a14.w), b3_1, acc14_1);
-            }
-        }
-        if (RM > 15u) {
-            let a15 = vec4<f32>(x[xr15 + k4]) * s;
-            {
-                acc15_0 = fma(vec4<f32>(a15.x), b0_0, acc15_0);
-                acc15_0 = fma(vec4<f32>(a15.y), b1_0, acc15_0);
-                acc15_0 = fma(vec4<f32>(a15.z), b2_0, acc15_0);
-                acc15_0 = fma(vec4<f32>(a15.w), b3_0, acc15_0);
-            }
-            if (CN > 1u) {
-                acc15_1 = fma(vec4<f32>(a15.x), b0_1, acc15_1);
-                acc15_1 = fma(vec4<f32>(a15.y), b1_1, acc15_1);
-                acc15_1 = fma(vec4<f32>(a15.z), b2_1, acc15_1);
-                acc15_1 = fma(vec4<f32>(a15.w), b3_1, acc15_1);
+            if (CN > 7u) {
+                acc7_7 = fma(vec4<f32>(a7.x), b0_7, acc7_7);
+                acc7_7 = fma(vec4<f32>(a7.y), b1_7, acc7_7);
+                acc7_7 = fma(vec4<f32>(a7.z), b2_7, acc7_7);
+                acc7_7 = fma(vec4<f32>(a7.w), b3_7, acc7_7);
             }
         }
     }
@@ -358,6 +540,66 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let n = n0 + 1u;
                 if (n < N4) {
                     var v = act(acc0_1 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 2u) {
+                let n = n0 + 2u;
+                if (n < N4) {
+                    var v = act(acc0_2 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 3u) {
+                let n = n0 + 3u;
+                if (n < N4) {
+                    var v = act(acc0_3 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 4u) {
+                let n = n0 + 4u;
+                if (n < N4) {
+                    var v = act(acc0_4 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 5u) {
+                let n = n0 + 5u;
+                if (n < N4) {
+                    var v = act(acc0_5 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 6u) {
+                let n = n0 + 6u;
+                if (n < N4) {
+                    var v = act(acc0_6 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 7u) {
+                let n = n0 + 7u;
+                if (n < N4) {
+                    var v = act(acc0_7 + bias[n]);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -389,6 +631,66 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
+            if (CN > 2u) {
+                let n = n0 + 2u;
+                if (n < N4) {
+                    var v = act(acc1_2 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 3u) {
+                let n = n0 + 3u;
+                if (n < N4) {
+                    var v = act(acc1_3 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 4u) {
+                let n = n0 + 4u;
+                if (n < N4) {
+                    var v = act(acc1_4 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 5u) {
+                let n = n0 + 5u;
+                if (n < N4) {
+                    var v = act(acc1_5 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 6u) {
+                let n = n0 + 6u;
+                if (n < N4) {
+                    var v = act(acc1_6 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 7u) {
+                let n = n0 + 7u;
+                if (n < N4) {
+                    var v = act(acc1_7 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
         }
     }
     {
@@ -408,6 +710,66 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let n = n0 + 1u;
                 if (n < N4) {
                     var v = act(acc2_1 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 2u) {
+                let n = n0 + 2u;
+                if (n < N4) {
+                    var v = act(acc2_2 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 3u) {
+                let n = n0 + 3u;
+                if (n < N4) {
+                    var v = act(acc2_3 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 4u) {
+                let n = n0 + 4u;
+                if (n < N4) {
+                    var v = act(acc2_4 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 5u) {
+                let n = n0 + 5u;
+                if (n < N4) {
+                    var v = act(acc2_5 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 6u) {
+                let n = n0 + 6u;
+                if (n < N4) {
+                    var v = act(acc2_6 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 7u) {
+                let n = n0 + 7u;
+                if (n < N4) {
+                    var v = act(acc2_7 + bias[n]);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -439,6 +801,66 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
+            if (CN > 2u) {
+                let n = n0 + 2u;
+                if (n < N4) {
+                    var v = act(acc3_2 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 3u) {
+                let n = n0 + 3u;
+                if (n < N4) {
+                    var v = act(acc3_3 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 4u) {
+                let n = n0 + 4u;
+                if (n < N4) {
+                    var v = act(acc3_4 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 5u) {
+                let n = n0 + 5u;
+                if (n < N4) {
+                    var v = act(acc3_5 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 6u) {
+                let n = n0 + 6u;
+                if (n < N4) {
+                    var v = act(acc3_6 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 7u) {
+                let n = n0 + 7u;
+                if (n < N4) {
+                    var v = act(acc3_7 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
         }
     }
     if (RM > 4u) {
@@ -458,6 +880,66 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let n = n0 + 1u;
                 if (n < N4) {
                     var v = act(acc4_1 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 2u) {
+                let n = n0 + 2u;
+                if (n < N4) {
+                    var v = act(acc4_2 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 3u) {
+                let n = n0 + 3u;
+                if (n < N4) {
+                    var v = act(acc4_3 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 4u) {
+                let n = n0 + 4u;
+                if (n < N4) {
+                    var v = act(acc4_4 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 5u) {
+                let n = n0 + 5u;
+                if (n < N4) {
+                    var v = act(acc4_5 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 6u) {
+                let n = n0 + 6u;
+                if (n < N4) {
+                    var v = act(acc4_6 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 7u) {
+                let n = n0 + 7u;
+                if (n < N4) {
+                    var v = act(acc4_7 + bias[n]);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -489,6 +971,66 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
+            if (CN > 2u) {
+                let n = n0 + 2u;
+                if (n < N4) {
+                    var v = act(acc5_2 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 3u) {
+                let n = n0 + 3u;
+                if (n < N4) {
+                    var v = act(acc5_3 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 4u) {
+                let n = n0 + 4u;
+                if (n < N4) {
+                    var v = act(acc5_4 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 5u) {
+                let n = n0 + 5u;
+                if (n < N4) {
+                    var v = act(acc5_5 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 6u) {
+                let n = n0 + 6u;
+                if (n < N4) {
+                    var v = act(acc5_6 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 7u) {
+                let n = n0 + 7u;
+                if (n < N4) {
+                    var v = act(acc5_7 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
         }
     }
     if (RM > 6u) {
@@ -508,6 +1050,66 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let n = n0 + 1u;
                 if (n < N4) {
                     var v = act(acc6_1 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 2u) {
+                let n = n0 + 2u;
+                if (n < N4) {
+                    var v = act(acc6_2 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 3u) {
+                let n = n0 + 3u;
+                if (n < N4) {
+                    var v = act(acc6_3 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 4u) {
+                let n = n0 + 4u;
+                if (n < N4) {
+                    var v = act(acc6_4 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 5u) {
+                let n = n0 + 5u;
+                if (n < N4) {
+                    var v = act(acc6_5 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 6u) {
+                let n = n0 + 6u;
+                if (n < N4) {
+                    var v = act(acc6_6 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 7u) {
+                let n = n0 + 7u;
+                if (n < N4) {
+                    var v = act(acc6_7 + bias[n]);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -539,200 +1141,60 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
-        }
-    }
-    if (RM > 8u) {
-        let m = m0 + 8u;
-        if (m < M) {
-            {
-                let n = n0 + 0u;
+            if (CN > 2u) {
+                let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc8_0 + bias[n]);
+                    var v = act(acc7_2 + bias[n]);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
                     y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
-            if (CN > 1u) {
-                let n = n0 + 1u;
+            if (CN > 3u) {
+                let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc8_1 + bias[n]);
+                    var v = act(acc7_3 + bias[n]);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
                     y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
-        }
-    }
-    if (RM > 9u) {
-        let m = m0 + 9u;
-        if (m < M) {
-            {
-                let n = n0 + 0u;
+            if (CN > 4u) {
+                let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc9_0 + bias[n]);
+                    var v = act(acc7_4 + bias[n]);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
                     y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
-            if (CN > 1u) {
-                let n = n0 + 1u;
+            if (CN > 5u) {
+                let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc9_1 + bias[n]);
+                    var v = act(acc7_5 + bias[n]);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
                     y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
-        }
-    }
-    if (RM > 10u) {
-        let m = m0 + 10u;
-        if (m < M) {
-            {
-                let n = n0 + 0u;
+            if (CN > 6u) {
+                let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc10_0 + bias[n]);
+                    var v = act(acc7_6 + bias[n]);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
                     y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
-            if (CN > 1u) {
-                let n = n0 + 1u;
+            if (CN > 7u) {
+                let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc10_1 + bias[n]);
-                    if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
-                    }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
-                }
-            }
-        }
-    }
-    if (RM > 11u) {
-        let m = m0 + 11u;
-        if (m < M) {
-            {
-                let n = n0 + 0u;
-                if (n < N4) {
-                    var v = act(acc11_0 + bias[n]);
-                    if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
-                    }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
-                }
-            }
-            if (CN > 1u) {
-                let n = n0 + 1u;
-                if (n < N4) {
-                    var v = act(acc11_1 + bias[n]);
-                    if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
-                    }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
-                }
-            }
-        }
-    }
-    if (RM > 12u) {
-        let m = m0 + 12u;
-        if (m < M) {
-            {
-                let n = n0 + 0u;
-                if (n < N4) {
-                    var v = act(acc12_0 + bias[n]);
-                    if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
-                    }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
-                }
-            }
-            if (CN > 1u) {
-                let n = n0 + 1u;
-                if (n < N4) {
-                    var v = act(acc12_1 + bias[n]);
-                    if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
-                    }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
-                }
-            }
-        }
-    }
-    if (RM > 13u) {
-        let m = m0 + 13u;
-        if (m < M) {
-            {
-                let n = n0 + 0u;
-                if (n < N4) {
-                    var v = act(acc13_0 + bias[n]);
-                    if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
-                    }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
-                }
-            }
-            if (CN > 1u) {
-                let n = n0 + 1u;
-                if (n < N4) {
-                    var v = act(acc13_1 + bias[n]);
-                    if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
-                    }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
-                }
-            }
-        }
-    }
-    if (RM > 14u) {
-        let m = m0 + 14u;
-        if (m < M) {
-            {
-                let n = n0 + 0u;
-                if (n < N4) {
-                    var v = act(acc14_0 + bias[n]);
-                    if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
-                    }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
-                }
-            }
-            if (CN > 1u) {
-                let n = n0 + 1u;
-                if (n < N4) {
-                    var v = act(acc14_1 + bias[n]);
-                    if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
-                    }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
-                }
-            }
-        }
-    }
-    if (RM > 15u) {
-        let m = m0 + 15u;
-        if (m < M) {
-            {
-                let n = n0 + 0u;
-                if (n < N4) {
-                    var v = act(acc15_0 + bias[n]);
-                    if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
-                    }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
-                }
-            }
-            if (CN > 1u) {
-                let n = n0 + 1u;
-                if (n < N4) {
-                    var v = act(acc15_1 + bias[n]);
+                    var v = act(acc7_7 + bias[n]);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }

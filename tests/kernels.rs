@@ -371,12 +371,15 @@ fn check_preprocess(p: &Preprocess, st: Storage, slots: u32, seed: u64) {
 
 const ACTS: [Act; 5] = [Act::None, Act::Relu, Act::Relu6, Act::Silu, Act::Sigmoid];
 
-/// Subgroup-broadcast kernels (1x1 and dense), run only where the adapter's subgroups are exactly 8 wide.
-const SUBGROUP_VARIANTS: [Variant; 4] = [
+/// Subgroup-broadcast kernels (1x1 and dense), run only where the adapter's subgroups are
+/// exactly 8 wide: every block the plan picks (4|8 rows x 1|2|4|8 columns) is covered by one
+/// with the same code paths (row blocks 4 and 8, column blocks 1, 2, 4 and 8).
+const SUBGROUP_VARIANTS: [Variant; 5] = [
     Variant::SubgroupBlocked { rm: 4, cn: 1 },
+    Variant::SubgroupBlocked { rm: 4, cn: 4 },
     Variant::SubgroupBlocked { rm: 8, cn: 2 },
-    Variant::SubgroupBlocked { rm: 16, cn: 1 },
-    Variant::SubgroupBlocked { rm: 16, cn: 2 },
+    Variant::SubgroupBlocked { rm: 8, cn: 4 },
+    Variant::SubgroupBlocked { rm: 8, cn: 8 },
 ];
 
 fn subgroups_of_8() -> bool {
@@ -384,24 +387,32 @@ fn subgroups_of_8() -> bool {
     r.subgroups && r.subgroup_sizes == (8, 8)
 }
 
-/// Every GEMM-like kernel variant: the tiled one and each register block the shaders support.
-const GEMM_VARIANTS: [Variant; 7] = [
+/// Every GEMM-like kernel variant: the tiled one and register blocks covering rows 4 and 8
+/// and columns 1, 2, 4 and 8.
+const GEMM_VARIANTS: [Variant; 6] = [
     Variant::Tiled,
     Variant::RegisterBlocked { rm: 4, cn: 1 },
-    Variant::RegisterBlocked { rm: 4, cn: 2 },
+    Variant::RegisterBlocked { rm: 4, cn: 8 },
     Variant::RegisterBlocked { rm: 8, cn: 1 },
     Variant::RegisterBlocked { rm: 8, cn: 2 },
-    Variant::RegisterBlocked { rm: 16, cn: 1 },
-    Variant::RegisterBlocked { rm: 16, cn: 2 },
+    Variant::RegisterBlocked { rm: 8, cn: 4 },
 ];
-const DEPTHWISE_VARIANTS: [Variant; 3] =
-    [Variant::Tiled, Variant::RegisterBlocked { rm: 4, cn: 1 }, Variant::RegisterBlocked { rm: 8, cn: 1 }];
 
 /// The 1x1 and dense variants this adapter can run: every GEMM variant, plus the subgroup ones
 /// where subgroups are exactly 8 wide.
 fn gemm_variants() -> Vec<Variant> {
     let sg: &[Variant] = if subgroups_of_8() { &SUBGROUP_VARIANTS } else { &[] };
     GEMM_VARIANTS.iter().chain(sg).copied().collect()
+}
+
+/// The depthwise variants this adapter can run (the subgroup ones where subgroups are 8 wide).
+fn depthwise_variants() -> Vec<Variant> {
+    let mut v =
+        vec![Variant::Tiled, Variant::RegisterBlocked { rm: 4, cn: 1 }, Variant::RegisterBlocked { rm: 8, cn: 1 }];
+    if subgroups_of_8() {
+        v.extend([Variant::SubgroupBlocked { rm: 4, cn: 1 }, Variant::SubgroupBlocked { rm: 8, cn: 1 }]);
+    }
+    v
 }
 
 fn random_pointwise(rng: &mut Rng) -> Pointwise {
@@ -472,7 +483,7 @@ fn depthwise_random_shapes() {
     let mut rng = Rng::new(2);
     for i in 0..10u64 {
         let p = random_depthwise(&mut rng);
-        for variant in DEPTHWISE_VARIANTS {
+        for variant in depthwise_variants() {
             check_depthwise(&Depthwise { variant, ..p.clone() }, Storage::F32, 3, 2, 200 + i);
         }
     }
@@ -602,7 +613,7 @@ fn f16_storage_random_shapes() {
             check_pointwise(&Pointwise { variant, ..p.clone() }, st, 3, 2, 700 + i);
         }
         let d = random_depthwise(&mut rng);
-        for variant in DEPTHWISE_VARIANTS {
+        for variant in depthwise_variants() {
             check_depthwise(&Depthwise { variant, ..d.clone() }, st, 3, 2, 800 + i);
         }
         let c = random_conv(&mut rng);

@@ -43,8 +43,10 @@ impl Depthwise {
         match self.variant {
             Variant::Tiled => (ceil_div(self.ho * self.wo * c4, 64), 1),
             // `rm` output pixels along x per thread.
-            Variant::RegisterBlocked { rm, .. } | Variant::SubgroupBlocked { rm, .. } => {
-                (ceil_div(self.ho * ceil_div(self.wo, rm) * c4, 64), 1)
+            Variant::RegisterBlocked { rm, .. } => (ceil_div(self.ho * ceil_div(self.wo, rm) * c4, 64), 1),
+            // Subgroups of 8 lanes share a channel vec4 and take 8 blocks of `rm` pixels.
+            Variant::SubgroupBlocked { rm, .. } => {
+                (ceil_div(8 * c4 * ceil_div(self.ho * ceil_div(self.wo, rm), 8), 64), 1)
             }
         }
     }

@@ -176,6 +176,11 @@ pub static DEPTHWISE_RB: Shader = Shader {
     source: include_str!("../../shaders/depthwise_rb.wgsl"),
     writable: &[false, false, false, false, true],
 };
+pub static DEPTHWISE_SG: Shader = Shader {
+    name: "depthwise_sg",
+    source: include_str!("../../shaders/depthwise_sg.wgsl"),
+    writable: &[false, false, false, false, true],
+};
 pub static CONV2D_RB: Shader = Shader {
     name: "conv2d_rb",
     source: include_str!("../../shaders/conv2d_rb.wgsl"),
@@ -195,6 +200,7 @@ pub static ALL_SHADERS: &[&Shader] = &[
     &CONV2D_RB,
     &POINTWISE_SG,
     &CONV2D_SG,
+    &DEPTHWISE_SG,
     &GATE_COMPACT,
     &FMA_PEAK,
 ];
@@ -212,8 +218,8 @@ pub enum Variant {
         rm: u32,
         cn: u32,
     },
-    /// 1x1 convolutions only: register-blocked, weights shared across a subgroup of exactly 8
-    /// consecutive invocations by broadcast.
+    /// Register-blocked, weights shared across a subgroup of exactly 8 consecutive
+    /// invocations by broadcast (1x1, dense and depthwise convolutions).
     SubgroupBlocked {
         rm: u32,
         cn: u32,
@@ -225,7 +231,8 @@ pub enum Variant {
 pub enum KernelProfile {
     Tiled,
     RegisterBlocked,
-    /// Register-blocked, with subgroup broadcasts for 1x1 and dense convolutions (subgroups of 8).
+    /// Register-blocked, with subgroup broadcasts for 1x1, dense and depthwise convolutions
+    /// (subgroups of 8).
     RegisterBlockedSubgroup,
 }
 
@@ -268,28 +275,40 @@ impl KernelProfile {
                     let (a, b) = v.split_once(',')?;
                     Some((a.trim().parse().ok()?, b.trim().parse().ok()?))
                 }) {
-                    if matches!(rm, 4 | 8 | 16) && matches!(cn, 1 | 2) {
+                    if matches!(rm, 4 | 8) && matches!(cn, 1 | 2 | 4 | 8) {
                         return Variant::RegisterBlocked { rm, cn };
                     }
                 }
-                let cn = if pad4(n) / 4 >= 2 { 2 } else { 1 };
+                let n4 = pad4(n) / 4;
                 let rm = if m >= 64 { 8 } else { 4 };
+                // Subgroup kernels load a weight block once per 8 lanes, so wider column blocks
+                // pay: each activation load then feeds 4*cn FMAs. Measured per layer on lavapipe
+                // (docs/PERFORMANCE.md): 8 x 8 wins from 64 pixels and 24 channels up, 4 x 4
+                // on the small extras and heads; the plain family keeps its measured 8 x 2.
+                let cn = match self {
+                    KernelProfile::RegisterBlockedSubgroup if n4 >= 6 && m >= 64 => 8,
+                    KernelProfile::RegisterBlockedSubgroup if n4 >= 3 => 4,
+                    _ if n4 >= 2 => 2,
+                    _ => 1,
+                };
                 Variant::RegisterBlocked { rm, cn }
             }
         }
     }
 
-    /// Depthwise: `rm` output pixels along x per thread (4 or 8).
+    /// Depthwise: `rm` output pixels along x per thread (4 or 8); with subgroups of 8 the
+    /// lanes of a subgroup share a channel and its tap weights.
     pub fn depthwise_variant(self) -> Variant {
+        // 8 pixels per thread measured ~30 % faster than 4 on lavapipe (docs/PERFORMANCE.md);
+        // tuning knobs: GATED_SSD_DW_RX=4|8, GATED_SSD_DW_SG=0 for the plain kernel.
+        let rm = std::env::var("GATED_SSD_DW_RX").ok().and_then(|v| v.parse().ok()).filter(|r| matches!(r, 4 | 8));
+        let rm = rm.unwrap_or(8);
         match self {
             KernelProfile::Tiled => Variant::Tiled,
+            KernelProfile::RegisterBlockedSubgroup if std::env::var("GATED_SSD_DW_SG").as_deref() != Ok("0") => {
+                Variant::SubgroupBlocked { rm, cn: 1 }
+            }
             KernelProfile::RegisterBlocked | KernelProfile::RegisterBlockedSubgroup => {
-                // 8 measured no faster than 4 on lavapipe (GATED_SSD_DW_RX=8 to try).
-                let rm = std::env::var("GATED_SSD_DW_RX")
-                    .ok()
-                    .and_then(|v| v.parse().ok())
-                    .filter(|r| matches!(r, 4 | 8))
-                    .unwrap_or(4);
                 Variant::RegisterBlocked { rm, cn: 1 }
             }
         }
@@ -315,6 +334,7 @@ impl Kernel {
             Kernel::Pointwise(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) => &POINTWISE_SG,
             Kernel::Pointwise(k) if k.variant != Variant::Tiled => &POINTWISE_RB,
             Kernel::Pointwise(_) => &POINTWISE,
+            Kernel::Depthwise(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) => &DEPTHWISE_SG,
             Kernel::Depthwise(k) if k.variant != Variant::Tiled => &DEPTHWISE_RB,
             Kernel::Depthwise(_) => &DEPTHWISE,
             Kernel::Conv2d(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) => &CONV2D_SG,
