@@ -1,0 +1,86 @@
+//! Per-launch times of every convolution under several kernel settings, to choose block sizes.
+//!
+//! Each argument is one setting: environment assignments joined by `+`, e.g.
+//!
+//! ```sh
+//! cargo run --release --example block_scan -- GATED_SSD_RB=8,2 GATED_SSD_RB=8,8
+//! cargo run --release --example block_scan -- GATED_SSD_DW_RX=4+GATED_SSD_DW_SG=0 GATED_SSD_DW_RX=8
+//! ```
+//!
+//! Settings are interleaved over 3 repetitions on the six demo frames, and every launch keeps
+//! its minimum over repetitions and two profiles each, so that a busy host's spikes drop out.
+//! Prints one row per launch (shape, ms per setting, the fastest) and the sums.
+
+use std::collections::HashMap;
+use std::time::Instant;
+
+use gated_ssd::kernels::{Dtype, Kernel, KernelProfile};
+
+const WEIGHTS: &str = "weights/person.safetensors";
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let settings: Vec<String> = std::env::args().skip(1).collect();
+    if settings.is_empty() {
+        return Err("give one or more settings, e.g. GATED_SSD_RB=8,2 GATED_SSD_RB=8,8".into());
+    }
+    let ctx = gated_ssd::GpuContext::new()?;
+    let wf = gated_ssd::weights::WeightFile::open(WEIGHTS.as_ref())?;
+    let graph = gated_ssd::model::build_stored(&wf, KernelProfile::RegisterBlockedSubgroup, Dtype::F32)?;
+    let shapes: HashMap<String, String> = graph
+        .ops
+        .iter()
+        .filter_map(|op| {
+            let s = match &op.kernel {
+                Kernel::Pointwise(p) => format!("1x1 m{} k{} n{}", p.m, p.k, p.n),
+                Kernel::Conv2d(p) => format!("{}x{}/{} {}->{} {}x{}", p.kh, p.kw, p.stride, p.ci, p.co, p.ho, p.wo),
+                Kernel::Depthwise(p) => format!("dw{}/{} c{} {}x{}", p.ks, p.stride, p.c, p.ho, p.wo),
+                _ => return None,
+            };
+            Some((op.name.clone(), s))
+        })
+        .collect();
+    let frames: Vec<image::DynamicImage> =
+        (0..6).map(|i| image::open(format!("examples/six_cam/frames/cam{i}.jpg"))).collect::<Result<_, _>>()?;
+
+    let mut best: HashMap<(String, usize), f64> = HashMap::new();
+    let mut order = Vec::new();
+    for rep in 0..3 {
+        for (si, setting) in settings.iter().enumerate() {
+            for kv in setting.split('+') {
+                let (k, v) = kv.split_once('=').ok_or_else(|| format!("{kv}: expected NAME=VALUE"))?;
+                std::env::set_var(k, v);
+            }
+            let t = Instant::now();
+            let det = gated_ssd::Detector::from_path(ctx.clone(), WEIGHTS, Default::default())?;
+            let load_s = t.elapsed().as_secs_f64();
+            let (a, b) = (det.profile_ops(&frames)?, det.profile_ops(&frames)?);
+            let mut sum = 0.0;
+            for (x, y) in a.iter().zip(&b) {
+                let ms = x.ms.min(y.ms);
+                sum += ms;
+                if rep == 0 && si == 0 {
+                    order.push(x.name.clone());
+                }
+                let e = best.entry((x.name.clone(), si)).or_insert(f64::MAX);
+                *e = e.min(ms);
+            }
+            eprintln!("rep {rep} {setting}: load {load_s:.1} s, all launches {sum:.1} ms");
+        }
+    }
+
+    let mut sums = vec![0.0; settings.len()];
+    for name in &order {
+        let Some(shape) = shapes.get(name) else { continue };
+        let row: Vec<f64> = (0..settings.len()).map(|si| best[&(name.clone(), si)]).collect();
+        let fastest = (0..row.len()).min_by(|&a, &b| row[a].total_cmp(&row[b])).unwrap_or(0);
+        for (s, r) in sums.iter_mut().zip(&row) {
+            *s += r;
+        }
+        let cells: Vec<String> = row.iter().map(|r| format!("{r:7.2}")).collect();
+        println!("{name:42} {shape:28} {}  fastest: {}", cells.join(" "), settings[fastest]);
+    }
+    for (setting, s) in settings.iter().zip(&sums) {
+        println!("sum over convolutions, {setting}: {s:.1} ms");
+    }
+    Ok(())
+}
