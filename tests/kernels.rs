@@ -410,7 +410,13 @@ fn depthwise_variants() -> Vec<Variant> {
     let mut v =
         vec![Variant::Tiled, Variant::RegisterBlocked { rm: 4, cn: 1 }, Variant::RegisterBlocked { rm: 8, cn: 1 }];
     if subgroups_of_8() {
-        v.extend([Variant::SubgroupBlocked { rm: 4, cn: 1 }, Variant::SubgroupBlocked { rm: 8, cn: 1 }]);
+        // depthwise_sg: rm pixels along x, cn output rows.
+        v.extend([
+            Variant::SubgroupBlocked { rm: 4, cn: 1 },
+            Variant::SubgroupBlocked { rm: 8, cn: 1 },
+            Variant::SubgroupBlocked { rm: 4, cn: 2 },
+            Variant::SubgroupBlocked { rm: 8, cn: 2 },
+        ]);
     }
     v
 }

@@ -32,8 +32,11 @@ impl Depthwise {
             ("PAD_L", self.pad_l as f64),
             ("ACT", self.act as u32 as f64),
         ];
-        if let Variant::RegisterBlocked { rm, .. } | Variant::SubgroupBlocked { rm, .. } = self.variant {
-            c.push(("RX", rm as f64));
+        match self.variant {
+            Variant::Tiled => {}
+            Variant::RegisterBlocked { rm, .. } => c.push(("RX", rm as f64)),
+            // depthwise_sg: `rm` pixels along x and `cn` output rows per thread.
+            Variant::SubgroupBlocked { rm, cn } => c.extend([("RX", rm as f64), ("RY", cn as f64)]),
         }
         c
     }
@@ -44,9 +47,9 @@ impl Depthwise {
             Variant::Tiled => (ceil_div(self.ho * self.wo * c4, 64), 1),
             // `rm` output pixels along x per thread.
             Variant::RegisterBlocked { rm, .. } => (ceil_div(self.ho * ceil_div(self.wo, rm) * c4, 64), 1),
-            // Subgroups of 8 lanes share a channel vec4 and take 8 blocks of `rm` pixels.
-            Variant::SubgroupBlocked { rm, .. } => {
-                (ceil_div(8 * c4 * ceil_div(self.ho * ceil_div(self.wo, rm), 8), 64), 1)
+            // Subgroups of 8 lanes share a channel vec4 and take 8 blocks of `cn` rows x `rm` pixels.
+            Variant::SubgroupBlocked { rm, cn } => {
+                (ceil_div(8 * c4 * ceil_div(ceil_div(self.ho, cn) * ceil_div(self.wo, rm), 8), 64), 1)
             }
         }
     }

@@ -219,7 +219,8 @@ pub enum Variant {
         cn: u32,
     },
     /// Register-blocked, weights shared across a subgroup of exactly 8 consecutive
-    /// invocations by broadcast (1x1, dense and depthwise convolutions).
+    /// invocations by broadcast (1x1, dense and depthwise convolutions; depthwise: `rm` pixels
+    /// along x x `cn` output rows).
     SubgroupBlocked {
         rm: u32,
         cn: u32,
@@ -306,7 +307,10 @@ impl KernelProfile {
         match self {
             KernelProfile::Tiled => Variant::Tiled,
             KernelProfile::RegisterBlockedSubgroup if std::env::var("GATED_SSD_DW_SG").as_deref() != Ok("0") => {
-                Variant::SubgroupBlocked { rm, cn: 1 }
+                // `cn` = output rows per thread (GATED_SSD_DW_RY=1|2).
+                let ry =
+                    std::env::var("GATED_SSD_DW_RY").ok().and_then(|v| v.parse().ok()).filter(|r| matches!(r, 1 | 2));
+                Variant::SubgroupBlocked { rm, cn: ry.unwrap_or(2) }
             }
             KernelProfile::RegisterBlocked | KernelProfile::RegisterBlockedSubgroup => {
                 Variant::RegisterBlocked { rm, cn: 1 }

@@ -364,12 +364,6 @@ MAX_KS = 5
 MAX_SEG = (MAX_RX - 1) * 2 + MAX_KS  # input pixels a row segment needs at stride 2
 
 
-SG_DW_INTRO = """// Subgroup variant (depthwise_sg.wgsl), for adapters whose subgroups are exactly 8
-// consecutive invocations: the 8 lanes share one channel vec4 and take 8 consecutive blocks of
-// RX output pixels (in row-major order over the output), so each lane loads at most 4 of the
-// KS*KS tap weights and gets the rest by subgroupBroadcast instead of loading all of them.
-"""
-
 PLAIN_DW_MAIN = """@compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let xb = (WO + RX - 1u) / RX;
@@ -381,31 +375,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let q = i / C4;
 """
 
-SG_DW_MAIN = """@compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
-    let xb = (WO + RX - 1u) / RX;
-    let nq = HO * xb;
-    let sg = gid.x / 8u;
-    let c = sg % C4;
-    let qg = sg / C4;
-    // Leave only when the whole subgroup is past the end: the broadcasts need every lane.
-    if (qg * 8u >= nq) {
-        return;
-    }
-    // Lanes past the last pixel block compute the last one again and do not store it.
-    let live = qg * 8u + lane < nq;
-    let q = min(qg * 8u + lane, nq - 1u);
-"""
-
-
 def dw_taps(ks, indent):
     """The weight vectors of a KS x KS kernel, tap t from lane t % 8 of load t / 8."""
     pad = " " * indent
     return [pad + f"let t{t} = subgroupBroadcast(wl{t // 8}, {t % 8}u);" for t in range(ks * ks)]
 
 
-def depthwise(subgroup=False):
-    L = [HEADER, (SG_DW_INTRO if subgroup else "") + """// Depthwise KSxKS convolution for CPU adapters: each thread computes RX consecutive output
+def depthwise():
+    L = [HEADER, """// Depthwise KSxKS convolution for CPU adapters: each thread computes RX consecutive output
 // pixels along x for one vec4 of channels, loading each input row segment once into
 // registers and reusing it for every tap and pixel (RX pixels x KS taps per row from
 // (RX-1)*STRIDE + KS loads instead of RX*KS). Same contract and bindings as depthwise.wgsl.
@@ -430,7 +407,7 @@ override RX: u32 = 4u;      // output pixels per thread: 4 or 8
 @group(0) @binding(4) var<storage, read_write> y: array<vec4<f32>>;
 
 """ + ACT.replace("        case 4u: { return vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-v)); }\n", "") + """
-""" + (SG_DW_MAIN if subgroup else PLAIN_DW_MAIN) + """    let ox0 = (q % xb) * RX;
+""" + PLAIN_DW_MAIN + """    let ox0 = (q % xb) * RX;
     let oy = q / xb;
     let k = gid.z;
     let xbase = frames[k] * H * W * C4;
@@ -439,45 +416,126 @@ override RX: u32 = 4u;      // output pixels per thread: 4 or 8
 """]
     for p in range(MAX_RX):
         L.append(f"    var acc{p} = b;")
-    if subgroup:
-        # Taps are unrolled (broadcast lanes must be constants), once per kernel size; the
-        # size the pipeline does not use folds away.
-        L.append("    // Lane l loads taps l, l + 8, l + 16 and l + 24 (as far as KS*KS reaches).")
-        L.append("    let wl0 = w[min(lane, KS * KS - 1u) * C4 + c];")
-        for q in range(1, 4):
-            L.append(f"    var wl{q} = wl0;")
-            L += wrap(f"KS * KS > {8 * q}u", [f"wl{q} = w[min({8 * q}u + lane, KS * KS - 1u) * C4 + c];"], 4)
-        branches = []
-        for ks in (3, MAX_KS):
-            B = dw_taps(ks, 0)
-            for ky in range(ks):
-                row = [f"let iy = i32(oy * STRIDE + {ky}u) - i32(PAD_T);",
-                       "if (iy >= 0 && iy < i32(H)) {",
-                       "    let row = xbase + u32(iy) * W * C4 + c;"]
-                row += ["    " + l for l in dw_row(ks, lambda kx, ky=ky, ks=ks: f"t{ky * ks + kx}")]
-                row.append("}")
-                B += wrap(None, row, 0)
-            branches.append(B)
-        L.append("    if (KS == 3u) {")
-        L += ["        " + l for l in branches[0]]
-        L.append("    } else {")
-        L += ["        " + l for l in branches[1]]
-        L.append("    }")
-    else:
-        L.append("    for (var ky = 0u; ky < KS; ky++) {")
-        L.append("        let iy = i32(oy * STRIDE + ky) - i32(PAD_T);")
-        L.append("        if (iy < 0 || iy >= i32(H)) {")
-        L.append("            continue;")
-        L.append("        }")
-        L.append("        let row = xbase + u32(iy) * W * C4 + c;")
-        L += ["        " + l for l in dw_row(None, None)]
-        L.append("    }")
+    L.append("    for (var ky = 0u; ky < KS; ky++) {")
+    L.append("        let iy = i32(oy * STRIDE + ky) - i32(PAD_T);")
+    L.append("        if (iy < 0 || iy >= i32(H)) {")
+    L.append("            continue;")
+    L.append("        }")
+    L.append("        let row = xbase + u32(iy) * W * C4 + c;")
+    L += ["        " + l for l in dw_row(None, None)]
+    L.append("    }")
     L.append("    let ybase = (k * HO + oy) * WO;")
     for p in range(MAX_RX):
-        live = " && live" if subgroup else ""
-        L.append(f"    if (RX > {p}u && ox0 + {p}u < WO{live}) {{")
+        L.append(f"    if (RX > {p}u && ox0 + {p}u < WO) {{")
         L.append(f"        y[(ybase + ox0 + {p}u) * C4 + c] = act(acc{p});")
         L.append("    }")
+    L.append("}")
+    return "\n".join(L) + "\n"
+
+
+MAX_RY = 2    # output rows per thread in depthwise_sg (override RY: 1 or 2)
+
+
+def depthwise_sg():
+    """depthwise_sg.wgsl: RY rows x RX pixels per thread, taps shared by subgroup broadcast.
+    The input rows of the RY output rows overlap (KS - STRIDE rows in common), so each input
+    row segment is loaded once and feeds every output row it belongs to. Kernel size and
+    stride are unrolled per branch (broadcast lanes and register indices must be constants)."""
+    L = [HEADER, """// Subgroup depthwise KSxKS convolution for adapters whose subgroups are exactly 8 consecutive
+// invocations (lavapipe on AVX2): each thread computes RY output rows x RX output pixels
+// along x for one vec4 of channels. The 8 lanes of a subgroup share the channel vec4 and take
+// 8 consecutive pixel blocks (row-major over the output), so each lane loads at most 4 of the
+// KS*KS tap weights and gets the rest by subgroupBroadcast; each input row segment is loaded
+// once into registers and feeds every tap, pixel and output row that uses it. Same contract and
+// bindings as depthwise.wgsl.
+//   y[k][oy][ox][c] = act(b[c] + sum_{ky,kx} x[f][oy*S-PT+ky][ox*S-PL+kx][c] * w[ky][kx][c])
+
+override H: u32;
+override W: u32;
+override C4: u32;
+override HO: u32;
+override WO: u32;
+override KS: u32;
+override STRIDE: u32;
+override PAD_T: u32;
+override PAD_L: u32;
+override ACT: u32 = 0u;
+override RX: u32 = 8u;      // output pixels along x per thread: 4 or 8
+override RY: u32 = 2u;      // output rows per thread: 1 or 2
+
+@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> frames: array<u32>;
+@group(0) @binding(4) var<storage, read_write> y: array<vec4<f32>>;
+
+""" + ACT.replace("        case 4u: { return vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-v)); }\n", "") + """
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
+    let xb = (WO + RX - 1u) / RX;
+    let nq = ((HO + RY - 1u) / RY) * xb;
+    let sg = gid.x / 8u;
+    let c = sg % C4;
+    let qg = sg / C4;
+    // Leave only when the whole subgroup is past the end: the broadcasts need every lane.
+    if (qg * 8u >= nq) {
+        return;
+    }
+    // Lanes past the last pixel block compute the last one again and do not store it.
+    let live = qg * 8u + lane < nq;
+    let q = min(qg * 8u + lane, nq - 1u);
+    let ox0 = (q % xb) * RX;
+    let oy0 = (q / xb) * RY;
+    let k = gid.z;
+    let xbase = frames[k] * H * W * C4;
+    let ix0 = i32(ox0 * STRIDE) - i32(PAD_L);
+    let b = bias[c];
+"""]
+    for j in range(MAX_RY):
+        L.append("    " + " ".join(f"var acc{j}_{p} = b;" for p in range(MAX_RX)))
+    L.append("    // Lane l loads taps l, l + 8, l + 16 and l + 24 (as far as KS*KS reaches).")
+    L.append("    let wl0 = w[min(lane, KS * KS - 1u) * C4 + c];")
+    for q in range(1, 4):
+        L.append(f"    var wl{q} = wl0;")
+        L += wrap(f"KS * KS > {8 * q}u", [f"wl{q} = w[min({8 * q}u + lane, KS * KS - 1u) * C4 + c];"], 4)
+    branches = []
+    for ks in (3, MAX_KS):
+        for st in (1, 2):
+            B = dw_taps(ks, 0)
+            for r in range((MAX_RY - 1) * st + ks):
+                row = [f"let iy = i32(oy0 * STRIDE + {r}u) - i32(PAD_T);",
+                       "if (iy >= 0 && iy < i32(H)) {",
+                       "    let row = xbase + u32(iy) * W * C4 + c;",
+                       f"    var v: array<vec4<f32>, {(MAX_RX - 1) * st + ks}>;"]
+                for sx in range((MAX_RX - 1) * st + ks):
+                    load = [f"let ix = ix0 + {sx};",
+                            "if (ix >= 0 && ix < i32(W)) {",
+                            f"    v[{sx}] = x[row + u32(ix) * C4];",
+                            "}"]
+                    row += ["    " + l for l in wrap(f"(RX - 1u) * {st}u + {ks}u > {sx}u" if sx >= st * 3 + ks else None, load, 0)]
+                for j in range(MAX_RY):
+                    ky = r - j * st
+                    if not 0 <= ky < ks:
+                        continue
+                    taps = []
+                    for kx in range(ks):
+                        for p in range(MAX_RX):
+                            fma = f"acc{j}_{p} = fma(v[{p * st + kx}], t{ky * ks + kx}, acc{j}_{p});"
+                            taps += [fma] if p < 4 else [f"if (RX > {p}u) {{", "    " + fma, "}"]
+                    row += ["    " + l for l in wrap("RY > 1u" if j > 0 else None, taps, 0)]
+                row.append("}")
+                B += wrap("RY > 1u" if r >= ks else None, row, 0)
+            branches.append((f"KS == {ks}u && STRIDE == {st}u", B))
+    for n, (cond, B) in enumerate(branches):
+        head = f"if ({cond}) {{" if n == 0 else (f"}} else if ({cond}) {{" if n < len(branches) - 1 else "} else {")
+        L.append("    " + head)
+        L += ["        " + l for l in B]
+    L.append("    }")
+    for j in range(MAX_RY):
+        for p in range(MAX_RX):
+            L.append(f"    if (RY > {j}u && oy0 + {j}u < HO && RX > {p}u && ox0 + {p}u < WO && live) {{")
+            L.append(f"        y[((k * HO + oy0 + {j}u) * WO + ox0 + {p}u) * C4 + c] = act(acc{j}_{p});")
+            L.append("    }")
     L.append("}")
     return "\n".join(L) + "\n"
 
@@ -509,7 +567,7 @@ def dw_row(ks, tap):
 def main():
     for name, text in (("pointwise_rb.wgsl", pointwise()), ("pointwise_sg.wgsl", pointwise(subgroup=True)),
                        ("conv2d_rb.wgsl", conv2d()), ("conv2d_sg.wgsl", conv2d(subgroup=True)),
-                       ("depthwise_rb.wgsl", depthwise()), ("depthwise_sg.wgsl", depthwise(subgroup=True))):
+                       ("depthwise_rb.wgsl", depthwise()), ("depthwise_sg.wgsl", depthwise_sg())):
         path = os.path.join(ROOT, "shaders", name)
         with open(path, "w") as f:
             f.write(typed_storage(text))
