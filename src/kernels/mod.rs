@@ -302,21 +302,23 @@ impl KernelProfile {
     pub fn depthwise_variant(self) -> Variant {
         // 8 pixels per thread measured ~30 % faster than 4 on lavapipe (docs/PERFORMANCE.md);
         // tuning knobs: GATED_SSD_DW_RX=4|8, GATED_SSD_DW_SG=0 for the plain kernel.
-        let rm = std::env::var("GATED_SSD_DW_RX").ok().and_then(|v| v.parse().ok()).filter(|r| matches!(r, 4 | 8));
-        let rm = rm.unwrap_or(8);
+        let rm = env_choice("GATED_SSD_DW_RX", &[4, 8]).unwrap_or(8);
         match self {
             KernelProfile::Tiled => Variant::Tiled,
             KernelProfile::RegisterBlockedSubgroup if std::env::var("GATED_SSD_DW_SG").as_deref() != Ok("0") => {
                 // `cn` = output rows per thread (GATED_SSD_DW_RY=1|2).
-                let ry =
-                    std::env::var("GATED_SSD_DW_RY").ok().and_then(|v| v.parse().ok()).filter(|r| matches!(r, 1 | 2));
-                Variant::SubgroupBlocked { rm, cn: ry.unwrap_or(2) }
+                Variant::SubgroupBlocked { rm, cn: env_choice("GATED_SSD_DW_RY", &[1, 2]).unwrap_or(2) }
             }
             KernelProfile::RegisterBlocked | KernelProfile::RegisterBlockedSubgroup => {
                 Variant::RegisterBlocked { rm, cn: 1 }
             }
         }
     }
+}
+
+/// A tuning knob: the value of environment variable `name` when it is one of `allowed`.
+fn env_choice(name: &str, allowed: &[u32]) -> Option<u32> {
+    std::env::var(name).ok()?.parse().ok().filter(|v| allowed.contains(v))
 }
 
 /// One kernel launch description: which shader, its constants, its workgroup grid per slot.

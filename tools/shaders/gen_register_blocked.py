@@ -364,16 +364,28 @@ MAX_KS = 5
 MAX_SEG = (MAX_RX - 1) * 2 + MAX_KS  # input pixels a row segment needs at stride 2
 
 
-PLAIN_DW_MAIN = """@compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let xb = (WO + RX - 1u) / RX;
-    let i = gid.x;
-    if (i >= HO * xb * C4) {
-        return;
-    }
-    let c = i % C4;
-    let q = i / C4;
-"""
+def dw_decls(block_overrides):
+    """Overrides, bindings and activation of both depthwise kernels (the block sizes differ)."""
+    return """override H: u32;
+override W: u32;
+override C4: u32;
+override HO: u32;
+override WO: u32;
+override KS: u32;
+override STRIDE: u32;
+override PAD_T: u32;
+override PAD_L: u32;
+override ACT: u32 = 0u;
+""" + block_overrides + """
+
+@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> frames: array<u32>;
+@group(0) @binding(4) var<storage, read_write> y: array<vec4<f32>>;
+
+""" + ACT.replace("        case 4u: { return vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-v)); }\n", "")
+
 
 def dw_taps(ks, indent):
     """The weight vectors of a KS x KS kernel, tap t from lane t % 8 of load t / 8."""
@@ -388,26 +400,17 @@ def depthwise():
 // (RX-1)*STRIDE + KS loads instead of RX*KS). Same contract and bindings as depthwise.wgsl.
 //   y[k][oy][ox][c] = act(b[c] + sum_{ky,kx} x[f][oy*S-PT+ky][ox*S-PL+kx][c] * w[ky][kx][c])
 
-override H: u32;
-override W: u32;
-override C4: u32;
-override HO: u32;
-override WO: u32;
-override KS: u32;
-override STRIDE: u32;
-override PAD_T: u32;
-override PAD_L: u32;
-override ACT: u32 = 0u;
-override RX: u32 = 4u;      // output pixels per thread: 4 or 8
-
-@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
-@group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> frames: array<u32>;
-@group(0) @binding(4) var<storage, read_write> y: array<vec4<f32>>;
-
-""" + ACT.replace("        case 4u: { return vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-v)); }\n", "") + """
-""" + PLAIN_DW_MAIN + """    let ox0 = (q % xb) * RX;
+""" + dw_decls("override RX: u32 = 4u;      // output pixels per thread: 4 or 8") + """
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let xb = (WO + RX - 1u) / RX;
+    let i = gid.x;
+    if (i >= HO * xb * C4) {
+        return;
+    }
+    let c = i % C4;
+    let q = i / C4;
+    let ox0 = (q % xb) * RX;
     let oy = q / xb;
     let k = gid.z;
     let xbase = frames[k] * H * W * C4;
@@ -422,7 +425,7 @@ override RX: u32 = 4u;      // output pixels per thread: 4 or 8
     L.append("            continue;")
     L.append("        }")
     L.append("        let row = xbase + u32(iy) * W * C4 + c;")
-    L += ["        " + l for l in dw_row(None, None)]
+    L += ["        " + l for l in dw_row()]
     L.append("    }")
     L.append("    let ybase = (k * HO + oy) * WO;")
     for p in range(MAX_RX):
@@ -450,26 +453,8 @@ def depthwise_sg():
 // bindings as depthwise.wgsl.
 //   y[k][oy][ox][c] = act(b[c] + sum_{ky,kx} x[f][oy*S-PT+ky][ox*S-PL+kx][c] * w[ky][kx][c])
 
-override H: u32;
-override W: u32;
-override C4: u32;
-override HO: u32;
-override WO: u32;
-override KS: u32;
-override STRIDE: u32;
-override PAD_T: u32;
-override PAD_L: u32;
-override ACT: u32 = 0u;
-override RX: u32 = 8u;      // output pixels along x per thread: 4 or 8
-override RY: u32 = 2u;      // output rows per thread: 1 or 2
-
-@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
-@group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> frames: array<u32>;
-@group(0) @binding(4) var<storage, read_write> y: array<vec4<f32>>;
-
-""" + ACT.replace("        case 4u: { return vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-v)); }\n", "") + """
+""" + dw_decls("override RX: u32 = 8u;      // output pixels along x per thread: 4 or 8\n"
+                 "override RY: u32 = 2u;      // output rows per thread: 1 or 2") + """
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let xb = (WO + RX - 1u) / RX;
@@ -540,27 +525,24 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     return "\n".join(L) + "\n"
 
 
-def dw_row(ks, tap):
-    """One input row: load its segment, then every tap of the row into every pixel. `ks` None:
-    KS taps behind override guards, weights loaded per tap (`wr` row offset); else exactly `ks`
-    taps whose weight vectors are named by `tap(kx)`."""
+def dw_row():
+    """One input row of the plain kernel: load its segment, then each of the KS taps (behind
+    override guards, weights loaded per tap from row offset `wr`) into every pixel."""
     L = [f"var v: array<vec4<f32>, {MAX_SEG}>;"]
-    seg = MAX_SEG if ks is None else (MAX_RX - 1) * 2 + ks
-    for s in range(seg):
+    for s in range(MAX_SEG):
         body = [f"let ix = ix0 + {s};",
                 f"if (ix >= 0 && ix < i32(W)) {{",
                 f"    v[{s}] = x[row + u32(ix) * C4];",
                 "}"]
         cond = f"(RX - 1u) * STRIDE + KS > {s}u" if s >= 3 + 1 else None
         L += wrap(cond, body, 0)
-    if ks is None:
-        L.append("let wr = ky * KS * C4 + c;")
-    for kx in range(MAX_KS if ks is None else ks):
-        body = [f"let wk = w[wr + {kx}u * C4];"] if ks is None else [f"let wk = {tap(kx)};"]
+    L.append("let wr = ky * KS * C4 + c;")
+    for kx in range(MAX_KS):
+        body = [f"let wk = w[wr + {kx}u * C4];"]
         for p in range(MAX_RX):
             fma = f"acc{p} = fma(v[{p}u * STRIDE + {kx}u], wk, acc{p});"
             body += [fma] if p < 4 else [f"if (RX > {p}u) {{", "    " + fma, "}"]
-        L += wrap(f"KS > {kx}u" if ks is None and kx >= 3 else None, body, 0)
+        L += wrap(f"KS > {kx}u" if kx >= 3 else None, body, 0)
     return L
 
 
