@@ -45,12 +45,14 @@ fn act(v: vec4<f32>) -> vec4<f32> {
     }
 }
 
+// The output is scalar (the heads write into concatenated maps at free offsets). The trip
+// count is left to run time on purpose: unrolled, the 4 guarded stores of each of the RM x CN
+// results made this kernel the slowest to compile by far, for no faster run.
 fn store(k: u32, p: u32, co4: u32, v: vec4<f32>) {
     let base = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co4 * 4u;
-    for (var j = 0u; j < 4u; j++) {
-        if (co4 * 4u + j < CO) {
-            y[base + j] = YS(v[j]);
-        }
+    let n = min(4u, CO - min(co4 * 4u, CO));
+    for (var j = 0u; j < n; j++) {
+        y[base + j] = YS(v[j]);
     }
 }
 

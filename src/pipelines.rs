@@ -5,6 +5,7 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
+use crate::gpu::GpuContext;
 use crate::kernels::{Kernel, Shader, Storage};
 
 pub(crate) struct Compiled {
@@ -24,42 +25,120 @@ pub(crate) struct PipelineCache {
 }
 
 impl PipelineCache {
-    /// The pipeline of `kernel` with activations stored as `storage`.
+    /// The pipeline of `kernel` with activations stored as `storage` (compiled now unless
+    /// [`PipelineCache::prepare`] already did).
     pub fn get(&mut self, device: &wgpu::Device, kernel: &Kernel, storage: Storage) -> Result<Arc<Compiled>> {
-        let shader = kernel.shader();
-        let constants = kernel.constants();
-        let key = (shader.name, storage, constants.iter().map(|(k, v)| (*k, v.to_bits())).collect::<Vec<_>>());
+        let key = key_of(kernel, storage);
         if let Some(p) = self.pipelines.get(&key) {
             return Ok(p.clone());
         }
-        let (module, bgl, layout) = match self.modules.entry((shader.name, storage)) {
+        let (module, bgl, layout) = self.module(device, kernel.shader(), storage)?;
+        let compiled = Arc::new(compile(device, kernel.shader().name, module, bgl, layout, &kernel.constants()));
+        self.pipelines.insert(key, compiled.clone());
+        Ok(compiled)
+    }
+
+    /// Compile the pipelines of all `kernels` that are not cached yet, on up to
+    /// `available_parallelism` threads: the driver's shader compiler dominates load time
+    /// (lavapipe compiles each unrolled kernel through LLVM) and Vulkan allows pipeline
+    /// creation from several threads. Each thread reports its validation and out-of-memory
+    /// errors through its own error scopes (they are thread-local), labelled with the shader.
+    pub fn prepare(&mut self, ctx: &GpuContext, kernels: &[(&Kernel, Storage)]) -> Result<()> {
+        let device = &ctx.device;
+        let mut todo: Vec<(PipelineKey, &Kernel, Storage)> = Vec::new();
+        for &(kernel, storage) in kernels {
+            let key = key_of(kernel, storage);
+            if !self.pipelines.contains_key(&key) && !todo.iter().any(|(k, _, _)| *k == key) {
+                self.module(device, kernel.shader(), storage)?;
+                todo.push((key, kernel, storage));
+            }
+        }
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(todo.len()).max(1);
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let modules = &self.modules;
+        let work = || -> Result<Vec<(usize, Compiled)>> {
+            let mut done = Vec::new();
+            loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some((_, kernel, storage)) = todo.get(i) else { return Ok(done) };
+                let shader = kernel.shader();
+                let (module, bgl, layout) = &modules[&(shader.name, *storage)];
+                let context = format!("compiling the {} pipeline", shader.name);
+                let compiled =
+                    ctx.scoped(&context, || compile(device, shader.name, module, bgl, layout, &kernel.constants()))?;
+                done.push((i, compiled));
+            }
+        };
+        let results: Vec<Result<Vec<(usize, Compiled)>>> = if threads == 1 || cfg!(target_arch = "wasm32") {
+            vec![work()]
+        } else {
+            std::thread::scope(|s| {
+                let handles: Vec<_> = (0..threads).map(|_| s.spawn(work)).collect();
+                handles
+                    .into_iter()
+                    .map(|h| {
+                        h.join().unwrap_or_else(|_| {
+                            Err(Error::Gpu {
+                                context: "compiling pipelines".into(),
+                                message: "a compiler thread panicked".into(),
+                            })
+                        })
+                    })
+                    .collect()
+            })
+        };
+        let mut keys: Vec<Option<PipelineKey>> = todo.into_iter().map(|(k, _, _)| Some(k)).collect();
+        for r in results {
+            for (i, compiled) in r? {
+                if let Some(key) = keys[i].take() {
+                    self.pipelines.insert(key, Arc::new(compiled));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn module(&mut self, device: &wgpu::Device, shader: &'static Shader, storage: Storage) -> Result<&Module> {
+        Ok(match self.modules.entry((shader.name, storage)) {
             std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
             std::collections::hash_map::Entry::Vacant(e) => {
                 let source =
                     shader.source_for(storage).map_err(|reason| Error::InvalidOption { option: "storage", reason })?;
                 e.insert(module_for(device, shader, source))
             }
-        };
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(shader.name),
-            layout: Some(layout),
-            module,
-            entry_point: Some("main"),
-            compilation_options: wgpu::PipelineCompilationOptions {
-                constants: &constants,
-                // Every workgroup array is fully written before it is read.
-                zero_initialize_workgroup_memory: false,
-            },
-            cache: None,
-        });
-        let compiled = Arc::new(Compiled { pipeline, layout: bgl.clone() });
-        self.pipelines.insert(key, compiled.clone());
-        Ok(compiled)
+        })
     }
 
     pub fn len(&self) -> usize {
         self.pipelines.len()
     }
+}
+
+fn key_of(kernel: &Kernel, storage: Storage) -> PipelineKey {
+    (kernel.shader().name, storage, kernel.constants().iter().map(|(k, v)| (*k, v.to_bits())).collect())
+}
+
+fn compile(
+    device: &wgpu::Device,
+    name: &'static str,
+    module: &wgpu::ShaderModule,
+    bgl: &wgpu::BindGroupLayout,
+    layout: &wgpu::PipelineLayout,
+    constants: &[(&str, f64)],
+) -> Compiled {
+    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(name),
+        layout: Some(layout),
+        module,
+        entry_point: Some("main"),
+        compilation_options: wgpu::PipelineCompilationOptions {
+            constants,
+            // Every workgroup array is fully written before it is read.
+            zero_initialize_workgroup_memory: false,
+        },
+        cache: None,
+    });
+    Compiled { pipeline, layout: bgl.clone() }
 }
 
 /// A bind group of whole buffers, binding i = `buffers[i]` (the layout of every shader here).

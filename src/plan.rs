@@ -225,6 +225,8 @@ impl Plan {
             });
             let unused = buffer(device, "unused", 16, wgpu::BufferUsages::STORAGE);
             let mut cache = PipelineCache::default();
+            let wanted: Vec<_> = graph.ops.iter().map(|op| (&op.kernel, op.storage)).collect();
+            cache.prepare(ctx, &wanted)?;
             let mut stats = PlanStats { max_batch, ..Default::default() };
             let dispatches: Vec<Dispatch> = graph
                 .ops

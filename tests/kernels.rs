@@ -416,6 +416,8 @@ fn depthwise_variants() -> Vec<Variant> {
             Variant::SubgroupBlocked { rm: 8, cn: 1 },
             Variant::SubgroupBlocked { rm: 4, cn: 2 },
             Variant::SubgroupBlocked { rm: 8, cn: 2 },
+            Variant::SubgroupBlocked { rm: 4, cn: 4 },
+            Variant::SubgroupBlocked { rm: 8, cn: 4 },
         ]);
     }
     v

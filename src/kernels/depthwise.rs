@@ -1,7 +1,7 @@
 //! Depthwise KSxKS convolution (`shaders/depthwise.wgsl`) with bias and activation.
 //! Bindings: x, w [KS*KS][C4] (vec4), bias, frames, y.
 
-use super::{ceil_div, pad4, Act, Variant};
+use super::{ceil_div, depthwise_sg_shader, pad4, Act, Shader, Variant, DEPTHWISE, DEPTHWISE_RB};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Depthwise {
@@ -19,6 +19,29 @@ pub struct Depthwise {
 }
 
 impl Depthwise {
+    /// The variant that runs. Eligibility: depthwise_sg is unrolled for kernel size 3 or 5 at
+    /// stride 1 or 2, the register-blocked depthwise_rb for kernel sizes up to 5 at stride up
+    /// to 2; anything else falls back to the generic kernel.
+    pub fn effective_variant(&self) -> Variant {
+        match self.variant {
+            Variant::SubgroupBlocked { .. } if depthwise_sg_shader(self.ks, self.stride).is_some() => self.variant,
+            Variant::SubgroupBlocked { rm, .. } | Variant::RegisterBlocked { rm, .. }
+                if self.ks <= 5 && self.stride <= 2 =>
+            {
+                Variant::RegisterBlocked { rm, cn: 1 }
+            }
+            _ => Variant::Tiled,
+        }
+    }
+
+    pub fn shader(&self) -> &'static Shader {
+        match self.effective_variant() {
+            Variant::SubgroupBlocked { .. } => depthwise_sg_shader(self.ks, self.stride).unwrap_or(&DEPTHWISE),
+            Variant::RegisterBlocked { .. } => &DEPTHWISE_RB,
+            Variant::Tiled => &DEPTHWISE,
+        }
+    }
+
     pub fn constants(&self) -> Vec<(&'static str, f64)> {
         let mut c = vec![
             ("H", self.h as f64),
@@ -26,16 +49,17 @@ impl Depthwise {
             ("C4", (pad4(self.c) / 4) as f64),
             ("HO", self.ho as f64),
             ("WO", self.wo as f64),
-            ("KS", self.ks as f64),
-            ("STRIDE", self.stride as f64),
             ("PAD_T", self.pad_t as f64),
             ("PAD_L", self.pad_l as f64),
             ("ACT", self.act as u32 as f64),
         ];
-        match self.variant {
-            Variant::Tiled => {}
-            Variant::RegisterBlocked { rm, .. } => c.push(("RX", rm as f64)),
-            // depthwise_sg: `rm` pixels along x and `cn` output rows per thread.
+        match self.effective_variant() {
+            Variant::Tiled => c.extend([("KS", self.ks as f64), ("STRIDE", self.stride as f64)]),
+            Variant::RegisterBlocked { rm, .. } => {
+                c.extend([("KS", self.ks as f64), ("STRIDE", self.stride as f64), ("RX", rm as f64)])
+            }
+            // depthwise_sg (KS and STRIDE are constants of its file): `rm` pixels along x and
+            // `cn` output rows per thread.
             Variant::SubgroupBlocked { rm, cn } => c.extend([("RX", rm as f64), ("RY", cn as f64)]),
         }
         c
@@ -43,7 +67,7 @@ impl Depthwise {
 
     pub fn workgroups(&self) -> (u32, u32) {
         let c4 = pad4(self.c) / 4;
-        match self.variant {
+        match self.effective_variant() {
             Variant::Tiled => (ceil_div(self.ho * self.wo * c4, 64), 1),
             // `rm` output pixels along x per thread.
             Variant::RegisterBlocked { rm, .. } => (ceil_div(self.ho * ceil_div(self.wo, rm) * c4, 64), 1),

@@ -176,11 +176,38 @@ pub static DEPTHWISE_RB: Shader = Shader {
     source: include_str!("../../shaders/depthwise_rb.wgsl"),
     writable: &[false, false, false, false, true],
 };
-pub static DEPTHWISE_SG: Shader = Shader {
-    name: "depthwise_sg",
-    source: include_str!("../../shaders/depthwise_sg.wgsl"),
+// depthwise_sg: one file per (kernel size, stride) it is unrolled for (`depthwise_sg_shader`).
+pub static DEPTHWISE_SG_K3S1: Shader = Shader {
+    name: "depthwise_sg_k3s1",
+    source: include_str!("../../shaders/depthwise_sg_k3s1.wgsl"),
     writable: &[false, false, false, false, true],
 };
+pub static DEPTHWISE_SG_K3S2: Shader = Shader {
+    name: "depthwise_sg_k3s2",
+    source: include_str!("../../shaders/depthwise_sg_k3s2.wgsl"),
+    writable: &[false, false, false, false, true],
+};
+pub static DEPTHWISE_SG_K5S1: Shader = Shader {
+    name: "depthwise_sg_k5s1",
+    source: include_str!("../../shaders/depthwise_sg_k5s1.wgsl"),
+    writable: &[false, false, false, false, true],
+};
+pub static DEPTHWISE_SG_K5S2: Shader = Shader {
+    name: "depthwise_sg_k5s2",
+    source: include_str!("../../shaders/depthwise_sg_k5s2.wgsl"),
+    writable: &[false, false, false, false, true],
+};
+
+/// The depthwise_sg shader unrolled for kernel size `ks` and `stride`, if there is one.
+pub fn depthwise_sg_shader(ks: u32, stride: u32) -> Option<&'static Shader> {
+    match (ks, stride) {
+        (3, 1) => Some(&DEPTHWISE_SG_K3S1),
+        (3, 2) => Some(&DEPTHWISE_SG_K3S2),
+        (5, 1) => Some(&DEPTHWISE_SG_K5S1),
+        (5, 2) => Some(&DEPTHWISE_SG_K5S2),
+        _ => None,
+    }
+}
 pub static CONV2D_RB: Shader = Shader {
     name: "conv2d_rb",
     source: include_str!("../../shaders/conv2d_rb.wgsl"),
@@ -200,7 +227,10 @@ pub static ALL_SHADERS: &[&Shader] = &[
     &CONV2D_RB,
     &POINTWISE_SG,
     &CONV2D_SG,
-    &DEPTHWISE_SG,
+    &DEPTHWISE_SG_K3S1,
+    &DEPTHWISE_SG_K3S2,
+    &DEPTHWISE_SG_K5S1,
+    &DEPTHWISE_SG_K5S2,
     &GATE_COMPACT,
     &FMA_PEAK,
 ];
@@ -284,10 +314,11 @@ impl KernelProfile {
                 let rm = if m >= 64 { 8 } else { 4 };
                 // Subgroup kernels load a weight block once per 8 lanes, so wider column blocks
                 // pay: each activation load then feeds 4*cn FMAs. Measured per layer on lavapipe
-                // (docs/PERFORMANCE.md): 8 x 8 wins from 64 pixels and 24 channels up, 4 x 4
-                // on the small extras and heads; the plain family keeps its measured 8 x 2.
+                // (docs/PERFORMANCE.md, `examples/block_scan.rs`): 8 columns win from 24 channels
+                // up (4 x 8 over 4 x 4 on the small extras and heads too), 4 below; the plain
+                // family keeps its measured 8 x 2.
                 let cn = match self {
-                    KernelProfile::RegisterBlockedSubgroup if n4 >= 6 && m >= 64 => 8,
+                    KernelProfile::RegisterBlockedSubgroup if n4 >= 6 => 8,
                     KernelProfile::RegisterBlockedSubgroup if n4 >= 3 => 4,
                     _ if n4 >= 2 => 2,
                     _ => 1,
@@ -306,8 +337,8 @@ impl KernelProfile {
         match self {
             KernelProfile::Tiled => Variant::Tiled,
             KernelProfile::RegisterBlockedSubgroup if std::env::var("GATED_SSD_DW_SG").as_deref() != Ok("0") => {
-                // `cn` = output rows per thread (GATED_SSD_DW_RY=1|2).
-                Variant::SubgroupBlocked { rm, cn: env_choice("GATED_SSD_DW_RY", &[1, 2]).unwrap_or(2) }
+                // `cn` = output rows per thread (GATED_SSD_DW_RY=1|2|4).
+                Variant::SubgroupBlocked { rm, cn: env_choice("GATED_SSD_DW_RY", &[1, 2, 4]).unwrap_or(4) }
             }
             KernelProfile::RegisterBlocked | KernelProfile::RegisterBlockedSubgroup => {
                 Variant::RegisterBlocked { rm, cn: 1 }
@@ -340,9 +371,7 @@ impl Kernel {
             Kernel::Pointwise(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) => &POINTWISE_SG,
             Kernel::Pointwise(k) if k.variant != Variant::Tiled => &POINTWISE_RB,
             Kernel::Pointwise(_) => &POINTWISE,
-            Kernel::Depthwise(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) => &DEPTHWISE_SG,
-            Kernel::Depthwise(k) if k.variant != Variant::Tiled => &DEPTHWISE_RB,
-            Kernel::Depthwise(_) => &DEPTHWISE,
+            Kernel::Depthwise(k) => k.shader(),
             Kernel::Conv2d(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) => &CONV2D_SG,
             Kernel::Conv2d(k) if k.variant != Variant::Tiled => &CONV2D_RB,
             Kernel::Conv2d(_) => &CONV2D,

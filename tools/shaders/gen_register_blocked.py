@@ -298,12 +298,14 @@ override CN: u32 = 2u;      // vec4 output channels per thread: 1, 2, 4 or 8
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 
 """ + ACT + """
+// The output is scalar (the heads write into concatenated maps at free offsets). The trip
+// count is left to run time on purpose: unrolled, the 4 guarded stores of each of the RM x CN
+// results made this kernel the slowest to compile by far, for no faster run.
 fn store(k: u32, p: u32, co4: u32, v: vec4<f32>) {
     let base = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co4 * 4u;
-    for (var j = 0u; j < 4u; j++) {
-        if (co4 * 4u + j < CO) {
-            y[base + j] = v[j];
-        }
+    let n = min(4u, CO - min(co4 * 4u, CO));
+    for (var j = 0u; j < n; j++) {
+        y[base + j] = v[j];
     }
 }
 
@@ -364,16 +366,17 @@ MAX_KS = 5
 MAX_SEG = (MAX_RX - 1) * 2 + MAX_KS  # input pixels a row segment needs at stride 2
 
 
-def dw_decls(block_overrides):
-    """Overrides, bindings and activation of both depthwise kernels (the block sizes differ)."""
+def dw_decls(block_overrides, ks=None, st=None):
+    """Overrides, bindings and activation of both depthwise kernels (the block sizes differ);
+    KS and STRIDE are constants where the kernel is unrolled for one pair."""
+    fixed = (f"const KS: u32 = {ks}u;\nconst STRIDE: u32 = {st}u;\n" if ks
+             else "override KS: u32;\noverride STRIDE: u32;\n")
     return """override H: u32;
 override W: u32;
 override C4: u32;
 override HO: u32;
 override WO: u32;
-override KS: u32;
-override STRIDE: u32;
-override PAD_T: u32;
+""" + fixed + """override PAD_T: u32;
 override PAD_L: u32;
 override ACT: u32 = 0u;
 """ + block_overrides + """
@@ -436,25 +439,29 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     return "\n".join(L) + "\n"
 
 
-MAX_RY = 2    # output rows per thread in depthwise_sg (override RY: 1 or 2)
+MAX_RY = 4    # output rows per thread in depthwise_sg (override RY: 1, 2 or 4)
 
 
-def depthwise_sg():
-    """depthwise_sg.wgsl: RY rows x RX pixels per thread, taps shared by subgroup broadcast.
-    The input rows of the RY output rows overlap (KS - STRIDE rows in common), so each input
-    row segment is loaded once and feeds every output row it belongs to. Kernel size and
-    stride are unrolled per branch (broadcast lanes and register indices must be constants)."""
-    L = [HEADER, """// Subgroup depthwise KSxKS convolution for adapters whose subgroups are exactly 8 consecutive
-// invocations (lavapipe on AVX2): each thread computes RY output rows x RX output pixels
-// along x for one vec4 of channels. The 8 lanes of a subgroup share the channel vec4 and take
-// 8 consecutive pixel blocks (row-major over the output), so each lane loads at most 4 of the
-// KS*KS tap weights and gets the rest by subgroupBroadcast; each input row segment is loaded
+DW_SG = ((3, 1), (3, 2), (5, 1), (5, 2))    # (KS, STRIDE): one depthwise_sg_k{KS}s{STRIDE}.wgsl each
+
+
+def depthwise_sg(ks, st):
+    """depthwise_sg_k{ks}s{st}.wgsl: RY rows x RX pixels per thread, taps shared by subgroup
+    broadcast. The input rows of the RY output rows overlap (KS - STRIDE rows in common), so
+    each input row segment is loaded once and feeds every output row it belongs to. Kernel size
+    and stride are fixed per file (broadcast lanes and register indices must be constants; one
+    file per pair keeps each pipeline's shader small, which is most of its compile time)."""
+    L = [HEADER, f"""// Subgroup depthwise {ks}x{ks} convolution, stride {st}, for adapters whose subgroups are exactly
+// 8 consecutive invocations (lavapipe on AVX2): each thread computes RY output rows x RX output
+// pixels along x for one vec4 of channels. The 8 lanes of a subgroup share the channel vec4 and
+// take 8 consecutive pixel blocks (row-major over the output), so each lane loads at most 4 of
+// the KS*KS tap weights and gets the rest by subgroupBroadcast; each input row segment is loaded
 // once into registers and feeds every tap, pixel and output row that uses it. Same contract and
-// bindings as depthwise.wgsl.
-//   y[k][oy][ox][c] = act(b[c] + sum_{ky,kx} x[f][oy*S-PT+ky][ox*S-PL+kx][c] * w[ky][kx][c])
+// bindings as depthwise.wgsl (KS and STRIDE are constants here).
+//   y[k][oy][ox][c] = act(b[c] + sum_{{ky,kx}} x[f][oy*S-PT+ky][ox*S-PL+kx][c] * w[ky][kx][c])
 
 """ + dw_decls("override RX: u32 = 8u;      // output pixels along x per thread: 4 or 8\n"
-                 "override RY: u32 = 2u;      // output rows per thread: 1 or 2") + """
+                 "override RY: u32 = 4u;      // output rows per thread: 1, 2 or 4", ks, st) + """
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let xb = (WO + RX - 1u) / RX;
@@ -478,44 +485,36 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
 """]
     for j in range(MAX_RY):
         L.append("    " + " ".join(f"var acc{j}_{p} = b;" for p in range(MAX_RX)))
-    L.append("    // Lane l loads taps l, l + 8, l + 16 and l + 24 (as far as KS*KS reaches).")
+    L.append(f"    // Lane l loads taps l, l + 8, ... (the {ks * ks} taps of the kernel).")
+    nw = (ks * ks + 7) // 8
     L.append("    let wl0 = w[min(lane, KS * KS - 1u) * C4 + c];")
-    for q in range(1, 4):
-        L.append(f"    var wl{q} = wl0;")
-        L += wrap(f"KS * KS > {8 * q}u", [f"wl{q} = w[min({8 * q}u + lane, KS * KS - 1u) * C4 + c];"], 4)
-    branches = []
-    for ks in (3, MAX_KS):
-        for st in (1, 2):
-            B = dw_taps(ks, 0)
-            for r in range((MAX_RY - 1) * st + ks):
-                row = [f"let iy = i32(oy0 * STRIDE + {r}u) - i32(PAD_T);",
-                       "if (iy >= 0 && iy < i32(H)) {",
-                       "    let row = xbase + u32(iy) * W * C4 + c;",
-                       f"    var v: array<vec4<f32>, {(MAX_RX - 1) * st + ks}>;"]
-                for sx in range((MAX_RX - 1) * st + ks):
-                    load = [f"let ix = ix0 + {sx};",
-                            "if (ix >= 0 && ix < i32(W)) {",
-                            f"    v[{sx}] = x[row + u32(ix) * C4];",
-                            "}"]
-                    row += ["    " + l for l in wrap(f"(RX - 1u) * {st}u + {ks}u > {sx}u" if sx >= st * 3 + ks else None, load, 0)]
-                for j in range(MAX_RY):
-                    ky = r - j * st
-                    if not 0 <= ky < ks:
-                        continue
-                    taps = []
-                    for kx in range(ks):
-                        for p in range(MAX_RX):
-                            fma = f"acc{j}_{p} = fma(v[{p * st + kx}], t{ky * ks + kx}, acc{j}_{p});"
-                            taps += [fma] if p < 4 else [f"if (RX > {p}u) {{", "    " + fma, "}"]
-                    row += ["    " + l for l in wrap("RY > 1u" if j > 0 else None, taps, 0)]
-                row.append("}")
-                B += wrap("RY > 1u" if r >= ks else None, row, 0)
-            branches.append((f"KS == {ks}u && STRIDE == {st}u", B))
-    for n, (cond, B) in enumerate(branches):
-        head = f"if ({cond}) {{" if n == 0 else (f"}} else if ({cond}) {{" if n < len(branches) - 1 else "} else {")
-        L.append("    " + head)
-        L += ["        " + l for l in B]
-    L.append("    }")
+    for q in range(1, nw):
+        L.append(f"    let wl{q} = w[min({8 * q}u + lane, KS * KS - 1u) * C4 + c];")
+    L += dw_taps(ks, 4)
+    for r in range((MAX_RY - 1) * st + ks):
+        row = [f"let iy = i32(oy0 * STRIDE + {r}u) - i32(PAD_T);",
+               "if (iy >= 0 && iy < i32(H)) {",
+               "    let row = xbase + u32(iy) * W * C4 + c;",
+               f"    var v: array<vec4<f32>, {(MAX_RX - 1) * st + ks}>;"]
+        for sx in range((MAX_RX - 1) * st + ks):
+            load = [f"let ix = ix0 + {sx};",
+                    "if (ix >= 0 && ix < i32(W)) {",
+                    f"    v[{sx}] = x[row + u32(ix) * C4];",
+                    "}"]
+            row += ["    " + l for l in wrap(f"(RX - 1u) * {st}u + {ks}u > {sx}u" if sx >= st * 3 + ks else None, load, 0)]
+        for j in range(MAX_RY):
+            ky = r - j * st
+            if not 0 <= ky < ks:
+                continue
+            taps = []
+            for kx in range(ks):
+                for p in range(MAX_RX):
+                    fma = f"acc{j}_{p} = fma(v[{p * st + kx}], t{ky * ks + kx}, acc{j}_{p});"
+                    taps += [fma] if p < 4 else [f"if (RX > {p}u) {{", "    " + fma, "}"]
+            row += ["    " + l for l in wrap(f"RY > {j}u" if j > 0 else None, taps, 0)]
+        row.append("}")
+        # Input row r is needed by the RY output rows when r < (RY - 1) * STRIDE + KS.
+        L += ["    " + l for l in wrap(f"RY > {(r - ks) // st + 1}u" if r >= ks else None, row, 0)]
     for j in range(MAX_RY):
         for p in range(MAX_RX):
             L.append(f"    if (RY > {j}u && oy0 + {j}u < HO && RX > {p}u && ox0 + {p}u < WO && live) {{")
@@ -547,9 +546,11 @@ def dw_row():
 
 
 def main():
-    for name, text in (("pointwise_rb.wgsl", pointwise()), ("pointwise_sg.wgsl", pointwise(subgroup=True)),
-                       ("conv2d_rb.wgsl", conv2d()), ("conv2d_sg.wgsl", conv2d(subgroup=True)),
-                       ("depthwise_rb.wgsl", depthwise()), ("depthwise_sg.wgsl", depthwise_sg())):
+    files = [("pointwise_rb.wgsl", pointwise()), ("pointwise_sg.wgsl", pointwise(subgroup=True)),
+             ("conv2d_rb.wgsl", conv2d()), ("conv2d_sg.wgsl", conv2d(subgroup=True)),
+             ("depthwise_rb.wgsl", depthwise())]
+    files += [(f"depthwise_sg_k{ks}s{st}.wgsl", depthwise_sg(ks, st)) for ks, st in DW_SG]
+    for name, text in files:
         path = os.path.join(ROOT, "shaders", name)
         with open(path, "w") as f:
             f.write(typed_storage(text))
