@@ -28,6 +28,18 @@ fn every_shader_validates() {
     }
 }
 
+/// The probe shader of `examples/load_probe.rs` (not a kernel of the library; its
+/// `unpack2x16float` needs naga's SHADER_FLOAT16_IN_FLOAT32, which wgpu grants on Vulkan).
+#[test]
+fn load_probe_validates() {
+    let probe = Shader {
+        name: "load_probe",
+        source: include_str!("../examples/load_probe.wgsl"),
+        writable: &[false, false, false, true],
+    };
+    validate(&probe, probe.source, Capabilities::SHADER_FLOAT16_IN_FLOAT32, "f32");
+}
+
 /// Every kernel that moves activations has the storage aliases, and each of its f16 variants
 /// (f16 in and out; f16 in, f32 out as the heads and pooling use) validates.
 #[test]

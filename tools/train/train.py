@@ -229,9 +229,17 @@ def multibox_loss(m, targets, head, anchors, min_neg):
 
 
 def forward_from_cache(m, t3, t5, freeze, t8=None):
-    x = t5 if t8 is None else t8
-    for f in m.backbone.features[freeze + 1:] if t8 is None else []:
-        x = f(x)
+    """Heads (and the unfrozen features) from the cached taps: features.freeze+1..8 run from the
+    cached features.3 (freeze 3) or features.5 (freeze 5) output; freeze 8 uses the cached t8."""
+    if t8 is not None:
+        x = t8
+    else:
+        assert freeze in (3, 5), "the cache holds the features.3 and features.5 taps"
+        x = t3 if freeze == 3 else t5
+        for i in range(freeze + 1, 9):
+            x = m.backbone.features[i](x)
+            if i == 5:
+                t5 = x  # trained features.4..5: the heads read the recomputed tap
     taps = [t3, t5, x]
     gate = m.gate(x)
     feats = m.backbone.extras(taps)
@@ -340,10 +348,11 @@ def cmd_gate(a):
         f8 = c["t8"]
     else:
         f8 = []
+        fz = ck["args"]["freeze"]  # features.fz+1..8 were trained: recompute them from the cached tap
         with torch.no_grad():
             for i in tqdm(range(0, len(c["boxes"]), 64), desc="features.8"):
-                x = c["t5"][i:i + 64].float()  # features.6..8 of the trained detector
-                for f in m.backbone.features[6:]:
+                x = c["t3" if fz == 3 else "t5"][i:i + 64].float()
+                for f in m.backbone.features[fz + 1:]:
                     x = f(x)
                 f8.append(x.half())
         f8 = torch.cat(f8)
