@@ -268,7 +268,10 @@ impl GpuContext {
                 .cloned()
                 .collect::<Vec<_>>()
                 .join(" "),
-            f16: features.contains(wgpu::Features::SHADER_F16),
+            // f16 storage also uses pack2x16float/unpack2x16float (the packed 1x1 kernel),
+            // which need this downlevel flag (every Vulkan, Metal and DX12 adapter has it).
+            f16: features.contains(wgpu::Features::SHADER_F16)
+                && adapter.get_downlevel_capabilities().flags.contains(wgpu::DownlevelFlags::SHADER_F16_IN_F32),
             subgroups: features.contains(wgpu::Features::SUBGROUP),
             timestamps: features.contains(wgpu::Features::TIMESTAMP_QUERY),
             subgroup_sizes: (info.subgroup_min_size, info.subgroup_max_size),

@@ -242,9 +242,7 @@ impl<'a> Builder<'a> {
         residual: Option<Fm>,
     ) -> Fm {
         let y = self.fm(name, x.h, x.w, cout);
-        let wb = self.upload(gemm_layout(&w, cout, x.c, 1, 1));
-        let bb = self.upload(pad_vec(&b, pad4(cout) as usize));
-        let kernel = Kernel::Pointwise(Pointwise {
+        let mut p = Pointwise {
             m: x.h * x.w,
             k: x.c,
             n: cout,
@@ -252,7 +250,12 @@ impl<'a> Builder<'a> {
             scale: scale.is_some(),
             residual: residual.is_some(),
             variant: self.profile.conv_variant(x.h * x.w, cout),
-        });
+            packed: false,
+        };
+        p.packed = p.prefer_packed(Storage { x: self.tensors[x.t].dtype, y: self.tensors[y.t].dtype });
+        let wb = self.upload(p.weight_buffer(gemm_layout(&w, cout, x.c, 1, 1)));
+        let bb = self.upload(pad_vec(&b, pad4(cout) as usize));
+        let kernel = Kernel::Pointwise(p);
         let binds = vec![
             Bind::Tensor(x.t),
             wb,

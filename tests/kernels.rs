@@ -126,6 +126,12 @@ fn check_pointwise(p: &Pointwise, st: Storage, frames: u32, slots: u32, seed: u6
             w[c * n4 + o] = rng.f() * ws;
         }
     }
+    // The kernel's weight buffer; packed kernels hold f16-rounded weights, and the reference
+    // multiplies by what the kernel reads.
+    let wbuf = p.weight_buffer(w.clone());
+    if p.packed {
+        w.iter_mut().for_each(|v| *v = half::f16::from_f32(*v).to_f32());
+    }
     let mut b = vec![0f32; n4];
     b[..p.n as usize].iter_mut().for_each(|v| *v = rng.f() * 0.1);
     // SE scales are sigmoid outputs: in (0, 1); zero in the padded channels.
@@ -140,7 +146,7 @@ fn check_pointwise(p: &Pointwise, st: Storage, frames: u32, slots: u32, seed: u6
         &ctx(),
         &Kernel::Pointwise(p.clone()),
         st,
-        &[&xb, bytes(&w), bytes(&b), bytes(&s), &rb, bytemuck::cast_slice(&fl)],
+        &[&xb, bytes(&wbuf), bytes(&b), bytes(&s), &rb, bytemuck::cast_slice(&fl)],
         slots as usize * m * n4 * st.y.bytes(),
         slots,
     )
@@ -432,6 +438,7 @@ fn random_pointwise(rng: &mut Rng) -> Pointwise {
         scale: rng.below(2) == 1,
         residual: rng.below(2) == 1,
         variant: Variant::Tiled,
+        packed: false,
     }
 }
 
@@ -545,6 +552,12 @@ fn every_real_layer(config: &str, maps: Dtype) {
     for profile in profiles {
         ops.extend(gated_ssd::model::build_stored(&wf, profile, maps).expect("graph builds").ops);
     }
+    // With f16 maps and the subgroup family, the plan runs the wide 1x1 layers packed: check
+    // that this test sees them (and so checks the packed kernel on every such layer shape).
+    let packed = ops.iter().filter(|op| matches!(&op.kernel, Kernel::Pointwise(p) if p.packed)).count();
+    if maps == Dtype::F16 && subgroups_of_8() && std::env::var(Pointwise::PACKED_ENV).is_err() {
+        assert!(packed >= 20, "{config}: only {packed} packed 1x1 launches in the f16 plan");
+    }
     let mut seen = std::collections::HashSet::new();
     for (i, op) in ops.iter().enumerate() {
         let key = format!("{:?} {:?}", op.kernel, op.storage);
@@ -565,7 +578,7 @@ fn every_real_layer(config: &str, maps: Dtype) {
             Kernel::GateCompact(_) => unreachable!("the plan adds gate compaction, the model has none"),
         }
     }
-    eprintln!("{config} ({maps:?} maps): {} distinct layer shapes checked", seen.len());
+    eprintln!("{config} ({maps:?} maps): {} distinct layer shapes checked ({packed} packed 1x1 launches)", seen.len());
 }
 
 #[test]
@@ -636,6 +649,39 @@ fn f16_storage_random_shapes() {
         3,
         1100,
     );
+}
+
+/// The packed-f16 1x1 kernel (8 channels per word) on random shapes with channels in
+/// multiples of 8, every block it can run with, scale and residual on and off; and the rule
+/// that picks it.
+#[test]
+fn f16_packed_pointwise_random_shapes() {
+    if !has_f16() || !subgroups_of_8() {
+        return;
+    }
+    let mut rng = Rng::new(11);
+    for i in 0..8u64 {
+        let p = Pointwise {
+            k: 8 * (1 + rng.below(12)),
+            n: 8 * (1 + rng.below(12)),
+            scale: i % 2 == 1,
+            residual: i % 4 >= 2,
+            ..random_pointwise(&mut rng)
+        };
+        for (rm, cn) in [(4, 2), (8, 4), (8, 8), (4, 8)] {
+            let q = Pointwise { variant: Variant::SubgroupBlocked { rm, cn }, packed: true, ..p.clone() };
+            assert!(q.packable(Storage::F16), "{q:?} is packable");
+            check_pointwise(&q, Storage::F16, 3, 2, 1200 + i);
+        }
+    }
+    let base =
+        Pointwise { k: 16, n: 24, variant: Variant::SubgroupBlocked { rm: 8, cn: 8 }, ..random_pointwise(&mut rng) };
+    assert!(!base.packable(Storage::F32), "f32 storage is never packed");
+    assert!(!base.packable(Storage { x: Dtype::F16, y: Dtype::F32 }), "f32 outputs are not packed");
+    assert!(!Pointwise { k: 20, ..base.clone() }.packable(Storage::F16), "input channels not a multiple of 8");
+    assert!(!Pointwise { n: 12, ..base.clone() }.packable(Storage::F16), "output channels not a multiple of 8");
+    let odd = Variant::SubgroupBlocked { rm: 8, cn: 1 };
+    assert!(!Pointwise { variant: odd, ..base.clone() }.packable(Storage::F16), "one column per thread");
 }
 
 #[test]

@@ -10,7 +10,13 @@ fn validate(shader: &Shader, source: &str, extra: Capabilities, what: &str) {
     let module = naga::front::wgsl::parse_str(source)
         .unwrap_or_else(|e| panic!("{} ({what}): {}", shader.name, e.emit_to_string(source)));
     let uses_subgroups = source.contains("subgroup");
-    let caps = extra | if uses_subgroups { Capabilities::SUBGROUP } else { Capabilities::empty() };
+    let mut caps = extra | if uses_subgroups { Capabilities::SUBGROUP } else { Capabilities::empty() };
+    // The packed-f16 kernel's pack2x16float/unpack2x16float: naga gates them behind
+    // SHADER_FLOAT16_IN_FLOAT32, which wgpu grants on Vulkan; that kernel is only selected with
+    // f16 storage.
+    if source.contains("pack2x16float") {
+        caps |= Capabilities::SHADER_FLOAT16_IN_FLOAT32;
+    }
     let mut v = Validator::new(ValidationFlags::all(), caps);
     if uses_subgroups {
         v.subgroup_stages(ShaderStages::COMPUTE).subgroup_operations(SubgroupOperationSet::all());
@@ -51,6 +57,7 @@ fn f16_storage_variants_validate() {
         "pointwise",
         "pointwise_rb",
         "pointwise_sg",
+        "pointwise_sgh",
         "depthwise",
         "depthwise_rb",
         "conv2d",

@@ -166,6 +166,12 @@ pub static POINTWISE_SG: Shader = Shader {
     source: include_str!("../../shaders/pointwise_sg.wgsl"),
     writable: &[false, false, false, false, false, false, true],
 };
+/// Packed-f16 words (8 channels per access) for f16 storage: see [`Pointwise::packed`].
+pub static POINTWISE_SGH: Shader = Shader {
+    name: "pointwise_sgh",
+    source: include_str!("../../shaders/pointwise_sgh.wgsl"),
+    writable: &[false, false, false, false, false, false, true],
+};
 pub static CONV2D_SG: Shader = Shader {
     name: "conv2d_sg",
     source: include_str!("../../shaders/conv2d_sg.wgsl"),
@@ -226,6 +232,7 @@ pub static ALL_SHADERS: &[&Shader] = &[
     &DEPTHWISE_RB,
     &CONV2D_RB,
     &POINTWISE_SG,
+    &POINTWISE_SGH,
     &CONV2D_SG,
     &DEPTHWISE_SG_K3S1,
     &DEPTHWISE_SG_K3S2,
@@ -368,6 +375,7 @@ impl Kernel {
     pub fn shader(&self) -> &'static Shader {
         match self {
             Kernel::Preprocess(_) => &PREPROCESS,
+            Kernel::Pointwise(k) if k.packed => &POINTWISE_SGH,
             Kernel::Pointwise(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) => &POINTWISE_SG,
             Kernel::Pointwise(k) if k.variant != Variant::Tiled => &POINTWISE_RB,
             Kernel::Pointwise(_) => &POINTWISE,

@@ -1,8 +1,10 @@
 //! 1x1 convolution as a tiled GEMM (`shaders/pointwise.wgsl`), with bias, activation, an
 //! optional per-(frame, input channel) scale (fused squeeze-excitation) and an optional
 //! residual add. Bindings: x, w [Cin4*4][Cout4] (vec4), bias, scale, residual, frames, y.
+//! With f16 storage and channels in multiples of 8, the subgroup kernel can run packed
+//! (`shaders/pointwise_sgh.wgsl`): x, w, residual and y as words of 8 f16 values.
 
-use super::{ceil_div, pad4, Act, Variant};
+use super::{ceil_div, pad4, Act, Dtype, Storage, Variant};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pointwise {
@@ -16,9 +18,57 @@ pub struct Pointwise {
     pub scale: bool,
     pub residual: bool,
     pub variant: Variant,
+    /// Packed f16 (`pointwise_sgh.wgsl`): activations, residual, output and weights are read
+    /// and written as vec4<u32> words of 8 f16 values; weights f16-rounded
+    /// ([`Pointwise::weight_buffer`]). Set by the plan where [`Pointwise::prefer_packed`]
+    /// says so; only valid where [`Pointwise::packable`].
+    pub packed: bool,
 }
 
 impl Pointwise {
+    /// Environment override of [`Pointwise::prefer_packed`]: `0` keeps the vec4<f16> kernel.
+    pub const PACKED_ENV: &'static str = "GATED_SSD_F16_PACKED";
+
+    /// Whether the packed-f16 kernel can run this layer: f16 in and out, the subgroup family
+    /// with an even number of vec4 columns per thread (each word holds two), and input and
+    /// output channels in multiples of 8 (whole words; every 1x1 layer of the shipped networks).
+    pub fn packable(&self, storage: Storage) -> bool {
+        storage == Storage { x: Dtype::F16, y: Dtype::F16 }
+            && matches!(self.variant, Variant::SubgroupBlocked { cn: 2 | 4 | 8, .. })
+            && self.k.is_multiple_of(8)
+            && self.n.is_multiple_of(8)
+    }
+
+    /// Whether the plan should run this layer packed: where it can, and where it measured
+    /// faster than the vec4<f16> kernel on lavapipe (docs/PERFORMANCE.md): with at least 64
+    /// input channels, or no more outputs than inputs. The expand convs of the early blocks
+    /// (16..40 channels in, 6x as many out) store many outputs per MAC, and there the
+    /// pack2x16float of every output costs more than the halved loads save.
+    /// `GATED_SSD_F16_PACKED=0` turns it off, `=all` runs every packable layer packed.
+    pub fn prefer_packed(&self, storage: Storage) -> bool {
+        match std::env::var(Self::PACKED_ENV).as_deref() {
+            Ok("0") => false,
+            Ok("all") => self.packable(storage),
+            _ => self.packable(storage) && (self.k >= 64 || self.n <= self.k),
+        }
+    }
+
+    /// The weight buffer for this kernel from the GEMM layout [pad4(k)][pad4(n)] (f32): that
+    /// layout as is, or packed (two f16 per 32-bit word, low half first, as `pack2x16float`
+    /// and vec4<f16> arrays store them) with each word's bits carried in an f32 slot of the
+    /// weight arena.
+    pub fn weight_buffer(&self, gemm: Vec<f32>) -> Vec<f32> {
+        if !self.packed {
+            return gemm;
+        }
+        gemm.chunks(2)
+            .map(|p| {
+                let h = |v: f32| half::f16::from_f32(v).to_bits() as u32;
+                f32::from_bits(h(p[0]) | h(p.get(1).copied().unwrap_or(0.0)) << 16)
+            })
+            .collect()
+    }
+
     /// Workgroup tile width in vec4 columns, chosen so narrow layers do not idle threads.
     fn tx(&self) -> u32 {
         match pad4(self.n) / 4 {
@@ -37,6 +87,18 @@ impl Pointwise {
     }
 
     pub fn constants(&self) -> Vec<(&'static str, f64)> {
+        if let (true, Variant::SubgroupBlocked { rm, cn }) = (self.packed, self.variant) {
+            return vec![
+                ("M", self.m as f64),
+                ("K8", (self.k / 8) as f64),
+                ("N8", (self.n / 8) as f64),
+                ("ACT", self.act as u32 as f64),
+                ("HAS_SCALE", self.scale as u32 as f64),
+                ("HAS_RES", self.residual as u32 as f64),
+                ("RM", rm as f64),
+                ("CN", cn as f64),
+            ];
+        }
         let mut c = vec![
             ("M", self.m as f64),
             ("K4", (pad4(self.k) / 4) as f64),
