@@ -40,7 +40,7 @@ fn act(v: vec4<f32>) -> vec4<f32> {
     }
 }
 
-// Channels 0..3 and 4..7 of a word.
+// Channels 0..3 and 4..7 of a word of 8 f16 values, and the word of two vec4s.
 fn lo(v: vec4<u32>) -> vec4<f32> {
     return vec4<f32>(unpack2x16float(v.x), unpack2x16float(v.y));
 }

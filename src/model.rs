@@ -338,7 +338,7 @@ impl<'a> Builder<'a> {
         let y = self.fm(prefix, ho, wo, x.c);
         let wb = self.upload(depthwise_layout(&w, x.c, k));
         let bb = self.upload(pad_vec(&b, pad4(x.c) as usize));
-        let kernel = Kernel::Depthwise(Depthwise {
+        let mut d = Depthwise {
             h: x.h,
             w: x.w,
             c: x.c,
@@ -350,7 +350,10 @@ impl<'a> Builder<'a> {
             pad_l: pad,
             act: self.arch.act,
             variant: self.profile.depthwise_variant(),
-        });
+            packed: false,
+        };
+        d.packed = d.prefer_packed(Storage { x: self.tensors[x.t].dtype, y: self.tensors[y.t].dtype });
+        let kernel = Kernel::Depthwise(d);
         self.op(
             prefix,
             Stage::Backbone,

@@ -449,7 +449,7 @@ fn random_depthwise(rng: &mut Rng) -> Depthwise {
     let ho = (h + 2 * pad).saturating_sub(ks) / stride + 1;
     let wo = (w + 2 * pad).saturating_sub(ks) / stride + 1;
     let act = ACTS[rng.below(4) as usize];
-    Depthwise { h, w, c, ho, wo, ks, stride, pad_t: pad, pad_l: pad, act, variant: Variant::Tiled }
+    Depthwise { h, w, c, ho, wo, ks, stride, pad_t: pad, pad_l: pad, act, variant: Variant::Tiled, packed: false }
 }
 
 fn random_conv(rng: &mut Rng) -> Conv2d {
@@ -555,8 +555,10 @@ fn every_real_layer(config: &str, maps: Dtype) {
     // With f16 maps and the subgroup family, the plan runs the wide 1x1 layers packed: check
     // that this test sees them (and so checks the packed kernel on every such layer shape).
     let packed = ops.iter().filter(|op| matches!(&op.kernel, Kernel::Pointwise(p) if p.packed)).count();
+    let packed_dw = ops.iter().filter(|op| matches!(&op.kernel, Kernel::Depthwise(p) if p.packed)).count();
     if maps == Dtype::F16 && subgroups_of_8() && std::env::var(Pointwise::PACKED_ENV).is_err() {
         assert!(packed >= 20, "{config}: only {packed} packed 1x1 launches in the f16 plan");
+        assert!(packed_dw >= 16, "{config}: only {packed_dw} packed depthwise launches in the f16 plan");
     }
     let mut seen = std::collections::HashSet::new();
     for (i, op) in ops.iter().enumerate() {
@@ -578,7 +580,10 @@ fn every_real_layer(config: &str, maps: Dtype) {
             Kernel::GateCompact(_) => unreachable!("the plan adds gate compaction, the model has none"),
         }
     }
-    eprintln!("{config} ({maps:?} maps): {} distinct layer shapes checked ({packed} packed 1x1 launches)", seen.len());
+    eprintln!(
+        "{config} ({maps:?} maps): {} distinct layer shapes checked ({packed} packed 1x1, {packed_dw} packed depthwise)",
+        seen.len()
+    );
 }
 
 #[test]
@@ -682,6 +687,37 @@ fn f16_packed_pointwise_random_shapes() {
     assert!(!Pointwise { n: 12, ..base.clone() }.packable(Storage::F16), "output channels not a multiple of 8");
     let odd = Variant::SubgroupBlocked { rm: 8, cn: 1 };
     assert!(!Pointwise { variant: odd, ..base.clone() }.packable(Storage::F16), "one column per thread");
+}
+
+/// The packed-f16 depthwise kernels (8 channels per word) on random shapes with channels in
+/// multiples of 8, every kernel size, stride and block they run with; and the rule.
+#[test]
+fn f16_packed_depthwise_random_shapes() {
+    if !has_f16() || !subgroups_of_8() {
+        return;
+    }
+    let mut rng = Rng::new(12);
+    for i in 0..8u64 {
+        let d = Depthwise { c: 8 * (1 + rng.below(5)), ..random_depthwise(&mut rng) };
+        let d = Depthwise { ks: [3, 5][i as usize % 2], stride: 1 + (i as u32 / 2) % 2, ..d };
+        let pad = d.pad_t.min(d.ks - 1);
+        let ho = (d.h + 2 * pad).saturating_sub(d.ks) / d.stride + 1;
+        let wo = (d.w + 2 * pad).saturating_sub(d.ks) / d.stride + 1;
+        let d = Depthwise { pad_t: pad, pad_l: pad, ho, wo, ..d };
+        for (rm, cn) in [(8, 4), (4, 2), (8, 1)] {
+            let q = Depthwise { variant: Variant::SubgroupBlocked { rm, cn }, packed: true, ..d.clone() };
+            assert!(q.packable(Storage::F16), "{q:?} is packable");
+            check_depthwise(&q, Storage::F16, 3, 2, 1300 + i);
+        }
+    }
+    let base = Depthwise { c: 16, variant: Variant::SubgroupBlocked { rm: 8, cn: 4 }, ..random_depthwise(&mut rng) };
+    let base = Depthwise { ks: 3, stride: 1, ..base };
+    assert!(base.packable(Storage::F16));
+    assert!(!base.packable(Storage::F32), "f32 storage is never packed");
+    assert!(!Depthwise { c: 12, ..base.clone() }.packable(Storage::F16), "channels not a multiple of 8");
+    assert!(!Depthwise { ks: 7, ..base.clone() }.packable(Storage::F16), "no packed 7x7 kernel");
+    let rb = Variant::RegisterBlocked { rm: 8, cn: 1 };
+    assert!(!Depthwise { variant: rb, ..base.clone() }.packable(Storage::F16), "not the subgroup family");
 }
 
 #[test]

@@ -58,6 +58,7 @@ fn f16_storage_variants_validate() {
         "pointwise_rb",
         "pointwise_sg",
         "pointwise_sgh",
+        "depthwise_sgh_k3s1",
         "depthwise",
         "depthwise_rb",
         "conv2d",

@@ -1,7 +1,13 @@
 //! Depthwise KSxKS convolution (`shaders/depthwise.wgsl`) with bias and activation.
 //! Bindings: x, w [KS*KS][C4] (vec4), bias, frames, y.
 
-use super::{ceil_div, depthwise_sg_shader, pad4, Act, Shader, Variant, DEPTHWISE, DEPTHWISE_RB};
+//! With f16 storage and channels in multiples of 8, the subgroup kernel can run packed
+//! (`shaders/depthwise_sgh_k*s*.wgsl`): x and y as words of 8 f16 values, weights f32.
+
+use super::{
+    ceil_div, depthwise_sg_shader, depthwise_sgh_shader, pad4, Act, Dtype, Pointwise, Shader, Storage, Variant,
+    DEPTHWISE, DEPTHWISE_RB,
+};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Depthwise {
@@ -16,6 +22,10 @@ pub struct Depthwise {
     pub pad_l: u32,
     pub act: Act,
     pub variant: Variant,
+    /// Packed f16 (`depthwise_sgh_*.wgsl`): activations read and written as vec4<u32> words
+    /// of 8 f16 values (weights stay f32). Set by the plan where [`Depthwise::prefer_packed`]
+    /// says so; only valid where [`Depthwise::packable`].
+    pub packed: bool,
 }
 
 impl Depthwise {
@@ -34,7 +44,27 @@ impl Depthwise {
         }
     }
 
+    /// Whether the packed-f16 kernel can run this layer: f16 in and out, the subgroup kernel
+    /// (kernel size 3 or 5, stride 1 or 2) and channels in multiples of 8.
+    pub fn packable(&self, storage: Storage) -> bool {
+        storage == Storage { x: Dtype::F16, y: Dtype::F16 }
+            && matches!(self.effective_variant(), Variant::SubgroupBlocked { .. })
+            && depthwise_sgh_shader(self.ks, self.stride).is_some()
+            && self.c.is_multiple_of(8)
+    }
+
+    /// Whether the plan should run this layer packed: wherever it can, unless
+    /// `GATED_SSD_F16_PACKED=0` (the switch of the packed 1x1 kernel too).
+    pub fn prefer_packed(&self, storage: Storage) -> bool {
+        std::env::var(Pointwise::PACKED_ENV).as_deref() != Ok("0") && self.packable(storage)
+    }
+
     pub fn shader(&self) -> &'static Shader {
+        if self.packed {
+            if let Some(s) = depthwise_sgh_shader(self.ks, self.stride) {
+                return s;
+            }
+        }
         match self.effective_variant() {
             Variant::SubgroupBlocked { .. } => depthwise_sg_shader(self.ks, self.stride).unwrap_or(&DEPTHWISE),
             Variant::RegisterBlocked { .. } => &DEPTHWISE_RB,
@@ -46,7 +76,7 @@ impl Depthwise {
         let mut c = vec![
             ("H", self.h as f64),
             ("W", self.w as f64),
-            ("C4", (pad4(self.c) / 4) as f64),
+            if self.packed { ("C8", (self.c / 8) as f64) } else { ("C4", (pad4(self.c) / 4) as f64) },
             ("HO", self.ho as f64),
             ("WO", self.wo as f64),
             ("PAD_T", self.pad_t as f64),
@@ -66,7 +96,8 @@ impl Depthwise {
     }
 
     pub fn workgroups(&self) -> (u32, u32) {
-        let c4 = pad4(self.c) / 4;
+        // Channel units per pixel: vec4s, or words of 8 when packed.
+        let c4 = if self.packed { self.c / 8 } else { pad4(self.c) / 4 };
         match self.effective_variant() {
             Variant::Tiled => (ceil_div(self.ho * self.wo * c4, 64), 1),
             // `rm` output pixels along x per thread.

@@ -214,6 +214,38 @@ pub fn depthwise_sg_shader(ks: u32, stride: u32) -> Option<&'static Shader> {
         _ => None,
     }
 }
+// depthwise_sgh: the packed-f16 depthwise_sg, one file per (kernel size, stride) too.
+pub static DEPTHWISE_SGH_K3S1: Shader = Shader {
+    name: "depthwise_sgh_k3s1",
+    source: include_str!("../../shaders/depthwise_sgh_k3s1.wgsl"),
+    writable: &[false, false, false, false, true],
+};
+pub static DEPTHWISE_SGH_K3S2: Shader = Shader {
+    name: "depthwise_sgh_k3s2",
+    source: include_str!("../../shaders/depthwise_sgh_k3s2.wgsl"),
+    writable: &[false, false, false, false, true],
+};
+pub static DEPTHWISE_SGH_K5S1: Shader = Shader {
+    name: "depthwise_sgh_k5s1",
+    source: include_str!("../../shaders/depthwise_sgh_k5s1.wgsl"),
+    writable: &[false, false, false, false, true],
+};
+pub static DEPTHWISE_SGH_K5S2: Shader = Shader {
+    name: "depthwise_sgh_k5s2",
+    source: include_str!("../../shaders/depthwise_sgh_k5s2.wgsl"),
+    writable: &[false, false, false, false, true],
+};
+
+/// The packed-f16 depthwise_sg shader for kernel size `ks` and `stride`, if there is one.
+pub fn depthwise_sgh_shader(ks: u32, stride: u32) -> Option<&'static Shader> {
+    match (ks, stride) {
+        (3, 1) => Some(&DEPTHWISE_SGH_K3S1),
+        (3, 2) => Some(&DEPTHWISE_SGH_K3S2),
+        (5, 1) => Some(&DEPTHWISE_SGH_K5S1),
+        (5, 2) => Some(&DEPTHWISE_SGH_K5S2),
+        _ => None,
+    }
+}
 pub static CONV2D_RB: Shader = Shader {
     name: "conv2d_rb",
     source: include_str!("../../shaders/conv2d_rb.wgsl"),
@@ -238,6 +270,10 @@ pub static ALL_SHADERS: &[&Shader] = &[
     &DEPTHWISE_SG_K3S2,
     &DEPTHWISE_SG_K5S1,
     &DEPTHWISE_SG_K5S2,
+    &DEPTHWISE_SGH_K3S1,
+    &DEPTHWISE_SGH_K3S2,
+    &DEPTHWISE_SGH_K5S1,
+    &DEPTHWISE_SGH_K5S2,
     &GATE_COMPACT,
     &FMA_PEAK,
 ];
