@@ -9,8 +9,9 @@
 // bindings as depthwise.wgsl (KS and STRIDE are constants here).
 //   y[k][oy][ox][c] = act(b[c] + sum_{ky,kx} x[f][oy*S-PT+ky][ox*S-PL+kx][c] * w[ky][kx][c])
 // Packed f16 (depthwise_sgh_*): x and y are words of 8 f16 channels (byte for byte the layout
-// of vec4<f16> arrays), so a thread computes two channel vec4s (lo, hi) from each loaded word and
-// every access moves 8 channels; weights and bias stay f32. The storage aliases below are unused
+// of vec4<f16> arrays), so "one vec4 of channels" above is one word of 8 here: a thread computes
+// two channel vec4s (lo, hi) from each loaded word and every access moves 8 channels; weights
+// and bias stay f32 vec4 arrays as in depthwise.wgsl, x and y are vec4<u32> words. The storage aliases below are unused
 // by the bindings; f16 storage rewrites them in every activation kernel.
 
 alias XS = f32;

@@ -50,8 +50,9 @@ pub struct DetectorOptions {
     /// Keep every intermediate tensor in its own buffer so [`Detector::debug_tensor`] can read
     /// it after a batch (debugging; costs memory).
     pub keep_intermediates: bool,
-    /// Store feature maps as f16 (arithmetic stays f32; weights, gate logits and head outputs
-    /// stay f32) where the adapter has `shader-f16`, f32 elsewhere. `None`: the environment
+    /// Store feature maps as f16 (arithmetic stays f32; gate logits and head outputs stay f32,
+    /// and weights too except in the packed 1x1 kernel, which holds them as f16) where the
+    /// adapter has `shader-f16` and f16 <-> f32 packing (`SHADER_F16_IN_F32`), f32 elsewhere. `None`: the environment
     /// variable `GATED_SSD_F16` (`1`/`0`), else off. Off by default: see docs/PERFORMANCE.md
     /// for its measured accuracy. [`PlanStats::maps`] says what was used.
     pub f16_storage: Option<bool>,

@@ -252,7 +252,9 @@ impl<'a> Builder<'a> {
             variant: self.profile.conv_variant(x.h * x.w, cout),
             packed: false,
         };
-        p.packed = p.prefer_packed(Storage { x: self.tensors[x.t].dtype, y: self.tensors[y.t].dtype });
+        // Packed weights are f16: a folded weight beyond f16's range keeps the f32 kernel.
+        p.packed = p.prefer_packed(Storage { x: self.tensors[x.t].dtype, y: self.tensors[y.t].dtype })
+            && w.iter().all(|v| v.abs() <= half::f16::MAX.to_f32());
         let wb = self.upload(p.weight_buffer(gemm_layout(&w, cout, x.c, 1, 1)));
         let bb = self.upload(pad_vec(&b, pad4(cout) as usize));
         let kernel = Kernel::Pointwise(p);

@@ -556,7 +556,10 @@ fn every_real_layer(config: &str, maps: Dtype) {
     // that this test sees them (and so checks the packed kernel on every such layer shape).
     let packed = ops.iter().filter(|op| matches!(&op.kernel, Kernel::Pointwise(p) if p.packed)).count();
     let packed_dw = ops.iter().filter(|op| matches!(&op.kernel, Kernel::Depthwise(p) if p.packed)).count();
-    if maps == Dtype::F16 && subgroups_of_8() && std::env::var(Pointwise::PACKED_ENV).is_err() {
+    let overridden = [Pointwise::PACKED_ENV, "GATED_SSD_KERNELS", "GATED_SSD_RB", "GATED_SSD_DW_SG"]
+        .iter()
+        .any(|v| std::env::var(v).is_ok());
+    if maps == Dtype::F16 && subgroups_of_8() && !overridden {
         assert!(packed >= 20, "{config}: only {packed} packed 1x1 launches in the f16 plan");
         assert!(packed_dw >= 16, "{config}: only {packed_dw} packed depthwise launches in the f16 plan");
     }

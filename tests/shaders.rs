@@ -1,7 +1,8 @@
 //! Every shader parses and validates with naga. Shaders are validated with no optional
 //! capability, except the subgroup kernels, which may use subgroup operations (and are only
-//! selected where the adapter has them), and the f16-storage variants, which need
-//! `shader-f16`; the binding tables must match the host's.
+//! selected where the adapter has them), the f16-storage variants, which need `shader-f16`,
+//! and the packed-f16 kernels, whose pack2x16float/unpack2x16float need naga's
+//! SHADER_FLOAT16_IN_FLOAT32; the binding tables must match the host's.
 
 use gated_ssd::kernels::{Dtype, Shader, Storage, ALL_SHADERS};
 use naga::valid::{Capabilities, ShaderStages, SubgroupOperationSet, ValidationFlags, Validator};

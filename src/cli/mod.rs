@@ -20,7 +20,7 @@ pub fn default_weights() -> PathBuf {
 pub fn storage_line(s: &gated_ssd::PlanStats) -> String {
     match (s.maps, s.f16_requested) {
         (gated_ssd::kernels::Dtype::F16, _) => "feature maps: f16 storage, f32 arithmetic".into(),
-        (_, true) => "feature maps: f32 (f16 storage asked for, the adapter lacks shader-f16)".into(),
+        (_, true) => "feature maps: f32 (f16 storage asked for, the adapter lacks shader-f16 or f16 packing)".into(),
         _ => "feature maps: f32".into(),
     }
 }

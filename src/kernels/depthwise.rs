@@ -50,6 +50,7 @@ impl Depthwise {
         storage == Storage { x: Dtype::F16, y: Dtype::F16 }
             && matches!(self.effective_variant(), Variant::SubgroupBlocked { .. })
             && depthwise_sgh_shader(self.ks, self.stride).is_some()
+            && self.c > 0
             && self.c.is_multiple_of(8)
     }
 

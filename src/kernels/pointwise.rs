@@ -35,6 +35,8 @@ impl Pointwise {
     pub fn packable(&self, storage: Storage) -> bool {
         storage == Storage { x: Dtype::F16, y: Dtype::F16 }
             && matches!(self.variant, Variant::SubgroupBlocked { cn: 2 | 4 | 8, .. })
+            && self.k > 0
+            && self.n > 0
             && self.k.is_multiple_of(8)
             && self.n.is_multiple_of(8)
     }

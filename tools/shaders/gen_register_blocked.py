@@ -9,7 +9,7 @@ unroll turns its accumulator array into slow indexed memory. The block sizes sta
 constants: every row/column/tap beyond the block is behind an `if` on an override, which the
 driver folds away at pipeline creation.
 
-    python3 tools/shaders/gen_register_blocked.py      # rewrites the six files
+    python3 tools/shaders/gen_register_blocked.py      # rewrites every file it generates
 """
 import os
 import re
@@ -573,8 +573,9 @@ DW_SG = ((3, 1), (3, 2), (5, 1), (5, 2))    # (KS, STRIDE): one depthwise_sg_k{K
 
 
 PACKED_DW_NOTE = """// Packed f16 (depthwise_sgh_*): x and y are words of 8 f16 channels (byte for byte the layout
-// of vec4<f16> arrays), so a thread computes two channel vec4s (lo, hi) from each loaded word and
-// every access moves 8 channels; weights and bias stay f32. The storage aliases below are unused
+// of vec4<f16> arrays), so "one vec4 of channels" above is one word of 8 here: a thread computes
+// two channel vec4s (lo, hi) from each loaded word and every access moves 8 channels; weights
+// and bias stay f32 vec4 arrays as in depthwise.wgsl, x and y are vec4<u32> words. The storage aliases below are unused
 // by the bindings; f16 storage rewrites them in every activation kernel.
 """
 
