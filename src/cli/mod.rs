@@ -19,7 +19,12 @@ pub fn default_weights() -> PathBuf {
 /// How the plan stores feature maps, in words (what was asked for and what the adapter allowed).
 pub fn storage_line(s: &gated_ssd::PlanStats) -> String {
     match (s.maps, s.f16_requested) {
-        (gated_ssd::kernels::Dtype::F16, _) => "feature maps: f16 storage, f32 arithmetic".into(),
+        (gated_ssd::kernels::Dtype::F16, _) => {
+            // The packed kernels (pointwise_sgh, depthwise_sgh_*) move 8 f16 channels per access.
+            let packed = s.ops.iter().filter(|o| o.shader.contains("_sgh")).count();
+            let of = s.ops.len();
+            format!("feature maps: f16 storage, f32 arithmetic ({packed} of {of} launches on packed f16 kernels)")
+        }
         (_, true) => "feature maps: f32 (f16 storage asked for, the adapter lacks shader-f16 or f16 packing)".into(),
         _ => "feature maps: f32".into(),
     }
