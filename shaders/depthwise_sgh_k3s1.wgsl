@@ -11,8 +11,8 @@
 // Packed f16 (depthwise_sgh_*): x and y are words of 8 f16 channels (byte for byte the layout
 // of vec4<f16> arrays), so "one vec4 of channels" above is one word of 8 here: a thread computes
 // two channel vec4s (lo, hi) from each loaded word and every access moves 8 channels; weights
-// and bias stay f32 vec4 arrays as in depthwise.wgsl, x and y are vec4<u32> words. The storage aliases below are unused
-// by the bindings; f16 storage rewrites them in every activation kernel.
+// and bias stay f32 vec4 arrays as in depthwise.wgsl, x and y are vec4<u32> words. The storage
+// aliases below are unused by the bindings; f16 storage rewrites them in every activation kernel.
 
 alias XS = f32;
 alias YS = f32;

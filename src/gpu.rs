@@ -268,7 +268,7 @@ impl GpuContext {
                 .cloned()
                 .collect::<Vec<_>>()
                 .join(" "),
-            // f16 storage also uses pack2x16float/unpack2x16float (the packed 1x1 kernel),
+            // f16 storage also uses pack2x16float/unpack2x16float (the packed kernels),
             // which need this downlevel flag (every Vulkan, Metal and DX12 adapter has it).
             f16: features.contains(wgpu::Features::SHADER_F16)
                 && adapter.get_downlevel_capabilities().flags.contains(wgpu::DownlevelFlags::SHADER_F16_IN_F32),

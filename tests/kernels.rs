@@ -444,6 +444,11 @@ fn random_pointwise(rng: &mut Rng) -> Pointwise {
 
 fn random_depthwise(rng: &mut Rng) -> Depthwise {
     let (ks, stride) = ([3, 5][rng.below(2) as usize], 1 + rng.below(2));
+    random_depthwise_with(rng, ks, stride)
+}
+
+/// A random depthwise layer of kernel size `ks` and `stride`.
+fn random_depthwise_with(rng: &mut Rng, ks: u32, stride: u32) -> Depthwise {
     let (h, w, c) = (1 + rng.below(23), 1 + rng.below(23), 1 + rng.below(30));
     let pad = rng.below(ks);
     let ho = (h + 2 * pad).saturating_sub(ks) / stride + 1;
@@ -701,20 +706,19 @@ fn f16_packed_depthwise_random_shapes() {
     }
     let mut rng = Rng::new(12);
     for i in 0..8u64 {
-        let d = Depthwise { c: 8 * (1 + rng.below(5)), ..random_depthwise(&mut rng) };
-        let d = Depthwise { ks: [3, 5][i as usize % 2], stride: 1 + (i as u32 / 2) % 2, ..d };
-        let pad = d.pad_t.min(d.ks - 1);
-        let ho = (d.h + 2 * pad).saturating_sub(d.ks) / d.stride + 1;
-        let wo = (d.w + 2 * pad).saturating_sub(d.ks) / d.stride + 1;
-        let d = Depthwise { pad_t: pad, pad_l: pad, ho, wo, ..d };
+        let (ks, stride) = ([3, 5][i as usize % 2], 1 + (i as u32 / 2) % 2);
+        let d = Depthwise { c: 8 * (1 + rng.below(5)), ..random_depthwise_with(&mut rng, ks, stride) };
         for (rm, cn) in [(8, 4), (4, 2), (8, 1)] {
             let q = Depthwise { variant: Variant::SubgroupBlocked { rm, cn }, packed: true, ..d.clone() };
             assert!(q.packable(Storage::F16), "{q:?} is packable");
             check_depthwise(&q, Storage::F16, 3, 2, 1300 + i);
         }
     }
-    let base = Depthwise { c: 16, variant: Variant::SubgroupBlocked { rm: 8, cn: 4 }, ..random_depthwise(&mut rng) };
-    let base = Depthwise { ks: 3, stride: 1, ..base };
+    let base = Depthwise {
+        c: 16,
+        variant: Variant::SubgroupBlocked { rm: 8, cn: 4 },
+        ..random_depthwise_with(&mut rng, 3, 1)
+    };
     assert!(base.packable(Storage::F16));
     assert!(!base.packable(Storage::F32), "f32 storage is never packed");
     assert!(!Depthwise { c: 12, ..base.clone() }.packable(Storage::F16), "channels not a multiple of 8");

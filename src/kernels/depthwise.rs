@@ -60,6 +60,15 @@ impl Depthwise {
         std::env::var(Pointwise::PACKED_ENV).as_deref() != Ok("0") && self.packable(storage)
     }
 
+    /// Channel units per pixel, as the shader indexes them: words of 8 when packed, else vec4s.
+    fn channel_units(&self) -> u32 {
+        if self.packed {
+            self.c / 8
+        } else {
+            pad4(self.c) / 4
+        }
+    }
+
     pub fn shader(&self) -> &'static Shader {
         if self.packed {
             if let Some(s) = depthwise_sgh_shader(self.ks, self.stride) {
@@ -77,7 +86,7 @@ impl Depthwise {
         let mut c = vec![
             ("H", self.h as f64),
             ("W", self.w as f64),
-            if self.packed { ("C8", (self.c / 8) as f64) } else { ("C4", (pad4(self.c) / 4) as f64) },
+            (if self.packed { "C8" } else { "C4" }, self.channel_units() as f64),
             ("HO", self.ho as f64),
             ("WO", self.wo as f64),
             ("PAD_T", self.pad_t as f64),
@@ -97,8 +106,7 @@ impl Depthwise {
     }
 
     pub fn workgroups(&self) -> (u32, u32) {
-        // Channel units per pixel: vec4s, or words of 8 when packed.
-        let c4 = if self.packed { self.c / 8 } else { pad4(self.c) / 4 };
+        let c4 = self.channel_units();
         match self.effective_variant() {
             Variant::Tiled => (ceil_div(self.ho * self.wo * c4, 64), 1),
             // `rm` output pixels along x per thread.

@@ -89,22 +89,16 @@ impl Pointwise {
     }
 
     pub fn constants(&self) -> Vec<(&'static str, f64)> {
-        if let (true, Variant::SubgroupBlocked { rm, cn }) = (self.packed, self.variant) {
-            return vec![
-                ("M", self.m as f64),
-                ("K8", (self.k / 8) as f64),
-                ("N8", (self.n / 8) as f64),
-                ("ACT", self.act as u32 as f64),
-                ("HAS_SCALE", self.scale as u32 as f64),
-                ("HAS_RES", self.residual as u32 as f64),
-                ("RM", rm as f64),
-                ("CN", cn as f64),
-            ];
-        }
+        // Channels in units of what the shader loads: words of 8 when packed, else vec4s.
+        let (k, n) = if self.packed {
+            (("K8", self.k / 8), ("N8", self.n / 8))
+        } else {
+            (("K4", pad4(self.k) / 4), ("N4", pad4(self.n) / 4))
+        };
         let mut c = vec![
             ("M", self.m as f64),
-            ("K4", (pad4(self.k) / 4) as f64),
-            ("N4", (pad4(self.n) / 4) as f64),
+            (k.0, k.1 as f64),
+            (n.0, n.1 as f64),
             ("ACT", self.act as u32 as f64),
             ("HAS_SCALE", self.scale as u32 as f64),
             ("HAS_RES", self.residual as u32 as f64),
