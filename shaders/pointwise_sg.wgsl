@@ -2,8 +2,9 @@
 
 // Subgroup variant (pointwise_sg.wgsl), for adapters whose subgroups are exactly 8
 // consecutive invocations (lavapipe on AVX2): the 8 lanes of a subgroup share one column block
-// and take 8 consecutive row blocks; each lane loads one of the block's 8 weight vectors and
-// the others arrive by subgroupBroadcast, so weights cost one load per lane instead of eight.
+// and take 8 consecutive row blocks; of the 4 x CN weight vectors of a k step each lane loads
+// CN/2 (at least one) and the others arrive by subgroupBroadcast, so weights cost an eighth of
+// the loads.
 // 1x1 convolution as a register-blocked GEMM for CPU adapters: each thread computes RM rows
 // (pixels) x CN vec4 columns (output channels), reading A = x (vec4 over input channels) and
 // B = w straight from storage, every value reused from registers RM or 4*CN times. Same
@@ -23,7 +24,7 @@ override ACT: u32 = 0u;
 override HAS_SCALE: bool = false;
 override HAS_RES: bool = false;
 override RM: u32 = 8u;      // rows per thread: 4 or 8
-override CN: u32 = 2u;      // vec4 columns per thread: 1, 2, 4 or 8
+override CN: u32 = 2u;      // vec4 columns per thread: 1 to 16
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
@@ -75,14 +76,22 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     let nc5 = min(n0 + 5u, N4 - 1u);
     let nc6 = min(n0 + 6u, N4 - 1u);
     let nc7 = min(n0 + 7u, N4 - 1u);
-    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0); var acc0_4 = vec4<f32>(0.0); var acc0_5 = vec4<f32>(0.0); var acc0_6 = vec4<f32>(0.0); var acc0_7 = vec4<f32>(0.0);
-    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0); var acc1_4 = vec4<f32>(0.0); var acc1_5 = vec4<f32>(0.0); var acc1_6 = vec4<f32>(0.0); var acc1_7 = vec4<f32>(0.0);
-    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0); var acc2_4 = vec4<f32>(0.0); var acc2_5 = vec4<f32>(0.0); var acc2_6 = vec4<f32>(0.0); var acc2_7 = vec4<f32>(0.0);
-    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0); var acc3_2 = vec4<f32>(0.0); var acc3_3 = vec4<f32>(0.0); var acc3_4 = vec4<f32>(0.0); var acc3_5 = vec4<f32>(0.0); var acc3_6 = vec4<f32>(0.0); var acc3_7 = vec4<f32>(0.0);
-    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0); var acc4_2 = vec4<f32>(0.0); var acc4_3 = vec4<f32>(0.0); var acc4_4 = vec4<f32>(0.0); var acc4_5 = vec4<f32>(0.0); var acc4_6 = vec4<f32>(0.0); var acc4_7 = vec4<f32>(0.0);
-    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0); var acc5_2 = vec4<f32>(0.0); var acc5_3 = vec4<f32>(0.0); var acc5_4 = vec4<f32>(0.0); var acc5_5 = vec4<f32>(0.0); var acc5_6 = vec4<f32>(0.0); var acc5_7 = vec4<f32>(0.0);
-    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0); var acc6_2 = vec4<f32>(0.0); var acc6_3 = vec4<f32>(0.0); var acc6_4 = vec4<f32>(0.0); var acc6_5 = vec4<f32>(0.0); var acc6_6 = vec4<f32>(0.0); var acc6_7 = vec4<f32>(0.0);
-    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0); var acc7_2 = vec4<f32>(0.0); var acc7_3 = vec4<f32>(0.0); var acc7_4 = vec4<f32>(0.0); var acc7_5 = vec4<f32>(0.0); var acc7_6 = vec4<f32>(0.0); var acc7_7 = vec4<f32>(0.0);
+    let nc8 = min(n0 + 8u, N4 - 1u);
+    let nc9 = min(n0 + 9u, N4 - 1u);
+    let nc10 = min(n0 + 10u, N4 - 1u);
+    let nc11 = min(n0 + 11u, N4 - 1u);
+    let nc12 = min(n0 + 12u, N4 - 1u);
+    let nc13 = min(n0 + 13u, N4 - 1u);
+    let nc14 = min(n0 + 14u, N4 - 1u);
+    let nc15 = min(n0 + 15u, N4 - 1u);
+    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0); var acc0_4 = vec4<f32>(0.0); var acc0_5 = vec4<f32>(0.0); var acc0_6 = vec4<f32>(0.0); var acc0_7 = vec4<f32>(0.0); var acc0_8 = vec4<f32>(0.0); var acc0_9 = vec4<f32>(0.0); var acc0_10 = vec4<f32>(0.0); var acc0_11 = vec4<f32>(0.0); var acc0_12 = vec4<f32>(0.0); var acc0_13 = vec4<f32>(0.0); var acc0_14 = vec4<f32>(0.0); var acc0_15 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0); var acc1_4 = vec4<f32>(0.0); var acc1_5 = vec4<f32>(0.0); var acc1_6 = vec4<f32>(0.0); var acc1_7 = vec4<f32>(0.0); var acc1_8 = vec4<f32>(0.0); var acc1_9 = vec4<f32>(0.0); var acc1_10 = vec4<f32>(0.0); var acc1_11 = vec4<f32>(0.0); var acc1_12 = vec4<f32>(0.0); var acc1_13 = vec4<f32>(0.0); var acc1_14 = vec4<f32>(0.0); var acc1_15 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0); var acc2_4 = vec4<f32>(0.0); var acc2_5 = vec4<f32>(0.0); var acc2_6 = vec4<f32>(0.0); var acc2_7 = vec4<f32>(0.0); var acc2_8 = vec4<f32>(0.0); var acc2_9 = vec4<f32>(0.0); var acc2_10 = vec4<f32>(0.0); var acc2_11 = vec4<f32>(0.0); var acc2_12 = vec4<f32>(0.0); var acc2_13 = vec4<f32>(0.0); var acc2_14 = vec4<f32>(0.0); var acc2_15 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0); var acc3_2 = vec4<f32>(0.0); var acc3_3 = vec4<f32>(0.0); var acc3_4 = vec4<f32>(0.0); var acc3_5 = vec4<f32>(0.0); var acc3_6 = vec4<f32>(0.0); var acc3_7 = vec4<f32>(0.0); var acc3_8 = vec4<f32>(0.0); var acc3_9 = vec4<f32>(0.0); var acc3_10 = vec4<f32>(0.0); var acc3_11 = vec4<f32>(0.0); var acc3_12 = vec4<f32>(0.0); var acc3_13 = vec4<f32>(0.0); var acc3_14 = vec4<f32>(0.0); var acc3_15 = vec4<f32>(0.0);
+    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0); var acc4_2 = vec4<f32>(0.0); var acc4_3 = vec4<f32>(0.0); var acc4_4 = vec4<f32>(0.0); var acc4_5 = vec4<f32>(0.0); var acc4_6 = vec4<f32>(0.0); var acc4_7 = vec4<f32>(0.0); var acc4_8 = vec4<f32>(0.0); var acc4_9 = vec4<f32>(0.0); var acc4_10 = vec4<f32>(0.0); var acc4_11 = vec4<f32>(0.0); var acc4_12 = vec4<f32>(0.0); var acc4_13 = vec4<f32>(0.0); var acc4_14 = vec4<f32>(0.0); var acc4_15 = vec4<f32>(0.0);
+    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0); var acc5_2 = vec4<f32>(0.0); var acc5_3 = vec4<f32>(0.0); var acc5_4 = vec4<f32>(0.0); var acc5_5 = vec4<f32>(0.0); var acc5_6 = vec4<f32>(0.0); var acc5_7 = vec4<f32>(0.0); var acc5_8 = vec4<f32>(0.0); var acc5_9 = vec4<f32>(0.0); var acc5_10 = vec4<f32>(0.0); var acc5_11 = vec4<f32>(0.0); var acc5_12 = vec4<f32>(0.0); var acc5_13 = vec4<f32>(0.0); var acc5_14 = vec4<f32>(0.0); var acc5_15 = vec4<f32>(0.0);
+    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0); var acc6_2 = vec4<f32>(0.0); var acc6_3 = vec4<f32>(0.0); var acc6_4 = vec4<f32>(0.0); var acc6_5 = vec4<f32>(0.0); var acc6_6 = vec4<f32>(0.0); var acc6_7 = vec4<f32>(0.0); var acc6_8 = vec4<f32>(0.0); var acc6_9 = vec4<f32>(0.0); var acc6_10 = vec4<f32>(0.0); var acc6_11 = vec4<f32>(0.0); var acc6_12 = vec4<f32>(0.0); var acc6_13 = vec4<f32>(0.0); var acc6_14 = vec4<f32>(0.0); var acc6_15 = vec4<f32>(0.0);
+    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0); var acc7_2 = vec4<f32>(0.0); var acc7_3 = vec4<f32>(0.0); var acc7_4 = vec4<f32>(0.0); var acc7_5 = vec4<f32>(0.0); var acc7_6 = vec4<f32>(0.0); var acc7_7 = vec4<f32>(0.0); var acc7_8 = vec4<f32>(0.0); var acc7_9 = vec4<f32>(0.0); var acc7_10 = vec4<f32>(0.0); var acc7_11 = vec4<f32>(0.0); var acc7_12 = vec4<f32>(0.0); var acc7_13 = vec4<f32>(0.0); var acc7_14 = vec4<f32>(0.0); var acc7_15 = vec4<f32>(0.0);
     // Lane l loads B values (j, c) = (l % 4, 2q + l / 4), q < max(CN / 2, 1), of the 4 x CN
     // block; every lane gets all of them by broadcast (registers) instead of 4*CN loads of
     // its own.
@@ -91,6 +100,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     let bc1 = min(n0 + 2u + lane / 4u, N4 - 1u);
     let bc2 = min(n0 + 4u + lane / 4u, N4 - 1u);
     let bc3 = min(n0 + 6u + lane / 4u, N4 - 1u);
+    let bc4 = min(n0 + 8u + lane / 4u, N4 - 1u);
+    let bc5 = min(n0 + 10u + lane / 4u, N4 - 1u);
+    let bc6 = min(n0 + 12u + lane / 4u, N4 - 1u);
+    let bc7 = min(n0 + 14u + lane / 4u, N4 - 1u);
     for (var k4 = 0u; k4 < K4; k4++) {
         let wr = k4 * 4u * N4;
         let mine0 = w[wr + bj * N4 + bc0];
@@ -106,6 +119,22 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         if (CN > 6u) {
             mine3 = w[wr + bj * N4 + bc3];
         }
+        var mine4 = mine0;
+        if (CN > 8u) {
+            mine4 = w[wr + bj * N4 + bc4];
+        }
+        var mine5 = mine0;
+        if (CN > 10u) {
+            mine5 = w[wr + bj * N4 + bc5];
+        }
+        var mine6 = mine0;
+        if (CN > 12u) {
+            mine6 = w[wr + bj * N4 + bc6];
+        }
+        var mine7 = mine0;
+        if (CN > 14u) {
+            mine7 = w[wr + bj * N4 + bc7];
+        }
         let b0_0 = subgroupBroadcast(mine0, 0u);
         let b0_1 = subgroupBroadcast(mine0, 4u);
         let b0_2 = subgroupBroadcast(mine1, 0u);
@@ -114,6 +143,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         let b0_5 = subgroupBroadcast(mine2, 4u);
         let b0_6 = subgroupBroadcast(mine3, 0u);
         let b0_7 = subgroupBroadcast(mine3, 4u);
+        let b0_8 = subgroupBroadcast(mine4, 0u);
+        let b0_9 = subgroupBroadcast(mine4, 4u);
+        let b0_10 = subgroupBroadcast(mine5, 0u);
+        let b0_11 = subgroupBroadcast(mine5, 4u);
+        let b0_12 = subgroupBroadcast(mine6, 0u);
+        let b0_13 = subgroupBroadcast(mine6, 4u);
+        let b0_14 = subgroupBroadcast(mine7, 0u);
+        let b0_15 = subgroupBroadcast(mine7, 4u);
         let b1_0 = subgroupBroadcast(mine0, 1u);
         let b1_1 = subgroupBroadcast(mine0, 5u);
         let b1_2 = subgroupBroadcast(mine1, 1u);
@@ -122,6 +159,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         let b1_5 = subgroupBroadcast(mine2, 5u);
         let b1_6 = subgroupBroadcast(mine3, 1u);
         let b1_7 = subgroupBroadcast(mine3, 5u);
+        let b1_8 = subgroupBroadcast(mine4, 1u);
+        let b1_9 = subgroupBroadcast(mine4, 5u);
+        let b1_10 = subgroupBroadcast(mine5, 1u);
+        let b1_11 = subgroupBroadcast(mine5, 5u);
+        let b1_12 = subgroupBroadcast(mine6, 1u);
+        let b1_13 = subgroupBroadcast(mine6, 5u);
+        let b1_14 = subgroupBroadcast(mine7, 1u);
+        let b1_15 = subgroupBroadcast(mine7, 5u);
         let b2_0 = subgroupBroadcast(mine0, 2u);
         let b2_1 = subgroupBroadcast(mine0, 6u);
         let b2_2 = subgroupBroadcast(mine1, 2u);
@@ -130,6 +175,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         let b2_5 = subgroupBroadcast(mine2, 6u);
         let b2_6 = subgroupBroadcast(mine3, 2u);
         let b2_7 = subgroupBroadcast(mine3, 6u);
+        let b2_8 = subgroupBroadcast(mine4, 2u);
+        let b2_9 = subgroupBroadcast(mine4, 6u);
+        let b2_10 = subgroupBroadcast(mine5, 2u);
+        let b2_11 = subgroupBroadcast(mine5, 6u);
+        let b2_12 = subgroupBroadcast(mine6, 2u);
+        let b2_13 = subgroupBroadcast(mine6, 6u);
+        let b2_14 = subgroupBroadcast(mine7, 2u);
+        let b2_15 = subgroupBroadcast(mine7, 6u);
         let b3_0 = subgroupBroadcast(mine0, 3u);
         let b3_1 = subgroupBroadcast(mine0, 7u);
         let b3_2 = subgroupBroadcast(mine1, 3u);
@@ -138,6 +191,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         let b3_5 = subgroupBroadcast(mine2, 7u);
         let b3_6 = subgroupBroadcast(mine3, 3u);
         let b3_7 = subgroupBroadcast(mine3, 7u);
+        let b3_8 = subgroupBroadcast(mine4, 3u);
+        let b3_9 = subgroupBroadcast(mine4, 7u);
+        let b3_10 = subgroupBroadcast(mine5, 3u);
+        let b3_11 = subgroupBroadcast(mine5, 7u);
+        let b3_12 = subgroupBroadcast(mine6, 3u);
+        let b3_13 = subgroupBroadcast(mine6, 7u);
+        let b3_14 = subgroupBroadcast(mine7, 3u);
+        let b3_15 = subgroupBroadcast(mine7, 7u);
         var s = vec4<f32>(1.0);
         if (HAS_SCALE) {
             s = scale[k * K4 + k4];
@@ -192,6 +253,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 acc0_7 = fma(vec4<f32>(a0.z), b2_7, acc0_7);
                 acc0_7 = fma(vec4<f32>(a0.w), b3_7, acc0_7);
             }
+            if (CN > 8u) {
+                acc0_8 = fma(vec4<f32>(a0.x), b0_8, acc0_8);
+                acc0_8 = fma(vec4<f32>(a0.y), b1_8, acc0_8);
+                acc0_8 = fma(vec4<f32>(a0.z), b2_8, acc0_8);
+                acc0_8 = fma(vec4<f32>(a0.w), b3_8, acc0_8);
+            }
+            if (CN > 9u) {
+                acc0_9 = fma(vec4<f32>(a0.x), b0_9, acc0_9);
+                acc0_9 = fma(vec4<f32>(a0.y), b1_9, acc0_9);
+                acc0_9 = fma(vec4<f32>(a0.z), b2_9, acc0_9);
+                acc0_9 = fma(vec4<f32>(a0.w), b3_9, acc0_9);
+            }
+            if (CN > 10u) {
+                acc0_10 = fma(vec4<f32>(a0.x), b0_10, acc0_10);
+                acc0_10 = fma(vec4<f32>(a0.y), b1_10, acc0_10);
+                acc0_10 = fma(vec4<f32>(a0.z), b2_10, acc0_10);
+                acc0_10 = fma(vec4<f32>(a0.w), b3_10, acc0_10);
+            }
+            if (CN > 11u) {
+                acc0_11 = fma(vec4<f32>(a0.x), b0_11, acc0_11);
+                acc0_11 = fma(vec4<f32>(a0.y), b1_11, acc0_11);
+                acc0_11 = fma(vec4<f32>(a0.z), b2_11, acc0_11);
+                acc0_11 = fma(vec4<f32>(a0.w), b3_11, acc0_11);
+            }
+            if (CN > 12u) {
+                acc0_12 = fma(vec4<f32>(a0.x), b0_12, acc0_12);
+                acc0_12 = fma(vec4<f32>(a0.y), b1_12, acc0_12);
+                acc0_12 = fma(vec4<f32>(a0.z), b2_12, acc0_12);
+                acc0_12 = fma(vec4<f32>(a0.w), b3_12, acc0_12);
+            }
+            if (CN > 13u) {
+                acc0_13 = fma(vec4<f32>(a0.x), b0_13, acc0_13);
+                acc0_13 = fma(vec4<f32>(a0.y), b1_13, acc0_13);
+                acc0_13 = fma(vec4<f32>(a0.z), b2_13, acc0_13);
+                acc0_13 = fma(vec4<f32>(a0.w), b3_13, acc0_13);
+            }
+            if (CN > 14u) {
+                acc0_14 = fma(vec4<f32>(a0.x), b0_14, acc0_14);
+                acc0_14 = fma(vec4<f32>(a0.y), b1_14, acc0_14);
+                acc0_14 = fma(vec4<f32>(a0.z), b2_14, acc0_14);
+                acc0_14 = fma(vec4<f32>(a0.w), b3_14, acc0_14);
+            }
+            if (CN > 15u) {
+                acc0_15 = fma(vec4<f32>(a0.x), b0_15, acc0_15);
+                acc0_15 = fma(vec4<f32>(a0.y), b1_15, acc0_15);
+                acc0_15 = fma(vec4<f32>(a0.z), b2_15, acc0_15);
+                acc0_15 = fma(vec4<f32>(a0.w), b3_15, acc0_15);
+            }
         }
         {
             let a1 = vec4<f32>(x[xr1 + k4]) * s;
@@ -242,6 +351,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 acc1_7 = fma(vec4<f32>(a1.y), b1_7, acc1_7);
                 acc1_7 = fma(vec4<f32>(a1.z), b2_7, acc1_7);
                 acc1_7 = fma(vec4<f32>(a1.w), b3_7, acc1_7);
+            }
+            if (CN > 8u) {
+                acc1_8 = fma(vec4<f32>(a1.x), b0_8, acc1_8);
+                acc1_8 = fma(vec4<f32>(a1.y), b1_8, acc1_8);
+                acc1_8 = fma(vec4<f32>(a1.z), b2_8, acc1_8);
+                acc1_8 = fma(vec4<f32>(a1.w), b3_8, acc1_8);
+            }
+            if (CN > 9u) {
+                acc1_9 = fma(vec4<f32>(a1.x), b0_9, acc1_9);
+                acc1_9 = fma(vec4<f32>(a1.y), b1_9, acc1_9);
+                acc1_9 = fma(vec4<f32>(a1.z), b2_9, acc1_9);
+                acc1_9 = fma(vec4<f32>(a1.w), b3_9, acc1_9);
+            }
+            if (CN > 10u) {
+                acc1_10 = fma(vec4<f32>(a1.x), b0_10, acc1_10);
+                acc1_10 = fma(vec4<f32>(a1.y), b1_10, acc1_10);
+                acc1_10 = fma(vec4<f32>(a1.z), b2_10, acc1_10);
+                acc1_10 = fma(vec4<f32>(a1.w), b3_10, acc1_10);
+            }
+            if (CN > 11u) {
+                acc1_11 = fma(vec4<f32>(a1.x), b0_11, acc1_11);
+                acc1_11 = fma(vec4<f32>(a1.y), b1_11, acc1_11);
+                acc1_11 = fma(vec4<f32>(a1.z), b2_11, acc1_11);
+                acc1_11 = fma(vec4<f32>(a1.w), b3_11, acc1_11);
+            }
+            if (CN > 12u) {
+                acc1_12 = fma(vec4<f32>(a1.x), b0_12, acc1_12);
+                acc1_12 = fma(vec4<f32>(a1.y), b1_12, acc1_12);
+                acc1_12 = fma(vec4<f32>(a1.z), b2_12, acc1_12);
+                acc1_12 = fma(vec4<f32>(a1.w), b3_12, acc1_12);
+            }
+            if (CN > 13u) {
+                acc1_13 = fma(vec4<f32>(a1.x), b0_13, acc1_13);
+                acc1_13 = fma(vec4<f32>(a1.y), b1_13, acc1_13);
+                acc1_13 = fma(vec4<f32>(a1.z), b2_13, acc1_13);
+                acc1_13 = fma(vec4<f32>(a1.w), b3_13, acc1_13);
+            }
+            if (CN > 14u) {
+                acc1_14 = fma(vec4<f32>(a1.x), b0_14, acc1_14);
+                acc1_14 = fma(vec4<f32>(a1.y), b1_14, acc1_14);
+                acc1_14 = fma(vec4<f32>(a1.z), b2_14, acc1_14);
+                acc1_14 = fma(vec4<f32>(a1.w), b3_14, acc1_14);
+            }
+            if (CN > 15u) {
+                acc1_15 = fma(vec4<f32>(a1.x), b0_15, acc1_15);
+                acc1_15 = fma(vec4<f32>(a1.y), b1_15, acc1_15);
+                acc1_15 = fma(vec4<f32>(a1.z), b2_15, acc1_15);
+                acc1_15 = fma(vec4<f32>(a1.w), b3_15, acc1_15);
             }
         }
         {
@@ -294,6 +451,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 acc2_7 = fma(vec4<f32>(a2.z), b2_7, acc2_7);
                 acc2_7 = fma(vec4<f32>(a2.w), b3_7, acc2_7);
             }
+            if (CN > 8u) {
+                acc2_8 = fma(vec4<f32>(a2.x), b0_8, acc2_8);
+                acc2_8 = fma(vec4<f32>(a2.y), b1_8, acc2_8);
+                acc2_8 = fma(vec4<f32>(a2.z), b2_8, acc2_8);
+                acc2_8 = fma(vec4<f32>(a2.w), b3_8, acc2_8);
+            }
+            if (CN > 9u) {
+                acc2_9 = fma(vec4<f32>(a2.x), b0_9, acc2_9);
+                acc2_9 = fma(vec4<f32>(a2.y), b1_9, acc2_9);
+                acc2_9 = fma(vec4<f32>(a2.z), b2_9, acc2_9);
+                acc2_9 = fma(vec4<f32>(a2.w), b3_9, acc2_9);
+            }
+            if (CN > 10u) {
+                acc2_10 = fma(vec4<f32>(a2.x), b0_10, acc2_10);
+                acc2_10 = fma(vec4<f32>(a2.y), b1_10, acc2_10);
+                acc2_10 = fma(vec4<f32>(a2.z), b2_10, acc2_10);
+                acc2_10 = fma(vec4<f32>(a2.w), b3_10, acc2_10);
+            }
+            if (CN > 11u) {
+                acc2_11 = fma(vec4<f32>(a2.x), b0_11, acc2_11);
+                acc2_11 = fma(vec4<f32>(a2.y), b1_11, acc2_11);
+                acc2_11 = fma(vec4<f32>(a2.z), b2_11, acc2_11);
+                acc2_11 = fma(vec4<f32>(a2.w), b3_11, acc2_11);
+            }
+            if (CN > 12u) {
+                acc2_12 = fma(vec4<f32>(a2.x), b0_12, acc2_12);
+                acc2_12 = fma(vec4<f32>(a2.y), b1_12, acc2_12);
+                acc2_12 = fma(vec4<f32>(a2.z), b2_12, acc2_12);
+                acc2_12 = fma(vec4<f32>(a2.w), b3_12, acc2_12);
+            }
+            if (CN > 13u) {
+                acc2_13 = fma(vec4<f32>(a2.x), b0_13, acc2_13);
+                acc2_13 = fma(vec4<f32>(a2.y), b1_13, acc2_13);
+                acc2_13 = fma(vec4<f32>(a2.z), b2_13, acc2_13);
+                acc2_13 = fma(vec4<f32>(a2.w), b3_13, acc2_13);
+            }
+            if (CN > 14u) {
+                acc2_14 = fma(vec4<f32>(a2.x), b0_14, acc2_14);
+                acc2_14 = fma(vec4<f32>(a2.y), b1_14, acc2_14);
+                acc2_14 = fma(vec4<f32>(a2.z), b2_14, acc2_14);
+                acc2_14 = fma(vec4<f32>(a2.w), b3_14, acc2_14);
+            }
+            if (CN > 15u) {
+                acc2_15 = fma(vec4<f32>(a2.x), b0_15, acc2_15);
+                acc2_15 = fma(vec4<f32>(a2.y), b1_15, acc2_15);
+                acc2_15 = fma(vec4<f32>(a2.z), b2_15, acc2_15);
+                acc2_15 = fma(vec4<f32>(a2.w), b3_15, acc2_15);
+            }
         }
         {
             let a3 = vec4<f32>(x[xr3 + k4]) * s;
@@ -344,6 +549,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 acc3_7 = fma(vec4<f32>(a3.y), b1_7, acc3_7);
                 acc3_7 = fma(vec4<f32>(a3.z), b2_7, acc3_7);
                 acc3_7 = fma(vec4<f32>(a3.w), b3_7, acc3_7);
+            }
+            if (CN > 8u) {
+                acc3_8 = fma(vec4<f32>(a3.x), b0_8, acc3_8);
+                acc3_8 = fma(vec4<f32>(a3.y), b1_8, acc3_8);
+                acc3_8 = fma(vec4<f32>(a3.z), b2_8, acc3_8);
+                acc3_8 = fma(vec4<f32>(a3.w), b3_8, acc3_8);
+            }
+            if (CN > 9u) {
+                acc3_9 = fma(vec4<f32>(a3.x), b0_9, acc3_9);
+                acc3_9 = fma(vec4<f32>(a3.y), b1_9, acc3_9);
+                acc3_9 = fma(vec4<f32>(a3.z), b2_9, acc3_9);
+                acc3_9 = fma(vec4<f32>(a3.w), b3_9, acc3_9);
+            }
+            if (CN > 10u) {
+                acc3_10 = fma(vec4<f32>(a3.x), b0_10, acc3_10);
+                acc3_10 = fma(vec4<f32>(a3.y), b1_10, acc3_10);
+                acc3_10 = fma(vec4<f32>(a3.z), b2_10, acc3_10);
+                acc3_10 = fma(vec4<f32>(a3.w), b3_10, acc3_10);
+            }
+            if (CN > 11u) {
+                acc3_11 = fma(vec4<f32>(a3.x), b0_11, acc3_11);
+                acc3_11 = fma(vec4<f32>(a3.y), b1_11, acc3_11);
+                acc3_11 = fma(vec4<f32>(a3.z), b2_11, acc3_11);
+                acc3_11 = fma(vec4<f32>(a3.w), b3_11, acc3_11);
+            }
+            if (CN > 12u) {
+                acc3_12 = fma(vec4<f32>(a3.x), b0_12, acc3_12);
+                acc3_12 = fma(vec4<f32>(a3.y), b1_12, acc3_12);
+                acc3_12 = fma(vec4<f32>(a3.z), b2_12, acc3_12);
+                acc3_12 = fma(vec4<f32>(a3.w), b3_12, acc3_12);
+            }
+            if (CN > 13u) {
+                acc3_13 = fma(vec4<f32>(a3.x), b0_13, acc3_13);
+                acc3_13 = fma(vec4<f32>(a3.y), b1_13, acc3_13);
+                acc3_13 = fma(vec4<f32>(a3.z), b2_13, acc3_13);
+                acc3_13 = fma(vec4<f32>(a3.w), b3_13, acc3_13);
+            }
+            if (CN > 14u) {
+                acc3_14 = fma(vec4<f32>(a3.x), b0_14, acc3_14);
+                acc3_14 = fma(vec4<f32>(a3.y), b1_14, acc3_14);
+                acc3_14 = fma(vec4<f32>(a3.z), b2_14, acc3_14);
+                acc3_14 = fma(vec4<f32>(a3.w), b3_14, acc3_14);
+            }
+            if (CN > 15u) {
+                acc3_15 = fma(vec4<f32>(a3.x), b0_15, acc3_15);
+                acc3_15 = fma(vec4<f32>(a3.y), b1_15, acc3_15);
+                acc3_15 = fma(vec4<f32>(a3.z), b2_15, acc3_15);
+                acc3_15 = fma(vec4<f32>(a3.w), b3_15, acc3_15);
             }
         }
         if (RM > 4u) {
@@ -396,6 +649,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 acc4_7 = fma(vec4<f32>(a4.z), b2_7, acc4_7);
                 acc4_7 = fma(vec4<f32>(a4.w), b3_7, acc4_7);
             }
+            if (CN > 8u) {
+                acc4_8 = fma(vec4<f32>(a4.x), b0_8, acc4_8);
+                acc4_8 = fma(vec4<f32>(a4.y), b1_8, acc4_8);
+                acc4_8 = fma(vec4<f32>(a4.z), b2_8, acc4_8);
+                acc4_8 = fma(vec4<f32>(a4.w), b3_8, acc4_8);
+            }
+            if (CN > 9u) {
+                acc4_9 = fma(vec4<f32>(a4.x), b0_9, acc4_9);
+                acc4_9 = fma(vec4<f32>(a4.y), b1_9, acc4_9);
+                acc4_9 = fma(vec4<f32>(a4.z), b2_9, acc4_9);
+                acc4_9 = fma(vec4<f32>(a4.w), b3_9, acc4_9);
+            }
+            if (CN > 10u) {
+                acc4_10 = fma(vec4<f32>(a4.x), b0_10, acc4_10);
+                acc4_10 = fma(vec4<f32>(a4.y), b1_10, acc4_10);
+                acc4_10 = fma(vec4<f32>(a4.z), b2_10, acc4_10);
+                acc4_10 = fma(vec4<f32>(a4.w), b3_10, acc4_10);
+            }
+            if (CN > 11u) {
+                acc4_11 = fma(vec4<f32>(a4.x), b0_11, acc4_11);
+                acc4_11 = fma(vec4<f32>(a4.y), b1_11, acc4_11);
+                acc4_11 = fma(vec4<f32>(a4.z), b2_11, acc4_11);
+                acc4_11 = fma(vec4<f32>(a4.w), b3_11, acc4_11);
+            }
+            if (CN > 12u) {
+                acc4_12 = fma(vec4<f32>(a4.x), b0_12, acc4_12);
+                acc4_12 = fma(vec4<f32>(a4.y), b1_12, acc4_12);
+                acc4_12 = fma(vec4<f32>(a4.z), b2_12, acc4_12);
+                acc4_12 = fma(vec4<f32>(a4.w), b3_12, acc4_12);
+            }
+            if (CN > 13u) {
+                acc4_13 = fma(vec4<f32>(a4.x), b0_13, acc4_13);
+                acc4_13 = fma(vec4<f32>(a4.y), b1_13, acc4_13);
+                acc4_13 = fma(vec4<f32>(a4.z), b2_13, acc4_13);
+                acc4_13 = fma(vec4<f32>(a4.w), b3_13, acc4_13);
+            }
+            if (CN > 14u) {
+                acc4_14 = fma(vec4<f32>(a4.x), b0_14, acc4_14);
+                acc4_14 = fma(vec4<f32>(a4.y), b1_14, acc4_14);
+                acc4_14 = fma(vec4<f32>(a4.z), b2_14, acc4_14);
+                acc4_14 = fma(vec4<f32>(a4.w), b3_14, acc4_14);
+            }
+            if (CN > 15u) {
+                acc4_15 = fma(vec4<f32>(a4.x), b0_15, acc4_15);
+                acc4_15 = fma(vec4<f32>(a4.y), b1_15, acc4_15);
+                acc4_15 = fma(vec4<f32>(a4.z), b2_15, acc4_15);
+                acc4_15 = fma(vec4<f32>(a4.w), b3_15, acc4_15);
+            }
         }
         if (RM > 5u) {
             let a5 = vec4<f32>(x[xr5 + k4]) * s;
@@ -446,6 +747,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 acc5_7 = fma(vec4<f32>(a5.y), b1_7, acc5_7);
                 acc5_7 = fma(vec4<f32>(a5.z), b2_7, acc5_7);
                 acc5_7 = fma(vec4<f32>(a5.w), b3_7, acc5_7);
+            }
+            if (CN > 8u) {
+                acc5_8 = fma(vec4<f32>(a5.x), b0_8, acc5_8);
+                acc5_8 = fma(vec4<f32>(a5.y), b1_8, acc5_8);
+                acc5_8 = fma(vec4<f32>(a5.z), b2_8, acc5_8);
+                acc5_8 = fma(vec4<f32>(a5.w), b3_8, acc5_8);
+            }
+            if (CN > 9u) {
+                acc5_9 = fma(vec4<f32>(a5.x), b0_9, acc5_9);
+                acc5_9 = fma(vec4<f32>(a5.y), b1_9, acc5_9);
+                acc5_9 = fma(vec4<f32>(a5.z), b2_9, acc5_9);
+                acc5_9 = fma(vec4<f32>(a5.w), b3_9, acc5_9);
+            }
+            if (CN > 10u) {
+                acc5_10 = fma(vec4<f32>(a5.x), b0_10, acc5_10);
+                acc5_10 = fma(vec4<f32>(a5.y), b1_10, acc5_10);
+                acc5_10 = fma(vec4<f32>(a5.z), b2_10, acc5_10);
+                acc5_10 = fma(vec4<f32>(a5.w), b3_10, acc5_10);
+            }
+            if (CN > 11u) {
+                acc5_11 = fma(vec4<f32>(a5.x), b0_11, acc5_11);
+                acc5_11 = fma(vec4<f32>(a5.y), b1_11, acc5_11);
+                acc5_11 = fma(vec4<f32>(a5.z), b2_11, acc5_11);
+                acc5_11 = fma(vec4<f32>(a5.w), b3_11, acc5_11);
+            }
+            if (CN > 12u) {
+                acc5_12 = fma(vec4<f32>(a5.x), b0_12, acc5_12);
+                acc5_12 = fma(vec4<f32>(a5.y), b1_12, acc5_12);
+                acc5_12 = fma(vec4<f32>(a5.z), b2_12, acc5_12);
+                acc5_12 = fma(vec4<f32>(a5.w), b3_12, acc5_12);
+            }
+            if (CN > 13u) {
+                acc5_13 = fma(vec4<f32>(a5.x), b0_13, acc5_13);
+                acc5_13 = fma(vec4<f32>(a5.y), b1_13, acc5_13);
+                acc5_13 = fma(vec4<f32>(a5.z), b2_13, acc5_13);
+                acc5_13 = fma(vec4<f32>(a5.w), b3_13, acc5_13);
+            }
+            if (CN > 14u) {
+                acc5_14 = fma(vec4<f32>(a5.x), b0_14, acc5_14);
+                acc5_14 = fma(vec4<f32>(a5.y), b1_14, acc5_14);
+                acc5_14 = fma(vec4<f32>(a5.z), b2_14, acc5_14);
+                acc5_14 = fma(vec4<f32>(a5.w), b3_14, acc5_14);
+            }
+            if (CN > 15u) {
+                acc5_15 = fma(vec4<f32>(a5.x), b0_15, acc5_15);
+                acc5_15 = fma(vec4<f32>(a5.y), b1_15, acc5_15);
+                acc5_15 = fma(vec4<f32>(a5.z), b2_15, acc5_15);
+                acc5_15 = fma(vec4<f32>(a5.w), b3_15, acc5_15);
             }
         }
         if (RM > 6u) {
@@ -498,6 +847,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 acc6_7 = fma(vec4<f32>(a6.z), b2_7, acc6_7);
                 acc6_7 = fma(vec4<f32>(a6.w), b3_7, acc6_7);
             }
+            if (CN > 8u) {
+                acc6_8 = fma(vec4<f32>(a6.x), b0_8, acc6_8);
+                acc6_8 = fma(vec4<f32>(a6.y), b1_8, acc6_8);
+                acc6_8 = fma(vec4<f32>(a6.z), b2_8, acc6_8);
+                acc6_8 = fma(vec4<f32>(a6.w), b3_8, acc6_8);
+            }
+            if (CN > 9u) {
+                acc6_9 = fma(vec4<f32>(a6.x), b0_9, acc6_9);
+                acc6_9 = fma(vec4<f32>(a6.y), b1_9, acc6_9);
+                acc6_9 = fma(vec4<f32>(a6.z), b2_9, acc6_9);
+                acc6_9 = fma(vec4<f32>(a6.w), b3_9, acc6_9);
+            }
+            if (CN > 10u) {
+                acc6_10 = fma(vec4<f32>(a6.x), b0_10, acc6_10);
+                acc6_10 = fma(vec4<f32>(a6.y), b1_10, acc6_10);
+                acc6_10 = fma(vec4<f32>(a6.z), b2_10, acc6_10);
+                acc6_10 = fma(vec4<f32>(a6.w), b3_10, acc6_10);
+            }
+            if (CN > 11u) {
+                acc6_11 = fma(vec4<f32>(a6.x), b0_11, acc6_11);
+                acc6_11 = fma(vec4<f32>(a6.y), b1_11, acc6_11);
+                acc6_11 = fma(vec4<f32>(a6.z), b2_11, acc6_11);
+                acc6_11 = fma(vec4<f32>(a6.w), b3_11, acc6_11);
+            }
+            if (CN > 12u) {
+                acc6_12 = fma(vec4<f32>(a6.x), b0_12, acc6_12);
+                acc6_12 = fma(vec4<f32>(a6.y), b1_12, acc6_12);
+                acc6_12 = fma(vec4<f32>(a6.z), b2_12, acc6_12);
+                acc6_12 = fma(vec4<f32>(a6.w), b3_12, acc6_12);
+            }
+            if (CN > 13u) {
+                acc6_13 = fma(vec4<f32>(a6.x), b0_13, acc6_13);
+                acc6_13 = fma(vec4<f32>(a6.y), b1_13, acc6_13);
+                acc6_13 = fma(vec4<f32>(a6.z), b2_13, acc6_13);
+                acc6_13 = fma(vec4<f32>(a6.w), b3_13, acc6_13);
+            }
+            if (CN > 14u) {
+                acc6_14 = fma(vec4<f32>(a6.x), b0_14, acc6_14);
+                acc6_14 = fma(vec4<f32>(a6.y), b1_14, acc6_14);
+                acc6_14 = fma(vec4<f32>(a6.z), b2_14, acc6_14);
+                acc6_14 = fma(vec4<f32>(a6.w), b3_14, acc6_14);
+            }
+            if (CN > 15u) {
+                acc6_15 = fma(vec4<f32>(a6.x), b0_15, acc6_15);
+                acc6_15 = fma(vec4<f32>(a6.y), b1_15, acc6_15);
+                acc6_15 = fma(vec4<f32>(a6.z), b2_15, acc6_15);
+                acc6_15 = fma(vec4<f32>(a6.w), b3_15, acc6_15);
+            }
         }
         if (RM > 7u) {
             let a7 = vec4<f32>(x[xr7 + k4]) * s;
@@ -548,6 +945,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 acc7_7 = fma(vec4<f32>(a7.y), b1_7, acc7_7);
                 acc7_7 = fma(vec4<f32>(a7.z), b2_7, acc7_7);
                 acc7_7 = fma(vec4<f32>(a7.w), b3_7, acc7_7);
+            }
+            if (CN > 8u) {
+                acc7_8 = fma(vec4<f32>(a7.x), b0_8, acc7_8);
+                acc7_8 = fma(vec4<f32>(a7.y), b1_8, acc7_8);
+                acc7_8 = fma(vec4<f32>(a7.z), b2_8, acc7_8);
+                acc7_8 = fma(vec4<f32>(a7.w), b3_8, acc7_8);
+            }
+            if (CN > 9u) {
+                acc7_9 = fma(vec4<f32>(a7.x), b0_9, acc7_9);
+                acc7_9 = fma(vec4<f32>(a7.y), b1_9, acc7_9);
+                acc7_9 = fma(vec4<f32>(a7.z), b2_9, acc7_9);
+                acc7_9 = fma(vec4<f32>(a7.w), b3_9, acc7_9);
+            }
+            if (CN > 10u) {
+                acc7_10 = fma(vec4<f32>(a7.x), b0_10, acc7_10);
+                acc7_10 = fma(vec4<f32>(a7.y), b1_10, acc7_10);
+                acc7_10 = fma(vec4<f32>(a7.z), b2_10, acc7_10);
+                acc7_10 = fma(vec4<f32>(a7.w), b3_10, acc7_10);
+            }
+            if (CN > 11u) {
+                acc7_11 = fma(vec4<f32>(a7.x), b0_11, acc7_11);
+                acc7_11 = fma(vec4<f32>(a7.y), b1_11, acc7_11);
+                acc7_11 = fma(vec4<f32>(a7.z), b2_11, acc7_11);
+                acc7_11 = fma(vec4<f32>(a7.w), b3_11, acc7_11);
+            }
+            if (CN > 12u) {
+                acc7_12 = fma(vec4<f32>(a7.x), b0_12, acc7_12);
+                acc7_12 = fma(vec4<f32>(a7.y), b1_12, acc7_12);
+                acc7_12 = fma(vec4<f32>(a7.z), b2_12, acc7_12);
+                acc7_12 = fma(vec4<f32>(a7.w), b3_12, acc7_12);
+            }
+            if (CN > 13u) {
+                acc7_13 = fma(vec4<f32>(a7.x), b0_13, acc7_13);
+                acc7_13 = fma(vec4<f32>(a7.y), b1_13, acc7_13);
+                acc7_13 = fma(vec4<f32>(a7.z), b2_13, acc7_13);
+                acc7_13 = fma(vec4<f32>(a7.w), b3_13, acc7_13);
+            }
+            if (CN > 14u) {
+                acc7_14 = fma(vec4<f32>(a7.x), b0_14, acc7_14);
+                acc7_14 = fma(vec4<f32>(a7.y), b1_14, acc7_14);
+                acc7_14 = fma(vec4<f32>(a7.z), b2_14, acc7_14);
+                acc7_14 = fma(vec4<f32>(a7.w), b3_14, acc7_14);
+            }
+            if (CN > 15u) {
+                acc7_15 = fma(vec4<f32>(a7.x), b0_15, acc7_15);
+                acc7_15 = fma(vec4<f32>(a7.y), b1_15, acc7_15);
+                acc7_15 = fma(vec4<f32>(a7.z), b2_15, acc7_15);
+                acc7_15 = fma(vec4<f32>(a7.w), b3_15, acc7_15);
             }
         }
     }
@@ -628,6 +1073,86 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 let n = n0 + 7u;
                 if (n < N4) {
                     var v = act(acc0_7 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 8u) {
+                let n = n0 + 8u;
+                if (n < N4) {
+                    var v = act(acc0_8 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 9u) {
+                let n = n0 + 9u;
+                if (n < N4) {
+                    var v = act(acc0_9 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 10u) {
+                let n = n0 + 10u;
+                if (n < N4) {
+                    var v = act(acc0_10 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 11u) {
+                let n = n0 + 11u;
+                if (n < N4) {
+                    var v = act(acc0_11 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 12u) {
+                let n = n0 + 12u;
+                if (n < N4) {
+                    var v = act(acc0_12 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 13u) {
+                let n = n0 + 13u;
+                if (n < N4) {
+                    var v = act(acc0_13 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 14u) {
+                let n = n0 + 14u;
+                if (n < N4) {
+                    var v = act(acc0_14 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 15u) {
+                let n = n0 + 15u;
+                if (n < N4) {
+                    var v = act(acc0_15 + bias[n]);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -719,6 +1244,86 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
+            if (CN > 8u) {
+                let n = n0 + 8u;
+                if (n < N4) {
+                    var v = act(acc1_8 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 9u) {
+                let n = n0 + 9u;
+                if (n < N4) {
+                    var v = act(acc1_9 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 10u) {
+                let n = n0 + 10u;
+                if (n < N4) {
+                    var v = act(acc1_10 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 11u) {
+                let n = n0 + 11u;
+                if (n < N4) {
+                    var v = act(acc1_11 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 12u) {
+                let n = n0 + 12u;
+                if (n < N4) {
+                    var v = act(acc1_12 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 13u) {
+                let n = n0 + 13u;
+                if (n < N4) {
+                    var v = act(acc1_13 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 14u) {
+                let n = n0 + 14u;
+                if (n < N4) {
+                    var v = act(acc1_14 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 15u) {
+                let n = n0 + 15u;
+                if (n < N4) {
+                    var v = act(acc1_15 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
         }
     }
     {
@@ -798,6 +1403,86 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 let n = n0 + 7u;
                 if (n < N4) {
                     var v = act(acc2_7 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 8u) {
+                let n = n0 + 8u;
+                if (n < N4) {
+                    var v = act(acc2_8 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 9u) {
+                let n = n0 + 9u;
+                if (n < N4) {
+                    var v = act(acc2_9 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 10u) {
+                let n = n0 + 10u;
+                if (n < N4) {
+                    var v = act(acc2_10 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 11u) {
+                let n = n0 + 11u;
+                if (n < N4) {
+                    var v = act(acc2_11 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 12u) {
+                let n = n0 + 12u;
+                if (n < N4) {
+                    var v = act(acc2_12 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 13u) {
+                let n = n0 + 13u;
+                if (n < N4) {
+                    var v = act(acc2_13 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 14u) {
+                let n = n0 + 14u;
+                if (n < N4) {
+                    var v = act(acc2_14 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 15u) {
+                let n = n0 + 15u;
+                if (n < N4) {
+                    var v = act(acc2_15 + bias[n]);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -889,6 +1574,86 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
+            if (CN > 8u) {
+                let n = n0 + 8u;
+                if (n < N4) {
+                    var v = act(acc3_8 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 9u) {
+                let n = n0 + 9u;
+                if (n < N4) {
+                    var v = act(acc3_9 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 10u) {
+                let n = n0 + 10u;
+                if (n < N4) {
+                    var v = act(acc3_10 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 11u) {
+                let n = n0 + 11u;
+                if (n < N4) {
+                    var v = act(acc3_11 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 12u) {
+                let n = n0 + 12u;
+                if (n < N4) {
+                    var v = act(acc3_12 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 13u) {
+                let n = n0 + 13u;
+                if (n < N4) {
+                    var v = act(acc3_13 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 14u) {
+                let n = n0 + 14u;
+                if (n < N4) {
+                    var v = act(acc3_14 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 15u) {
+                let n = n0 + 15u;
+                if (n < N4) {
+                    var v = act(acc3_15 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
         }
     }
     if (RM > 4u) {
@@ -968,6 +1733,86 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 let n = n0 + 7u;
                 if (n < N4) {
                     var v = act(acc4_7 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 8u) {
+                let n = n0 + 8u;
+                if (n < N4) {
+                    var v = act(acc4_8 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 9u) {
+                let n = n0 + 9u;
+                if (n < N4) {
+                    var v = act(acc4_9 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 10u) {
+                let n = n0 + 10u;
+                if (n < N4) {
+                    var v = act(acc4_10 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 11u) {
+                let n = n0 + 11u;
+                if (n < N4) {
+                    var v = act(acc4_11 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 12u) {
+                let n = n0 + 12u;
+                if (n < N4) {
+                    var v = act(acc4_12 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 13u) {
+                let n = n0 + 13u;
+                if (n < N4) {
+                    var v = act(acc4_13 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 14u) {
+                let n = n0 + 14u;
+                if (n < N4) {
+                    var v = act(acc4_14 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 15u) {
+                let n = n0 + 15u;
+                if (n < N4) {
+                    var v = act(acc4_15 + bias[n]);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1059,6 +1904,86 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
+            if (CN > 8u) {
+                let n = n0 + 8u;
+                if (n < N4) {
+                    var v = act(acc5_8 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 9u) {
+                let n = n0 + 9u;
+                if (n < N4) {
+                    var v = act(acc5_9 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 10u) {
+                let n = n0 + 10u;
+                if (n < N4) {
+                    var v = act(acc5_10 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 11u) {
+                let n = n0 + 11u;
+                if (n < N4) {
+                    var v = act(acc5_11 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 12u) {
+                let n = n0 + 12u;
+                if (n < N4) {
+                    var v = act(acc5_12 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 13u) {
+                let n = n0 + 13u;
+                if (n < N4) {
+                    var v = act(acc5_13 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 14u) {
+                let n = n0 + 14u;
+                if (n < N4) {
+                    var v = act(acc5_14 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 15u) {
+                let n = n0 + 15u;
+                if (n < N4) {
+                    var v = act(acc5_15 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
         }
     }
     if (RM > 6u) {
@@ -1144,6 +2069,86 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     y[(k * M + m) * N4 + n] = vec4<YS>(v);
                 }
             }
+            if (CN > 8u) {
+                let n = n0 + 8u;
+                if (n < N4) {
+                    var v = act(acc6_8 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 9u) {
+                let n = n0 + 9u;
+                if (n < N4) {
+                    var v = act(acc6_9 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 10u) {
+                let n = n0 + 10u;
+                if (n < N4) {
+                    var v = act(acc6_10 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 11u) {
+                let n = n0 + 11u;
+                if (n < N4) {
+                    var v = act(acc6_11 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 12u) {
+                let n = n0 + 12u;
+                if (n < N4) {
+                    var v = act(acc6_12 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 13u) {
+                let n = n0 + 13u;
+                if (n < N4) {
+                    var v = act(acc6_13 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 14u) {
+                let n = n0 + 14u;
+                if (n < N4) {
+                    var v = act(acc6_14 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 15u) {
+                let n = n0 + 15u;
+                if (n < N4) {
+                    var v = act(acc6_15 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
         }
     }
     if (RM > 7u) {
@@ -1223,6 +2228,86 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 let n = n0 + 7u;
                 if (n < N4) {
                     var v = act(acc7_7 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 8u) {
+                let n = n0 + 8u;
+                if (n < N4) {
+                    var v = act(acc7_8 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 9u) {
+                let n = n0 + 9u;
+                if (n < N4) {
+                    var v = act(acc7_9 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 10u) {
+                let n = n0 + 10u;
+                if (n < N4) {
+                    var v = act(acc7_10 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 11u) {
+                let n = n0 + 11u;
+                if (n < N4) {
+                    var v = act(acc7_11 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 12u) {
+                let n = n0 + 12u;
+                if (n < N4) {
+                    var v = act(acc7_12 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 13u) {
+                let n = n0 + 13u;
+                if (n < N4) {
+                    var v = act(acc7_13 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 14u) {
+                let n = n0 + 14u;
+                if (n < N4) {
+                    var v = act(acc7_14 + bias[n]);
+                    if (HAS_RES) {
+                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                    }
+                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                }
+            }
+            if (CN > 15u) {
+                let n = n0 + 15u;
+                if (n < N4) {
+                    var v = act(acc7_15 + bias[n]);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }

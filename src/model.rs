@@ -242,6 +242,7 @@ impl<'a> Builder<'a> {
         residual: Option<Fm>,
     ) -> Fm {
         let y = self.fm(name, x.h, x.w, cout);
+        let storage = Storage { x: self.tensors[x.t].dtype, y: self.tensors[y.t].dtype };
         let mut p = Pointwise {
             m: x.h * x.w,
             k: x.c,
@@ -249,12 +250,11 @@ impl<'a> Builder<'a> {
             act,
             scale: scale.is_some(),
             residual: residual.is_some(),
-            variant: self.profile.conv_variant(x.h * x.w, cout),
+            variant: self.profile.pointwise_variant(x.h * x.w, cout, storage),
             packed: false,
         };
         // Packed weights are f16: a folded weight beyond f16's range keeps the f32 kernel.
-        p.packed = p.prefer_packed(Storage { x: self.tensors[x.t].dtype, y: self.tensors[y.t].dtype })
-            && w.iter().all(|v| v.abs() <= half::f16::MAX.to_f32());
+        p.packed = p.prefer_packed(storage) && w.iter().all(|v| v.abs() <= half::f16::MAX.to_f32());
         let wb = self.upload(p.weight_buffer(gemm_layout(&w, cout, x.c, 1, 1)));
         let bb = self.upload(pad_vec(&b, pad4(cout) as usize));
         let kernel = Kernel::Pointwise(p);

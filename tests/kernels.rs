@@ -498,6 +498,63 @@ fn pointwise_random_shapes() {
     }
 }
 
+/// Column blocks only the subgroup 1x1 kernel takes (up to 16 vec4 columns, any count, odd
+/// ones included: the even split of `pointwise_columns` gives e.g. 5, 10, 14 or 15), in f32
+/// and in the mixed storages the plan gives them (f16 maps in, f32 out for the gate).
+const POINTWISE_SG_WIDE: [Variant; 6] = [
+    Variant::SubgroupBlocked { rm: 8, cn: 16 },
+    Variant::SubgroupBlocked { rm: 4, cn: 16 },
+    Variant::SubgroupBlocked { rm: 8, cn: 15 },
+    Variant::SubgroupBlocked { rm: 4, cn: 12 },
+    Variant::SubgroupBlocked { rm: 8, cn: 10 },
+    Variant::SubgroupBlocked { rm: 8, cn: 5 },
+];
+
+#[test]
+fn pointwise_wide_subgroup_blocks_random_shapes() {
+    if !subgroups_of_8() {
+        return;
+    }
+    let mut rng = Rng::new(12);
+    for i in 0..8u64 {
+        // Up to 90 output channels (23 vec4 columns): one or two blocks, the last one partial.
+        let p = random_pointwise(&mut rng);
+        let slots = 1 + rng.below(3);
+        for variant in POINTWISE_SG_WIDE {
+            check_pointwise(&Pointwise { variant, ..p.clone() }, Storage::F32, 3, slots, 1300 + i);
+        }
+        if has_f16() {
+            let variant = POINTWISE_SG_WIDE[i as usize % POINTWISE_SG_WIDE.len()];
+            check_pointwise(
+                &Pointwise { variant, ..p.clone() },
+                Storage { x: Dtype::F16, y: Dtype::F32 },
+                3,
+                1,
+                1350 + i,
+            );
+        }
+    }
+}
+
+/// The subgroup 1x1 column rule: the fewest blocks of at most 16 vec4 columns, as even as
+/// they can be, so no block computes a column that is not there but for the rounding.
+#[test]
+fn pointwise_column_rule() {
+    if std::env::var("GATED_SSD_PW_CN").is_ok() {
+        return;
+    }
+    for n4 in 1..=400u32 {
+        let cn = gated_ssd::kernels::pointwise_columns(n4);
+        let blocks = n4.div_ceil(cn);
+        assert!((1..=16).contains(&cn), "n4 {n4}: {cn} columns");
+        assert_eq!(blocks, n4.div_ceil(16), "n4 {n4}: {cn} columns need {blocks} blocks");
+        assert!(blocks * cn - n4 < blocks, "n4 {n4}: {cn} x {blocks} blocks leave a whole idle column per block");
+    }
+    // The shipped network's widths: 40, 80, 112, 192 and 1152 channels.
+    let cns: Vec<u32> = [10, 20, 28, 48, 288].iter().map(|&n4| gated_ssd::kernels::pointwise_columns(n4)).collect();
+    assert_eq!(cns, [10, 10, 14, 16, 16]);
+}
+
 #[test]
 fn depthwise_random_shapes() {
     let mut rng = Rng::new(2);

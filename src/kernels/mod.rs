@@ -339,6 +339,22 @@ impl KernelProfile {
         }
     }
 
+    /// The kernel for a 1x1 convolution of `m` pixels and `n` output channels, stored as
+    /// `storage`. Like [`KernelProfile::conv_variant`], except that the subgroup family's f32
+    /// and mixed-storage 1x1 kernel takes up to 16 vec4 columns per thread, split evenly (see
+    /// [`pointwise_columns`]); with f16 in and out it keeps at most 8, which the packed-f16
+    /// kernel needs, and `GATED_SSD_RB` forces one block for every layer as before.
+    pub fn pointwise_variant(self, m: u32, n: u32, storage: Storage) -> Variant {
+        match self.conv_variant(m, n) {
+            Variant::SubgroupBlocked { rm, .. }
+                if std::env::var("GATED_SSD_RB").is_err() && storage != Storage::F16 =>
+            {
+                Variant::SubgroupBlocked { rm, cn: pointwise_columns(pad4(n) / 4) }
+            }
+            v => v,
+        }
+    }
+
     /// The register block (or tiling) for a layer of `m` pixels and `n` output channels.
     fn blocked(self, m: u32, n: u32) -> Variant {
         match self {
@@ -388,6 +404,26 @@ impl KernelProfile {
             }
         }
     }
+}
+
+/// Vec4 columns per thread of the subgroup 1x1 kernel for `n4` vec4 output columns: the
+/// fewest column blocks of at most `GATED_SSD_PW_CN` (default 16) columns, split evenly.
+/// On lavapipe every activation load is a loop over the lanes that costs about 18 FMAs, and
+/// each column block reloads the activations, so fewer blocks save loads; even splits keep
+/// the FMAs on columns that exist (docs/PERFORMANCE.md).
+pub fn pointwise_columns(n4: u32) -> u32 {
+    let max = env_choice("GATED_SSD_PW_CN", &[8, 16]).unwrap_or(16);
+    if max == 8 {
+        // The rule before 16-column blocks, kept for A/B runs.
+        return match n4 {
+            6.. => 8,
+            3.. => 4,
+            2 => 2,
+            _ => 1,
+        };
+    }
+    let n4 = n4.max(1);
+    ceil_div(n4, ceil_div(n4, max))
 }
 
 /// A tuning knob: the value of environment variable `name` when it is one of `allowed`.
