@@ -42,12 +42,33 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let frames: Vec<image::DynamicImage> =
         (0..6).map(|i| image::open(format!("examples/six_cam/frames/cam{i}.jpg"))).collect::<Result<_, _>>()?;
 
+    // Every setting starts from the environment the scan was started with: a variable that one
+    // setting assigns is removed again before the next one (it would otherwise leak into it).
+    let assignments: Vec<Vec<(String, String)>> = settings
+        .iter()
+        .map(|setting| {
+            setting
+                .split('+')
+                .map(|kv| {
+                    let (k, v) = kv.split_once('=').ok_or_else(|| format!("{kv}: expected NAME=VALUE"))?;
+                    Ok((k.to_string(), v.to_string()))
+                })
+                .collect::<Result<Vec<_>, String>>()
+        })
+        .collect::<Result<_, _>>()?;
+    let inherited: HashMap<String, Option<String>> =
+        assignments.iter().flatten().map(|(k, _)| (k.clone(), std::env::var(k).ok())).collect();
     let mut best: HashMap<(String, usize), f64> = HashMap::new();
     let mut order = Vec::new();
     for rep in 0..3 {
         for (si, setting) in settings.iter().enumerate() {
-            for kv in setting.split('+') {
-                let (k, v) = kv.split_once('=').ok_or_else(|| format!("{kv}: expected NAME=VALUE"))?;
+            for (k, v) in &inherited {
+                match v {
+                    Some(v) => std::env::set_var(k, v),
+                    None => std::env::remove_var(k),
+                }
+            }
+            for (k, v) in &assignments[si] {
                 std::env::set_var(k, v);
             }
             let t = Instant::now();
