@@ -192,7 +192,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             xr7 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
             z7 = select(0.0, 1.0, ok);
         }
-        // Lane l loads B values (j, c) = (l % 4, 2q + l / 4), q < max(CN / 2, 1), of the 4 x CN
+        // Lane l loads B values (j, c) = (l % 4, 2q + l / 4), q < ceil(CN / 2), of the 4 x CN
         // block; every lane gets all of them by broadcast (registers) instead of 4*CN loads of
         // its own.
         let bj = lane % 4u;

@@ -3,8 +3,8 @@
 // Subgroup variant (pointwise_sg.wgsl), for adapters whose subgroups are exactly 8
 // consecutive invocations (lavapipe on AVX2): the 8 lanes of a subgroup share one column block
 // and take 8 consecutive row blocks; of the 4 x CN weight vectors of a k step each lane loads
-// CN/2 (at least one) and the others arrive by subgroupBroadcast, so weights cost an eighth of
-// the loads.
+// ceil(CN/2) and the others arrive by subgroupBroadcast, so weights cost an eighth of the
+// loads.
 // 1x1 convolution as a register-blocked GEMM for CPU adapters: each thread computes RM rows
 // (pixels) x CN vec4 columns (output channels), reading A = x (vec4 over input channels) and
 // B = w straight from storage, every value reused from registers RM or 4*CN times. Same
@@ -68,22 +68,6 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     let xr5 = (f * M + min(m0 + 5u, M - 1u)) * K4;
     let xr6 = (f * M + min(m0 + 6u, M - 1u)) * K4;
     let xr7 = (f * M + min(m0 + 7u, M - 1u)) * K4;
-    let nc0 = min(n0 + 0u, N4 - 1u);
-    let nc1 = min(n0 + 1u, N4 - 1u);
-    let nc2 = min(n0 + 2u, N4 - 1u);
-    let nc3 = min(n0 + 3u, N4 - 1u);
-    let nc4 = min(n0 + 4u, N4 - 1u);
-    let nc5 = min(n0 + 5u, N4 - 1u);
-    let nc6 = min(n0 + 6u, N4 - 1u);
-    let nc7 = min(n0 + 7u, N4 - 1u);
-    let nc8 = min(n0 + 8u, N4 - 1u);
-    let nc9 = min(n0 + 9u, N4 - 1u);
-    let nc10 = min(n0 + 10u, N4 - 1u);
-    let nc11 = min(n0 + 11u, N4 - 1u);
-    let nc12 = min(n0 + 12u, N4 - 1u);
-    let nc13 = min(n0 + 13u, N4 - 1u);
-    let nc14 = min(n0 + 14u, N4 - 1u);
-    let nc15 = min(n0 + 15u, N4 - 1u);
     var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0); var acc0_4 = vec4<f32>(0.0); var acc0_5 = vec4<f32>(0.0); var acc0_6 = vec4<f32>(0.0); var acc0_7 = vec4<f32>(0.0); var acc0_8 = vec4<f32>(0.0); var acc0_9 = vec4<f32>(0.0); var acc0_10 = vec4<f32>(0.0); var acc0_11 = vec4<f32>(0.0); var acc0_12 = vec4<f32>(0.0); var acc0_13 = vec4<f32>(0.0); var acc0_14 = vec4<f32>(0.0); var acc0_15 = vec4<f32>(0.0);
     var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0); var acc1_4 = vec4<f32>(0.0); var acc1_5 = vec4<f32>(0.0); var acc1_6 = vec4<f32>(0.0); var acc1_7 = vec4<f32>(0.0); var acc1_8 = vec4<f32>(0.0); var acc1_9 = vec4<f32>(0.0); var acc1_10 = vec4<f32>(0.0); var acc1_11 = vec4<f32>(0.0); var acc1_12 = vec4<f32>(0.0); var acc1_13 = vec4<f32>(0.0); var acc1_14 = vec4<f32>(0.0); var acc1_15 = vec4<f32>(0.0);
     var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0); var acc2_4 = vec4<f32>(0.0); var acc2_5 = vec4<f32>(0.0); var acc2_6 = vec4<f32>(0.0); var acc2_7 = vec4<f32>(0.0); var acc2_8 = vec4<f32>(0.0); var acc2_9 = vec4<f32>(0.0); var acc2_10 = vec4<f32>(0.0); var acc2_11 = vec4<f32>(0.0); var acc2_12 = vec4<f32>(0.0); var acc2_13 = vec4<f32>(0.0); var acc2_14 = vec4<f32>(0.0); var acc2_15 = vec4<f32>(0.0);
@@ -92,7 +76,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0); var acc5_2 = vec4<f32>(0.0); var acc5_3 = vec4<f32>(0.0); var acc5_4 = vec4<f32>(0.0); var acc5_5 = vec4<f32>(0.0); var acc5_6 = vec4<f32>(0.0); var acc5_7 = vec4<f32>(0.0); var acc5_8 = vec4<f32>(0.0); var acc5_9 = vec4<f32>(0.0); var acc5_10 = vec4<f32>(0.0); var acc5_11 = vec4<f32>(0.0); var acc5_12 = vec4<f32>(0.0); var acc5_13 = vec4<f32>(0.0); var acc5_14 = vec4<f32>(0.0); var acc5_15 = vec4<f32>(0.0);
     var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0); var acc6_2 = vec4<f32>(0.0); var acc6_3 = vec4<f32>(0.0); var acc6_4 = vec4<f32>(0.0); var acc6_5 = vec4<f32>(0.0); var acc6_6 = vec4<f32>(0.0); var acc6_7 = vec4<f32>(0.0); var acc6_8 = vec4<f32>(0.0); var acc6_9 = vec4<f32>(0.0); var acc6_10 = vec4<f32>(0.0); var acc6_11 = vec4<f32>(0.0); var acc6_12 = vec4<f32>(0.0); var acc6_13 = vec4<f32>(0.0); var acc6_14 = vec4<f32>(0.0); var acc6_15 = vec4<f32>(0.0);
     var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0); var acc7_2 = vec4<f32>(0.0); var acc7_3 = vec4<f32>(0.0); var acc7_4 = vec4<f32>(0.0); var acc7_5 = vec4<f32>(0.0); var acc7_6 = vec4<f32>(0.0); var acc7_7 = vec4<f32>(0.0); var acc7_8 = vec4<f32>(0.0); var acc7_9 = vec4<f32>(0.0); var acc7_10 = vec4<f32>(0.0); var acc7_11 = vec4<f32>(0.0); var acc7_12 = vec4<f32>(0.0); var acc7_13 = vec4<f32>(0.0); var acc7_14 = vec4<f32>(0.0); var acc7_15 = vec4<f32>(0.0);
-    // Lane l loads B values (j, c) = (l % 4, 2q + l / 4), q < max(CN / 2, 1), of the 4 x CN
+    // Lane l loads B values (j, c) = (l % 4, 2q + l / 4), q < ceil(CN / 2), of the 4 x CN
     // block; every lane gets all of them by broadcast (registers) instead of 4*CN loads of
     // its own.
     let bj = lane % 4u;

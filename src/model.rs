@@ -250,11 +250,16 @@ impl<'a> Builder<'a> {
             act,
             scale: scale.is_some(),
             residual: residual.is_some(),
-            variant: self.profile.pointwise_variant(x.h * x.w, cout, storage),
+            variant: self.profile.conv_variant(x.h * x.w, cout),
             packed: false,
         };
         // Packed weights are f16: a folded weight beyond f16's range keeps the f32 kernel.
+        // The packed kernel takes the blocks of `conv_variant` (up to 8 columns); every other
+        // 1x1 layer gets the subgroup kernel's wider ones.
         p.packed = p.prefer_packed(storage) && w.iter().all(|v| v.abs() <= half::f16::MAX.to_f32());
+        if !p.packed {
+            p.variant = self.profile.pointwise_variant(p.m, cout);
+        }
         let wb = self.upload(p.weight_buffer(gemm_layout(&w, cout, x.c, 1, 1)));
         let bb = self.upload(pad_vec(&b, pad4(cout) as usize));
         let kernel = Kernel::Pointwise(p);

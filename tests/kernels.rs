@@ -500,7 +500,7 @@ fn pointwise_random_shapes() {
 
 /// Column blocks only the subgroup 1x1 kernel takes (up to 16 vec4 columns, any count, odd
 /// ones included: the even split of `pointwise_columns` gives e.g. 5, 10, 14 or 15), in f32
-/// and in the mixed storages the plan gives them (f16 maps in, f32 out for the gate).
+/// and with f16 maps in and f32 out (the mixed storage the kernel accepts).
 const POINTWISE_SG_WIDE: [Variant; 6] = [
     Variant::SubgroupBlocked { rm: 8, cn: 16 },
     Variant::SubgroupBlocked { rm: 4, cn: 16 },
@@ -540,9 +540,6 @@ fn pointwise_wide_subgroup_blocks_random_shapes() {
 /// they can be, so no block computes a column that is not there but for the rounding.
 #[test]
 fn pointwise_column_rule() {
-    if std::env::var("GATED_SSD_PW_CN").is_ok() {
-        return;
-    }
     for n4 in 1..=400u32 {
         let cn = gated_ssd::kernels::pointwise_columns(n4);
         let blocks = n4.div_ceil(cn);
@@ -553,6 +550,16 @@ fn pointwise_column_rule() {
     // The shipped network's widths: 40, 80, 112, 192 and 1152 channels.
     let cns: Vec<u32> = [10, 20, 28, 48, 288].iter().map(|&n4| gated_ssd::kernels::pointwise_columns(n4)).collect();
     assert_eq!(cns, [10, 10, 14, 16, 16]);
+    // Only the subgroup family's 1x1 kernel takes them; the others keep `conv_variant`.
+    if ["GATED_SSD_RB", "GATED_SSD_PW_CN"].iter().all(|v| std::env::var(v).is_err()) {
+        let sg = KernelProfile::RegisterBlockedSubgroup;
+        assert_eq!(sg.pointwise_variant(361, 40), Variant::SubgroupBlocked { rm: 8, cn: 10 });
+        assert_eq!(sg.pointwise_variant(25, 512), Variant::SubgroupBlocked { rm: 4, cn: 16 });
+        assert_eq!(sg.conv_variant(361, 40), Variant::SubgroupBlocked { rm: 8, cn: 8 });
+        for p in [KernelProfile::Tiled, KernelProfile::RegisterBlocked] {
+            assert_eq!(p.pointwise_variant(361, 160), p.conv_variant(361, 160), "{p:?}");
+        }
+    }
 }
 
 #[test]

@@ -339,15 +339,15 @@ impl KernelProfile {
         }
     }
 
-    /// The kernel for a 1x1 convolution of `m` pixels and `n` output channels, stored as
-    /// `storage`. Like [`KernelProfile::conv_variant`], except that the subgroup family's f32
-    /// and mixed-storage 1x1 kernel takes up to 16 vec4 columns per thread, split evenly (see
-    /// [`pointwise_columns`]); with f16 in and out it keeps at most 8, which the packed-f16
-    /// kernel needs, and `GATED_SSD_RB` forces one block for every layer as before.
-    pub fn pointwise_variant(self, m: u32, n: u32, storage: Storage) -> Variant {
+    /// The kernel for a 1x1 convolution of `m` pixels and `n` output channels that does not
+    /// run packed. Like [`KernelProfile::conv_variant`], except that the subgroup family's 1x1
+    /// kernel takes up to 16 vec4 columns per thread, split evenly ([`pointwise_columns`]).
+    /// `GATED_SSD_PW_CN=8` keeps `conv_variant`'s rule (at most 8 columns) for A/B runs, and a
+    /// valid `GATED_SSD_RB` forces one block for every layer as before.
+    pub fn pointwise_variant(self, m: u32, n: u32) -> Variant {
         match self.conv_variant(m, n) {
             Variant::SubgroupBlocked { rm, .. }
-                if std::env::var("GATED_SSD_RB").is_err() && storage != Storage::F16 =>
+                if rb_override().is_none() && env_choice("GATED_SSD_PW_CN", &[8, 16]) != Some(8) =>
             {
                 Variant::SubgroupBlocked { rm, cn: pointwise_columns(pad4(n) / 4) }
             }
@@ -360,14 +360,8 @@ impl KernelProfile {
         match self {
             KernelProfile::Tiled => Variant::Tiled,
             KernelProfile::RegisterBlocked | KernelProfile::RegisterBlockedSubgroup => {
-                // Tuning knob: GATED_SSD_RB=rm,cn forces one block for every layer.
-                if let Some((rm, cn)) = std::env::var("GATED_SSD_RB").ok().and_then(|v| {
-                    let (a, b) = v.split_once(',')?;
-                    Some((a.trim().parse().ok()?, b.trim().parse().ok()?))
-                }) {
-                    if matches!(rm, 4 | 8) && matches!(cn, 1 | 2 | 4 | 8) {
-                        return Variant::RegisterBlocked { rm, cn };
-                    }
+                if let Some((rm, cn)) = rb_override() {
+                    return Variant::RegisterBlocked { rm, cn };
                 }
                 let n4 = pad4(n) / 4;
                 let rm = if m >= 64 { 8 } else { 4 };
@@ -407,23 +401,22 @@ impl KernelProfile {
 }
 
 /// Vec4 columns per thread of the subgroup 1x1 kernel for `n4` vec4 output columns: the
-/// fewest column blocks of at most `GATED_SSD_PW_CN` (default 16) columns, split evenly.
-/// On lavapipe every activation load is a loop over the lanes that costs about 18 FMAs, and
-/// each column block reloads the activations, so fewer blocks save loads; even splits keep
-/// the FMAs on columns that exist (docs/PERFORMANCE.md).
+/// fewest column blocks of at most 16 columns, split evenly. On lavapipe every activation
+/// load is a loop over the lanes, and each column block reloads the activations, so fewer
+/// blocks save loads; even splits keep the FMAs on columns that exist (docs/PERFORMANCE.md,
+/// "16-column 1x1 blocks").
 pub fn pointwise_columns(n4: u32) -> u32 {
-    let max = env_choice("GATED_SSD_PW_CN", &[8, 16]).unwrap_or(16);
-    if max == 8 {
-        // The rule before 16-column blocks, kept for A/B runs.
-        return match n4 {
-            6.. => 8,
-            3.. => 4,
-            2 => 2,
-            _ => 1,
-        };
-    }
     let n4 = n4.max(1);
-    ceil_div(n4, ceil_div(n4, max))
+    ceil_div(n4, ceil_div(n4, 16))
+}
+
+/// Tuning knob `GATED_SSD_RB=rm,cn` (rm 4|8, cn 1|2|4|8): one block for every 1x1 and dense
+/// layer; any other value is ignored.
+fn rb_override() -> Option<(u32, u32)> {
+    let v = std::env::var("GATED_SSD_RB").ok()?;
+    let (a, b) = v.split_once(',')?;
+    let (rm, cn) = (a.trim().parse().ok()?, b.trim().parse().ok()?);
+    (matches!(rm, 4 | 8) && matches!(cn, 1 | 2 | 4 | 8)).then_some((rm, cn))
 }
 
 /// A tuning knob: the value of environment variable `name` when it is one of `allowed`.

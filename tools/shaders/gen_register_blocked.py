@@ -140,8 +140,9 @@ override CN: u32 = 2u;      // vec4 columns per thread: """ + ("1 to 16" if subg
 """]
     for r in range(MAX_RM):
         L.append(f"    let xr{r} = (f * M + min(m0 + {r}u, M - 1u)) * K4;")
-    for c in range(mc):
-        L.append(f"    let nc{c} = min(n0 + {c}u, N4 - 1u);")
+    if not subgroup:  # the subgroup kernel indexes its weights through sg_lane_setup's bc{q}
+        for c in range(mc):
+            L.append(f"    let nc{c} = min(n0 + {c}u, N4 - 1u);")
     for r in range(MAX_RM):
         L.append("    " + " ".join(f"var acc{r}_{c} = vec4<f32>(0.0);" for c in range(mc)))
     if subgroup:
@@ -311,9 +312,9 @@ def pointwise_sg_packed():
 
 def sg_lane_setup(n4, indent, max_cn=MAX_CN):
     """Which weight vectors this lane loads for the subgroup: the 4 x CN block of a k step is
-    4*CN vec4s, so with 8 lanes each loads CN/2 of them (one when CN <= 2)."""
+    4*CN vec4s, so with 8 lanes each loads ceil(CN/2) of them (one when CN <= 2)."""
     pad = " " * indent
-    L = [pad + "// Lane l loads B values (j, c) = (l % 4, 2q + l / 4), q < max(CN / 2, 1), of the 4 x CN",
+    L = [pad + "// Lane l loads B values (j, c) = (l % 4, 2q + l / 4), q < ceil(CN / 2), of the 4 x CN",
          pad + "// block; every lane gets all of them by broadcast (registers) instead of 4*CN loads of",
          pad + "// its own.",
          pad + "let bj = lane % 4u;"]
@@ -348,8 +349,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
 SG_INTRO = """// Subgroup variant (pointwise_sg.wgsl), for adapters whose subgroups are exactly 8
 // consecutive invocations (lavapipe on AVX2): the 8 lanes of a subgroup share one column block
 // and take 8 consecutive row blocks; of the 4 x CN weight vectors of a k step each lane loads
-// CN/2 (at least one) and the others arrive by subgroupBroadcast, so weights cost an eighth of
-// the loads.
+// ceil(CN/2) and the others arrive by subgroupBroadcast, so weights cost an eighth of the
+// loads.
 """
 
 SG_MAIN = """@compute @workgroup_size(64)
