@@ -190,6 +190,11 @@ impl<'a> Builder<'a> {
         self.ops.push(Op { name: name.to_string(), stage, kernel, storage, binds });
     }
 
+    /// How a layer reading map `x` and writing map `y` stores them.
+    fn storage(&self, x: Fm, y: Fm) -> Storage {
+        Storage { x: self.tensors[x.t].dtype, y: self.tensors[y.t].dtype }
+    }
+
     fn take(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>> {
         self.wf.take(name, shape)
     }
@@ -242,7 +247,7 @@ impl<'a> Builder<'a> {
         residual: Option<Fm>,
     ) -> Fm {
         let y = self.fm(name, x.h, x.w, cout);
-        let storage = Storage { x: self.tensors[x.t].dtype, y: self.tensors[y.t].dtype };
+        let storage = self.storage(x, y);
         let mut p = Pointwise {
             m: x.h * x.w,
             k: x.c,
@@ -359,7 +364,7 @@ impl<'a> Builder<'a> {
             variant: self.profile.depthwise_variant(),
             packed: false,
         };
-        d.packed = d.prefer_packed(Storage { x: self.tensors[x.t].dtype, y: self.tensors[y.t].dtype });
+        d.packed = d.prefer_packed(self.storage(x, y));
         let kernel = Kernel::Depthwise(d);
         self.op(
             prefix,

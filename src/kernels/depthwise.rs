@@ -5,8 +5,7 @@
 //! (`shaders/depthwise_sgh_k*s*.wgsl`): x and y as words of 8 f16 values, weights f32.
 
 use super::{
-    ceil_div, depthwise_sg_shader, depthwise_sgh_shader, pad4, Act, Dtype, Pointwise, Shader, Storage, Variant,
-    DEPTHWISE, DEPTHWISE_RB,
+    ceil_div, depthwise_sg_shader, pad4, Act, Dtype, Pointwise, Shader, Storage, Variant, DEPTHWISE, DEPTHWISE_RB,
 };
 
 #[derive(Debug, Clone, PartialEq)]
@@ -34,7 +33,9 @@ impl Depthwise {
     /// to 2; anything else falls back to the generic kernel.
     pub fn effective_variant(&self) -> Variant {
         match self.variant {
-            Variant::SubgroupBlocked { .. } if depthwise_sg_shader(self.ks, self.stride).is_some() => self.variant,
+            Variant::SubgroupBlocked { .. } if depthwise_sg_shader(self.ks, self.stride, false).is_some() => {
+                self.variant
+            }
             Variant::SubgroupBlocked { rm, .. } | Variant::RegisterBlocked { rm, .. }
                 if self.ks <= 5 && self.stride <= 2 =>
             {
@@ -49,7 +50,7 @@ impl Depthwise {
     pub fn packable(&self, storage: Storage) -> bool {
         storage == Storage { x: Dtype::F16, y: Dtype::F16 }
             && matches!(self.effective_variant(), Variant::SubgroupBlocked { .. })
-            && depthwise_sgh_shader(self.ks, self.stride).is_some()
+            && depthwise_sg_shader(self.ks, self.stride, true).is_some()
             && self.c > 0
             && self.c.is_multiple_of(8)
     }
@@ -71,12 +72,12 @@ impl Depthwise {
 
     pub fn shader(&self) -> &'static Shader {
         if self.packed {
-            if let Some(s) = depthwise_sgh_shader(self.ks, self.stride) {
+            if let Some(s) = depthwise_sg_shader(self.ks, self.stride, true) {
                 return s;
             }
         }
         match self.effective_variant() {
-            Variant::SubgroupBlocked { .. } => depthwise_sg_shader(self.ks, self.stride).unwrap_or(&DEPTHWISE),
+            Variant::SubgroupBlocked { .. } => depthwise_sg_shader(self.ks, self.stride, false).unwrap_or(&DEPTHWISE),
             Variant::RegisterBlocked { .. } => &DEPTHWISE_RB,
             Variant::Tiled => &DEPTHWISE,
         }

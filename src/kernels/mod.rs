@@ -204,16 +204,6 @@ pub static DEPTHWISE_SG_K5S2: Shader = Shader {
     writable: &[false, false, false, false, true],
 };
 
-/// The depthwise_sg shader unrolled for kernel size `ks` and `stride`, if there is one.
-pub fn depthwise_sg_shader(ks: u32, stride: u32) -> Option<&'static Shader> {
-    match (ks, stride) {
-        (3, 1) => Some(&DEPTHWISE_SG_K3S1),
-        (3, 2) => Some(&DEPTHWISE_SG_K3S2),
-        (5, 1) => Some(&DEPTHWISE_SG_K5S1),
-        (5, 2) => Some(&DEPTHWISE_SG_K5S2),
-        _ => None,
-    }
-}
 // depthwise_sgh: the packed-f16 depthwise_sg, one file per (kernel size, stride) too.
 pub static DEPTHWISE_SGH_K3S1: Shader = Shader {
     name: "depthwise_sgh_k3s1",
@@ -236,13 +226,18 @@ pub static DEPTHWISE_SGH_K5S2: Shader = Shader {
     writable: &[false, false, false, false, true],
 };
 
-/// The packed-f16 depthwise_sg shader for kernel size `ks` and `stride`, if there is one.
-pub fn depthwise_sgh_shader(ks: u32, stride: u32) -> Option<&'static Shader> {
-    match (ks, stride) {
-        (3, 1) => Some(&DEPTHWISE_SGH_K3S1),
-        (3, 2) => Some(&DEPTHWISE_SGH_K3S2),
-        (5, 1) => Some(&DEPTHWISE_SGH_K5S1),
-        (5, 2) => Some(&DEPTHWISE_SGH_K5S2),
+/// The depthwise_sg shader unrolled for kernel size `ks` and `stride` (its packed-f16
+/// depthwise_sgh twin when `packed`), if there is one.
+pub fn depthwise_sg_shader(ks: u32, stride: u32, packed: bool) -> Option<&'static Shader> {
+    match (ks, stride, packed) {
+        (3, 1, false) => Some(&DEPTHWISE_SG_K3S1),
+        (3, 2, false) => Some(&DEPTHWISE_SG_K3S2),
+        (5, 1, false) => Some(&DEPTHWISE_SG_K5S1),
+        (5, 2, false) => Some(&DEPTHWISE_SG_K5S2),
+        (3, 1, true) => Some(&DEPTHWISE_SGH_K3S1),
+        (3, 2, true) => Some(&DEPTHWISE_SGH_K3S2),
+        (5, 1, true) => Some(&DEPTHWISE_SGH_K5S1),
+        (5, 2, true) => Some(&DEPTHWISE_SGH_K5S2),
         _ => None,
     }
 }
