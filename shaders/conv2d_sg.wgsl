@@ -31,7 +31,7 @@ override OUT_FRAME: u32;
 override OUT_OFFSET: u32 = 0u;
 override OUT_PIX: u32;
 override RM: u32 = 8u;      // output pixels per thread: 4 or 8
-override CN: u32 = 2u;      // vec4 output channels per thread: 1, 2, 4 or 8
+override CN: u32 = 2u;      // vec4 output channels per thread: 1 to 16
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
@@ -101,22 +101,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     let pix7 = min(p0 + 7u, npix - 1u);
     let oy7 = i32((pix7 / WO) * STRIDE) - i32(PAD_T);
     let ox7 = i32((pix7 % WO) * STRIDE) - i32(PAD_L);
-    let nc0 = min(n0 + 0u, co4n - 1u);
-    let nc1 = min(n0 + 1u, co4n - 1u);
-    let nc2 = min(n0 + 2u, co4n - 1u);
-    let nc3 = min(n0 + 3u, co4n - 1u);
-    let nc4 = min(n0 + 4u, co4n - 1u);
-    let nc5 = min(n0 + 5u, co4n - 1u);
-    let nc6 = min(n0 + 6u, co4n - 1u);
-    let nc7 = min(n0 + 7u, co4n - 1u);
-    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0); var acc0_4 = vec4<f32>(0.0); var acc0_5 = vec4<f32>(0.0); var acc0_6 = vec4<f32>(0.0); var acc0_7 = vec4<f32>(0.0);
-    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0); var acc1_4 = vec4<f32>(0.0); var acc1_5 = vec4<f32>(0.0); var acc1_6 = vec4<f32>(0.0); var acc1_7 = vec4<f32>(0.0);
-    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0); var acc2_4 = vec4<f32>(0.0); var acc2_5 = vec4<f32>(0.0); var acc2_6 = vec4<f32>(0.0); var acc2_7 = vec4<f32>(0.0);
-    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0); var acc3_2 = vec4<f32>(0.0); var acc3_3 = vec4<f32>(0.0); var acc3_4 = vec4<f32>(0.0); var acc3_5 = vec4<f32>(0.0); var acc3_6 = vec4<f32>(0.0); var acc3_7 = vec4<f32>(0.0);
-    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0); var acc4_2 = vec4<f32>(0.0); var acc4_3 = vec4<f32>(0.0); var acc4_4 = vec4<f32>(0.0); var acc4_5 = vec4<f32>(0.0); var acc4_6 = vec4<f32>(0.0); var acc4_7 = vec4<f32>(0.0);
-    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0); var acc5_2 = vec4<f32>(0.0); var acc5_3 = vec4<f32>(0.0); var acc5_4 = vec4<f32>(0.0); var acc5_5 = vec4<f32>(0.0); var acc5_6 = vec4<f32>(0.0); var acc5_7 = vec4<f32>(0.0);
-    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0); var acc6_2 = vec4<f32>(0.0); var acc6_3 = vec4<f32>(0.0); var acc6_4 = vec4<f32>(0.0); var acc6_5 = vec4<f32>(0.0); var acc6_6 = vec4<f32>(0.0); var acc6_7 = vec4<f32>(0.0);
-    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0); var acc7_2 = vec4<f32>(0.0); var acc7_3 = vec4<f32>(0.0); var acc7_4 = vec4<f32>(0.0); var acc7_5 = vec4<f32>(0.0); var acc7_6 = vec4<f32>(0.0); var acc7_7 = vec4<f32>(0.0);
+    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0); var acc0_4 = vec4<f32>(0.0); var acc0_5 = vec4<f32>(0.0); var acc0_6 = vec4<f32>(0.0); var acc0_7 = vec4<f32>(0.0); var acc0_8 = vec4<f32>(0.0); var acc0_9 = vec4<f32>(0.0); var acc0_10 = vec4<f32>(0.0); var acc0_11 = vec4<f32>(0.0); var acc0_12 = vec4<f32>(0.0); var acc0_13 = vec4<f32>(0.0); var acc0_14 = vec4<f32>(0.0); var acc0_15 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0); var acc1_4 = vec4<f32>(0.0); var acc1_5 = vec4<f32>(0.0); var acc1_6 = vec4<f32>(0.0); var acc1_7 = vec4<f32>(0.0); var acc1_8 = vec4<f32>(0.0); var acc1_9 = vec4<f32>(0.0); var acc1_10 = vec4<f32>(0.0); var acc1_11 = vec4<f32>(0.0); var acc1_12 = vec4<f32>(0.0); var acc1_13 = vec4<f32>(0.0); var acc1_14 = vec4<f32>(0.0); var acc1_15 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0); var acc2_4 = vec4<f32>(0.0); var acc2_5 = vec4<f32>(0.0); var acc2_6 = vec4<f32>(0.0); var acc2_7 = vec4<f32>(0.0); var acc2_8 = vec4<f32>(0.0); var acc2_9 = vec4<f32>(0.0); var acc2_10 = vec4<f32>(0.0); var acc2_11 = vec4<f32>(0.0); var acc2_12 = vec4<f32>(0.0); var acc2_13 = vec4<f32>(0.0); var acc2_14 = vec4<f32>(0.0); var acc2_15 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0); var acc3_2 = vec4<f32>(0.0); var acc3_3 = vec4<f32>(0.0); var acc3_4 = vec4<f32>(0.0); var acc3_5 = vec4<f32>(0.0); var acc3_6 = vec4<f32>(0.0); var acc3_7 = vec4<f32>(0.0); var acc3_8 = vec4<f32>(0.0); var acc3_9 = vec4<f32>(0.0); var acc3_10 = vec4<f32>(0.0); var acc3_11 = vec4<f32>(0.0); var acc3_12 = vec4<f32>(0.0); var acc3_13 = vec4<f32>(0.0); var acc3_14 = vec4<f32>(0.0); var acc3_15 = vec4<f32>(0.0);
+    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0); var acc4_2 = vec4<f32>(0.0); var acc4_3 = vec4<f32>(0.0); var acc4_4 = vec4<f32>(0.0); var acc4_5 = vec4<f32>(0.0); var acc4_6 = vec4<f32>(0.0); var acc4_7 = vec4<f32>(0.0); var acc4_8 = vec4<f32>(0.0); var acc4_9 = vec4<f32>(0.0); var acc4_10 = vec4<f32>(0.0); var acc4_11 = vec4<f32>(0.0); var acc4_12 = vec4<f32>(0.0); var acc4_13 = vec4<f32>(0.0); var acc4_14 = vec4<f32>(0.0); var acc4_15 = vec4<f32>(0.0);
+    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0); var acc5_2 = vec4<f32>(0.0); var acc5_3 = vec4<f32>(0.0); var acc5_4 = vec4<f32>(0.0); var acc5_5 = vec4<f32>(0.0); var acc5_6 = vec4<f32>(0.0); var acc5_7 = vec4<f32>(0.0); var acc5_8 = vec4<f32>(0.0); var acc5_9 = vec4<f32>(0.0); var acc5_10 = vec4<f32>(0.0); var acc5_11 = vec4<f32>(0.0); var acc5_12 = vec4<f32>(0.0); var acc5_13 = vec4<f32>(0.0); var acc5_14 = vec4<f32>(0.0); var acc5_15 = vec4<f32>(0.0);
+    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0); var acc6_2 = vec4<f32>(0.0); var acc6_3 = vec4<f32>(0.0); var acc6_4 = vec4<f32>(0.0); var acc6_5 = vec4<f32>(0.0); var acc6_6 = vec4<f32>(0.0); var acc6_7 = vec4<f32>(0.0); var acc6_8 = vec4<f32>(0.0); var acc6_9 = vec4<f32>(0.0); var acc6_10 = vec4<f32>(0.0); var acc6_11 = vec4<f32>(0.0); var acc6_12 = vec4<f32>(0.0); var acc6_13 = vec4<f32>(0.0); var acc6_14 = vec4<f32>(0.0); var acc6_15 = vec4<f32>(0.0);
+    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0); var acc7_2 = vec4<f32>(0.0); var acc7_3 = vec4<f32>(0.0); var acc7_4 = vec4<f32>(0.0); var acc7_5 = vec4<f32>(0.0); var acc7_6 = vec4<f32>(0.0); var acc7_7 = vec4<f32>(0.0); var acc7_8 = vec4<f32>(0.0); var acc7_9 = vec4<f32>(0.0); var acc7_10 = vec4<f32>(0.0); var acc7_11 = vec4<f32>(0.0); var acc7_12 = vec4<f32>(0.0); var acc7_13 = vec4<f32>(0.0); var acc7_14 = vec4<f32>(0.0); var acc7_15 = vec4<f32>(0.0);
     for (var t = 0u; t < KH * KW; t++) {
         let ky = i32(t / KW);
         let kx = i32(t % KW);
@@ -200,6 +192,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         let bc1 = min(n0 + 2u + lane / 4u, co4n - 1u);
         let bc2 = min(n0 + 4u + lane / 4u, co4n - 1u);
         let bc3 = min(n0 + 6u + lane / 4u, co4n - 1u);
+        let bc4 = min(n0 + 8u + lane / 4u, co4n - 1u);
+        let bc5 = min(n0 + 10u + lane / 4u, co4n - 1u);
+        let bc6 = min(n0 + 12u + lane / 4u, co4n - 1u);
+        let bc7 = min(n0 + 14u + lane / 4u, co4n - 1u);
         let wt = t * C4 * 4u;
         for (var ci = 0u; ci < C4; ci++) {
             let wr = (wt + ci * 4u) * co4n;
@@ -216,6 +212,22 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 mine3 = w[wr + bj * co4n + bc3];
             }
+            var mine4 = mine0;
+            if (CN > 8u) {
+                mine4 = w[wr + bj * co4n + bc4];
+            }
+            var mine5 = mine0;
+            if (CN > 10u) {
+                mine5 = w[wr + bj * co4n + bc5];
+            }
+            var mine6 = mine0;
+            if (CN > 12u) {
+                mine6 = w[wr + bj * co4n + bc6];
+            }
+            var mine7 = mine0;
+            if (CN > 14u) {
+                mine7 = w[wr + bj * co4n + bc7];
+            }
             let b0_0 = subgroupBroadcast(mine0, 0u);
             let b0_1 = subgroupBroadcast(mine0, 4u);
             let b0_2 = subgroupBroadcast(mine1, 0u);
@@ -224,6 +236,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             let b0_5 = subgroupBroadcast(mine2, 4u);
             let b0_6 = subgroupBroadcast(mine3, 0u);
             let b0_7 = subgroupBroadcast(mine3, 4u);
+            let b0_8 = subgroupBroadcast(mine4, 0u);
+            let b0_9 = subgroupBroadcast(mine4, 4u);
+            let b0_10 = subgroupBroadcast(mine5, 0u);
+            let b0_11 = subgroupBroadcast(mine5, 4u);
+            let b0_12 = subgroupBroadcast(mine6, 0u);
+            let b0_13 = subgroupBroadcast(mine6, 4u);
+            let b0_14 = subgroupBroadcast(mine7, 0u);
+            let b0_15 = subgroupBroadcast(mine7, 4u);
             let b1_0 = subgroupBroadcast(mine0, 1u);
             let b1_1 = subgroupBroadcast(mine0, 5u);
             let b1_2 = subgroupBroadcast(mine1, 1u);
@@ -232,6 +252,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             let b1_5 = subgroupBroadcast(mine2, 5u);
             let b1_6 = subgroupBroadcast(mine3, 1u);
             let b1_7 = subgroupBroadcast(mine3, 5u);
+            let b1_8 = subgroupBroadcast(mine4, 1u);
+            let b1_9 = subgroupBroadcast(mine4, 5u);
+            let b1_10 = subgroupBroadcast(mine5, 1u);
+            let b1_11 = subgroupBroadcast(mine5, 5u);
+            let b1_12 = subgroupBroadcast(mine6, 1u);
+            let b1_13 = subgroupBroadcast(mine6, 5u);
+            let b1_14 = subgroupBroadcast(mine7, 1u);
+            let b1_15 = subgroupBroadcast(mine7, 5u);
             let b2_0 = subgroupBroadcast(mine0, 2u);
             let b2_1 = subgroupBroadcast(mine0, 6u);
             let b2_2 = subgroupBroadcast(mine1, 2u);
@@ -240,6 +268,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             let b2_5 = subgroupBroadcast(mine2, 6u);
             let b2_6 = subgroupBroadcast(mine3, 2u);
             let b2_7 = subgroupBroadcast(mine3, 6u);
+            let b2_8 = subgroupBroadcast(mine4, 2u);
+            let b2_9 = subgroupBroadcast(mine4, 6u);
+            let b2_10 = subgroupBroadcast(mine5, 2u);
+            let b2_11 = subgroupBroadcast(mine5, 6u);
+            let b2_12 = subgroupBroadcast(mine6, 2u);
+            let b2_13 = subgroupBroadcast(mine6, 6u);
+            let b2_14 = subgroupBroadcast(mine7, 2u);
+            let b2_15 = subgroupBroadcast(mine7, 6u);
             let b3_0 = subgroupBroadcast(mine0, 3u);
             let b3_1 = subgroupBroadcast(mine0, 7u);
             let b3_2 = subgroupBroadcast(mine1, 3u);
@@ -248,6 +284,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             let b3_5 = subgroupBroadcast(mine2, 7u);
             let b3_6 = subgroupBroadcast(mine3, 3u);
             let b3_7 = subgroupBroadcast(mine3, 7u);
+            let b3_8 = subgroupBroadcast(mine4, 3u);
+            let b3_9 = subgroupBroadcast(mine4, 7u);
+            let b3_10 = subgroupBroadcast(mine5, 3u);
+            let b3_11 = subgroupBroadcast(mine5, 7u);
+            let b3_12 = subgroupBroadcast(mine6, 3u);
+            let b3_13 = subgroupBroadcast(mine6, 7u);
+            let b3_14 = subgroupBroadcast(mine7, 3u);
+            let b3_15 = subgroupBroadcast(mine7, 7u);
             {
                 let a0 = vec4<f32>(x[xr0 + ci]) * z0;
                 {
@@ -297,6 +341,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc0_7 = fma(vec4<f32>(a0.y), b1_7, acc0_7);
                     acc0_7 = fma(vec4<f32>(a0.z), b2_7, acc0_7);
                     acc0_7 = fma(vec4<f32>(a0.w), b3_7, acc0_7);
+                }
+                if (CN > 8u) {
+                    acc0_8 = fma(vec4<f32>(a0.x), b0_8, acc0_8);
+                    acc0_8 = fma(vec4<f32>(a0.y), b1_8, acc0_8);
+                    acc0_8 = fma(vec4<f32>(a0.z), b2_8, acc0_8);
+                    acc0_8 = fma(vec4<f32>(a0.w), b3_8, acc0_8);
+                }
+                if (CN > 9u) {
+                    acc0_9 = fma(vec4<f32>(a0.x), b0_9, acc0_9);
+                    acc0_9 = fma(vec4<f32>(a0.y), b1_9, acc0_9);
+                    acc0_9 = fma(vec4<f32>(a0.z), b2_9, acc0_9);
+                    acc0_9 = fma(vec4<f32>(a0.w), b3_9, acc0_9);
+                }
+                if (CN > 10u) {
+                    acc0_10 = fma(vec4<f32>(a0.x), b0_10, acc0_10);
+                    acc0_10 = fma(vec4<f32>(a0.y), b1_10, acc0_10);
+                    acc0_10 = fma(vec4<f32>(a0.z), b2_10, acc0_10);
+                    acc0_10 = fma(vec4<f32>(a0.w), b3_10, acc0_10);
+                }
+                if (CN > 11u) {
+                    acc0_11 = fma(vec4<f32>(a0.x), b0_11, acc0_11);
+                    acc0_11 = fma(vec4<f32>(a0.y), b1_11, acc0_11);
+                    acc0_11 = fma(vec4<f32>(a0.z), b2_11, acc0_11);
+                    acc0_11 = fma(vec4<f32>(a0.w), b3_11, acc0_11);
+                }
+                if (CN > 12u) {
+                    acc0_12 = fma(vec4<f32>(a0.x), b0_12, acc0_12);
+                    acc0_12 = fma(vec4<f32>(a0.y), b1_12, acc0_12);
+                    acc0_12 = fma(vec4<f32>(a0.z), b2_12, acc0_12);
+                    acc0_12 = fma(vec4<f32>(a0.w), b3_12, acc0_12);
+                }
+                if (CN > 13u) {
+                    acc0_13 = fma(vec4<f32>(a0.x), b0_13, acc0_13);
+                    acc0_13 = fma(vec4<f32>(a0.y), b1_13, acc0_13);
+                    acc0_13 = fma(vec4<f32>(a0.z), b2_13, acc0_13);
+                    acc0_13 = fma(vec4<f32>(a0.w), b3_13, acc0_13);
+                }
+                if (CN > 14u) {
+                    acc0_14 = fma(vec4<f32>(a0.x), b0_14, acc0_14);
+                    acc0_14 = fma(vec4<f32>(a0.y), b1_14, acc0_14);
+                    acc0_14 = fma(vec4<f32>(a0.z), b2_14, acc0_14);
+                    acc0_14 = fma(vec4<f32>(a0.w), b3_14, acc0_14);
+                }
+                if (CN > 15u) {
+                    acc0_15 = fma(vec4<f32>(a0.x), b0_15, acc0_15);
+                    acc0_15 = fma(vec4<f32>(a0.y), b1_15, acc0_15);
+                    acc0_15 = fma(vec4<f32>(a0.z), b2_15, acc0_15);
+                    acc0_15 = fma(vec4<f32>(a0.w), b3_15, acc0_15);
                 }
             }
             {
@@ -349,6 +441,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc1_7 = fma(vec4<f32>(a1.z), b2_7, acc1_7);
                     acc1_7 = fma(vec4<f32>(a1.w), b3_7, acc1_7);
                 }
+                if (CN > 8u) {
+                    acc1_8 = fma(vec4<f32>(a1.x), b0_8, acc1_8);
+                    acc1_8 = fma(vec4<f32>(a1.y), b1_8, acc1_8);
+                    acc1_8 = fma(vec4<f32>(a1.z), b2_8, acc1_8);
+                    acc1_8 = fma(vec4<f32>(a1.w), b3_8, acc1_8);
+                }
+                if (CN > 9u) {
+                    acc1_9 = fma(vec4<f32>(a1.x), b0_9, acc1_9);
+                    acc1_9 = fma(vec4<f32>(a1.y), b1_9, acc1_9);
+                    acc1_9 = fma(vec4<f32>(a1.z), b2_9, acc1_9);
+                    acc1_9 = fma(vec4<f32>(a1.w), b3_9, acc1_9);
+                }
+                if (CN > 10u) {
+                    acc1_10 = fma(vec4<f32>(a1.x), b0_10, acc1_10);
+                    acc1_10 = fma(vec4<f32>(a1.y), b1_10, acc1_10);
+                    acc1_10 = fma(vec4<f32>(a1.z), b2_10, acc1_10);
+                    acc1_10 = fma(vec4<f32>(a1.w), b3_10, acc1_10);
+                }
+                if (CN > 11u) {
+                    acc1_11 = fma(vec4<f32>(a1.x), b0_11, acc1_11);
+                    acc1_11 = fma(vec4<f32>(a1.y), b1_11, acc1_11);
+                    acc1_11 = fma(vec4<f32>(a1.z), b2_11, acc1_11);
+                    acc1_11 = fma(vec4<f32>(a1.w), b3_11, acc1_11);
+                }
+                if (CN > 12u) {
+                    acc1_12 = fma(vec4<f32>(a1.x), b0_12, acc1_12);
+                    acc1_12 = fma(vec4<f32>(a1.y), b1_12, acc1_12);
+                    acc1_12 = fma(vec4<f32>(a1.z), b2_12, acc1_12);
+                    acc1_12 = fma(vec4<f32>(a1.w), b3_12, acc1_12);
+                }
+                if (CN > 13u) {
+                    acc1_13 = fma(vec4<f32>(a1.x), b0_13, acc1_13);
+                    acc1_13 = fma(vec4<f32>(a1.y), b1_13, acc1_13);
+                    acc1_13 = fma(vec4<f32>(a1.z), b2_13, acc1_13);
+                    acc1_13 = fma(vec4<f32>(a1.w), b3_13, acc1_13);
+                }
+                if (CN > 14u) {
+                    acc1_14 = fma(vec4<f32>(a1.x), b0_14, acc1_14);
+                    acc1_14 = fma(vec4<f32>(a1.y), b1_14, acc1_14);
+                    acc1_14 = fma(vec4<f32>(a1.z), b2_14, acc1_14);
+                    acc1_14 = fma(vec4<f32>(a1.w), b3_14, acc1_14);
+                }
+                if (CN > 15u) {
+                    acc1_15 = fma(vec4<f32>(a1.x), b0_15, acc1_15);
+                    acc1_15 = fma(vec4<f32>(a1.y), b1_15, acc1_15);
+                    acc1_15 = fma(vec4<f32>(a1.z), b2_15, acc1_15);
+                    acc1_15 = fma(vec4<f32>(a1.w), b3_15, acc1_15);
+                }
             }
             {
                 let a2 = vec4<f32>(x[xr2 + ci]) * z2;
@@ -399,6 +539,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc2_7 = fma(vec4<f32>(a2.y), b1_7, acc2_7);
                     acc2_7 = fma(vec4<f32>(a2.z), b2_7, acc2_7);
                     acc2_7 = fma(vec4<f32>(a2.w), b3_7, acc2_7);
+                }
+                if (CN > 8u) {
+                    acc2_8 = fma(vec4<f32>(a2.x), b0_8, acc2_8);
+                    acc2_8 = fma(vec4<f32>(a2.y), b1_8, acc2_8);
+                    acc2_8 = fma(vec4<f32>(a2.z), b2_8, acc2_8);
+                    acc2_8 = fma(vec4<f32>(a2.w), b3_8, acc2_8);
+                }
+                if (CN > 9u) {
+                    acc2_9 = fma(vec4<f32>(a2.x), b0_9, acc2_9);
+                    acc2_9 = fma(vec4<f32>(a2.y), b1_9, acc2_9);
+                    acc2_9 = fma(vec4<f32>(a2.z), b2_9, acc2_9);
+                    acc2_9 = fma(vec4<f32>(a2.w), b3_9, acc2_9);
+                }
+                if (CN > 10u) {
+                    acc2_10 = fma(vec4<f32>(a2.x), b0_10, acc2_10);
+                    acc2_10 = fma(vec4<f32>(a2.y), b1_10, acc2_10);
+                    acc2_10 = fma(vec4<f32>(a2.z), b2_10, acc2_10);
+                    acc2_10 = fma(vec4<f32>(a2.w), b3_10, acc2_10);
+                }
+                if (CN > 11u) {
+                    acc2_11 = fma(vec4<f32>(a2.x), b0_11, acc2_11);
+                    acc2_11 = fma(vec4<f32>(a2.y), b1_11, acc2_11);
+                    acc2_11 = fma(vec4<f32>(a2.z), b2_11, acc2_11);
+                    acc2_11 = fma(vec4<f32>(a2.w), b3_11, acc2_11);
+                }
+                if (CN > 12u) {
+                    acc2_12 = fma(vec4<f32>(a2.x), b0_12, acc2_12);
+                    acc2_12 = fma(vec4<f32>(a2.y), b1_12, acc2_12);
+                    acc2_12 = fma(vec4<f32>(a2.z), b2_12, acc2_12);
+                    acc2_12 = fma(vec4<f32>(a2.w), b3_12, acc2_12);
+                }
+                if (CN > 13u) {
+                    acc2_13 = fma(vec4<f32>(a2.x), b0_13, acc2_13);
+                    acc2_13 = fma(vec4<f32>(a2.y), b1_13, acc2_13);
+                    acc2_13 = fma(vec4<f32>(a2.z), b2_13, acc2_13);
+                    acc2_13 = fma(vec4<f32>(a2.w), b3_13, acc2_13);
+                }
+                if (CN > 14u) {
+                    acc2_14 = fma(vec4<f32>(a2.x), b0_14, acc2_14);
+                    acc2_14 = fma(vec4<f32>(a2.y), b1_14, acc2_14);
+                    acc2_14 = fma(vec4<f32>(a2.z), b2_14, acc2_14);
+                    acc2_14 = fma(vec4<f32>(a2.w), b3_14, acc2_14);
+                }
+                if (CN > 15u) {
+                    acc2_15 = fma(vec4<f32>(a2.x), b0_15, acc2_15);
+                    acc2_15 = fma(vec4<f32>(a2.y), b1_15, acc2_15);
+                    acc2_15 = fma(vec4<f32>(a2.z), b2_15, acc2_15);
+                    acc2_15 = fma(vec4<f32>(a2.w), b3_15, acc2_15);
                 }
             }
             {
@@ -451,6 +639,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc3_7 = fma(vec4<f32>(a3.z), b2_7, acc3_7);
                     acc3_7 = fma(vec4<f32>(a3.w), b3_7, acc3_7);
                 }
+                if (CN > 8u) {
+                    acc3_8 = fma(vec4<f32>(a3.x), b0_8, acc3_8);
+                    acc3_8 = fma(vec4<f32>(a3.y), b1_8, acc3_8);
+                    acc3_8 = fma(vec4<f32>(a3.z), b2_8, acc3_8);
+                    acc3_8 = fma(vec4<f32>(a3.w), b3_8, acc3_8);
+                }
+                if (CN > 9u) {
+                    acc3_9 = fma(vec4<f32>(a3.x), b0_9, acc3_9);
+                    acc3_9 = fma(vec4<f32>(a3.y), b1_9, acc3_9);
+                    acc3_9 = fma(vec4<f32>(a3.z), b2_9, acc3_9);
+                    acc3_9 = fma(vec4<f32>(a3.w), b3_9, acc3_9);
+                }
+                if (CN > 10u) {
+                    acc3_10 = fma(vec4<f32>(a3.x), b0_10, acc3_10);
+                    acc3_10 = fma(vec4<f32>(a3.y), b1_10, acc3_10);
+                    acc3_10 = fma(vec4<f32>(a3.z), b2_10, acc3_10);
+                    acc3_10 = fma(vec4<f32>(a3.w), b3_10, acc3_10);
+                }
+                if (CN > 11u) {
+                    acc3_11 = fma(vec4<f32>(a3.x), b0_11, acc3_11);
+                    acc3_11 = fma(vec4<f32>(a3.y), b1_11, acc3_11);
+                    acc3_11 = fma(vec4<f32>(a3.z), b2_11, acc3_11);
+                    acc3_11 = fma(vec4<f32>(a3.w), b3_11, acc3_11);
+                }
+                if (CN > 12u) {
+                    acc3_12 = fma(vec4<f32>(a3.x), b0_12, acc3_12);
+                    acc3_12 = fma(vec4<f32>(a3.y), b1_12, acc3_12);
+                    acc3_12 = fma(vec4<f32>(a3.z), b2_12, acc3_12);
+                    acc3_12 = fma(vec4<f32>(a3.w), b3_12, acc3_12);
+                }
+                if (CN > 13u) {
+                    acc3_13 = fma(vec4<f32>(a3.x), b0_13, acc3_13);
+                    acc3_13 = fma(vec4<f32>(a3.y), b1_13, acc3_13);
+                    acc3_13 = fma(vec4<f32>(a3.z), b2_13, acc3_13);
+                    acc3_13 = fma(vec4<f32>(a3.w), b3_13, acc3_13);
+                }
+                if (CN > 14u) {
+                    acc3_14 = fma(vec4<f32>(a3.x), b0_14, acc3_14);
+                    acc3_14 = fma(vec4<f32>(a3.y), b1_14, acc3_14);
+                    acc3_14 = fma(vec4<f32>(a3.z), b2_14, acc3_14);
+                    acc3_14 = fma(vec4<f32>(a3.w), b3_14, acc3_14);
+                }
+                if (CN > 15u) {
+                    acc3_15 = fma(vec4<f32>(a3.x), b0_15, acc3_15);
+                    acc3_15 = fma(vec4<f32>(a3.y), b1_15, acc3_15);
+                    acc3_15 = fma(vec4<f32>(a3.z), b2_15, acc3_15);
+                    acc3_15 = fma(vec4<f32>(a3.w), b3_15, acc3_15);
+                }
             }
             if (RM > 4u) {
                 let a4 = vec4<f32>(x[xr4 + ci]) * z4;
@@ -501,6 +737,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc4_7 = fma(vec4<f32>(a4.y), b1_7, acc4_7);
                     acc4_7 = fma(vec4<f32>(a4.z), b2_7, acc4_7);
                     acc4_7 = fma(vec4<f32>(a4.w), b3_7, acc4_7);
+                }
+                if (CN > 8u) {
+                    acc4_8 = fma(vec4<f32>(a4.x), b0_8, acc4_8);
+                    acc4_8 = fma(vec4<f32>(a4.y), b1_8, acc4_8);
+                    acc4_8 = fma(vec4<f32>(a4.z), b2_8, acc4_8);
+                    acc4_8 = fma(vec4<f32>(a4.w), b3_8, acc4_8);
+                }
+                if (CN > 9u) {
+                    acc4_9 = fma(vec4<f32>(a4.x), b0_9, acc4_9);
+                    acc4_9 = fma(vec4<f32>(a4.y), b1_9, acc4_9);
+                    acc4_9 = fma(vec4<f32>(a4.z), b2_9, acc4_9);
+                    acc4_9 = fma(vec4<f32>(a4.w), b3_9, acc4_9);
+                }
+                if (CN > 10u) {
+                    acc4_10 = fma(vec4<f32>(a4.x), b0_10, acc4_10);
+                    acc4_10 = fma(vec4<f32>(a4.y), b1_10, acc4_10);
+                    acc4_10 = fma(vec4<f32>(a4.z), b2_10, acc4_10);
+                    acc4_10 = fma(vec4<f32>(a4.w), b3_10, acc4_10);
+                }
+                if (CN > 11u) {
+                    acc4_11 = fma(vec4<f32>(a4.x), b0_11, acc4_11);
+                    acc4_11 = fma(vec4<f32>(a4.y), b1_11, acc4_11);
+                    acc4_11 = fma(vec4<f32>(a4.z), b2_11, acc4_11);
+                    acc4_11 = fma(vec4<f32>(a4.w), b3_11, acc4_11);
+                }
+                if (CN > 12u) {
+                    acc4_12 = fma(vec4<f32>(a4.x), b0_12, acc4_12);
+                    acc4_12 = fma(vec4<f32>(a4.y), b1_12, acc4_12);
+                    acc4_12 = fma(vec4<f32>(a4.z), b2_12, acc4_12);
+                    acc4_12 = fma(vec4<f32>(a4.w), b3_12, acc4_12);
+                }
+                if (CN > 13u) {
+                    acc4_13 = fma(vec4<f32>(a4.x), b0_13, acc4_13);
+                    acc4_13 = fma(vec4<f32>(a4.y), b1_13, acc4_13);
+                    acc4_13 = fma(vec4<f32>(a4.z), b2_13, acc4_13);
+                    acc4_13 = fma(vec4<f32>(a4.w), b3_13, acc4_13);
+                }
+                if (CN > 14u) {
+                    acc4_14 = fma(vec4<f32>(a4.x), b0_14, acc4_14);
+                    acc4_14 = fma(vec4<f32>(a4.y), b1_14, acc4_14);
+                    acc4_14 = fma(vec4<f32>(a4.z), b2_14, acc4_14);
+                    acc4_14 = fma(vec4<f32>(a4.w), b3_14, acc4_14);
+                }
+                if (CN > 15u) {
+                    acc4_15 = fma(vec4<f32>(a4.x), b0_15, acc4_15);
+                    acc4_15 = fma(vec4<f32>(a4.y), b1_15, acc4_15);
+                    acc4_15 = fma(vec4<f32>(a4.z), b2_15, acc4_15);
+                    acc4_15 = fma(vec4<f32>(a4.w), b3_15, acc4_15);
                 }
             }
             if (RM > 5u) {
@@ -553,6 +837,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc5_7 = fma(vec4<f32>(a5.z), b2_7, acc5_7);
                     acc5_7 = fma(vec4<f32>(a5.w), b3_7, acc5_7);
                 }
+                if (CN > 8u) {
+                    acc5_8 = fma(vec4<f32>(a5.x), b0_8, acc5_8);
+                    acc5_8 = fma(vec4<f32>(a5.y), b1_8, acc5_8);
+                    acc5_8 = fma(vec4<f32>(a5.z), b2_8, acc5_8);
+                    acc5_8 = fma(vec4<f32>(a5.w), b3_8, acc5_8);
+                }
+                if (CN > 9u) {
+                    acc5_9 = fma(vec4<f32>(a5.x), b0_9, acc5_9);
+                    acc5_9 = fma(vec4<f32>(a5.y), b1_9, acc5_9);
+                    acc5_9 = fma(vec4<f32>(a5.z), b2_9, acc5_9);
+                    acc5_9 = fma(vec4<f32>(a5.w), b3_9, acc5_9);
+                }
+                if (CN > 10u) {
+                    acc5_10 = fma(vec4<f32>(a5.x), b0_10, acc5_10);
+                    acc5_10 = fma(vec4<f32>(a5.y), b1_10, acc5_10);
+                    acc5_10 = fma(vec4<f32>(a5.z), b2_10, acc5_10);
+                    acc5_10 = fma(vec4<f32>(a5.w), b3_10, acc5_10);
+                }
+                if (CN > 11u) {
+                    acc5_11 = fma(vec4<f32>(a5.x), b0_11, acc5_11);
+                    acc5_11 = fma(vec4<f32>(a5.y), b1_11, acc5_11);
+                    acc5_11 = fma(vec4<f32>(a5.z), b2_11, acc5_11);
+                    acc5_11 = fma(vec4<f32>(a5.w), b3_11, acc5_11);
+                }
+                if (CN > 12u) {
+                    acc5_12 = fma(vec4<f32>(a5.x), b0_12, acc5_12);
+                    acc5_12 = fma(vec4<f32>(a5.y), b1_12, acc5_12);
+                    acc5_12 = fma(vec4<f32>(a5.z), b2_12, acc5_12);
+                    acc5_12 = fma(vec4<f32>(a5.w), b3_12, acc5_12);
+                }
+                if (CN > 13u) {
+                    acc5_13 = fma(vec4<f32>(a5.x), b0_13, acc5_13);
+                    acc5_13 = fma(vec4<f32>(a5.y), b1_13, acc5_13);
+                    acc5_13 = fma(vec4<f32>(a5.z), b2_13, acc5_13);
+                    acc5_13 = fma(vec4<f32>(a5.w), b3_13, acc5_13);
+                }
+                if (CN > 14u) {
+                    acc5_14 = fma(vec4<f32>(a5.x), b0_14, acc5_14);
+                    acc5_14 = fma(vec4<f32>(a5.y), b1_14, acc5_14);
+                    acc5_14 = fma(vec4<f32>(a5.z), b2_14, acc5_14);
+                    acc5_14 = fma(vec4<f32>(a5.w), b3_14, acc5_14);
+                }
+                if (CN > 15u) {
+                    acc5_15 = fma(vec4<f32>(a5.x), b0_15, acc5_15);
+                    acc5_15 = fma(vec4<f32>(a5.y), b1_15, acc5_15);
+                    acc5_15 = fma(vec4<f32>(a5.z), b2_15, acc5_15);
+                    acc5_15 = fma(vec4<f32>(a5.w), b3_15, acc5_15);
+                }
             }
             if (RM > 6u) {
                 let a6 = vec4<f32>(x[xr6 + ci]) * z6;
@@ -603,6 +935,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc6_7 = fma(vec4<f32>(a6.y), b1_7, acc6_7);
                     acc6_7 = fma(vec4<f32>(a6.z), b2_7, acc6_7);
                     acc6_7 = fma(vec4<f32>(a6.w), b3_7, acc6_7);
+                }
+                if (CN > 8u) {
+                    acc6_8 = fma(vec4<f32>(a6.x), b0_8, acc6_8);
+                    acc6_8 = fma(vec4<f32>(a6.y), b1_8, acc6_8);
+                    acc6_8 = fma(vec4<f32>(a6.z), b2_8, acc6_8);
+                    acc6_8 = fma(vec4<f32>(a6.w), b3_8, acc6_8);
+                }
+                if (CN > 9u) {
+                    acc6_9 = fma(vec4<f32>(a6.x), b0_9, acc6_9);
+                    acc6_9 = fma(vec4<f32>(a6.y), b1_9, acc6_9);
+                    acc6_9 = fma(vec4<f32>(a6.z), b2_9, acc6_9);
+                    acc6_9 = fma(vec4<f32>(a6.w), b3_9, acc6_9);
+                }
+                if (CN > 10u) {
+                    acc6_10 = fma(vec4<f32>(a6.x), b0_10, acc6_10);
+                    acc6_10 = fma(vec4<f32>(a6.y), b1_10, acc6_10);
+                    acc6_10 = fma(vec4<f32>(a6.z), b2_10, acc6_10);
+                    acc6_10 = fma(vec4<f32>(a6.w), b3_10, acc6_10);
+                }
+                if (CN > 11u) {
+                    acc6_11 = fma(vec4<f32>(a6.x), b0_11, acc6_11);
+                    acc6_11 = fma(vec4<f32>(a6.y), b1_11, acc6_11);
+                    acc6_11 = fma(vec4<f32>(a6.z), b2_11, acc6_11);
+                    acc6_11 = fma(vec4<f32>(a6.w), b3_11, acc6_11);
+                }
+                if (CN > 12u) {
+                    acc6_12 = fma(vec4<f32>(a6.x), b0_12, acc6_12);
+                    acc6_12 = fma(vec4<f32>(a6.y), b1_12, acc6_12);
+                    acc6_12 = fma(vec4<f32>(a6.z), b2_12, acc6_12);
+                    acc6_12 = fma(vec4<f32>(a6.w), b3_12, acc6_12);
+                }
+                if (CN > 13u) {
+                    acc6_13 = fma(vec4<f32>(a6.x), b0_13, acc6_13);
+                    acc6_13 = fma(vec4<f32>(a6.y), b1_13, acc6_13);
+                    acc6_13 = fma(vec4<f32>(a6.z), b2_13, acc6_13);
+                    acc6_13 = fma(vec4<f32>(a6.w), b3_13, acc6_13);
+                }
+                if (CN > 14u) {
+                    acc6_14 = fma(vec4<f32>(a6.x), b0_14, acc6_14);
+                    acc6_14 = fma(vec4<f32>(a6.y), b1_14, acc6_14);
+                    acc6_14 = fma(vec4<f32>(a6.z), b2_14, acc6_14);
+                    acc6_14 = fma(vec4<f32>(a6.w), b3_14, acc6_14);
+                }
+                if (CN > 15u) {
+                    acc6_15 = fma(vec4<f32>(a6.x), b0_15, acc6_15);
+                    acc6_15 = fma(vec4<f32>(a6.y), b1_15, acc6_15);
+                    acc6_15 = fma(vec4<f32>(a6.z), b2_15, acc6_15);
+                    acc6_15 = fma(vec4<f32>(a6.w), b3_15, acc6_15);
                 }
             }
             if (RM > 7u) {
@@ -655,6 +1035,54 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc7_7 = fma(vec4<f32>(a7.z), b2_7, acc7_7);
                     acc7_7 = fma(vec4<f32>(a7.w), b3_7, acc7_7);
                 }
+                if (CN > 8u) {
+                    acc7_8 = fma(vec4<f32>(a7.x), b0_8, acc7_8);
+                    acc7_8 = fma(vec4<f32>(a7.y), b1_8, acc7_8);
+                    acc7_8 = fma(vec4<f32>(a7.z), b2_8, acc7_8);
+                    acc7_8 = fma(vec4<f32>(a7.w), b3_8, acc7_8);
+                }
+                if (CN > 9u) {
+                    acc7_9 = fma(vec4<f32>(a7.x), b0_9, acc7_9);
+                    acc7_9 = fma(vec4<f32>(a7.y), b1_9, acc7_9);
+                    acc7_9 = fma(vec4<f32>(a7.z), b2_9, acc7_9);
+                    acc7_9 = fma(vec4<f32>(a7.w), b3_9, acc7_9);
+                }
+                if (CN > 10u) {
+                    acc7_10 = fma(vec4<f32>(a7.x), b0_10, acc7_10);
+                    acc7_10 = fma(vec4<f32>(a7.y), b1_10, acc7_10);
+                    acc7_10 = fma(vec4<f32>(a7.z), b2_10, acc7_10);
+                    acc7_10 = fma(vec4<f32>(a7.w), b3_10, acc7_10);
+                }
+                if (CN > 11u) {
+                    acc7_11 = fma(vec4<f32>(a7.x), b0_11, acc7_11);
+                    acc7_11 = fma(vec4<f32>(a7.y), b1_11, acc7_11);
+                    acc7_11 = fma(vec4<f32>(a7.z), b2_11, acc7_11);
+                    acc7_11 = fma(vec4<f32>(a7.w), b3_11, acc7_11);
+                }
+                if (CN > 12u) {
+                    acc7_12 = fma(vec4<f32>(a7.x), b0_12, acc7_12);
+                    acc7_12 = fma(vec4<f32>(a7.y), b1_12, acc7_12);
+                    acc7_12 = fma(vec4<f32>(a7.z), b2_12, acc7_12);
+                    acc7_12 = fma(vec4<f32>(a7.w), b3_12, acc7_12);
+                }
+                if (CN > 13u) {
+                    acc7_13 = fma(vec4<f32>(a7.x), b0_13, acc7_13);
+                    acc7_13 = fma(vec4<f32>(a7.y), b1_13, acc7_13);
+                    acc7_13 = fma(vec4<f32>(a7.z), b2_13, acc7_13);
+                    acc7_13 = fma(vec4<f32>(a7.w), b3_13, acc7_13);
+                }
+                if (CN > 14u) {
+                    acc7_14 = fma(vec4<f32>(a7.x), b0_14, acc7_14);
+                    acc7_14 = fma(vec4<f32>(a7.y), b1_14, acc7_14);
+                    acc7_14 = fma(vec4<f32>(a7.z), b2_14, acc7_14);
+                    acc7_14 = fma(vec4<f32>(a7.w), b3_14, acc7_14);
+                }
+                if (CN > 15u) {
+                    acc7_15 = fma(vec4<f32>(a7.x), b0_15, acc7_15);
+                    acc7_15 = fma(vec4<f32>(a7.y), b1_15, acc7_15);
+                    acc7_15 = fma(vec4<f32>(a7.z), b2_15, acc7_15);
+                    acc7_15 = fma(vec4<f32>(a7.w), b3_15, acc7_15);
+                }
             }
         }
     }
@@ -698,6 +1126,46 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
                     store(k, p0 + 0u, n0 + 7u, act(acc0_7 + bias[n0 + 7u]));
+                }
+            }
+            if (CN > 8u) {
+                if (n0 + 8u < co4n) {
+                    store(k, p0 + 0u, n0 + 8u, act(acc0_8 + bias[n0 + 8u]));
+                }
+            }
+            if (CN > 9u) {
+                if (n0 + 9u < co4n) {
+                    store(k, p0 + 0u, n0 + 9u, act(acc0_9 + bias[n0 + 9u]));
+                }
+            }
+            if (CN > 10u) {
+                if (n0 + 10u < co4n) {
+                    store(k, p0 + 0u, n0 + 10u, act(acc0_10 + bias[n0 + 10u]));
+                }
+            }
+            if (CN > 11u) {
+                if (n0 + 11u < co4n) {
+                    store(k, p0 + 0u, n0 + 11u, act(acc0_11 + bias[n0 + 11u]));
+                }
+            }
+            if (CN > 12u) {
+                if (n0 + 12u < co4n) {
+                    store(k, p0 + 0u, n0 + 12u, act(acc0_12 + bias[n0 + 12u]));
+                }
+            }
+            if (CN > 13u) {
+                if (n0 + 13u < co4n) {
+                    store(k, p0 + 0u, n0 + 13u, act(acc0_13 + bias[n0 + 13u]));
+                }
+            }
+            if (CN > 14u) {
+                if (n0 + 14u < co4n) {
+                    store(k, p0 + 0u, n0 + 14u, act(acc0_14 + bias[n0 + 14u]));
+                }
+            }
+            if (CN > 15u) {
+                if (n0 + 15u < co4n) {
+                    store(k, p0 + 0u, n0 + 15u, act(acc0_15 + bias[n0 + 15u]));
                 }
             }
         }
@@ -744,6 +1212,46 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     store(k, p0 + 1u, n0 + 7u, act(acc1_7 + bias[n0 + 7u]));
                 }
             }
+            if (CN > 8u) {
+                if (n0 + 8u < co4n) {
+                    store(k, p0 + 1u, n0 + 8u, act(acc1_8 + bias[n0 + 8u]));
+                }
+            }
+            if (CN > 9u) {
+                if (n0 + 9u < co4n) {
+                    store(k, p0 + 1u, n0 + 9u, act(acc1_9 + bias[n0 + 9u]));
+                }
+            }
+            if (CN > 10u) {
+                if (n0 + 10u < co4n) {
+                    store(k, p0 + 1u, n0 + 10u, act(acc1_10 + bias[n0 + 10u]));
+                }
+            }
+            if (CN > 11u) {
+                if (n0 + 11u < co4n) {
+                    store(k, p0 + 1u, n0 + 11u, act(acc1_11 + bias[n0 + 11u]));
+                }
+            }
+            if (CN > 12u) {
+                if (n0 + 12u < co4n) {
+                    store(k, p0 + 1u, n0 + 12u, act(acc1_12 + bias[n0 + 12u]));
+                }
+            }
+            if (CN > 13u) {
+                if (n0 + 13u < co4n) {
+                    store(k, p0 + 1u, n0 + 13u, act(acc1_13 + bias[n0 + 13u]));
+                }
+            }
+            if (CN > 14u) {
+                if (n0 + 14u < co4n) {
+                    store(k, p0 + 1u, n0 + 14u, act(acc1_14 + bias[n0 + 14u]));
+                }
+            }
+            if (CN > 15u) {
+                if (n0 + 15u < co4n) {
+                    store(k, p0 + 1u, n0 + 15u, act(acc1_15 + bias[n0 + 15u]));
+                }
+            }
         }
     }
     {
@@ -786,6 +1294,46 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
                     store(k, p0 + 2u, n0 + 7u, act(acc2_7 + bias[n0 + 7u]));
+                }
+            }
+            if (CN > 8u) {
+                if (n0 + 8u < co4n) {
+                    store(k, p0 + 2u, n0 + 8u, act(acc2_8 + bias[n0 + 8u]));
+                }
+            }
+            if (CN > 9u) {
+                if (n0 + 9u < co4n) {
+                    store(k, p0 + 2u, n0 + 9u, act(acc2_9 + bias[n0 + 9u]));
+                }
+            }
+            if (CN > 10u) {
+                if (n0 + 10u < co4n) {
+                    store(k, p0 + 2u, n0 + 10u, act(acc2_10 + bias[n0 + 10u]));
+                }
+            }
+            if (CN > 11u) {
+                if (n0 + 11u < co4n) {
+                    store(k, p0 + 2u, n0 + 11u, act(acc2_11 + bias[n0 + 11u]));
+                }
+            }
+            if (CN > 12u) {
+                if (n0 + 12u < co4n) {
+                    store(k, p0 + 2u, n0 + 12u, act(acc2_12 + bias[n0 + 12u]));
+                }
+            }
+            if (CN > 13u) {
+                if (n0 + 13u < co4n) {
+                    store(k, p0 + 2u, n0 + 13u, act(acc2_13 + bias[n0 + 13u]));
+                }
+            }
+            if (CN > 14u) {
+                if (n0 + 14u < co4n) {
+                    store(k, p0 + 2u, n0 + 14u, act(acc2_14 + bias[n0 + 14u]));
+                }
+            }
+            if (CN > 15u) {
+                if (n0 + 15u < co4n) {
+                    store(k, p0 + 2u, n0 + 15u, act(acc2_15 + bias[n0 + 15u]));
                 }
             }
         }
@@ -832,6 +1380,46 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     store(k, p0 + 3u, n0 + 7u, act(acc3_7 + bias[n0 + 7u]));
                 }
             }
+            if (CN > 8u) {
+                if (n0 + 8u < co4n) {
+                    store(k, p0 + 3u, n0 + 8u, act(acc3_8 + bias[n0 + 8u]));
+                }
+            }
+            if (CN > 9u) {
+                if (n0 + 9u < co4n) {
+                    store(k, p0 + 3u, n0 + 9u, act(acc3_9 + bias[n0 + 9u]));
+                }
+            }
+            if (CN > 10u) {
+                if (n0 + 10u < co4n) {
+                    store(k, p0 + 3u, n0 + 10u, act(acc3_10 + bias[n0 + 10u]));
+                }
+            }
+            if (CN > 11u) {
+                if (n0 + 11u < co4n) {
+                    store(k, p0 + 3u, n0 + 11u, act(acc3_11 + bias[n0 + 11u]));
+                }
+            }
+            if (CN > 12u) {
+                if (n0 + 12u < co4n) {
+                    store(k, p0 + 3u, n0 + 12u, act(acc3_12 + bias[n0 + 12u]));
+                }
+            }
+            if (CN > 13u) {
+                if (n0 + 13u < co4n) {
+                    store(k, p0 + 3u, n0 + 13u, act(acc3_13 + bias[n0 + 13u]));
+                }
+            }
+            if (CN > 14u) {
+                if (n0 + 14u < co4n) {
+                    store(k, p0 + 3u, n0 + 14u, act(acc3_14 + bias[n0 + 14u]));
+                }
+            }
+            if (CN > 15u) {
+                if (n0 + 15u < co4n) {
+                    store(k, p0 + 3u, n0 + 15u, act(acc3_15 + bias[n0 + 15u]));
+                }
+            }
         }
     }
     if (RM > 4u) {
@@ -874,6 +1462,46 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
                     store(k, p0 + 4u, n0 + 7u, act(acc4_7 + bias[n0 + 7u]));
+                }
+            }
+            if (CN > 8u) {
+                if (n0 + 8u < co4n) {
+                    store(k, p0 + 4u, n0 + 8u, act(acc4_8 + bias[n0 + 8u]));
+                }
+            }
+            if (CN > 9u) {
+                if (n0 + 9u < co4n) {
+                    store(k, p0 + 4u, n0 + 9u, act(acc4_9 + bias[n0 + 9u]));
+                }
+            }
+            if (CN > 10u) {
+                if (n0 + 10u < co4n) {
+                    store(k, p0 + 4u, n0 + 10u, act(acc4_10 + bias[n0 + 10u]));
+                }
+            }
+            if (CN > 11u) {
+                if (n0 + 11u < co4n) {
+                    store(k, p0 + 4u, n0 + 11u, act(acc4_11 + bias[n0 + 11u]));
+                }
+            }
+            if (CN > 12u) {
+                if (n0 + 12u < co4n) {
+                    store(k, p0 + 4u, n0 + 12u, act(acc4_12 + bias[n0 + 12u]));
+                }
+            }
+            if (CN > 13u) {
+                if (n0 + 13u < co4n) {
+                    store(k, p0 + 4u, n0 + 13u, act(acc4_13 + bias[n0 + 13u]));
+                }
+            }
+            if (CN > 14u) {
+                if (n0 + 14u < co4n) {
+                    store(k, p0 + 4u, n0 + 14u, act(acc4_14 + bias[n0 + 14u]));
+                }
+            }
+            if (CN > 15u) {
+                if (n0 + 15u < co4n) {
+                    store(k, p0 + 4u, n0 + 15u, act(acc4_15 + bias[n0 + 15u]));
                 }
             }
         }
@@ -920,6 +1548,46 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     store(k, p0 + 5u, n0 + 7u, act(acc5_7 + bias[n0 + 7u]));
                 }
             }
+            if (CN > 8u) {
+                if (n0 + 8u < co4n) {
+                    store(k, p0 + 5u, n0 + 8u, act(acc5_8 + bias[n0 + 8u]));
+                }
+            }
+            if (CN > 9u) {
+                if (n0 + 9u < co4n) {
+                    store(k, p0 + 5u, n0 + 9u, act(acc5_9 + bias[n0 + 9u]));
+                }
+            }
+            if (CN > 10u) {
+                if (n0 + 10u < co4n) {
+                    store(k, p0 + 5u, n0 + 10u, act(acc5_10 + bias[n0 + 10u]));
+                }
+            }
+            if (CN > 11u) {
+                if (n0 + 11u < co4n) {
+                    store(k, p0 + 5u, n0 + 11u, act(acc5_11 + bias[n0 + 11u]));
+                }
+            }
+            if (CN > 12u) {
+                if (n0 + 12u < co4n) {
+                    store(k, p0 + 5u, n0 + 12u, act(acc5_12 + bias[n0 + 12u]));
+                }
+            }
+            if (CN > 13u) {
+                if (n0 + 13u < co4n) {
+                    store(k, p0 + 5u, n0 + 13u, act(acc5_13 + bias[n0 + 13u]));
+                }
+            }
+            if (CN > 14u) {
+                if (n0 + 14u < co4n) {
+                    store(k, p0 + 5u, n0 + 14u, act(acc5_14 + bias[n0 + 14u]));
+                }
+            }
+            if (CN > 15u) {
+                if (n0 + 15u < co4n) {
+                    store(k, p0 + 5u, n0 + 15u, act(acc5_15 + bias[n0 + 15u]));
+                }
+            }
         }
     }
     if (RM > 6u) {
@@ -964,6 +1632,46 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     store(k, p0 + 6u, n0 + 7u, act(acc6_7 + bias[n0 + 7u]));
                 }
             }
+            if (CN > 8u) {
+                if (n0 + 8u < co4n) {
+                    store(k, p0 + 6u, n0 + 8u, act(acc6_8 + bias[n0 + 8u]));
+                }
+            }
+            if (CN > 9u) {
+                if (n0 + 9u < co4n) {
+                    store(k, p0 + 6u, n0 + 9u, act(acc6_9 + bias[n0 + 9u]));
+                }
+            }
+            if (CN > 10u) {
+                if (n0 + 10u < co4n) {
+                    store(k, p0 + 6u, n0 + 10u, act(acc6_10 + bias[n0 + 10u]));
+                }
+            }
+            if (CN > 11u) {
+                if (n0 + 11u < co4n) {
+                    store(k, p0 + 6u, n0 + 11u, act(acc6_11 + bias[n0 + 11u]));
+                }
+            }
+            if (CN > 12u) {
+                if (n0 + 12u < co4n) {
+                    store(k, p0 + 6u, n0 + 12u, act(acc6_12 + bias[n0 + 12u]));
+                }
+            }
+            if (CN > 13u) {
+                if (n0 + 13u < co4n) {
+                    store(k, p0 + 6u, n0 + 13u, act(acc6_13 + bias[n0 + 13u]));
+                }
+            }
+            if (CN > 14u) {
+                if (n0 + 14u < co4n) {
+                    store(k, p0 + 6u, n0 + 14u, act(acc6_14 + bias[n0 + 14u]));
+                }
+            }
+            if (CN > 15u) {
+                if (n0 + 15u < co4n) {
+                    store(k, p0 + 6u, n0 + 15u, act(acc6_15 + bias[n0 + 15u]));
+                }
+            }
         }
     }
     if (RM > 7u) {
@@ -1006,6 +1714,46 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
                     store(k, p0 + 7u, n0 + 7u, act(acc7_7 + bias[n0 + 7u]));
+                }
+            }
+            if (CN > 8u) {
+                if (n0 + 8u < co4n) {
+                    store(k, p0 + 7u, n0 + 8u, act(acc7_8 + bias[n0 + 8u]));
+                }
+            }
+            if (CN > 9u) {
+                if (n0 + 9u < co4n) {
+                    store(k, p0 + 7u, n0 + 9u, act(acc7_9 + bias[n0 + 9u]));
+                }
+            }
+            if (CN > 10u) {
+                if (n0 + 10u < co4n) {
+                    store(k, p0 + 7u, n0 + 10u, act(acc7_10 + bias[n0 + 10u]));
+                }
+            }
+            if (CN > 11u) {
+                if (n0 + 11u < co4n) {
+                    store(k, p0 + 7u, n0 + 11u, act(acc7_11 + bias[n0 + 11u]));
+                }
+            }
+            if (CN > 12u) {
+                if (n0 + 12u < co4n) {
+                    store(k, p0 + 7u, n0 + 12u, act(acc7_12 + bias[n0 + 12u]));
+                }
+            }
+            if (CN > 13u) {
+                if (n0 + 13u < co4n) {
+                    store(k, p0 + 7u, n0 + 13u, act(acc7_13 + bias[n0 + 13u]));
+                }
+            }
+            if (CN > 14u) {
+                if (n0 + 14u < co4n) {
+                    store(k, p0 + 7u, n0 + 14u, act(acc7_14 + bias[n0 + 14u]));
+                }
+            }
+            if (CN > 15u) {
+                if (n0 + 15u < co4n) {
+                    store(k, p0 + 7u, n0 + 15u, act(acc7_15 + bias[n0 + 15u]));
                 }
             }
         }

@@ -316,7 +316,7 @@ impl<'a> Builder<'a> {
             out_frame: ho * wo * pad4(cout),
             out_offset: 0,
             out_pix: pad4(cout),
-            variant: self.profile.conv_variant(ho * wo, cout),
+            variant: self.profile.dense_variant(ho * wo, cout),
         };
         self.conv_into(name, stage, x, frames, wb, kern, y.t);
         y
@@ -712,7 +712,7 @@ pub fn build_stored(wf: &WeightFile, profile: KernelProfile, maps: Dtype) -> Res
                 out_frame: num_anchors as u32 * width,
                 out_offset: anchor_off * width,
                 out_pix: a * width,
-                variant: b.profile.conv_variant(m.h * m.w, a * width),
+                variant: b.profile.dense_variant(m.h * m.w, a * width),
             };
             b.conv_into(&p, Stage::Heads, *m, *fs, wb, kern, out);
         }

@@ -378,8 +378,8 @@ fn check_preprocess(p: &Preprocess, st: Storage, slots: u32, seed: u64) {
 const ACTS: [Act; 5] = [Act::None, Act::Relu, Act::Relu6, Act::Silu, Act::Sigmoid];
 
 /// Subgroup-broadcast kernels (1x1 and dense), run only where the adapter's subgroups are
-/// exactly 8 wide: every block the plan picks (4|8 rows x 1|2|4|8 columns) is covered by one
-/// with the same code paths (row blocks 4 and 8, column blocks 1, 2, 4 and 8).
+/// exactly 8 wide: blocks of 4|8 rows x 1|2|4|8 columns (the packed 1x1 kernel's) are
+/// covered by one with the same code paths; the wider blocks of the plan are in `SG_WIDE`.
 const SUBGROUP_VARIANTS: [Variant; 5] = [
     Variant::SubgroupBlocked { rm: 4, cn: 1 },
     Variant::SubgroupBlocked { rm: 4, cn: 4 },
@@ -498,10 +498,10 @@ fn pointwise_random_shapes() {
     }
 }
 
-/// Column blocks only the subgroup 1x1 kernel takes (up to 16 vec4 columns, any count, odd
-/// ones included: the even split of `pointwise_columns` gives e.g. 5, 10, 14 or 15), in f32
-/// and with f16 maps in and f32 out (the mixed storage the kernel accepts).
-const POINTWISE_SG_WIDE: [Variant; 6] = [
+/// Column blocks only the subgroup 1x1 and dense kernels take (up to 16 vec4 columns, any
+/// count, odd ones included: the even split of `subgroup_columns` gives e.g. 3, 5, 6, 10, 14
+/// or 15), in f32 and with f16 maps in and f32 out (the mixed storage the kernels accept).
+const SG_WIDE: [Variant; 6] = [
     Variant::SubgroupBlocked { rm: 8, cn: 16 },
     Variant::SubgroupBlocked { rm: 4, cn: 16 },
     Variant::SubgroupBlocked { rm: 8, cn: 15 },
@@ -520,11 +520,11 @@ fn pointwise_wide_subgroup_blocks_random_shapes() {
         // Up to 90 output channels (23 vec4 columns): one or two blocks, the last one partial.
         let p = random_pointwise(&mut rng);
         let slots = 1 + rng.below(3);
-        for variant in POINTWISE_SG_WIDE {
+        for variant in SG_WIDE {
             check_pointwise(&Pointwise { variant, ..p.clone() }, Storage::F32, 3, slots, 1300 + i);
         }
         if has_f16() {
-            let variant = POINTWISE_SG_WIDE[i as usize % POINTWISE_SG_WIDE.len()];
+            let variant = SG_WIDE[i as usize % SG_WIDE.len()];
             check_pointwise(
                 &Pointwise { variant, ..p.clone() },
                 Storage { x: Dtype::F16, y: Dtype::F32 },
@@ -536,28 +536,55 @@ fn pointwise_wide_subgroup_blocks_random_shapes() {
     }
 }
 
-/// The subgroup 1x1 column rule: the fewest blocks of at most 16 vec4 columns, as even as
+#[test]
+fn conv2d_wide_subgroup_blocks_random_shapes() {
+    if !subgroups_of_8() {
+        return;
+    }
+    let mut rng = Rng::new(13);
+    for i in 0..6u64 {
+        // Up to 90 output channels (23 vec4 columns): one or two blocks, the last one partial,
+        // into plain maps and into head-style strided outputs.
+        let p = Conv2d { co: 1 + rng.below(90), ..random_conv(&mut rng) };
+        let p = Conv2d { out_pix: if p.out_offset > 0 { p.co } else { pad4(p.co) }, ..p };
+        let p = Conv2d { out_frame: p.out_offset + p.ho * p.wo * p.out_pix + rng.below(9), ..p };
+        for variant in SG_WIDE {
+            check_conv(&Conv2d { variant, ..p.clone() }, Storage::F32, 3, 2, 1400 + i);
+        }
+        if has_f16() {
+            let variant = SG_WIDE[i as usize % SG_WIDE.len()];
+            check_conv(&Conv2d { variant, ..p.clone() }, Storage { x: Dtype::F16, y: Dtype::F32 }, 3, 1, 1450 + i);
+        }
+    }
+}
+
+/// The subgroup column rule (1x1 and dense): the fewest blocks of at most 16 vec4 columns, as even as
 /// they can be, so no block computes a column that is not there but for the rounding.
 #[test]
-fn pointwise_column_rule() {
+fn subgroup_column_rule() {
     for n4 in 1..=400u32 {
-        let cn = gated_ssd::kernels::pointwise_columns(n4);
+        let cn = gated_ssd::kernels::subgroup_columns(n4);
         let blocks = n4.div_ceil(cn);
         assert!((1..=16).contains(&cn), "n4 {n4}: {cn} columns");
         assert_eq!(blocks, n4.div_ceil(16), "n4 {n4}: {cn} columns need {blocks} blocks");
         assert!(blocks * cn - n4 < blocks, "n4 {n4}: {cn} x {blocks} blocks leave a whole idle column per block");
     }
     // The shipped network's widths: 40, 80, 112, 192 and 1152 channels.
-    let cns: Vec<u32> = [10, 20, 28, 48, 288].iter().map(|&n4| gated_ssd::kernels::pointwise_columns(n4)).collect();
+    let cns: Vec<u32> = [10, 20, 28, 48, 288].iter().map(|&n4| gated_ssd::kernels::subgroup_columns(n4)).collect();
     assert_eq!(cns, [10, 10, 14, 16, 16]);
-    // Only the subgroup family's 1x1 kernel takes them; the others keep `conv_variant`.
-    if ["GATED_SSD_RB", "GATED_SSD_PW_CN"].iter().all(|v| std::env::var(v).is_err()) {
+    // Only the subgroup family's 1x1 and dense kernels take them; the others keep
+    // `conv_variant`, and so does the packed 1x1 kernel.
+    if ["GATED_SSD_RB", "GATED_SSD_PW_CN", "GATED_SSD_CONV_CN"].iter().all(|v| std::env::var(v).is_err()) {
         let sg = KernelProfile::RegisterBlockedSubgroup;
         assert_eq!(sg.pointwise_variant(361, 40), Variant::SubgroupBlocked { rm: 8, cn: 10 });
         assert_eq!(sg.pointwise_variant(25, 512), Variant::SubgroupBlocked { rm: 4, cn: 16 });
         assert_eq!(sg.conv_variant(361, 40), Variant::SubgroupBlocked { rm: 8, cn: 8 });
+        // Dense: extra.0.2 (512 channels on 5x5) in 8 blocks of 16, the 24-wide head in one of 6.
+        assert_eq!(sg.dense_variant(25, 512), Variant::SubgroupBlocked { rm: 4, cn: 16 });
+        assert_eq!(sg.dense_variant(100, 24), Variant::SubgroupBlocked { rm: 8, cn: 6 });
         for p in [KernelProfile::Tiled, KernelProfile::RegisterBlocked] {
             assert_eq!(p.pointwise_variant(361, 160), p.conv_variant(361, 160), "{p:?}");
+            assert_eq!(p.dense_variant(100, 24), p.conv_variant(100, 24), "{p:?}");
         }
     }
 }

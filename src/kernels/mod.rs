@@ -336,15 +336,26 @@ impl KernelProfile {
 
     /// The kernel for a 1x1 convolution of `m` pixels and `n` output channels that does not
     /// run packed. Like [`KernelProfile::conv_variant`], except that the subgroup family's 1x1
-    /// kernel takes up to 16 vec4 columns per thread, split evenly ([`pointwise_columns`]).
+    /// kernel takes up to 16 vec4 columns per thread, split evenly ([`subgroup_columns`]).
     /// `GATED_SSD_PW_CN=8` keeps `conv_variant`'s rule (at most 8 columns) for A/B runs, and a
     /// valid `GATED_SSD_RB` forces one block for every layer as before.
     pub fn pointwise_variant(self, m: u32, n: u32) -> Variant {
+        self.wide_columns(m, n, "GATED_SSD_PW_CN")
+    }
+
+    /// The kernel for a dense KxK convolution (stem, extras, heads) of `m` output pixels and
+    /// `n` output channels: the same wide, even column blocks as the 1x1 kernel in the subgroup
+    /// family (`conv2d_sg.wgsl` takes up to 16 too); `GATED_SSD_CONV_CN=8` keeps `conv_variant`.
+    pub fn dense_variant(self, m: u32, n: u32) -> Variant {
+        self.wide_columns(m, n, "GATED_SSD_CONV_CN")
+    }
+
+    /// `conv_variant`, with the subgroup family's columns from [`subgroup_columns`] unless the
+    /// A/B knob `knob` says 8 or `GATED_SSD_RB` forces a block.
+    fn wide_columns(self, m: u32, n: u32, knob: &str) -> Variant {
         match self.conv_variant(m, n) {
-            Variant::SubgroupBlocked { rm, .. }
-                if rb_override().is_none() && env_choice("GATED_SSD_PW_CN", &[8, 16]) != Some(8) =>
-            {
-                Variant::SubgroupBlocked { rm, cn: pointwise_columns(pad4(n) / 4) }
+            Variant::SubgroupBlocked { rm, .. } if rb_override().is_none() && env_choice(knob, &[8, 16]) != Some(8) => {
+                Variant::SubgroupBlocked { rm, cn: subgroup_columns(pad4(n) / 4) }
             }
             v => v,
         }
@@ -395,12 +406,12 @@ impl KernelProfile {
     }
 }
 
-/// Vec4 columns per thread of the subgroup 1x1 kernel for `n4` vec4 output columns: the
-/// fewest column blocks of at most 16 columns, split evenly. On lavapipe every activation
-/// load is a loop over the lanes, and each column block reloads the activations, so fewer
-/// blocks save loads; even splits keep the FMAs on columns that exist (docs/PERFORMANCE.md,
-/// "16-column 1x1 blocks").
-pub fn pointwise_columns(n4: u32) -> u32 {
+/// Vec4 columns per thread of the subgroup 1x1 and dense kernels for `n4` vec4 output
+/// columns: the fewest column blocks of at most 16 columns, split evenly. On lavapipe every
+/// activation load is a loop over the lanes, and each column block reloads the activations, so
+/// fewer blocks save loads; even splits keep the FMAs on columns that exist
+/// (docs/PERFORMANCE.md, "16-column 1x1 blocks" and "16-column dense blocks").
+pub fn subgroup_columns(n4: u32) -> u32 {
     let n4 = n4.max(1);
     ceil_div(n4, ceil_div(n4, 16))
 }
