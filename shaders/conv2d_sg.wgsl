@@ -2,8 +2,8 @@
 
 // Subgroup variant (conv2d_sg.wgsl), for adapters whose subgroups are exactly 8 consecutive
 // invocations: the 8 lanes share one output-channel block and take 8 consecutive pixel
-// blocks; each lane loads one of the 8 weight vectors of a (tap, input vec4) step and gets the
-// others by subgroupBroadcast.
+// blocks; of the 4 x CN weight vectors of a (tap, input vec4) step each lane loads ceil(CN/2)
+// and gets the others by subgroupBroadcast.
 // Dense KHxKW convolution for CPU adapters, register-blocked like pointwise_rb.wgsl: each
 // thread computes RM output pixels x CN vec4 output channels, looping over taps and input
 // channels; per tap the pixels' input offsets and validity (zero padding) are computed once.

@@ -501,13 +501,15 @@ fn pointwise_random_shapes() {
 /// Column blocks only the subgroup 1x1 and dense kernels take (up to 16 vec4 columns, any
 /// count, odd ones included: the even split of `subgroup_columns` gives e.g. 3, 5, 6, 10, 14
 /// or 15), in f32 and with f16 maps in and f32 out (the mixed storage the kernels accept).
-const SG_WIDE: [Variant; 6] = [
+const SG_WIDE: [Variant; 8] = [
     Variant::SubgroupBlocked { rm: 8, cn: 16 },
     Variant::SubgroupBlocked { rm: 4, cn: 16 },
     Variant::SubgroupBlocked { rm: 8, cn: 15 },
     Variant::SubgroupBlocked { rm: 4, cn: 12 },
     Variant::SubgroupBlocked { rm: 8, cn: 10 },
+    Variant::SubgroupBlocked { rm: 8, cn: 6 },
     Variant::SubgroupBlocked { rm: 8, cn: 5 },
+    Variant::SubgroupBlocked { rm: 4, cn: 3 },
 ];
 
 #[test]
@@ -569,11 +571,13 @@ fn subgroup_column_rule() {
         assert_eq!(blocks, n4.div_ceil(16), "n4 {n4}: {cn} columns need {blocks} blocks");
         assert!(blocks * cn - n4 < blocks, "n4 {n4}: {cn} x {blocks} blocks leave a whole idle column per block");
     }
-    // The shipped network's widths: 40, 80, 112, 192 and 1152 channels.
-    let cns: Vec<u32> = [10, 20, 28, 48, 288].iter().map(|&n4| gated_ssd::kernels::subgroup_columns(n4)).collect();
-    assert_eq!(cns, [10, 10, 14, 16, 16]);
-    // Only the subgroup family's 1x1 and dense kernels take them; the others keep
-    // `conv_variant`, and so does the packed 1x1 kernel.
+    // The shipped network's widths: 40, 80, 112, 192 and 1152 channels (1x1); 512 and 256
+    // (extras), 24 and 12 (heads).
+    let cns: Vec<u32> =
+        [10, 20, 28, 48, 288, 128, 64, 6, 3].iter().map(|&n4| gated_ssd::kernels::subgroup_columns(n4)).collect();
+    assert_eq!(cns, [10, 10, 14, 16, 16, 16, 16, 6, 3]);
+    // Only the subgroup family's 1x1 and dense kernels take them; the other families keep
+    // `conv_variant` (so does the packed 1x1 kernel, by model.rs's choice, not checked here).
     if ["GATED_SSD_RB", "GATED_SSD_PW_CN", "GATED_SSD_CONV_CN"].iter().all(|v| std::env::var(v).is_err()) {
         let sg = KernelProfile::RegisterBlockedSubgroup;
         assert_eq!(sg.pointwise_variant(361, 40), Variant::SubgroupBlocked { rm: 8, cn: 10 });

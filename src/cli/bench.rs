@@ -228,6 +228,8 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
             det.gate_threshold(), pos.len(), pool.len(), frames_dir.display()
         ));
     }
+    // What the gate judged, for the report (forced runs then use every frame either way).
+    let judged = (pos.len(), neg.len());
     if forced {
         // Any frames will do: positives are forced by position.
         pos = imgs.clone();
@@ -346,9 +348,9 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
         "Adapter: {adapter}\n\n{storage}.\n\nInputs: {} frames from {} ({} judged person, {} empty by the gate{}), {runs} batches of six per case, {warmup} warm-up batches; reported clock: {clock}.\n\n",
         pool.len(),
         frames_dir.display(),
-        if forced { pool.len() } else { pos.len() },
-        if forced { pool.len() } else { neg.len() },
-        if forced { "; FORCED gate decisions" } else { "" }
+        judged.0,
+        judged.1,
+        if forced { "; FORCED gate decisions: every frame serves as a person or an empty one by its position" } else { "" }
     );
     md += "| Case | frames with / without people | Equipment | default mean, ms | min | max | SD | gated mean, ms | min | max | SD | gain, % |\n";
     md += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";

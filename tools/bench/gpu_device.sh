@@ -7,10 +7,11 @@
 #   #   run(command="bash tools/bench/gpu_device.sh run",
 #   #       carry=[".gl", "target/release/gated-ssd"], timeout_s=420)
 #
-# `run` prints the adapter and the plan, then writes to $OUT (or out/gpu): info.txt, the
-# real-frame Table I with the GPU-driven gate and the per-kernel table (bench.json, real/table.md,
-# real/gain.png), and forced k = 0 and 6 with f16 storage (bench_f16.json, f16/table.md,
-# f16/gain.png): eight files, the most one device call brings back. It also runs on any machine
+# `run` writes to $OUT (or out/gpu): info.txt (GPU, adapter report, the plan with every launch,
+# the bench logs), the real-frame Table I with the GPU-driven gate and the per-kernel table
+# (bench.json, real/table.md, real/gain.png), and forced k = 0 and 6 with f16 storage
+# (bench_f16.json, f16/table.md, f16/gain.png): seven files (a device call brings back at most
+# eight). It prints the two tables, or the end of info.txt when a step fails. It also runs on any machine
 # with a Vulkan adapter (GATED_SSD_ADAPTER picks one), lavapipe included, for a dry run:
 #   RUNS=2 OUT=/tmp/gpu bash tools/bench/gpu_device.sh run
 set -euo pipefail
@@ -21,8 +22,9 @@ case "${1:-}" in
 prepare)
     cargo build --locked --release --quiet
     # The device machine has the NVIDIA driver but no Vulkan loader: carry Debian's (amd64).
-    grep -qx '/.gl/' .git/info/exclude 2>/dev/null || echo /.gl/ >>.git/info/exclude
+    # (.gitignore ignores .gl/; the commit is kept beside the debs to trace the figures.)
     mkdir -p .gl /tmp/amd64/partial
+    git rev-parse HEAD >.gl/commit.txt
     o=(-oAPT::Architecture=amd64 -oAPT::Architectures=amd64 -oDir::State::Lists=/tmp/amd64)
     apt-get "${o[@]}" update -qq
     (cd .gl && apt-get "${o[@]}" download libvulkan1 libegl1 libglvnd0 libopengl0 libgl1 libglx0 libgles2)
@@ -31,16 +33,25 @@ prepare)
 run)
     OUT="${OUT:-out/gpu}"
     mkdir -p "$OUT/real" "$OUT/f16"
-    if [ -d .gl ] && ls .gl/*.deb >/dev/null 2>&1; then
-        for f in .gl/*.deb; do dpkg -x "$f" /; done
-        ldconfig
-        # The NVIDIA driver's Vulkan ICD sits outside the loader's default search path there.
-        nv=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
-        [ -f "$nv" ] && export VK_DRIVER_FILES="$nv"
-    fi
-    BIN=target/release/gated-ssd
     log="$OUT/info.txt"
     : >"$log"
+    trap 'echo "failed; the end of $log:" >&2; tail -n 40 "$log" >&2' ERR
+    if ls .gl/*.deb >/dev/null 2>&1; then
+        for f in .gl/*.deb; do dpkg -x "$f" /; done
+        ldconfig
+        cat .gl/commit.txt >>"$log" 2>/dev/null || true
+        # The NVIDIA driver's Vulkan ICD sits outside the loader's default search path there.
+        nv=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
+        if [ -f "$nv" ]; then
+            export VK_DRIVER_FILES="$nv" VK_ICD_FILENAMES="$nv"
+        else
+            echo "no $nv: using the loader's default ICD search" | tee -a "$log" >&2
+        fi
+    elif command -v nvidia-smi >/dev/null; then
+        echo "an NVIDIA machine without .gl/*.deb: run 'prepare' here and carry .gl" >&2
+        exit 1
+    fi
+    BIN=target/release/gated-ssd
     if command -v nvidia-smi >/dev/null; then
         nvidia-smi --query-gpu=name,driver_version,clocks.max.sm,clocks.max.mem --format=csv >>"$log" || true
     fi

@@ -7,7 +7,8 @@ adapters (lavapipe) every storage-buffer load is a per-lane scalar loop, so a ke
 only when each loaded value feeds many FMAs held in registers, and a loop the driver does not
 unroll turns its accumulator array into slow indexed memory. The block sizes stay `override`
 constants: every row/column/tap beyond the block is behind an `if` on an override, which the
-driver folds away at pipeline creation.
+driver folds away at pipeline creation (the subgroup kernels' broadcasts past the block are not
+guarded: their values go unused, and the driver drops them).
 
     python3 tools/shaders/gen_register_blocked.py      # rewrites every file it generates
 """
@@ -381,8 +382,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 SG_CONV_INTRO = """// Subgroup variant (conv2d_sg.wgsl), for adapters whose subgroups are exactly 8 consecutive
 // invocations: the 8 lanes share one output-channel block and take 8 consecutive pixel
-// blocks; each lane loads one of the 8 weight vectors of a (tap, input vec4) step and gets the
-// others by subgroupBroadcast.
+// blocks; of the 4 x CN weight vectors of a (tap, input vec4) step each lane loads ceil(CN/2)
+// and gets the others by subgroupBroadcast.
 """
 
 SG_CONV_MAIN = """@compute @workgroup_size(64)
