@@ -3,7 +3,9 @@
 //   y[k][p][co] = act(b[co] + sum_{ky,kx,ci} x[f][iy][ix][ci] * w[ky][kx][ci][co])
 // The output is written as scalars with free strides so the heads can write straight into
 // torchvision's [frame, anchor, value] order at their level's anchor offset:
-//   y[k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co]
+//   y[k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co]                      co <  SPLIT
+//   y[k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + co - SPLIT]            co >= SPLIT
+// (one launch computes both heads of a level: box regression, then class logits).
 
 // Storage types: XS of the activations read (x, res), YS of the output (y). The host
 // rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.
@@ -25,6 +27,9 @@ override ACT: u32 = 0u;
 override OUT_FRAME: u32;    // floats per frame slot in y
 override OUT_OFFSET: u32 = 0u;
 override OUT_PIX: u32;      // floats per output pixel in y
+override SPLIT: u32 = 4294967295u;  // first output channel of the second region (none by default)
+override OUT2_OFFSET: u32 = 0u;
+override OUT2_PIX: u32 = 0u;
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
@@ -78,10 +83,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
     let o = act(acc);
-    let base = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co4 * 4u;
     for (var j = 0u; j < 4u; j++) {
-        if (co4 * 4u + j < CO) {
-            y[base + j] = YS(o[j]);
+        let c = co4 * 4u + j;
+        if (c < CO) {
+            var at = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + c;
+            if (c >= SPLIT) {
+                at = k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + (c - SPLIT);
+            }
+            y[at] = YS(o[j]);
         }
     }
 }

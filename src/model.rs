@@ -122,8 +122,11 @@ pub struct Io {
     pub pixels: usize,
     pub lambdas: usize,
     pub gate_logits: usize,
-    pub loc: usize,
-    pub conf: usize,
+    /// Per frame slot: `bbox_regression` [anchors, 4], then `cls_logits` [anchors, classes].
+    pub heads: usize,
+    /// Floats per frame of each part of `heads`.
+    pub loc_floats: usize,
+    pub conf_floats: usize,
 }
 
 #[derive(Debug, Clone)]
@@ -316,6 +319,9 @@ impl<'a> Builder<'a> {
             out_frame: ho * wo * pad4(cout),
             out_offset: 0,
             out_pix: pad4(cout),
+            split: cout,
+            out2_offset: 0,
+            out2_pix: 0,
             variant: self.profile.dense_variant(ho * wo, cout),
         };
         self.conv_into(name, stage, x, frames, wb, kern, y.t);
@@ -685,40 +691,49 @@ pub fn build_stored(wf: &WeightFile, profile: KernelProfile, maps: Dtype) -> Res
         maps.push((e, FrameSet::Identity));
     }
 
-    // Heads: 3x3 convs writing torchvision's [frame, anchor, value] layout directly.
+    // Heads: one 3x3 conv per feature map computes both heads (box regression in output
+    // channels 0..4a, class logits after them), each written in torchvision's
+    // [frame, anchor, value] layout at the map's anchor offset. Both live in one `heads` tensor,
+    // per frame slot [bbox_regression | cls_logits]; the readback splits them.
     let num_anchors: usize =
         maps.iter().enumerate().map(|(l, (m, _))| (m.h * m.w * arch::anchors_per_location(l)) as usize).sum();
-    let loc = b.tensor("bbox_regression", num_anchors * 4, true);
-    let conf = b.tensor("cls_logits", num_anchors * num_classes, true);
+    let nc = num_classes as u32;
+    let (loc_floats, conf_floats) = (num_anchors * 4, num_anchors * num_classes);
+    let heads = b.tensor("heads", loc_floats + conf_floats, true);
     let mut anchor_off = 0u32;
     for (l, (m, fs)) in maps.iter().enumerate() {
         let a = arch::anchors_per_location(l);
-        for (head, width, out) in [("regression_head", 4u32, loc), ("classification_head", num_classes as u32, conf)] {
-            let p = format!("head.{head}.module_list.{l}");
-            let wb = b.conv_bias(&p, a * width, m.c, 3)?;
-            let kern = Conv2d {
-                h: m.h,
-                w: m.w,
-                ci: m.c,
-                ho: m.h,
-                wo: m.w,
-                kh: 3,
-                kw: 3,
-                stride: 1,
-                pad_t: 1,
-                pad_l: 1,
-                co: a * width,
-                act: Act::None,
-                out_frame: num_anchors as u32 * width,
-                out_offset: anchor_off * width,
-                out_pix: a * width,
-                variant: b.profile.dense_variant(m.h * m.w, a * width),
-            };
-            b.conv_into(&p, Stage::Heads, *m, *fs, wb, kern, out);
-        }
+        let (mut w, mut bias) = b.conv_bias(&format!("head.regression_head.module_list.{l}"), a * 4, m.c, 3)?;
+        let (wc, bc) = b.conv_bias(&format!("head.classification_head.module_list.{l}"), a * nc, m.c, 3)?;
+        // [co][ci][kh][kw]: the class logits' filters follow the box filters.
+        w.extend(wc);
+        bias.extend(bc);
+        let co = a * (4 + nc);
+        let kern = Conv2d {
+            h: m.h,
+            w: m.w,
+            ci: m.c,
+            ho: m.h,
+            wo: m.w,
+            kh: 3,
+            kw: 3,
+            stride: 1,
+            pad_t: 1,
+            pad_l: 1,
+            co,
+            act: Act::None,
+            out_frame: (loc_floats + conf_floats) as u32,
+            out_offset: anchor_off * 4,
+            out_pix: a * 4,
+            split: a * 4,
+            out2_offset: loc_floats as u32 + anchor_off * nc,
+            out2_pix: a * nc,
+            variant: b.profile.dense_variant(m.h * m.w, co),
+        };
+        b.conv_into(&format!("head.module_list.{l}"), Stage::Heads, *m, *fs, (w, bias), kern, heads);
         anchor_off += m.h * m.w * a;
     }
     wf.check_all_used(arch.name)?;
-    let io = Io { pixels, lambdas, gate_logits, loc, conf };
+    let io = Io { pixels, lambdas, gate_logits, heads, loc_floats, conf_floats };
     Ok(Graph { info, tensors: b.tensors, ops: b.ops, weights: b.weights, io, num_anchors })
 }

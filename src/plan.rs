@@ -107,8 +107,8 @@ pub(crate) struct Plan {
     frames_dispatched: wgpu::Buffer,
     dispatches: Vec<Dispatch>,
     gate_read: wgpu::Buffer,
-    loc_read: wgpu::Buffer,
-    conf_read: wgpu::Buffer,
+    /// Staging for `heads`: per frame slot [bbox_regression | cls_logits].
+    heads_read: wgpu::Buffer,
     timestamps: Option<Timestamps>,
     gpu_gate: GpuGate,
     pub loc_floats: usize,
@@ -283,12 +283,10 @@ impl Plan {
             stats.arena_buffers = buffers.len();
             stats.arena_bytes = sizes.iter().map(|&b| b as u64 * mb).sum();
             stats.weight_bytes = graph.weights.len() as u64 * 4;
-            let loc_floats = graph.tensors[graph.io.loc].floats;
-            let conf_floats = graph.tensors[graph.io.conf].floats;
+            let (loc_floats, conf_floats) = (graph.io.loc_floats, graph.io.conf_floats);
             let read = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
             let gate_read = buffer(device, "gate.read", (GATE_STRIDE as u64) * 4 * mb, read);
-            let loc_read = buffer(device, "loc.read", loc_floats as u64 * 4 * mb, read);
-            let conf_read = buffer(device, "conf.read", conf_floats as u64 * 4 * mb, read);
+            let heads_read = buffer(device, "heads.read", (loc_floats + conf_floats) as u64 * 4 * mb, read);
             let timestamps = ctx.features().contains(wgpu::Features::TIMESTAMP_QUERY).then(|| {
                 let n = 2 * Stage::ALL.len() as u32;
                 Timestamps {
@@ -345,8 +343,7 @@ impl Plan {
                 frames_dispatched,
                 dispatches,
                 gate_read,
-                loc_read,
-                conf_read,
+                heads_read,
                 timestamps,
                 loc_floats,
                 conf_floats,
@@ -450,19 +447,30 @@ impl Plan {
     }
 
     pub fn copy_heads(&self, enc: &mut wgpu::CommandEncoder, k: u32) {
-        let l = self.loc_floats as u64 * 4 * k as u64;
-        let c = self.conf_floats as u64 * 4 * k as u64;
-        enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.loc]], 0, &self.loc_read, 0, l);
-        enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.conf]], 0, &self.conf_read, 0, c);
+        let bytes = (self.loc_floats + self.conf_floats) as u64 * 4 * k as u64;
+        enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.heads]], 0, &self.heads_read, 0, bytes);
     }
 
     pub fn read_gate(&self, ctx: &GpuContext, dst: &mut [f32]) -> Result<()> {
         crate::readback::map_read_into(ctx, &self.gate_read, 0, dst, "reading gate logits")
     }
 
+    /// The head outputs of the first `loc.len() / loc_floats` frame slots, split into box
+    /// regression and class logits (no allocation).
     pub fn read_heads(&self, ctx: &GpuContext, loc: &mut [f32], conf: &mut [f32]) -> Result<()> {
-        crate::readback::map_read_into(ctx, &self.loc_read, 0, loc, "reading box regression")?;
-        crate::readback::map_read_into(ctx, &self.conf_read, 0, conf, "reading class logits")
+        let (lf, cf) = (self.loc_floats, self.conf_floats);
+        let k = loc.len() / lf;
+        if k == 0 {
+            return Ok(());
+        }
+        let bytes = ((lf + cf) * k * 4) as u64;
+        crate::readback::map_read_with(ctx, &self.heads_read, 0, bytes, "reading head outputs", |b| {
+            let v: &[f32] = bytemuck::cast_slice(b);
+            for ((slot, l), c) in v.chunks_exact(lf + cf).zip(loc.chunks_exact_mut(lf)).zip(conf.chunks_exact_mut(cf)) {
+                l.copy_from_slice(&slot[..lf]);
+                c.copy_from_slice(&slot[lf..]);
+            }
+        })
     }
 
     /// GPU milliseconds of the stages the last `encode` calls timed.

@@ -275,7 +275,13 @@ fn check_conv(p: &Conv2d, st: Storage, frames: u32, slots: u32, seed: u64) {
                             }
                         }
                     }
-                    let i = k * p.out_frame as usize + p.out_offset as usize + (oy * wo + ox) * p.out_pix as usize + co;
+                    let pix = oy * wo + ox;
+                    let (split, at) = (p.split as usize, k * p.out_frame as usize);
+                    let i = if co < split {
+                        at + p.out_offset as usize + pix * p.out_pix as usize + co
+                    } else {
+                        at + p.out2_offset as usize + pix * p.out2_pix as usize + co - split
+                    };
                     e.set(i, acc, abs, p.act);
                 }
             }
@@ -463,10 +469,7 @@ fn random_conv(rng: &mut Rng) -> Conv2d {
     let pad = rng.below(k);
     let ho = (h + 2 * pad).saturating_sub(k) / stride + 1;
     let wo = (w + 2 * pad).saturating_sub(k) / stride + 1;
-    // Heads write at an offset inside a larger frame slot with exact channel stride.
-    let (out_pix, out_offset) = if rng.below(2) == 1 { (co, 3 + rng.below(20)) } else { (pad4(co), 0) };
-    let out_frame = out_offset + ho * wo * out_pix + rng.below(9);
-    Conv2d {
+    let p = Conv2d {
         h,
         w,
         ci,
@@ -479,10 +482,36 @@ fn random_conv(rng: &mut Rng) -> Conv2d {
         pad_l: pad,
         co,
         act: ACTS[rng.below(4) as usize],
-        out_frame,
-        out_offset,
-        out_pix,
+        out_frame: 0,
+        out_offset: 0,
+        out_pix: 0,
+        split: co,
+        out2_offset: 0,
+        out2_pix: 0,
         variant: Variant::Tiled,
+    };
+    random_out_layout(rng, p)
+}
+
+/// One of the output layouts a dense conv writes: a plain map (channel stride padded to 4);
+/// one head at an offset inside a larger frame slot with exact channel stride; or both heads
+/// of a level, channels from `split` on in a second region further into the slot (split
+/// anywhere, not only at a multiple of 4).
+fn random_out_layout(rng: &mut Rng, p: Conv2d) -> Conv2d {
+    let (px, co) = (p.ho * p.wo, p.co);
+    match rng.below(3) {
+        0 => Conv2d { out_pix: pad4(co), out_offset: 0, split: co, out_frame: px * pad4(co) + rng.below(9), ..p },
+        1 => {
+            let out_offset = 3 + rng.below(20);
+            Conv2d { out_pix: co, out_offset, split: co, out_frame: out_offset + px * co + rng.below(9), ..p }
+        }
+        _ => {
+            let split = if co > 1 { 1 + rng.below(co - 1) } else { co };
+            let out_offset = rng.below(20);
+            let out2_offset = out_offset + px * split + rng.below(20);
+            let out_frame = out2_offset + px * (co - split) + rng.below(9);
+            Conv2d { out_pix: split, out_offset, split, out2_offset, out2_pix: co - split, out_frame, ..p }
+        }
     }
 }
 
@@ -548,8 +577,7 @@ fn conv2d_wide_subgroup_blocks_random_shapes() {
         // Up to 90 output channels (23 vec4 columns): one or two blocks, the last one partial,
         // into plain maps and into head-style strided outputs.
         let p = Conv2d { co: 1 + rng.below(90), ..random_conv(&mut rng) };
-        let p = Conv2d { out_pix: if p.out_offset > 0 { p.co } else { pad4(p.co) }, ..p };
-        let p = Conv2d { out_frame: p.out_offset + p.ho * p.wo * p.out_pix + rng.below(9), ..p };
+        let p = random_out_layout(&mut rng, p);
         for variant in SG_WIDE {
             check_conv(&Conv2d { variant, ..p.clone() }, Storage::F32, 3, 2, 1400 + i);
         }

@@ -1,6 +1,8 @@
 //! Dense convolution (`shaders/conv2d.wgsl`): stem, SSD extras, detection heads. Writes scalar
 //! output with free strides (`out_frame`, `out_offset`, `out_pix`) so a head writes directly
-//! into the `[frame, anchor, value]` layout torchvision returns.
+//! into the `[frame, anchor, value]` layout torchvision returns; output channels from `split`
+//! on go to a second region (`out2_offset`, `out2_pix`), so that one launch computes both heads
+//! of a feature map (box regression, then class logits) from one pass over its input.
 //! Bindings: x, w [KH*KW*Cin4*4][Cout4] (vec4), bias, frames, y (f32).
 
 use super::{ceil_div, pad4, Act, Variant};
@@ -27,6 +29,12 @@ pub struct Conv2d {
     pub out_offset: u32,
     /// Floats per output pixel.
     pub out_pix: u32,
+    /// Output channels `split..co` go to the second region (`split >= co`: none).
+    pub split: u32,
+    /// Float offset of the second region inside a frame slot.
+    pub out2_offset: u32,
+    /// Floats per output pixel in the second region.
+    pub out2_pix: u32,
     pub variant: Variant,
 }
 
@@ -48,6 +56,9 @@ impl Conv2d {
             ("OUT_FRAME", self.out_frame as f64),
             ("OUT_OFFSET", self.out_offset as f64),
             ("OUT_PIX", self.out_pix as f64),
+            ("SPLIT", self.split.min(self.co) as f64),
+            ("OUT2_OFFSET", self.out2_offset as f64),
+            ("OUT2_PIX", self.out2_pix as f64),
         ];
         if let Variant::RegisterBlocked { rm, cn } | Variant::SubgroupBlocked { rm, cn } = self.variant {
             c.extend([("RM", rm as f64), ("CN", cn as f64)]);

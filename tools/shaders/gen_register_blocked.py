@@ -407,7 +407,8 @@ def conv2d(subgroup=False):
     L = [HEADER, (SG_CONV_INTRO if subgroup else "") + """// Dense KHxKW convolution for CPU adapters, register-blocked like pointwise_rb.wgsl: each
 // thread computes RM output pixels x CN vec4 output channels, looping over taps and input
 // channels; per tap the pixels' input offsets and validity (zero padding) are computed once.
-// Same contract and bindings as conv2d.wgsl (scalar output with free strides for the heads):
+// Same contract and bindings as conv2d.wgsl (scalar output with free strides for the heads,
+// channels from SPLIT on in a second region: both heads of a level in one launch):
 //   y[k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co] = act(b[co] + sum x[f][iy][ix][ci] * w[ky][kx][ci][co])
 
 override H: u32;
@@ -425,6 +426,9 @@ override ACT: u32 = 0u;
 override OUT_FRAME: u32;
 override OUT_OFFSET: u32 = 0u;
 override OUT_PIX: u32;
+override SPLIT: u32 = 4294967295u;  // co >= SPLIT: y[k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + co - SPLIT]
+override OUT2_OFFSET: u32 = 0u;
+override OUT2_PIX: u32 = 0u;
 override RM: u32 = 8u;      // output pixels per thread: 4 or 8
 override CN: u32 = 2u;      // vec4 output channels per thread: """ + ("1 to 16" if subgroup else "1, 2, 4 or 8") + """
 
@@ -439,10 +443,14 @@ override CN: u32 = 2u;      // vec4 output channels per thread: """ + ("1 to 16"
 // count is left to run time on purpose: unrolled, the 4 guarded stores of each of the RM x CN
 // results made this kernel the slowest to compile by far, for no faster run.
 fn store(k: u32, p: u32, co4: u32, v: vec4<f32>) {
-    let base = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co4 * 4u;
     let n = min(4u, CO - min(co4 * 4u, CO));
     for (var j = 0u; j < n; j++) {
-        y[base + j] = v[j];
+        let c = co4 * 4u + j;
+        var at = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + c;
+        if (c >= SPLIT) {
+            at = k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + (c - SPLIT);
+        }
+        y[at] = v[j];
     }
 }
 
