@@ -6,6 +6,7 @@
 // Same contract and bindings as conv2d.wgsl (scalar output with free strides for the heads,
 // channels from SPLIT on in a second region: both heads of a level in one launch):
 //   y[k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co] = act(b[co] + sum x[f][iy][ix][ci] * w[ky][kx][ci][co])
+//   (co >= SPLIT: y[k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + co - SPLIT] instead)
 
 // Storage types: XS of the activations read (x, res), YS of the output (y). The host
 // rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.

@@ -560,8 +560,8 @@ impl Detector {
     }
 
     /// Read an intermediate tensor of the last batch by name (`input`, `backbone.features.3.1.block.3`,
-    /// `gate.fc`, ...), as [slots][floats per slot] for `slots` slots. Needs
-    /// `keep_intermediates`.
+    /// `gate.fc`, `heads` = per slot `bbox_regression` then `cls_logits`, ...), as
+    /// [slots][floats per slot] for `slots` slots. Needs `keep_intermediates`.
     pub fn debug_tensor(&self, name: &str, slots: usize) -> Result<Vec<f32>> {
         let graph = self.graph.as_ref().ok_or(Error::InvalidOption {
             option: "keep_intermediates",

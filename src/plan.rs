@@ -460,6 +460,7 @@ impl Plan {
     pub fn read_heads(&self, ctx: &GpuContext, loc: &mut [f32], conf: &mut [f32]) -> Result<()> {
         let (lf, cf) = (self.loc_floats, self.conf_floats);
         let k = loc.len() / lf;
+        debug_assert!(loc.len() == k * lf && conf.len() == k * cf, "read_heads: whole frame slots");
         if k == 0 {
             return Ok(());
         }

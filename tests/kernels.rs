@@ -530,12 +530,14 @@ fn pointwise_random_shapes() {
 /// Column blocks only the subgroup 1x1 and dense kernels take (up to 16 vec4 columns, any
 /// count, odd ones included: the even split of `subgroup_columns` gives e.g. 3, 5, 6, 10, 14
 /// or 15), in f32 and with f16 maps in and f32 out (the mixed storage the kernels accept).
-const SG_WIDE: [Variant; 8] = [
+const SG_WIDE: [Variant; 10] = [
     Variant::SubgroupBlocked { rm: 8, cn: 16 },
     Variant::SubgroupBlocked { rm: 4, cn: 16 },
     Variant::SubgroupBlocked { rm: 8, cn: 15 },
     Variant::SubgroupBlocked { rm: 4, cn: 12 },
     Variant::SubgroupBlocked { rm: 8, cn: 10 },
+    Variant::SubgroupBlocked { rm: 8, cn: 9 },
+    Variant::SubgroupBlocked { rm: 4, cn: 9 },
     Variant::SubgroupBlocked { rm: 8, cn: 6 },
     Variant::SubgroupBlocked { rm: 8, cn: 5 },
     Variant::SubgroupBlocked { rm: 4, cn: 3 },
@@ -600,10 +602,10 @@ fn subgroup_column_rule() {
         assert!(blocks * cn - n4 < blocks, "n4 {n4}: {cn} x {blocks} blocks leave a whole idle column per block");
     }
     // The shipped network's widths: 40, 80, 112, 192 and 1152 channels (1x1); 512 and 256
-    // (extras), 24 and 12 (heads).
+    // (extras), 36 and 24 (both heads of a level in one launch: 6 or 4 anchors x (4 + 2)).
     let cns: Vec<u32> =
-        [10, 20, 28, 48, 288, 128, 64, 6, 3].iter().map(|&n4| gated_ssd::kernels::subgroup_columns(n4)).collect();
-    assert_eq!(cns, [10, 10, 14, 16, 16, 16, 16, 6, 3]);
+        [10, 20, 28, 48, 288, 128, 64, 9, 6].iter().map(|&n4| gated_ssd::kernels::subgroup_columns(n4)).collect();
+    assert_eq!(cns, [10, 10, 14, 16, 16, 16, 16, 9, 6]);
     // Only the subgroup family's 1x1 and dense kernels take them; the other families keep
     // `conv_variant` (so does the packed 1x1 kernel, by model.rs's choice, not checked here).
     if ["GATED_SSD_RB", "GATED_SSD_PW_CN", "GATED_SSD_CONV_CN"].iter().all(|v| std::env::var(v).is_err()) {
@@ -611,9 +613,10 @@ fn subgroup_column_rule() {
         assert_eq!(sg.pointwise_variant(361, 40), Variant::SubgroupBlocked { rm: 8, cn: 10 });
         assert_eq!(sg.pointwise_variant(25, 512), Variant::SubgroupBlocked { rm: 4, cn: 16 });
         assert_eq!(sg.conv_variant(361, 40), Variant::SubgroupBlocked { rm: 8, cn: 8 });
-        // Dense: extra.0.2 (512 channels on 5x5) in 8 blocks of 16, the 24-wide head in one of 6.
+        // Dense: extra.0.2 (512 channels on 5x5) in 8 blocks of 16, the 36-wide heads of the
+        // 10x10 level in one block of 9.
         assert_eq!(sg.dense_variant(25, 512), Variant::SubgroupBlocked { rm: 4, cn: 16 });
-        assert_eq!(sg.dense_variant(100, 24), Variant::SubgroupBlocked { rm: 8, cn: 6 });
+        assert_eq!(sg.dense_variant(100, 36), Variant::SubgroupBlocked { rm: 8, cn: 9 });
         for p in [KernelProfile::Tiled, KernelProfile::RegisterBlocked] {
             assert_eq!(p.pointwise_variant(361, 160), p.conv_variant(361, 160), "{p:?}");
             assert_eq!(p.dense_variant(100, 24), p.conv_variant(100, 24), "{p:?}");

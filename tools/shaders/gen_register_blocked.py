@@ -410,6 +410,7 @@ def conv2d(subgroup=False):
 // Same contract and bindings as conv2d.wgsl (scalar output with free strides for the heads,
 // channels from SPLIT on in a second region: both heads of a level in one launch):
 //   y[k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co] = act(b[co] + sum x[f][iy][ix][ci] * w[ky][kx][ci][co])
+//   (co >= SPLIT: y[k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + co - SPLIT] instead)
 
 override H: u32;
 override W: u32;
