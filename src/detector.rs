@@ -238,8 +238,8 @@ impl Detector {
             pixels: vec![0; mb * 4 * side * side],
             lambdas: vec![0.0; mb * 2 * side],
             gate: vec![0.0; mb * GATE_STRIDE],
-            loc: vec![0.0; mb * plan.loc_floats],
-            conf: vec![0.0; mb * plan.conf_floats],
+            loc: vec![0.0; mb * plan.head_floats().0],
+            conf: vec![0.0; mb * plan.head_floats().1],
             scratch: Scratch::default(),
             plan,
         };
@@ -426,7 +426,7 @@ impl Detector {
             rt.plan.read_compaction(ctx, n, &mut list)?;
             dispatched = list;
             let k = dispatched.len();
-            let (lf, cf) = (rt.plan.loc_floats, rt.plan.conf_floats);
+            let (lf, cf) = rt.plan.head_floats();
             rt.plan.read_heads(ctx, &mut rt.loc[..k * lf], &mut rt.conf[..k * cf])?;
             timing.heads_ms += ms(t);
         } else if mode == GateMode::Gated {
@@ -460,7 +460,7 @@ impl Detector {
                     rt.plan.copy_heads(&mut enc, k);
                     ctx.queue.submit([enc.finish()]);
                 })?;
-                let (lf, cf) = (rt.plan.loc_floats, rt.plan.conf_floats);
+                let (lf, cf) = rt.plan.head_floats();
                 rt.plan.read_heads(ctx, &mut rt.loc[..k as usize * lf], &mut rt.conf[..k as usize * cf])?;
             }
             timing.heads_ms += ms(t);
@@ -487,7 +487,7 @@ impl Detector {
             if mode == GateMode::Ungated {
                 rt.plan.read_gate(ctx, &mut rt.gate[..n as usize * GATE_STRIDE])?;
             }
-            let (lf, cf) = (rt.plan.loc_floats, rt.plan.conf_floats);
+            let (lf, cf) = rt.plan.head_floats();
             rt.plan.read_heads(ctx, &mut rt.loc[..n as usize * lf], &mut rt.conf[..n as usize * cf])?;
             timing.heads_ms += ms(t);
         }
@@ -499,7 +499,7 @@ impl Detector {
         timing.dispatched += dispatched.len();
 
         let t = Instant::now();
-        let (lf, cf) = (rt.plan.loc_floats, rt.plan.conf_floats);
+        let (lf, cf) = rt.plan.head_floats();
         let mut out = Vec::with_capacity(imgs.len());
         let mut slot_of = vec![None; imgs.len()];
         for (k, &f) in dispatched.iter().enumerate() {

@@ -111,8 +111,6 @@ pub(crate) struct Plan {
     heads_read: wgpu::Buffer,
     timestamps: Option<Timestamps>,
     gpu_gate: GpuGate,
-    pub loc_floats: usize,
-    pub conf_floats: usize,
     pub stats: PlanStats,
     io: crate::model::Io,
     _keep: Vec<wgpu::Buffer>,
@@ -283,10 +281,10 @@ impl Plan {
             stats.arena_buffers = buffers.len();
             stats.arena_bytes = sizes.iter().map(|&b| b as u64 * mb).sum();
             stats.weight_bytes = graph.weights.len() as u64 * 4;
-            let (loc_floats, conf_floats) = (graph.io.loc_floats, graph.io.conf_floats);
             let read = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
             let gate_read = buffer(device, "gate.read", (GATE_STRIDE as u64) * 4 * mb, read);
-            let heads_read = buffer(device, "heads.read", (loc_floats + conf_floats) as u64 * 4 * mb, read);
+            let heads_read =
+                buffer(device, "heads.read", (graph.io.loc_floats + graph.io.conf_floats) as u64 * 4 * mb, read);
             let timestamps = ctx.features().contains(wgpu::Features::TIMESTAMP_QUERY).then(|| {
                 let n = 2 * Stage::ALL.len() as u32;
                 Timestamps {
@@ -345,8 +343,6 @@ impl Plan {
                 gate_read,
                 heads_read,
                 timestamps,
-                loc_floats,
-                conf_floats,
                 stats,
                 io: graph.io,
                 _keep: vec![weights, frames_identity, unused],
@@ -447,7 +443,8 @@ impl Plan {
     }
 
     pub fn copy_heads(&self, enc: &mut wgpu::CommandEncoder, k: u32) {
-        let bytes = (self.loc_floats + self.conf_floats) as u64 * 4 * k as u64;
+        let (lf, cf) = self.head_floats();
+        let bytes = (lf + cf) as u64 * 4 * k as u64;
         enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.heads]], 0, &self.heads_read, 0, bytes);
     }
 
@@ -455,10 +452,15 @@ impl Plan {
         crate::readback::map_read_into(ctx, &self.gate_read, 0, dst, "reading gate logits")
     }
 
+    /// Floats per frame of the box regression and of the class logits.
+    pub fn head_floats(&self) -> (usize, usize) {
+        (self.io.loc_floats, self.io.conf_floats)
+    }
+
     /// The head outputs of the first `loc.len() / loc_floats` frame slots, split into box
     /// regression and class logits (no allocation).
     pub fn read_heads(&self, ctx: &GpuContext, loc: &mut [f32], conf: &mut [f32]) -> Result<()> {
-        let (lf, cf) = (self.loc_floats, self.conf_floats);
+        let (lf, cf) = self.head_floats();
         let k = loc.len() / lf;
         debug_assert!(loc.len() == k * lf && conf.len() == k * cf, "read_heads: whole frame slots");
         if k == 0 {
