@@ -26,14 +26,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let ctx = gated_ssd::GpuContext::new()?;
     let wf = gated_ssd::weights::WeightFile::open(WEIGHTS.as_ref())?;
     let graph = gated_ssd::model::build_stored(&wf, KernelProfile::RegisterBlockedSubgroup, Dtype::F32)?;
+    // Shapes of every launch that any setting can have: the fused blocks run as two launches
+    // when GATED_SSD_FUSE=0.
+    let unfused = {
+        std::env::set_var("GATED_SSD_FUSE", "0");
+        let g = gated_ssd::model::build_stored(&wf, KernelProfile::RegisterBlockedSubgroup, Dtype::F32);
+        std::env::remove_var("GATED_SSD_FUSE");
+        g?
+    };
     let shapes: HashMap<String, String> = graph
         .ops
         .iter()
+        .chain(&unfused.ops)
         .filter_map(|op| {
             let s = match &op.kernel {
                 Kernel::Pointwise(p) => format!("1x1 m{} k{} n{}", p.m, p.k, p.n),
                 Kernel::Conv2d(p) => format!("{}x{}/{} {}->{} {}x{}", p.kh, p.kw, p.stride, p.ci, p.co, p.ho, p.wo),
                 Kernel::Depthwise(p) => format!("dw{}/{} c{} {}x{}", p.ks, p.stride, p.c, p.ho, p.wo),
+                Kernel::ExpandDepthwise(p) => {
+                    format!("1x1+dw{}/{} k{} c{} {}x{}", p.ks(), p.stride(), p.k, p.c, p.ho, p.wo)
+                }
                 _ => return None,
             };
             Some((op.name.clone(), s))
@@ -79,7 +91,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             for (x, y) in a.iter().zip(&b) {
                 let ms = x.ms.min(y.ms);
                 sum += ms;
-                if rep == 0 && si == 0 {
+                if rep == 0 && !order.contains(&x.name) {
                     order.push(x.name.clone());
                 }
                 let e = best.entry((x.name.clone(), si)).or_insert(f64::MAX);
@@ -89,16 +101,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
 
+    // A launch that a setting does not have (a fused block's two launches, or the fused one)
+    // shows "-" there and counts nothing in that setting's sum.
     let mut sums = vec![0.0; settings.len()];
     for name in &order {
         let Some(shape) = shapes.get(name) else { continue };
-        let row: Vec<f64> = (0..settings.len()).map(|si| best[&(name.clone(), si)]).collect();
-        let fastest = (0..row.len()).min_by(|&a, &b| row[a].total_cmp(&row[b])).unwrap_or(0);
+        let row: Vec<Option<f64>> = (0..settings.len()).map(|si| best.get(&(name.clone(), si)).copied()).collect();
         for (s, r) in sums.iter_mut().zip(&row) {
-            *s += r;
+            *s += r.unwrap_or(0.0);
         }
-        let cells: Vec<String> = row.iter().map(|r| format!("{r:7.2}")).collect();
-        println!("{name:42} {shape:28} {}  fastest: {}", cells.join(" "), settings[fastest]);
+        let cells: Vec<String> =
+            row.iter().map(|r| r.map_or_else(|| format!("{:>7}", "-"), |r| format!("{r:7.2}"))).collect();
+        let fastest = if row.iter().all(Option::is_some) {
+            let f = (0..row.len()).min_by(|&a, &b| row[a].unwrap_or(0.0).total_cmp(&row[b].unwrap_or(0.0)));
+            format!("  fastest: {}", settings[f.unwrap_or(0)])
+        } else {
+            String::new()
+        };
+        println!("{name:42} {shape:32} {}{fastest}", cells.join(" "));
     }
     for (setting, s) in settings.iter().zip(&sums) {
         println!("sum over convolutions, {setting}: {s:.1} ms");

@@ -6,7 +6,8 @@
 use crate::arch::{self, Arch, EXTRAS, HEAD_CHANNELS, INPUT_SIZE, STEM_CHANNELS, TAP_FEATURES};
 use crate::error::{Result, WeightsProblem};
 use crate::kernels::{
-    pad4, Act, Conv2d, Depthwise, Dtype, Kernel, KernelProfile, Linear, Pointwise, PoolMean, Preprocess, Storage,
+    pad4, Act, Conv2d, Depthwise, Dtype, ExpandDepthwise, Kernel, KernelProfile, Linear, Pointwise, PoolMean,
+    Preprocess, Storage,
 };
 use crate::weights::WeightFile;
 
@@ -381,6 +382,31 @@ impl<'a> Builder<'a> {
         Ok(y)
     }
 
+    /// An MBConv block's expand conv (`block.0`) and depthwise conv (`block.1`) as one launch
+    /// named `block.0+1`, writing the depthwise output map `block.1`, where a fused shader
+    /// exists for the block (`None`: run them as two kernels).
+    fn expand_depthwise(&mut self, prefix: &str, x: Fm, cexp: u32, k: u32, s: u32) -> Result<Option<Fm>> {
+        let (ho, pad) = self.arch.conv_geometry(x.h, k, s);
+        let (wo, _) = self.arch.conv_geometry(x.w, k, s);
+        let Some(kern) = ExpandDepthwise::new(x.h, x.w, x.c, cexp, (ho, wo), k, s, (pad, pad), self.arch.act) else {
+            return Ok(None);
+        };
+        let (we, be) = self.conv_bn(&format!("{prefix}.block.0"), cexp, x.c, 1)?;
+        let (wd, bd) = self.conv_bn(&format!("{prefix}.block.1"), cexp, 1, k)?;
+        let y = self.fm(&format!("{prefix}.block.1"), ho, wo, cexp);
+        let binds = vec![
+            Bind::Tensor(x.t),
+            self.upload(gemm_layout(&we, cexp, x.c, 1, 1)),
+            self.upload(pad_vec(&be, pad4(cexp) as usize)),
+            self.upload(depthwise_layout(&wd, cexp, k)),
+            self.upload(pad_vec(&bd, pad4(cexp) as usize)),
+            Bind::Frames(FrameSet::Identity),
+            Bind::Tensor(y.t),
+        ];
+        self.op(&format!("{prefix}.block.0+1"), Stage::Backbone, Kernel::ExpandDepthwise(kern), binds);
+        Ok(Some(y))
+    }
+
     /// Mean over pixels: NHWC map -> one vector per slot.
     fn pool(&mut self, name: &str, stage: Stage, x: Fm) -> usize {
         let y = self.tensor(name, pad4(x.c) as usize, false);
@@ -414,14 +440,22 @@ impl<'a> Builder<'a> {
         let cexp = x.c * expand;
         let mut idx = 0;
         let mut h = x;
-        if expand != 1 {
-            let p = format!("{prefix}.block.0");
-            let wb = self.conv_bn(&p, cexp, x.c, 1)?;
-            h = self.pointwise(&p, Stage::Backbone, x, FrameSet::Identity, wb, cexp, act, None, None);
-            idx = 1;
+        if expand != 1 && ExpandDepthwise::enabled(self.profile, self.maps == Dtype::F32) {
+            if let Some(fused) = self.expand_depthwise(prefix, x, cexp, k, s)? {
+                h = fused;
+                idx = 2;
+            }
         }
-        h = self.depthwise(&format!("{prefix}.block.{idx}"), h, k, s)?;
-        idx += 1;
+        if idx == 0 {
+            if expand != 1 {
+                let p = format!("{prefix}.block.0");
+                let wb = self.conv_bn(&p, cexp, x.c, 1)?;
+                h = self.pointwise(&p, Stage::Backbone, x, FrameSet::Identity, wb, cexp, act, None, None);
+                idx = 1;
+            }
+            h = self.depthwise(&format!("{prefix}.block.{idx}"), h, k, s)?;
+            idx += 1;
+        }
         let mut scale = None;
         if self.arch.se {
             let p = format!("{prefix}.block.{idx}");

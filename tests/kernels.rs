@@ -14,8 +14,8 @@ mod common;
 
 use common::{ctx, SplitMix64};
 use gated_ssd::kernels::{
-    pad4, run_kernel, run_kernel_typed, Act, Conv2d, Depthwise, Dtype, Kernel, KernelProfile, Linear, Pointwise,
-    PoolMean, Preprocess, Storage, Variant,
+    pad4, run_kernel, run_kernel_typed, Act, Conv2d, Depthwise, Dtype, ExpandDepthwise, ExpandDwFile, Kernel,
+    KernelProfile, Linear, Pointwise, PoolMean, Preprocess, Storage, Variant,
 };
 
 struct Rng(SplitMix64);
@@ -218,6 +218,79 @@ fn check_depthwise(p: &Depthwise, st: Storage, frames: u32, slots: u32, seed: u6
                         }
                     }
                     e.set(((k * ho + oy) * wo + ox) * cp + c, acc, abs, p.act);
+                }
+            }
+        }
+    }
+    e.stored_as(st.y).check(&format!("{p:?} {st:?}"), &load(&out, slots as usize * ho * wo * cp, st.y));
+}
+
+/// The fused expand + depthwise kernel against the two layers in f64: the expanded map with
+/// its own tolerance (as for a 1x1 output), then the depthwise conv over it, whose tolerance adds
+/// each tap's |weight| times its input's.
+fn check_expand_dw(p: &ExpandDepthwise, st: Storage, frames: u32, slots: u32, seed: u64) {
+    let mut rng = Rng::new(seed);
+    let (kp, cp) = (pad4(p.k) as usize, pad4(p.c) as usize);
+    let (h, w, ho, wo) = (p.h as usize, p.w as usize, p.ho as usize, p.wo as usize);
+    let (ks, stride) = (p.ks() as usize, p.stride() as usize);
+    let (xb, x) = stored(&rng.padded(frames as usize, h * w, p.k, 1.0), st.x);
+    let ws = (3.0 / p.k as f32).sqrt();
+    let mut we = vec![0f32; kp * cp];
+    for i in 0..p.k as usize {
+        for o in 0..p.c as usize {
+            we[i * cp + o] = rng.f() * ws;
+        }
+    }
+    let be = rng.padded(1, 1, p.c, 0.1);
+    let wd = rng.padded(ks * ks, 1, p.c, 1.0 / ks as f32);
+    let bd = rng.padded(1, 1, p.c, 0.1);
+    let fl = frame_list(&mut rng, frames, slots);
+    let out = run_kernel_typed(
+        &ctx(),
+        &Kernel::ExpandDepthwise(p.clone()),
+        st,
+        &[&xb, bytes(&we), bytes(&be), bytes(&wd), bytes(&bd), bytemuck::cast_slice(&fl)],
+        slots as usize * ho * wo * cp * st.y.bytes(),
+        slots,
+    )
+    .expect("expand_dw runs");
+    let mut e = Expect::zeros(slots as usize * ho * wo * cp);
+    for (k, &f) in fl.iter().enumerate() {
+        let f = f as usize;
+        // The expanded map of frame f and each value's tolerance.
+        let mut ex = Expect::zeros(h * w * cp);
+        for px in 0..h * w {
+            for o in 0..cp {
+                let (mut acc, mut abs) = (be[o] as f64, (be[o] as f64).abs());
+                for i in 0..p.k as usize {
+                    let t = x[(f * h * w + px) * kp + i] as f64 * we[i * cp + o] as f64;
+                    acc += t;
+                    abs += t.abs();
+                }
+                ex.set(px * cp + o, acc, abs, p.act);
+            }
+        }
+        for oy in 0..ho {
+            for ox in 0..wo {
+                for c in 0..cp {
+                    let (mut acc, mut abs, mut carried) = (bd[c] as f64, (bd[c] as f64).abs(), 0.0);
+                    for ky in 0..ks {
+                        for kx in 0..ks {
+                            let iy = (oy * stride + ky) as i64 - p.pad_t as i64;
+                            let ix = (ox * stride + kx) as i64 - p.pad_l as i64;
+                            if iy < 0 || ix < 0 || iy >= h as i64 || ix >= w as i64 {
+                                continue;
+                            }
+                            let j = (iy as usize * w + ix as usize) * cp + c;
+                            let tap = wd[(ky * ks + kx) * cp + c] as f64;
+                            acc += ex.v[j] * tap;
+                            abs += (ex.v[j] * tap).abs();
+                            carried += ex.tol[j] * tap.abs();
+                        }
+                    }
+                    let i = ((k * ho + oy) * wo + ox) * cp + c;
+                    e.set(i, acc, abs, p.act);
+                    e.tol[i] += 1.2 * carried;
                 }
             }
         }
@@ -635,6 +708,45 @@ fn depthwise_random_shapes() {
     }
 }
 
+/// The fused expand + depthwise kernels on random shapes: every generated file, maps from 1x1
+/// to 40x40 (partial and single pixel blocks), channel counts that leave lanes without a
+/// channel vec4 and vec4s half filled, input channels below the file's (padded with zeros),
+/// every padding and activation; f32 maps and, where the adapter has f16, f16 maps.
+#[test]
+fn expand_depthwise_random_shapes() {
+    if !subgroups_of_8() {
+        return;
+    }
+    let mut rng = Rng::new(13);
+    for file in ExpandDwFile::ALL {
+        let (ks, stride, k4) = file.shape();
+        for i in 0..4u64 {
+            let (h, w) = if i == 0 { (1, 1) } else { (1 + rng.below(40), 1 + rng.below(40)) };
+            let k = 4 * k4 - rng.below(4);
+            let c = if i == 1 { 4 * k4 * 6 } else { 1 + rng.below(60) };
+            let pad = rng.below(ks);
+            let ho = (h + 2 * pad).saturating_sub(ks) / stride + 1;
+            let wo = (w + 2 * pad).saturating_sub(ks) / stride + 1;
+            let act = ACTS[rng.below(4) as usize];
+            let p = ExpandDepthwise::new(h, w, k, c, (ho, wo), ks, stride, (pad, pad), act).expect("a file for it");
+            assert_eq!(p.file, file);
+            check_expand_dw(&p, Storage::F32, 3, 2, 1400 + i);
+            if i == 1 && ctx().report().f16 {
+                check_expand_dw(&p, Storage::F16, 3, 2, 1450 + i);
+            }
+        }
+    }
+    // The rule: a file per (kernel size, stride, input vec4s), the subgroup family, f32 maps.
+    assert_eq!(ExpandDwFile::find(16, 3, 2), Some(ExpandDwFile::K3S2I16));
+    assert_eq!(ExpandDwFile::find(13, 3, 2), Some(ExpandDwFile::K3S2I16), "13 channels pad to 16");
+    assert_eq!(ExpandDwFile::find(24, 5, 2), Some(ExpandDwFile::K5S2I24));
+    assert_eq!(ExpandDwFile::find(24, 3, 1), None, "stride 1 measured slower fused");
+    assert_eq!(ExpandDwFile::find(40, 5, 2), None);
+    assert!(!ExpandDepthwise::enabled(KernelProfile::RegisterBlocked, true));
+    assert!(!ExpandDepthwise::enabled(KernelProfile::Tiled, true));
+    assert!(!ExpandDepthwise::enabled(KernelProfile::RegisterBlockedSubgroup, false), "f16 maps run unfused");
+}
+
 #[test]
 fn conv2d_random_shapes() {
     let mut rng = Rng::new(3);
@@ -687,12 +799,18 @@ fn every_real_layer(config: &str, maps: Dtype) {
     // that this test sees them (and so checks the packed kernel on every such layer shape).
     let packed = ops.iter().filter(|op| matches!(&op.kernel, Kernel::Pointwise(p) if p.packed)).count();
     let packed_dw = ops.iter().filter(|op| matches!(&op.kernel, Kernel::Depthwise(p) if p.packed)).count();
-    let overridden = [Pointwise::PACKED_ENV, "GATED_SSD_KERNELS", "GATED_SSD_RB", "GATED_SSD_DW_SG"]
-        .iter()
-        .any(|v| std::env::var(v).is_ok());
+    let fused = ops.iter().filter(|op| matches!(op.kernel, Kernel::ExpandDepthwise(_))).count();
+    let overridden =
+        [Pointwise::PACKED_ENV, "GATED_SSD_KERNELS", "GATED_SSD_RB", "GATED_SSD_DW_SG", ExpandDepthwise::ENV]
+            .iter()
+            .any(|v| std::env::var(v).is_ok());
     if maps == Dtype::F16 && subgroups_of_8() && !overridden {
         assert!(packed >= 20, "{config}: only {packed} packed 1x1 launches in the f16 plan");
         assert!(packed_dw >= 16, "{config}: only {packed_dw} packed depthwise launches in the f16 plan");
+    }
+    // With f32 maps the subgroup family fuses features.2.0 and .3.0 (expand + depthwise).
+    if maps == Dtype::F32 && subgroups_of_8() && !overridden {
+        assert_eq!(fused, 2, "{config}: fused expand + depthwise launches in the subgroup plan");
     }
     let mut seen = std::collections::HashSet::new();
     for (i, op) in ops.iter().enumerate() {
@@ -704,6 +822,7 @@ fn every_real_layer(config: &str, maps: Dtype) {
         match &op.kernel {
             Kernel::Pointwise(p) => check_pointwise(p, op.storage, 2, 1, seed),
             Kernel::Depthwise(p) => check_depthwise(p, op.storage, 2, 1, seed),
+            Kernel::ExpandDepthwise(p) => check_expand_dw(p, op.storage, 2, 1, seed),
             Kernel::Conv2d(p) => check_conv(p, op.storage, 2, 1, seed),
             Kernel::PoolMean(p) => check_pool(p, op.storage, 2, 1, seed),
             Kernel::Linear(p) => {
@@ -715,7 +834,8 @@ fn every_real_layer(config: &str, maps: Dtype) {
         }
     }
     eprintln!(
-        "{config} ({maps:?} maps): {} distinct layer shapes checked ({packed} packed 1x1, {packed_dw} packed depthwise)",
+        "{config} ({maps:?} maps): {} distinct layer shapes checked ({packed} packed 1x1, {packed_dw} packed depthwise, \
+         {fused} fused expand + depthwise)",
         seen.len()
     );
 }

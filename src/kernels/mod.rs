@@ -5,6 +5,7 @@
 
 mod conv2d;
 mod depthwise;
+mod expand_dw;
 mod fma_peak;
 mod gate_compact;
 mod linear;
@@ -15,6 +16,7 @@ mod runner;
 
 pub use conv2d::Conv2d;
 pub use depthwise::Depthwise;
+pub use expand_dw::{ExpandDepthwise, ExpandDwFile, EXPAND_DW_K3S2_I16, EXPAND_DW_K5S2_I24};
 pub use fma_peak::measure_fma_peak;
 pub use gate_compact::GateCompact;
 pub use linear::Linear;
@@ -269,6 +271,8 @@ pub static ALL_SHADERS: &[&Shader] = &[
     &DEPTHWISE_SGH_K3S2,
     &DEPTHWISE_SGH_K5S1,
     &DEPTHWISE_SGH_K5S2,
+    &EXPAND_DW_K3S2_I16,
+    &EXPAND_DW_K5S2_I24,
     &GATE_COMPACT,
     &FMA_PEAK,
 ];
@@ -436,6 +440,8 @@ pub enum Kernel {
     Preprocess(Preprocess),
     Pointwise(Pointwise),
     Depthwise(Depthwise),
+    /// An MBConv block's expand and depthwise convs in one launch.
+    ExpandDepthwise(ExpandDepthwise),
     Conv2d(Conv2d),
     PoolMean(PoolMean),
     Linear(Linear),
@@ -451,6 +457,7 @@ impl Kernel {
             Kernel::Pointwise(k) if k.variant != Variant::Tiled => &POINTWISE_RB,
             Kernel::Pointwise(_) => &POINTWISE,
             Kernel::Depthwise(k) => k.shader(),
+            Kernel::ExpandDepthwise(k) => k.shader(),
             Kernel::Conv2d(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) => &CONV2D_SG,
             Kernel::Conv2d(k) if k.variant != Variant::Tiled => &CONV2D_RB,
             Kernel::Conv2d(_) => &CONV2D,
@@ -466,6 +473,7 @@ impl Kernel {
             Kernel::Preprocess(k) => k.constants(),
             Kernel::Pointwise(k) => k.constants(),
             Kernel::Depthwise(k) => k.constants(),
+            Kernel::ExpandDepthwise(k) => k.constants(),
             Kernel::Conv2d(k) => k.constants(),
             Kernel::PoolMean(k) => k.constants(),
             Kernel::Linear(k) => k.constants(),
@@ -479,6 +487,7 @@ impl Kernel {
             Kernel::Preprocess(k) => k.workgroups(),
             Kernel::Pointwise(k) => k.workgroups(),
             Kernel::Depthwise(k) => k.workgroups(),
+            Kernel::ExpandDepthwise(k) => k.workgroups(),
             Kernel::Conv2d(k) => k.workgroups(),
             Kernel::PoolMean(k) => k.workgroups(),
             Kernel::Linear(k) => k.workgroups(),
@@ -492,6 +501,7 @@ impl Kernel {
             Kernel::Preprocess(_) | Kernel::PoolMean(_) | Kernel::GateCompact(_) => 0,
             Kernel::Pointwise(k) => k.m as u64 * k.k as u64 * k.n as u64,
             Kernel::Depthwise(k) => (k.ho * k.wo * k.c * k.ks * k.ks) as u64,
+            Kernel::ExpandDepthwise(k) => k.macs(),
             Kernel::Conv2d(k) => (k.ho * k.wo) as u64 * k.co as u64 * (k.kh * k.kw * k.ci) as u64,
             Kernel::Linear(k) => k.i as u64 * k.o as u64,
         }

@@ -1,6 +1,8 @@
 #!/usr/bin/env python3
 """Writes the register-blocked kernels shaders/pointwise_rb.wgsl, shaders/pointwise_sg.wgsl,
-shaders/conv2d_rb.wgsl, shaders/conv2d_sg.wgsl, shaders/depthwise_rb.wgsl and shaders/depthwise_sg.wgsl.
+shaders/conv2d_rb.wgsl, shaders/conv2d_sg.wgsl, shaders/depthwise_rb.wgsl,
+shaders/depthwise_sg_k*s*.wgsl, the fused MBConv expand + depthwise shaders/expand_dw_k*s*_i*.wgsl
+and the packed-f16 shaders/pointwise_sgh.wgsl and shaders/depthwise_sgh_k*s*.wgsl.
 
 Why generated: WGSL has no macros, and these kernels must be fully unrolled by hand — on CPU
 adapters (lavapipe) every storage-buffer load is a per-lane scalar loop, so a kernel is fast
@@ -699,6 +701,138 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     return "\n".join(L) + "\n"
 
 
+# (KS, STRIDE, K4): the MBConv blocks whose expand 1x1 conv and depthwise conv run as one
+# launch (expand_dw_k{KS}s{STRIDE}_i{4*K4}.wgsl), because they measured faster fused on lavapipe
+# (docs/PERFORMANCE.md, "Fused expand + depthwise").
+EXPAND_DW = ((3, 2, 4), (5, 2, 6))
+
+
+def expand_dw_sg(ks, st, k4):
+    """expand_dw_k{ks}s{st}_i{4*k4}.wgsl: the expand 1x1 conv of an MBConv block computed where
+    its depthwise conv reads it, so that the expanded map (6x the block's input channels, the
+    largest tensors of the network) is never stored. The 8 lanes of a subgroup take 8
+    consecutive expanded channel vec4s of one block of RY x RX output pixels: the input row
+    segment they all need (K4 vec4s per pixel) is loaded once, each lane loading one vec4 in
+    eight, and shared by subgroupBroadcast; each lane then expands every pixel of the segment
+    for its own channels (K4 * 4 FMAs per pixel) and feeds the depthwise taps from registers.
+    Input channels, kernel size and stride are fixed per file (broadcast lanes and register
+    indices must be constants)."""
+    rx, ry = 8, 4
+    seg = (rx - 1) * st + ks
+    nel = seg * k4
+    nch = (nel + 7) // 8
+    kin = 4 * k4
+    L = [HEADER, f"""// Fused MBConv expand + depthwise {ks}x{ks} convolution, stride {st}, {kin} input channels, for
+// adapters whose subgroups are exactly 8 consecutive invocations (lavapipe on AVX2). Each thread
+// computes RY = {ry} output rows x RX = {rx} output pixels along x for one vec4 of the expanded
+// channels; the 8 lanes of a subgroup take 8 consecutive channel vec4s of the same pixel block.
+// Each input row segment ({seg} pixels x {k4} vec4s) is loaded once per subgroup, a vec4 per lane in
+// turn, and shared by subgroupBroadcast; every lane expands each pixel of it for its own
+// channels and feeds the depthwise taps from registers. The expanded map is never stored.
+//   e[f][iy][ix][c] = act(be[c] + sum_i x[f][iy][ix][i] * we[i][c])       (zero outside the map)
+//   y[k][oy][ox][c] = act(b[c] + sum_{{ky,kx}} e[f][oy*S-PT+ky][ox*S-PL+kx][c] * w[ky][kx][c])
+// with f = frames[k]; x has K4 vec4s per pixel, e and y C4.
+
+override H: u32;
+override W: u32;
+override C4: u32;          // expanded channels / 4
+override HO: u32;
+override WO: u32;
+const KS: u32 = {ks}u;
+const STRIDE: u32 = {st}u;
+const K4: u32 = {k4}u;          // input channels / 4
+const RX: u32 = {rx}u;
+const RY: u32 = {ry}u;
+override PAD_T: u32;
+override PAD_L: u32;
+override ACT: u32 = 0u;
+
+@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> we: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> be: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> w: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> bias: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> frames: array<u32>;
+@group(0) @binding(6) var<storage, read_write> y: array<vec4<f32>>;
+
+""" + ACT.replace("        case 4u: { return vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-v)); }\n", "") + f"""
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {{
+    let xb = (WO + RX - 1u) / RX;
+    let nq = ((HO + RY - 1u) / RY) * xb;
+    let cb = (C4 + 7u) / 8u;
+    let sg = gid.x / 8u;
+    let q = sg / cb;
+    // The pixel block is the subgroup's: leave only when it is past the end (the broadcasts
+    // need every lane).
+    if (q >= nq) {{
+        return;
+    }}
+    // Lanes past the last channel vec4 load and compute with the last one and do not store.
+    let cl = (sg % cb) * 8u + lane;
+    let live = cl < C4;
+    let c = min(cl, C4 - 1u);
+    let ox0 = (q % xb) * RX;
+    let oy0 = (q / xb) * RY;
+    let k = gid.z;
+    let xbase = frames[k] * H * W * K4;
+    let ix0 = i32(ox0 * STRIDE) - i32(PAD_L);
+    // Row offset of the segment's first vec4 (negative where the segment starts in the padding).
+    let s0 = ix0 * i32(K4) + i32(lane);
+    // This lane's expand weights (GEMM row i, channel vec4 c) and depthwise taps.
+"""]
+    for i in range(kin):
+        L.append(f"    let e{i} = we[{i}u * C4 + c];")
+    L.append("    let eb = be[c];")
+    for t in range(ks * ks):
+        L.append(f"    let t{t} = w[{t}u * C4 + c];")
+    L.append("    let b = bias[c];")
+    for j in range(ry):
+        L.append("    " + " ".join(f"var acc{j}_{p} = b;" for p in range(rx)))
+    for r in range((ry - 1) * st + ks):
+        row = [f"let iy = i32(oy0 * STRIDE + {r}u) - i32(PAD_T);",
+               "if (iy >= 0 && iy < i32(H)) {",
+               "    let row = xbase + u32(iy) * W * K4;",
+               f"    // The segment's {nel} vec4s, lane l holding vec4 8 * j + l in a{{j}}."]
+        for j in range(nch):
+            cond = "s >= 0 && s < i32(W * K4)"
+            if nel - 8 * j < 8:
+                cond += f" && lane < {nel - 8 * j}u"
+            row += [f"    var a{j} = vec4<f32>(0.0);",
+                    "    {",
+                    f"        let s = s0 + {8 * j};",
+                    f"        if ({cond}) {{",
+                    f"            a{j} = x[row + u32(s)];",
+                    "        }",
+                    "    }"]
+        row.append(f"    var v: array<vec4<f32>, {seg}>;")
+        for sx in range(seg):
+            body = ["var e = eb;"]
+            for kv in range(k4):
+                el = sx * k4 + kv
+                body.append(f"let a_{kv} = subgroupBroadcast(a{el // 8}, {el % 8}u);")
+                for comp, ch in zip("xyzw", range(4 * kv, 4 * kv + 4)):
+                    body.append(f"e = fma(vec4<f32>(a_{kv}.{comp}), e{ch}, e);")
+            body += [f"let ix = ix0 + {sx};", "if (ix >= 0 && ix < i32(W)) {", f"    v[{sx}] = act(e);", "}"]
+            row += ["    " + l for l in wrap(None, body, 0)]
+        for j in range(ry):
+            ky = r - j * st
+            if not 0 <= ky < ks:
+                continue
+            for kx in range(ks):
+                for p in range(rx):
+                    row.append(f"    acc{j}_{p} = fma(v[{p * st + kx}], t{ky * ks + kx}, acc{j}_{p});")
+        row.append("}")
+        L += ["    " + l for l in wrap(None, row, 0)]
+    for j in range(ry):
+        for p in range(rx):
+            L.append(f"    if (oy0 + {j}u < HO && ox0 + {p}u < WO && live) {{")
+            L.append(f"        y[((k * HO + oy0 + {j}u) * WO + ox0 + {p}u) * C4 + c] = act(acc{j}_{p});")
+            L.append("    }")
+    L.append("}")
+    return "\n".join(L) + "\n"
+
+
 def dw_row():
     """One input row of the plain kernel: load its segment, then each of the KS taps (behind
     override guards, weights loaded per tap from row offset `wr`) into every pixel."""
@@ -725,6 +859,7 @@ def main():
              ("conv2d_rb.wgsl", conv2d()), ("conv2d_sg.wgsl", conv2d(subgroup=True)),
              ("depthwise_rb.wgsl", depthwise())]
     files += [(f"depthwise_sg_k{ks}s{st}.wgsl", depthwise_sg(ks, st)) for ks, st in DW_SG]
+    files += [(f"expand_dw_k{ks}s{st}_i{4 * k4}.wgsl", expand_dw_sg(ks, st, k4)) for ks, st, k4 in EXPAND_DW]
     files = [(name, typed_storage(text)) for name, text in files]
     # Packed f16 words throughout: no typed_storage (their loads and stores are u32 words).
     files += [("pointwise_sgh.wgsl", pointwise_sg_packed())]
