@@ -14,7 +14,7 @@
 use std::collections::HashMap;
 use std::time::Instant;
 
-use gated_ssd::kernels::{Dtype, Kernel, KernelProfile};
+use gated_ssd::kernels::{Dtype, ExpandDepthwise, Kernel, KernelProfile};
 
 const WEIGHTS: &str = "weights/person.safetensors";
 
@@ -29,9 +29,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // Shapes of every launch that any setting can have: the fused blocks run as two launches
     // when GATED_SSD_FUSE=0.
     let unfused = {
-        std::env::set_var("GATED_SSD_FUSE", "0");
+        let before = std::env::var(ExpandDepthwise::ENV).ok();
+        std::env::set_var(ExpandDepthwise::ENV, "0");
         let g = gated_ssd::model::build_stored(&wf, KernelProfile::RegisterBlockedSubgroup, Dtype::F32);
-        std::env::remove_var("GATED_SSD_FUSE");
+        match before {
+            Some(v) => std::env::set_var(ExpandDepthwise::ENV, v),
+            None => std::env::remove_var(ExpandDepthwise::ENV),
+        }
         g?
     };
     let shapes: HashMap<String, String> = graph

@@ -5,8 +5,8 @@
 //! [KS*KS][C4] (vec4, the depthwise layout), bias, frames, y.
 //!
 //! The plan fuses a block where a file exists for its kernel size, stride and input channels
-//! ([`expand_dw_shader`]: the early stride-2 blocks, where the expand conv has few input
-//! channels and each expanded value is recomputed by at most 1.2 depthwise threads), feature
+//! ([`ExpandDwFile::find`]: the early stride-2 blocks, where the expand conv has few input
+//! channels and each expanded value is computed by about 1.2 (3x3) or 1.6 (5x5) threads), feature
 //! maps are f32, and `GATED_SSD_FUSE=0` is not set. Everything else runs the two kernels.
 
 use super::{ceil_div, pad4, Act, KernelProfile, Shader};
@@ -76,7 +76,8 @@ pub static EXPAND_DW_K5S2_I24: Shader = Shader {
 };
 
 impl ExpandDepthwise {
-    /// Environment switch: `GATED_SSD_FUSE=0` runs every block as two kernels.
+    /// Environment switch: `GATED_SSD_FUSE=0` (exactly "0") runs every block as two kernels;
+    /// any other value, or none, fuses where a file exists.
     pub const ENV: &'static str = "GATED_SSD_FUSE";
 
     /// The fused layer, if a file is generated for its input channels, kernel size and stride.
