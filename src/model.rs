@@ -440,7 +440,7 @@ impl<'a> Builder<'a> {
         let cexp = x.c * expand;
         let mut idx = 0;
         let mut h = x;
-        if expand != 1 && ExpandDepthwise::enabled(self.profile, self.maps == Dtype::F32) {
+        if expand != 1 && ExpandDepthwise::enabled(self.profile) {
             if let Some(fused) = self.expand_depthwise(prefix, x, cexp, k, s)? {
                 h = fused;
                 idx = 2;

@@ -731,7 +731,7 @@ fn expand_depthwise_random_shapes() {
             let p = ExpandDepthwise::new(h, w, k, c, (ho, wo), ks, stride, (pad, pad), act).expect("a file for it");
             assert_eq!(p.file, file);
             check_expand_dw(&p, Storage::F32, 3, 2, 1400 + i);
-            if i == 1 && ctx().report().f16 {
+            if i % 2 == 1 && ctx().report().f16 {
                 check_expand_dw(&p, Storage::F16, 3, 2, 1450 + i);
             }
         }
@@ -742,9 +742,8 @@ fn expand_depthwise_random_shapes() {
     assert_eq!(ExpandDwFile::find(24, 5, 2), Some(ExpandDwFile::K5S2I24));
     assert_eq!(ExpandDwFile::find(24, 3, 1), None, "stride 1 measured slower fused");
     assert_eq!(ExpandDwFile::find(40, 5, 2), None);
-    assert!(!ExpandDepthwise::enabled(KernelProfile::RegisterBlocked, true));
-    assert!(!ExpandDepthwise::enabled(KernelProfile::Tiled, true));
-    assert!(!ExpandDepthwise::enabled(KernelProfile::RegisterBlockedSubgroup, false), "f16 maps run unfused");
+    assert!(!ExpandDepthwise::enabled(KernelProfile::RegisterBlocked));
+    assert!(!ExpandDepthwise::enabled(KernelProfile::Tiled));
 }
 
 #[test]
@@ -806,10 +805,10 @@ fn every_real_layer(config: &str, maps: Dtype) {
             .any(|v| std::env::var(v).is_ok());
     if maps == Dtype::F16 && subgroups_of_8() && !overridden {
         assert!(packed >= 20, "{config}: only {packed} packed 1x1 launches in the f16 plan");
-        assert!(packed_dw >= 16, "{config}: only {packed_dw} packed depthwise launches in the f16 plan");
+        assert!(packed_dw >= 14, "{config}: only {packed_dw} packed depthwise launches in the f16 plan");
     }
-    // With f32 maps the subgroup family fuses features.2.0 and .3.0 (expand + depthwise).
-    if maps == Dtype::F32 && subgroups_of_8() && !overridden {
+    // The subgroup family fuses features.2.0 and .3.0 (expand + depthwise), f32 or f16 maps.
+    if subgroups_of_8() && !overridden {
         assert_eq!(fused, 2, "{config}: fused expand + depthwise launches in the subgroup plan");
     }
     let mut seen = std::collections::HashSet::new();

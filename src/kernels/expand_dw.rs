@@ -6,8 +6,9 @@
 //!
 //! The plan fuses a block where a file exists for its kernel size, stride and input channels
 //! ([`ExpandDwFile::find`]: the early stride-2 blocks, where the expand conv has few input
-//! channels and each expanded value is computed by about 1.2 (3x3) or 1.6 (5x5) threads), feature
-//! maps are f32, and `GATED_SSD_FUSE=0` is not set. Everything else runs the two kernels.
+//! channels and each expanded value is computed by about 1.2 (3x3) or 1.6 (5x5) threads), in
+//! the subgroup family, unless `GATED_SSD_FUSE=0`. Everything else runs the two kernels. The
+//! expanded values stay f32 in registers, also under f16 storage.
 
 use super::{ceil_div, pad4, Act, KernelProfile, Shader};
 
@@ -98,9 +99,11 @@ impl ExpandDepthwise {
     }
 
     /// Whether the plan fuses blocks at all: the subgroup family (its kernels assume subgroups
-    /// of exactly 8), f32 feature maps, and no `GATED_SSD_FUSE=0`.
-    pub fn enabled(profile: KernelProfile, f32_maps: bool) -> bool {
-        profile == KernelProfile::RegisterBlockedSubgroup && f32_maps && std::env::var(Self::ENV).as_deref() != Ok("0")
+    /// of exactly 8) and no `GATED_SSD_FUSE=0`. With f32 and f16 maps alike: under f16 storage
+    /// the fused kernel reads and writes vec4<f16> and measured faster than the two launches'
+    /// packed kernels too (docs/PERFORMANCE.md).
+    pub fn enabled(profile: KernelProfile) -> bool {
+        profile == KernelProfile::RegisterBlockedSubgroup && std::env::var(Self::ENV).as_deref() != Ok("0")
     }
 
     pub fn ks(&self) -> u32 {
