@@ -95,7 +95,7 @@ pub struct Frame {
     pub height: u32,
     /// Gate logits (background, person); `None` with [`GateMode::Off`].
     pub gate_logits: Option<[f32; 2]>,
-    /// softmax(gate logits)[1]: probability that a person is in the frame.
+    /// `softmax(gate logits)[1]`: probability that a person is in the frame.
     pub gate_prob: Option<f32>,
     /// Whether the frame went through extras, heads and post-processing.
     pub dispatched: bool,

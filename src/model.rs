@@ -474,7 +474,7 @@ impl<'a> Builder<'a> {
     }
 }
 
-/// torch conv weight [cout][cin][kh][kw] -> [(ky*kw + kx)*pad4(cin) + ci][pad4(cout)].
+/// torch conv weight `[cout][cin][kh][kw]` -> `[(ky*kw + kx)*pad4(cin) + ci][pad4(cout)]`.
 pub fn gemm_layout(w: &[f32], cout: u32, cin: u32, kh: u32, kw: u32) -> Vec<f32> {
     let (cout, cin, kh, kw) = (cout as usize, cin as usize, kh as usize, kw as usize);
     let (cip, cop) = (pad4(cin as u32) as usize, pad4(cout as u32) as usize);
@@ -491,7 +491,7 @@ pub fn gemm_layout(w: &[f32], cout: u32, cin: u32, kh: u32, kw: u32) -> Vec<f32>
     out
 }
 
-/// torch depthwise weight [c][1][k][k] -> [ky*k + kx][pad4(c)].
+/// torch depthwise weight `[c][1][k][k]` -> `[ky*k + kx][pad4(c)]`.
 pub fn depthwise_layout(w: &[f32], c: u32, k: u32) -> Vec<f32> {
     let (c, k) = (c as usize, k as usize);
     let cp = pad4(c as u32) as usize;
@@ -504,7 +504,7 @@ pub fn depthwise_layout(w: &[f32], c: u32, k: u32) -> Vec<f32> {
     out
 }
 
-/// torch linear weight [o][i] -> [o][pad4(i)].
+/// torch linear weight `[o][i]` -> `[o][pad4(i)]`.
 pub fn linear_layout(w: &[f32], o: u32, i: u32) -> Vec<f32> {
     let (o, i) = (o as usize, i as usize);
     let ip = pad4(i as u32) as usize;

@@ -89,7 +89,7 @@ pub struct Scratch {
     shifted: Vec<[f32; 4]>,
 }
 
-/// Detections of one frame from its raw head outputs (`loc` [A*4], `conf` [A*C]).
+/// Detections of one frame from its raw head outputs (`loc` `[A*4]`, `conf` `[A*C]`).
 #[allow(clippy::too_many_arguments)]
 pub fn detections(
     loc: &[f32],

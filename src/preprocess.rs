@@ -82,7 +82,7 @@ impl<T: FrameSource + ?Sized> FrameSource for &T {
     }
 }
 
-/// Fill one frame slot: `pixels` [2*out][2*out] and `lambdas` [out rows, then out columns].
+/// Fill one frame slot: `pixels` `[2*out][2*out]` and `lambdas` (out rows, then out columns).
 pub fn gather(img: &dyn FrameSource, out: u32, pixels: &mut [u32], lambdas: &mut [f32]) {
     let (w, h) = img.dimensions();
     let rows = axis_taps(h, out);

@@ -21,7 +21,7 @@ pub struct Depthwise {
     pub pad_l: u32,
     pub act: Act,
     pub variant: Variant,
-    /// Packed f16 (`depthwise_sgh_*.wgsl`): activations read and written as vec4<u32> words
+    /// Packed f16 (`depthwise_sgh_*.wgsl`): activations read and written as `vec4<u32>` words
     /// of 8 f16 values (weights stay f32). Set by the plan where [`Depthwise::prefer_packed`]
     /// says so; only valid where [`Depthwise::packable`].
     pub packed: bool,

@@ -100,7 +100,7 @@ impl ExpandDepthwise {
 
     /// Whether the plan fuses blocks at all: the subgroup family (its kernels assume subgroups
     /// of exactly 8) and no `GATED_SSD_FUSE=0`. With f32 and f16 maps alike: under f16 storage
-    /// the fused kernel reads and writes vec4<f16> and measured faster than the two launches'
+    /// the fused kernel reads and writes `vec4<f16>` and measured faster than the two launches'
     /// packed kernels too (docs/PERFORMANCE.md).
     pub fn enabled(profile: KernelProfile) -> bool {
         profile == KernelProfile::RegisterBlockedSubgroup && std::env::var(Self::ENV).as_deref() != Ok("0")

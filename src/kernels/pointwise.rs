@@ -19,14 +19,14 @@ pub struct Pointwise {
     pub residual: bool,
     pub variant: Variant,
     /// Packed f16 (`pointwise_sgh.wgsl`): activations, residual, output and weights are read
-    /// and written as vec4<u32> words of 8 f16 values; weights f16-rounded
+    /// and written as `vec4<u32>` words of 8 f16 values; weights f16-rounded
     /// ([`Pointwise::weight_buffer`]). Set by the plan where [`Pointwise::prefer_packed`]
     /// says so; only valid where [`Pointwise::packable`].
     pub packed: bool,
 }
 
 impl Pointwise {
-    /// Environment override of [`Pointwise::prefer_packed`]: `0` keeps the vec4<f16> kernel.
+    /// Environment override of [`Pointwise::prefer_packed`]: `0` keeps the `vec4<f16>` kernel.
     pub const PACKED_ENV: &'static str = "GATED_SSD_F16_PACKED";
 
     /// Whether the packed-f16 kernel can run this layer: f16 in and out, the subgroup family
@@ -42,7 +42,7 @@ impl Pointwise {
     }
 
     /// Whether the plan should run this layer packed: where it can, and where it measured
-    /// faster than the vec4<f16> kernel on lavapipe (docs/PERFORMANCE.md): with at least 64
+    /// faster than the `vec4<f16>` kernel on lavapipe (docs/PERFORMANCE.md): with at least 64
     /// input channels, or no more outputs than inputs. The expand convs of the early blocks
     /// (16..40 channels in, 6x as many out) store many outputs per MAC, and there the
     /// pack2x16float of every output costs more than the halved loads save.
@@ -55,9 +55,9 @@ impl Pointwise {
         }
     }
 
-    /// The weight buffer for this kernel from the GEMM layout [pad4(k)][pad4(n)] (f32): that
+    /// The weight buffer for this kernel from the GEMM layout `[pad4(k)][pad4(n)]` (f32): that
     /// layout as is, or packed (two f16 per 32-bit word, low half first, as `pack2x16float`
-    /// and vec4<f16> arrays store them) with each word's bits carried in an f32 slot of the
+    /// and `vec4<f16>` arrays store them) with each word's bits carried in an f32 slot of the
     /// weight arena.
     pub fn weight_buffer(&self, gemm: Vec<f32>) -> Vec<f32> {
         if !self.packed {
