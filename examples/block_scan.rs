@@ -116,12 +116,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         let cells: Vec<String> =
             row.iter().map(|r| r.map_or_else(|| format!("{:>7}", "-"), |r| format!("{r:7.2}"))).collect();
-        let fastest = if row.iter().all(Option::is_some) {
-            let f = (0..row.len()).min_by(|&a, &b| row[a].unwrap_or(0.0).total_cmp(&row[b].unwrap_or(0.0)));
-            format!("  fastest: {}", settings[f.unwrap_or(0)])
-        } else {
-            String::new()
-        };
+        // The fastest setting, where every setting has the launch.
+        let fastest = row
+            .iter()
+            .copied()
+            .collect::<Option<Vec<f64>>>()
+            .and_then(|all| (0..all.len()).min_by(|&a, &b| all[a].total_cmp(&all[b])))
+            .map_or_else(String::new, |f| format!("  fastest: {}", settings[f]));
         println!("{name:42} {shape:32} {}{fastest}", cells.join(" "));
     }
     for (setting, s) in settings.iter().zip(&sums) {

@@ -350,13 +350,24 @@ impl<'a> Builder<'a> {
         );
     }
 
-    fn depthwise(&mut self, prefix: &str, x: Fm, k: u32, s: u32) -> Result<Fm> {
-        let (w, b) = self.conv_bn(prefix, x.c, 1, k)?;
+    /// Output height, width and padding of a `k` x `k` depthwise conv at stride `s` over `x`.
+    fn depthwise_geometry(&self, x: Fm, k: u32, s: u32) -> (u32, u32, u32) {
         let (ho, pad) = self.arch.conv_geometry(x.h, k, s);
         let (wo, _) = self.arch.conv_geometry(x.w, k, s);
+        (ho, wo, pad)
+    }
+
+    /// Depthwise conv `prefix` over `c` channels with BatchNorm folded, uploaded in the depthwise
+    /// layout: (weights, bias).
+    fn depthwise_weights(&mut self, prefix: &str, c: u32, k: u32) -> Result<(Bind, Bind)> {
+        let (w, b) = self.conv_bn(prefix, c, 1, k)?;
+        Ok((self.upload(depthwise_layout(&w, c, k)), self.upload(pad_vec(&b, pad4(c) as usize))))
+    }
+
+    fn depthwise(&mut self, prefix: &str, x: Fm, k: u32, s: u32) -> Result<Fm> {
+        let (wb, bb) = self.depthwise_weights(prefix, x.c, k)?;
+        let (ho, wo, pad) = self.depthwise_geometry(x, k, s);
         let y = self.fm(prefix, ho, wo, x.c);
-        let wb = self.upload(depthwise_layout(&w, x.c, k));
-        let bb = self.upload(pad_vec(&b, pad4(x.c) as usize));
         let mut d = Depthwise {
             h: x.h,
             w: x.w,
@@ -386,23 +397,16 @@ impl<'a> Builder<'a> {
     /// named `block.0+1`, writing the depthwise output map `block.1`, where a fused shader
     /// exists for the block (`None`: run them as two kernels).
     fn expand_depthwise(&mut self, prefix: &str, x: Fm, cexp: u32, k: u32, s: u32) -> Result<Option<Fm>> {
-        let (ho, pad) = self.arch.conv_geometry(x.h, k, s);
-        let (wo, _) = self.arch.conv_geometry(x.w, k, s);
+        let (ho, wo, pad) = self.depthwise_geometry(x, k, s);
         let Some(kern) = ExpandDepthwise::new(x.h, x.w, x.c, cexp, (ho, wo), k, s, (pad, pad), self.arch.act) else {
             return Ok(None);
         };
         let (we, be) = self.conv_bn(&format!("{prefix}.block.0"), cexp, x.c, 1)?;
-        let (wd, bd) = self.conv_bn(&format!("{prefix}.block.1"), cexp, 1, k)?;
+        let (web, beb) =
+            (self.upload(gemm_layout(&we, cexp, x.c, 1, 1)), self.upload(pad_vec(&be, pad4(cexp) as usize)));
+        let (wdb, bdb) = self.depthwise_weights(&format!("{prefix}.block.1"), cexp, k)?;
         let y = self.fm(&format!("{prefix}.block.1"), ho, wo, cexp);
-        let binds = vec![
-            Bind::Tensor(x.t),
-            self.upload(gemm_layout(&we, cexp, x.c, 1, 1)),
-            self.upload(pad_vec(&be, pad4(cexp) as usize)),
-            self.upload(depthwise_layout(&wd, cexp, k)),
-            self.upload(pad_vec(&bd, pad4(cexp) as usize)),
-            Bind::Frames(FrameSet::Identity),
-            Bind::Tensor(y.t),
-        ];
+        let binds = vec![Bind::Tensor(x.t), web, beb, wdb, bdb, Bind::Frames(FrameSet::Identity), Bind::Tensor(y.t)];
         self.op(&format!("{prefix}.block.0+1"), Stage::Backbone, Kernel::ExpandDepthwise(kern), binds);
         Ok(Some(y))
     }
@@ -438,24 +442,22 @@ impl<'a> Builder<'a> {
     fn mbconv(&mut self, prefix: &str, x: Fm, expand: u32, k: u32, s: u32, cout: u32) -> Result<Fm> {
         let act = self.arch.act;
         let cexp = x.c * expand;
-        let mut idx = 0;
-        let mut h = x;
-        if expand != 1 && ExpandDepthwise::enabled(self.profile) {
-            if let Some(fused) = self.expand_depthwise(prefix, x, cexp, k, s)? {
-                h = fused;
-                idx = 2;
-            }
-        }
-        if idx == 0 {
-            if expand != 1 {
+        let fused = if expand != 1 && ExpandDepthwise::enabled(self.profile) {
+            self.expand_depthwise(prefix, x, cexp, k, s)?
+        } else {
+            None
+        };
+        // `h`: the depthwise output; `idx`: the index of the next layer in `block`.
+        let (h, mut idx) = match fused {
+            Some(y) => (y, 2),
+            None if expand != 1 => {
                 let p = format!("{prefix}.block.0");
                 let wb = self.conv_bn(&p, cexp, x.c, 1)?;
-                h = self.pointwise(&p, Stage::Backbone, x, FrameSet::Identity, wb, cexp, act, None, None);
-                idx = 1;
+                let e = self.pointwise(&p, Stage::Backbone, x, FrameSet::Identity, wb, cexp, act, None, None);
+                (self.depthwise(&format!("{prefix}.block.1"), e, k, s)?, 2)
             }
-            h = self.depthwise(&format!("{prefix}.block.{idx}"), h, k, s)?;
-            idx += 1;
-        }
+            None => (self.depthwise(&format!("{prefix}.block.0"), x, k, s)?, 1),
+        };
         let mut scale = None;
         if self.arch.se {
             let p = format!("{prefix}.block.{idx}");

@@ -198,31 +198,44 @@ fn check_depthwise(p: &Depthwise, st: Storage, frames: u32, slots: u32, seed: u6
     )
     .expect("depthwise runs");
     let mut e = Expect::zeros(slots as usize * ho * wo * cp);
-    for k in 0..slots as usize {
-        let f = fl[k] as usize;
-        for oy in 0..ho {
-            for ox in 0..wo {
-                for c in 0..p.c as usize {
-                    let (mut acc, mut abs) = (b[c] as f64, (b[c] as f64).abs());
-                    for ky in 0..ks {
-                        for kx in 0..ks {
-                            let iy = (oy * p.stride as usize + ky) as i64 - p.pad_t as i64;
-                            let ix = (ox * p.stride as usize + kx) as i64 - p.pad_l as i64;
-                            if iy < 0 || ix < 0 || iy >= h as i64 || ix >= w as i64 {
-                                continue;
-                            }
-                            let t = x[((f * h + iy as usize) * w + ix as usize) * cp + c] as f64
-                                * wt[(ky * ks + kx) * cp + c] as f64;
-                            acc += t;
-                            abs += t.abs();
+    for (k, &f) in fl.iter().enumerate() {
+        let frame = f as usize * h * w * cp;
+        depthwise_ref(p, &wt, &b, k, |j| (x[frame + j] as f64, 0.0), &mut e);
+    }
+    e.stored_as(st.y).check(&format!("{p:?} {st:?}"), &load(&out, slots as usize * ho * wo * cp, st.y));
+}
+
+/// The f64 depthwise reference of frame slot `k` into `e`, over the real channels (padded
+/// ones stay 0). `input(j)` is the input map's value and tolerance at
+/// `j = (iy * w + ix) * cp + c`: tolerance 0 for a stored map, an upstream layer's for a
+/// computed one, carried through each tap's |weight| (and 1.2x through the activation).
+fn depthwise_ref(p: &Depthwise, wt: &[f32], b: &[f32], k: usize, input: impl Fn(usize) -> (f64, f64), e: &mut Expect) {
+    let cp = pad4(p.c) as usize;
+    let (h, w, ho, wo, ks) = (p.h as usize, p.w as usize, p.ho as usize, p.wo as usize, p.ks as usize);
+    for oy in 0..ho {
+        for ox in 0..wo {
+            for c in 0..p.c as usize {
+                let (mut acc, mut abs, mut carried) = (b[c] as f64, (b[c] as f64).abs(), 0.0);
+                for ky in 0..ks {
+                    for kx in 0..ks {
+                        let iy = (oy * p.stride as usize + ky) as i64 - p.pad_t as i64;
+                        let ix = (ox * p.stride as usize + kx) as i64 - p.pad_l as i64;
+                        if iy < 0 || ix < 0 || iy >= h as i64 || ix >= w as i64 {
+                            continue;
                         }
+                        let (v, tol) = input((iy as usize * w + ix as usize) * cp + c);
+                        let tap = wt[(ky * ks + kx) * cp + c] as f64;
+                        acc += v * tap;
+                        abs += (v * tap).abs();
+                        carried += tol * tap.abs();
                     }
-                    e.set(((k * ho + oy) * wo + ox) * cp + c, acc, abs, p.act);
                 }
+                let i = ((k * ho + oy) * wo + ox) * cp + c;
+                e.set(i, acc, abs, p.act);
+                e.tol[i] += 1.2 * carried;
             }
         }
     }
-    e.stored_as(st.y).check(&format!("{p:?} {st:?}"), &load(&out, slots as usize * ho * wo * cp, st.y));
 }
 
 /// The fused expand + depthwise kernel against the two layers in f64: the expanded map with
@@ -232,7 +245,22 @@ fn check_expand_dw(p: &ExpandDepthwise, st: Storage, frames: u32, slots: u32, se
     let mut rng = Rng::new(seed);
     let (kp, cp) = (pad4(p.k) as usize, pad4(p.c) as usize);
     let (h, w, ho, wo) = (p.h as usize, p.w as usize, p.ho as usize, p.wo as usize);
-    let (ks, stride) = (p.ks() as usize, p.stride() as usize);
+    let ks = p.ks() as usize;
+    // The depthwise half, for its reference.
+    let dw = Depthwise {
+        h: p.h,
+        w: p.w,
+        c: p.c,
+        ho: p.ho,
+        wo: p.wo,
+        ks: p.ks(),
+        stride: p.stride(),
+        pad_t: p.pad_t,
+        pad_l: p.pad_l,
+        act: p.act,
+        variant: Variant::Tiled,
+        packed: false,
+    };
     let (xb, x) = stored(&rng.padded(frames as usize, h * w, p.k, 1.0), st.x);
     let ws = (3.0 / p.k as f32).sqrt();
     let mut we = vec![0f32; kp * cp];
@@ -270,30 +298,7 @@ fn check_expand_dw(p: &ExpandDepthwise, st: Storage, frames: u32, slots: u32, se
                 ex.set(px * cp + o, acc, abs, p.act);
             }
         }
-        for oy in 0..ho {
-            for ox in 0..wo {
-                for c in 0..cp {
-                    let (mut acc, mut abs, mut carried) = (bd[c] as f64, (bd[c] as f64).abs(), 0.0);
-                    for ky in 0..ks {
-                        for kx in 0..ks {
-                            let iy = (oy * stride + ky) as i64 - p.pad_t as i64;
-                            let ix = (ox * stride + kx) as i64 - p.pad_l as i64;
-                            if iy < 0 || ix < 0 || iy >= h as i64 || ix >= w as i64 {
-                                continue;
-                            }
-                            let j = (iy as usize * w + ix as usize) * cp + c;
-                            let tap = wd[(ky * ks + kx) * cp + c] as f64;
-                            acc += ex.v[j] * tap;
-                            abs += (ex.v[j] * tap).abs();
-                            carried += ex.tol[j] * tap.abs();
-                        }
-                    }
-                    let i = ((k * ho + oy) * wo + ox) * cp + c;
-                    e.set(i, acc, abs, p.act);
-                    e.tol[i] += 1.2 * carried;
-                }
-            }
-        }
+        depthwise_ref(&dw, &wd, &bd, k, |j| (ex.v[j], ex.tol[j]), &mut e);
     }
     e.stored_as(st.y).check(&format!("{p:?} {st:?}"), &load(&out, slots as usize * ho * wo * cp, st.y));
 }

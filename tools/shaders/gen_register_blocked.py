@@ -37,6 +37,9 @@ ACT = """fn act(v: vec4<f32>) -> vec4<f32> {
 }
 """
 
+# The depthwise kernels' activations: no sigmoid (no depthwise or fused layer uses one).
+ACT_NO_SIGMOID = ACT.replace("        case 4u: { return vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-v)); }\n", "")
+
 
 STORAGE_NOTE = """// Storage types: XS of the activations read (x, res), YS of the output (y). The host
 // rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.
@@ -536,7 +539,7 @@ override ACT: u32 = 0u;
 @group(0) @binding(3) var<storage, read> frames: array<u32>;
 @group(0) @binding(4) var<storage, read_write> y: array<vec4<f32>>;
 
-""" + ACT.replace("        case 4u: { return vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-v)); }\n", "")
+""" + ACT_NO_SIGMOID
 
 
 def dw_taps(ks, indent):
@@ -755,7 +758,7 @@ override ACT: u32 = 0u;
 @group(0) @binding(5) var<storage, read> frames: array<u32>;
 @group(0) @binding(6) var<storage, read_write> y: array<vec4<f32>>;
 
-""" + ACT.replace("        case 4u: { return vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-v)); }\n", "") + f"""
+""" + ACT_NO_SIGMOID + f"""
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {{
     let xb = (WO + RX - 1u) / RX;
