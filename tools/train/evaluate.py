@@ -67,7 +67,12 @@ def matches(dets, gts):
 
 def ap50(dets, gts):
     """dets: list per image of (boxes [N,4], scores [N]); gts: list of [M,4]. VOC all-point AP."""
-    recs, npos = matches(dets, gts)
+    return ap_of(*matches(dets, gts))
+
+
+def ap_of(recs, npos):
+    """AP from matches(): (score, tp) per detection and the number of ground-truth boxes."""
+    recs = list(recs)
     if not recs or npos == 0:
         return 0.0, np.zeros(0), np.zeros(0)
     recs.sort(key=lambda r: -r[0])
@@ -80,6 +85,23 @@ def ap50(dets, gts):
         mpre[i] = max(mpre[i], mpre[i + 1])
     idx = np.where(mrec[1:] != mrec[:-1])[0]
     return float(np.sum((mrec[idx + 1] - mrec[idx]) * mpre[idx + 1])), rec, prec
+
+
+def paired_bootstrap(res_a, res_b, gts, n=2000, seed=0):
+    """AP50(b) - AP50(a) over `n` resamples of the images (the same images for both models):
+    (5th, 50th, 95th percentile, share of resamples where b is better). On 43 images one
+    photo with many people moves AP50 by a few hundredths; this says whether a gain is more."""
+    rng = np.random.default_rng(seed)
+    per = [[matches([r[i]], [gts[i]]) for i in range(len(gts))] for r in (res_a, res_b)]  # matching is per image
+    d = []
+    for _ in range(n):
+        ix = rng.integers(0, len(gts), len(gts))
+        a_, b_ = ([x for i in ix for x in p[i][0]] for p in per)
+        npos = sum(per[0][i][1] for i in ix)
+        d.append(ap_of(b_, npos)[0] - ap_of(a_, npos)[0])
+    d = np.array(d)
+    return dict(p5=float(np.percentile(d, 5)), p50=float(np.percentile(d, 50)), p95=float(np.percentile(d, 95)),
+                b_better=float((d > 0).mean()), resamples=n)
 
 
 def gate_metrics(res, items, thr, min_score=0.5):
@@ -206,6 +228,11 @@ def main():
             idx = subsets["coco128-held (COCO GT)"]
             keep = [(res[i][0], res[i][1]) if res[i][2] > thr else (res[i][0][:0], res[i][1][:0]) for i in idx]
             r["AP50 coco128-held gated"] = round(ap50(keep, [gts[i] for i in idx])[0], 4)
+    names = [n for n in report["models"] if n != "teacher"]
+    idx = subsets["coco128-held (COCO GT)"]
+    for name in names[1:]:  # each model against the first one named
+        ra, rb = ([(allres[n][i][0], allres[n][i][1]) for i in idx] for n in (names[0], name))
+        report["models"][name]["AP50 coco128-held minus " + names[0]] = paired_bootstrap(ra, rb, [gts[i] for i in idx])
     json.dump(report, open(os.path.join(a.out, "report.json"), "w"), indent=1)
     import matplotlib
     matplotlib.use("Agg")
@@ -246,6 +273,11 @@ def main():
     L += ["", "Best F1 over all held-out person boxes (IoU 0.5, score grid 0.05): " + ", ".join(
         f"{n} {r['max_F1']['f1']:.3f} at score {r['max_F1']['score']:g} (P {r['max_F1']['precision']:.3f}, "
         f"R {r['max_F1']['recall']:.3f})" for n, r in report["models"].items() if "max_F1" in r)]
+    for name in names[1:]:
+        b = report["models"][name]["AP50 coco128-held minus " + names[0]]
+        L += ["", f"AP50 coco128-held, {name} minus {names[0]}, paired bootstrap over the {len(idx)} images "
+              f"({b['resamples']} resamples): median {b['p50']:+.3f}, 90 % interval [{b['p5']:+.3f}, {b['p95']:+.3f}], "
+              f"{name} better in {100 * b['b_better']:.0f} % of resamples"]
     L += ["", "![PR](pr.png)", ""]
     open(os.path.join(a.out, "report.md"), "w").write("\n".join(L))
     print("\n".join(L))

@@ -128,15 +128,26 @@ def cmd_views_r2(a):
           "boxes", sum(len(b) for b in boxes))
 
 
+def load_init(path):
+    """A checkpoint's model state: a `train`/`gate` output (.pt), or an exported safetensors file
+    such as the shipped weights/person.safetensors (f16 there, widened to f32 here)."""
+    if path.endswith(".safetensors"):
+        from safetensors.torch import load_file
+        return {k: v.float() for k, v in load_file(path).items()}
+    return torch.load(path, weights_only=False)["model"]
+
+
 def init_model(a):
     """Model with the right backbone init (features.0..5 weights are what the cache used)."""
-    m = build(a.arch)
+    src = load_init(a.init) if a.init else None
+    # an init with a narrower gate (the shipped file's is 64 wide) keeps its width
+    gw = src["gate.conv.weight"].shape[0] if src and "gate.conv.weight" in src else 256
+    m = build(a.arch, gate_width=gw)
     if a.arch == "efficientnet_lite0":
         m.load_state_dict(lite0_backbone_sd(), strict=False)
     else:
         m.load_state_dict(torch.load(a.mimic, weights_only=True), strict=False)
     if a.init:  # e.g. the trained lite0 for b0: features.6.. + extras/head/gate
-        src = torch.load(a.init, weights_only=False)["model"]
         if a.arch == "efficientnet_b0":
             feats = {k: v for k, v in src.items() if k.startswith("backbone.features")}
             mapped = lite0_to_b0(feats)
@@ -184,7 +195,9 @@ def cmd_cache(a):
                 t5.append(x.half())
         if a.freeze == 8:
             t8.append(x.half())
-    out = dict(t3=torch.cat(t3), t5=torch.cat(t5), boxes=v["boxes"], meta=v["meta"], freeze=a.freeze)
+    out = dict(t3=torch.cat(t3), boxes=v["boxes"], meta=v["meta"], freeze=a.freeze)
+    if t5:  # --freeze 3 stops at features.3: training recomputes features.4..5
+        out["t5"] = torch.cat(t5)
     if t8:
         out["t8"] = torch.cat(t8)
     torch.save(out, a.out)
@@ -301,7 +314,8 @@ def cmd_train(a):
             for gr, b_ in zip(opt.param_groups, base):
                 gr["lr"] = b_ * lr_f
             idx = order[s_ * a.bs:(s_ + 1) * a.bs]
-            t3, t5 = c["t3"][idx].float(), c["t5"][idx].float()
+            t3 = c["t3"][idx].float()
+            t5 = c["t5"][idx].float() if a.freeze != 3 else None  # freeze 3: recomputed
             t8 = c["t8"][idx].float() if use_t8 else None
             tg = [dict(boxes=c["boxes"][j], labels=torch.ones(len(c["boxes"][j]), dtype=torch.int64))
                   for j in idx.tolist()]
