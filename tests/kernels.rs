@@ -205,6 +205,12 @@ fn check_depthwise(p: &Depthwise, st: Storage, frames: u32, slots: u32, seed: u6
     e.stored_as(st.y).check(&format!("{p:?} {st:?}"), &load(&out, slots as usize * ho * wo * cp, st.y));
 }
 
+/// Input coordinate of output `o`'s tap `k` along one axis of `n` (stride, leading padding),
+/// or `None` where the tap falls in the zero padding. Shared by the conv and depthwise references.
+fn tap_at(o: usize, k: usize, stride: u32, pad: u32, n: usize) -> Option<usize> {
+    (o * stride as usize + k).checked_sub(pad as usize).filter(|&i| i < n)
+}
+
 /// The f64 depthwise reference of frame slot `k` into `e`, over the real channels (padded
 /// ones stay 0). `input(j)` is the input map's value and tolerance at
 /// `j = (iy * w + ix) * cp + c`: tolerance 0 for a stored map, an upstream layer's for a
@@ -218,12 +224,12 @@ fn depthwise_ref(p: &Depthwise, wt: &[f32], b: &[f32], k: usize, input: impl Fn(
                 let (mut acc, mut abs, mut carried) = (b[c] as f64, (b[c] as f64).abs(), 0.0);
                 for ky in 0..ks {
                     for kx in 0..ks {
-                        let iy = (oy * p.stride as usize + ky) as i64 - p.pad_t as i64;
-                        let ix = (ox * p.stride as usize + kx) as i64 - p.pad_l as i64;
-                        if iy < 0 || ix < 0 || iy >= h as i64 || ix >= w as i64 {
+                        let (Some(iy), Some(ix)) =
+                            (tap_at(oy, ky, p.stride, p.pad_t, h), tap_at(ox, kx, p.stride, p.pad_l, w))
+                        else {
                             continue;
-                        }
-                        let (v, tol) = input((iy as usize * w + ix as usize) * cp + c);
+                        };
+                        let (v, tol) = input((iy * w + ix) * cp + c);
                         let tap = wt[(ky * ks + kx) * cp + c] as f64;
                         acc += v * tap;
                         abs += (v * tap).abs();
@@ -340,13 +346,13 @@ fn check_conv(p: &Conv2d, st: Storage, frames: u32, slots: u32, seed: u64) {
                     let (mut acc, mut abs) = (b[co] as f64, (b[co] as f64).abs());
                     for ky in 0..kh {
                         for kx in 0..kw {
-                            let iy = (oy * p.stride as usize + ky) as i64 - p.pad_t as i64;
-                            let ix = (ox * p.stride as usize + kx) as i64 - p.pad_l as i64;
-                            if iy < 0 || ix < 0 || iy >= h as i64 || ix >= w as i64 {
+                            let (Some(iy), Some(ix)) =
+                                (tap_at(oy, ky, p.stride, p.pad_t, h), tap_at(ox, kx, p.stride, p.pad_l, w))
+                            else {
                                 continue;
-                            }
+                            };
                             for ci in 0..p.ci as usize {
-                                let t = x[((f * h + iy as usize) * w + ix as usize) * cip + ci] as f64
+                                let t = x[((f * h + iy) * w + ix) * cip + ci] as f64
                                     * wt[((ky * kw + kx) * cip + ci) * cop + co] as f64;
                                 acc += t;
                                 abs += t.abs();
