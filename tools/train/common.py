@@ -26,6 +26,19 @@ def fold_tf_norm(sd, prefix="backbone.features.0."):
     sd[prefix + "1.running_mean"] = sd[prefix + "1.running_mean"] - const
 
 
+def load_state(path):
+    """(model state, metadata) of an exported safetensors file (f16 there, widened to f32 here;
+    its metadata) or of a `train.py` checkpoint (.pt; metadata: its arch)."""
+    if path.endswith(".safetensors"):
+        from safetensors import safe_open
+        from safetensors.torch import load_file
+        with safe_open(path, "pt") as f:
+            meta = f.metadata()
+        return {k: v.float() for k, v in load_file(path).items()}, meta
+    ck = torch.load(path, weights_only=False)
+    return ck["model"], dict(arch=ck["args"]["arch"])
+
+
 def lite0_backbone_sd():
     sd, _, _ = convert(load_raw())
     fold_tf_norm(sd)

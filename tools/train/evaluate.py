@@ -19,7 +19,7 @@ from PIL import Image
 from torchvision.ops import box_iou
 from tqdm import tqdm
 
-from common import SCRATCH, build, gated_infer
+from common import SCRATCH, build, gated_infer, load_state
 
 
 PAUSE = os.environ.get("TRAIN_PAUSE_FILE", "/work/scratch/PAUSE")
@@ -31,15 +31,7 @@ def pause():
 
 
 def load_model(path):
-    if path.endswith(".safetensors"):
-        from safetensors import safe_open
-        from safetensors.torch import load_file
-        with safe_open(path, "pt") as f:
-            meta = f.metadata()
-        sd = {k: v.float() for k, v in load_file(path).items()}
-    else:
-        ck = torch.load(path, weights_only=False)
-        sd, meta = ck["model"], dict(arch=ck["args"]["arch"])
+    sd, meta = load_state(path)
     m = build(meta["arch"], gate_width=sd["gate.conv.weight"].shape[0])
     m.load_state_dict(sd, strict=False)
     return m.eval(), meta

@@ -27,7 +27,7 @@ from torchvision.ops import boxes as box_ops
 from tqdm import tqdm
 
 from augment import make_aug
-from common import MEAN, SCRATCH, STD, build, lite0_backbone_sd, lite0_to_b0
+from common import MEAN, SCRATCH, STD, build, lite0_backbone_sd, lite0_to_b0, load_state
 from gated_ssd.model import Gate
 
 torch.set_num_threads(2)
@@ -128,21 +128,13 @@ def cmd_views_r2(a):
           "boxes", sum(len(b) for b in boxes))
 
 
-def load_init(path):
-    """A checkpoint's model state: a `train`/`gate` output (.pt), or an exported safetensors file
-    such as the shipped weights/person.safetensors (f16 there, widened to f32 here)."""
-    if path.endswith(".safetensors"):
-        from safetensors.torch import load_file
-        return {k: v.float() for k, v in load_file(path).items()}
-    return torch.load(path, weights_only=False)["model"]
-
-
 def init_model(a):
     """Model with the right backbone init (features.0..5 weights are what the cache used)."""
-    src = load_init(a.init) if a.init else None
+    # --init: a train/gate checkpoint (.pt) or an exported file such as weights/person.safetensors
+    src = load_state(a.init)[0] if a.init else None
     # an init with a narrower gate (the shipped file's is 64 wide) keeps its width
-    gw = src["gate.conv.weight"].shape[0] if src and "gate.conv.weight" in src else 256
-    m = build(a.arch, gate_width=gw)
+    gw = {"gate_width": src["gate.conv.weight"].shape[0]} if src and "gate.conv.weight" in src else {}
+    m = build(a.arch, **gw)
     if a.arch == "efficientnet_lite0":
         m.load_state_dict(lite0_backbone_sd(), strict=False)
     else:
