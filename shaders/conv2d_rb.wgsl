@@ -639,46 +639,78 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
     }
+    var bb0 = vec4<f32>(0.0);
+    {
+        bb0 = bias[nc0];
+    }
+    var bb1 = vec4<f32>(0.0);
+    if (CN > 1u) {
+        bb1 = bias[nc1];
+    }
+    var bb2 = vec4<f32>(0.0);
+    if (CN > 2u) {
+        bb2 = bias[nc2];
+    }
+    var bb3 = vec4<f32>(0.0);
+    if (CN > 3u) {
+        bb3 = bias[nc3];
+    }
+    var bb4 = vec4<f32>(0.0);
+    if (CN > 4u) {
+        bb4 = bias[nc4];
+    }
+    var bb5 = vec4<f32>(0.0);
+    if (CN > 5u) {
+        bb5 = bias[nc5];
+    }
+    var bb6 = vec4<f32>(0.0);
+    if (CN > 6u) {
+        bb6 = bias[nc6];
+    }
+    var bb7 = vec4<f32>(0.0);
+    if (CN > 7u) {
+        bb7 = bias[nc7];
+    }
     {
         if (p0 + 0u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 0u, n0 + 0u, act(acc0_0 + bias[n0 + 0u]));
+                    store(k, p0 + 0u, n0 + 0u, act(acc0_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 0u, n0 + 1u, act(acc0_1 + bias[n0 + 1u]));
+                    store(k, p0 + 0u, n0 + 1u, act(acc0_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 0u, n0 + 2u, act(acc0_2 + bias[n0 + 2u]));
+                    store(k, p0 + 0u, n0 + 2u, act(acc0_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 0u, n0 + 3u, act(acc0_3 + bias[n0 + 3u]));
+                    store(k, p0 + 0u, n0 + 3u, act(acc0_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 0u, n0 + 4u, act(acc0_4 + bias[n0 + 4u]));
+                    store(k, p0 + 0u, n0 + 4u, act(acc0_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 0u, n0 + 5u, act(acc0_5 + bias[n0 + 5u]));
+                    store(k, p0 + 0u, n0 + 5u, act(acc0_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 0u, n0 + 6u, act(acc0_6 + bias[n0 + 6u]));
+                    store(k, p0 + 0u, n0 + 6u, act(acc0_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 0u, n0 + 7u, act(acc0_7 + bias[n0 + 7u]));
+                    store(k, p0 + 0u, n0 + 7u, act(acc0_7 + bb7));
                 }
             }
         }
@@ -687,42 +719,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (p0 + 1u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 1u, n0 + 0u, act(acc1_0 + bias[n0 + 0u]));
+                    store(k, p0 + 1u, n0 + 0u, act(acc1_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 1u, n0 + 1u, act(acc1_1 + bias[n0 + 1u]));
+                    store(k, p0 + 1u, n0 + 1u, act(acc1_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 1u, n0 + 2u, act(acc1_2 + bias[n0 + 2u]));
+                    store(k, p0 + 1u, n0 + 2u, act(acc1_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 1u, n0 + 3u, act(acc1_3 + bias[n0 + 3u]));
+                    store(k, p0 + 1u, n0 + 3u, act(acc1_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 1u, n0 + 4u, act(acc1_4 + bias[n0 + 4u]));
+                    store(k, p0 + 1u, n0 + 4u, act(acc1_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 1u, n0 + 5u, act(acc1_5 + bias[n0 + 5u]));
+                    store(k, p0 + 1u, n0 + 5u, act(acc1_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 1u, n0 + 6u, act(acc1_6 + bias[n0 + 6u]));
+                    store(k, p0 + 1u, n0 + 6u, act(acc1_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 1u, n0 + 7u, act(acc1_7 + bias[n0 + 7u]));
+                    store(k, p0 + 1u, n0 + 7u, act(acc1_7 + bb7));
                 }
             }
         }
@@ -731,42 +763,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (p0 + 2u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 2u, n0 + 0u, act(acc2_0 + bias[n0 + 0u]));
+                    store(k, p0 + 2u, n0 + 0u, act(acc2_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 2u, n0 + 1u, act(acc2_1 + bias[n0 + 1u]));
+                    store(k, p0 + 2u, n0 + 1u, act(acc2_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 2u, n0 + 2u, act(acc2_2 + bias[n0 + 2u]));
+                    store(k, p0 + 2u, n0 + 2u, act(acc2_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 2u, n0 + 3u, act(acc2_3 + bias[n0 + 3u]));
+                    store(k, p0 + 2u, n0 + 3u, act(acc2_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 2u, n0 + 4u, act(acc2_4 + bias[n0 + 4u]));
+                    store(k, p0 + 2u, n0 + 4u, act(acc2_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 2u, n0 + 5u, act(acc2_5 + bias[n0 + 5u]));
+                    store(k, p0 + 2u, n0 + 5u, act(acc2_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 2u, n0 + 6u, act(acc2_6 + bias[n0 + 6u]));
+                    store(k, p0 + 2u, n0 + 6u, act(acc2_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 2u, n0 + 7u, act(acc2_7 + bias[n0 + 7u]));
+                    store(k, p0 + 2u, n0 + 7u, act(acc2_7 + bb7));
                 }
             }
         }
@@ -775,42 +807,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (p0 + 3u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 3u, n0 + 0u, act(acc3_0 + bias[n0 + 0u]));
+                    store(k, p0 + 3u, n0 + 0u, act(acc3_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 3u, n0 + 1u, act(acc3_1 + bias[n0 + 1u]));
+                    store(k, p0 + 3u, n0 + 1u, act(acc3_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 3u, n0 + 2u, act(acc3_2 + bias[n0 + 2u]));
+                    store(k, p0 + 3u, n0 + 2u, act(acc3_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 3u, n0 + 3u, act(acc3_3 + bias[n0 + 3u]));
+                    store(k, p0 + 3u, n0 + 3u, act(acc3_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 3u, n0 + 4u, act(acc3_4 + bias[n0 + 4u]));
+                    store(k, p0 + 3u, n0 + 4u, act(acc3_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 3u, n0 + 5u, act(acc3_5 + bias[n0 + 5u]));
+                    store(k, p0 + 3u, n0 + 5u, act(acc3_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 3u, n0 + 6u, act(acc3_6 + bias[n0 + 6u]));
+                    store(k, p0 + 3u, n0 + 6u, act(acc3_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 3u, n0 + 7u, act(acc3_7 + bias[n0 + 7u]));
+                    store(k, p0 + 3u, n0 + 7u, act(acc3_7 + bb7));
                 }
             }
         }
@@ -819,42 +851,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (p0 + 4u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 4u, n0 + 0u, act(acc4_0 + bias[n0 + 0u]));
+                    store(k, p0 + 4u, n0 + 0u, act(acc4_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 4u, n0 + 1u, act(acc4_1 + bias[n0 + 1u]));
+                    store(k, p0 + 4u, n0 + 1u, act(acc4_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 4u, n0 + 2u, act(acc4_2 + bias[n0 + 2u]));
+                    store(k, p0 + 4u, n0 + 2u, act(acc4_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 4u, n0 + 3u, act(acc4_3 + bias[n0 + 3u]));
+                    store(k, p0 + 4u, n0 + 3u, act(acc4_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 4u, n0 + 4u, act(acc4_4 + bias[n0 + 4u]));
+                    store(k, p0 + 4u, n0 + 4u, act(acc4_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 4u, n0 + 5u, act(acc4_5 + bias[n0 + 5u]));
+                    store(k, p0 + 4u, n0 + 5u, act(acc4_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 4u, n0 + 6u, act(acc4_6 + bias[n0 + 6u]));
+                    store(k, p0 + 4u, n0 + 6u, act(acc4_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 4u, n0 + 7u, act(acc4_7 + bias[n0 + 7u]));
+                    store(k, p0 + 4u, n0 + 7u, act(acc4_7 + bb7));
                 }
             }
         }
@@ -863,42 +895,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (p0 + 5u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 5u, n0 + 0u, act(acc5_0 + bias[n0 + 0u]));
+                    store(k, p0 + 5u, n0 + 0u, act(acc5_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 5u, n0 + 1u, act(acc5_1 + bias[n0 + 1u]));
+                    store(k, p0 + 5u, n0 + 1u, act(acc5_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 5u, n0 + 2u, act(acc5_2 + bias[n0 + 2u]));
+                    store(k, p0 + 5u, n0 + 2u, act(acc5_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 5u, n0 + 3u, act(acc5_3 + bias[n0 + 3u]));
+                    store(k, p0 + 5u, n0 + 3u, act(acc5_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 5u, n0 + 4u, act(acc5_4 + bias[n0 + 4u]));
+                    store(k, p0 + 5u, n0 + 4u, act(acc5_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 5u, n0 + 5u, act(acc5_5 + bias[n0 + 5u]));
+                    store(k, p0 + 5u, n0 + 5u, act(acc5_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 5u, n0 + 6u, act(acc5_6 + bias[n0 + 6u]));
+                    store(k, p0 + 5u, n0 + 6u, act(acc5_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 5u, n0 + 7u, act(acc5_7 + bias[n0 + 7u]));
+                    store(k, p0 + 5u, n0 + 7u, act(acc5_7 + bb7));
                 }
             }
         }
@@ -907,42 +939,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (p0 + 6u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 6u, n0 + 0u, act(acc6_0 + bias[n0 + 0u]));
+                    store(k, p0 + 6u, n0 + 0u, act(acc6_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 6u, n0 + 1u, act(acc6_1 + bias[n0 + 1u]));
+                    store(k, p0 + 6u, n0 + 1u, act(acc6_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 6u, n0 + 2u, act(acc6_2 + bias[n0 + 2u]));
+                    store(k, p0 + 6u, n0 + 2u, act(acc6_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 6u, n0 + 3u, act(acc6_3 + bias[n0 + 3u]));
+                    store(k, p0 + 6u, n0 + 3u, act(acc6_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 6u, n0 + 4u, act(acc6_4 + bias[n0 + 4u]));
+                    store(k, p0 + 6u, n0 + 4u, act(acc6_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 6u, n0 + 5u, act(acc6_5 + bias[n0 + 5u]));
+                    store(k, p0 + 6u, n0 + 5u, act(acc6_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 6u, n0 + 6u, act(acc6_6 + bias[n0 + 6u]));
+                    store(k, p0 + 6u, n0 + 6u, act(acc6_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 6u, n0 + 7u, act(acc6_7 + bias[n0 + 7u]));
+                    store(k, p0 + 6u, n0 + 7u, act(acc6_7 + bb7));
                 }
             }
         }
@@ -951,42 +983,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (p0 + 7u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 7u, n0 + 0u, act(acc7_0 + bias[n0 + 0u]));
+                    store(k, p0 + 7u, n0 + 0u, act(acc7_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 7u, n0 + 1u, act(acc7_1 + bias[n0 + 1u]));
+                    store(k, p0 + 7u, n0 + 1u, act(acc7_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 7u, n0 + 2u, act(acc7_2 + bias[n0 + 2u]));
+                    store(k, p0 + 7u, n0 + 2u, act(acc7_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 7u, n0 + 3u, act(acc7_3 + bias[n0 + 3u]));
+                    store(k, p0 + 7u, n0 + 3u, act(acc7_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 7u, n0 + 4u, act(acc7_4 + bias[n0 + 4u]));
+                    store(k, p0 + 7u, n0 + 4u, act(acc7_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 7u, n0 + 5u, act(acc7_5 + bias[n0 + 5u]));
+                    store(k, p0 + 7u, n0 + 5u, act(acc7_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 7u, n0 + 6u, act(acc7_6 + bias[n0 + 6u]));
+                    store(k, p0 + 7u, n0 + 6u, act(acc7_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 7u, n0 + 7u, act(acc7_7 + bias[n0 + 7u]));
+                    store(k, p0 + 7u, n0 + 7u, act(acc7_7 + bb7));
                 }
             }
         }

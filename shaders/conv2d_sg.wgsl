@@ -1095,86 +1095,107 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
     }
+    let bm0 = bias[min(n0 + lane, co4n - 1u)];
+    var bm1 = bm0;
+    if (CN > 8u) {
+        bm1 = bias[min(n0 + 8u + lane, co4n - 1u)];
+    }
+    let bb0 = subgroupBroadcast(bm0, 0u);
+    let bb1 = subgroupBroadcast(bm0, 1u);
+    let bb2 = subgroupBroadcast(bm0, 2u);
+    let bb3 = subgroupBroadcast(bm0, 3u);
+    let bb4 = subgroupBroadcast(bm0, 4u);
+    let bb5 = subgroupBroadcast(bm0, 5u);
+    let bb6 = subgroupBroadcast(bm0, 6u);
+    let bb7 = subgroupBroadcast(bm0, 7u);
+    let bb8 = subgroupBroadcast(bm1, 0u);
+    let bb9 = subgroupBroadcast(bm1, 1u);
+    let bb10 = subgroupBroadcast(bm1, 2u);
+    let bb11 = subgroupBroadcast(bm1, 3u);
+    let bb12 = subgroupBroadcast(bm1, 4u);
+    let bb13 = subgroupBroadcast(bm1, 5u);
+    let bb14 = subgroupBroadcast(bm1, 6u);
+    let bb15 = subgroupBroadcast(bm1, 7u);
     {
         if (p0 + 0u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 0u, n0 + 0u, act(acc0_0 + bias[n0 + 0u]));
+                    store(k, p0 + 0u, n0 + 0u, act(acc0_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 0u, n0 + 1u, act(acc0_1 + bias[n0 + 1u]));
+                    store(k, p0 + 0u, n0 + 1u, act(acc0_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 0u, n0 + 2u, act(acc0_2 + bias[n0 + 2u]));
+                    store(k, p0 + 0u, n0 + 2u, act(acc0_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 0u, n0 + 3u, act(acc0_3 + bias[n0 + 3u]));
+                    store(k, p0 + 0u, n0 + 3u, act(acc0_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 0u, n0 + 4u, act(acc0_4 + bias[n0 + 4u]));
+                    store(k, p0 + 0u, n0 + 4u, act(acc0_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 0u, n0 + 5u, act(acc0_5 + bias[n0 + 5u]));
+                    store(k, p0 + 0u, n0 + 5u, act(acc0_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 0u, n0 + 6u, act(acc0_6 + bias[n0 + 6u]));
+                    store(k, p0 + 0u, n0 + 6u, act(acc0_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 0u, n0 + 7u, act(acc0_7 + bias[n0 + 7u]));
+                    store(k, p0 + 0u, n0 + 7u, act(acc0_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 0u, n0 + 8u, act(acc0_8 + bias[n0 + 8u]));
+                    store(k, p0 + 0u, n0 + 8u, act(acc0_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 0u, n0 + 9u, act(acc0_9 + bias[n0 + 9u]));
+                    store(k, p0 + 0u, n0 + 9u, act(acc0_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 0u, n0 + 10u, act(acc0_10 + bias[n0 + 10u]));
+                    store(k, p0 + 0u, n0 + 10u, act(acc0_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 0u, n0 + 11u, act(acc0_11 + bias[n0 + 11u]));
+                    store(k, p0 + 0u, n0 + 11u, act(acc0_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 0u, n0 + 12u, act(acc0_12 + bias[n0 + 12u]));
+                    store(k, p0 + 0u, n0 + 12u, act(acc0_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 0u, n0 + 13u, act(acc0_13 + bias[n0 + 13u]));
+                    store(k, p0 + 0u, n0 + 13u, act(acc0_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 0u, n0 + 14u, act(acc0_14 + bias[n0 + 14u]));
+                    store(k, p0 + 0u, n0 + 14u, act(acc0_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 0u, n0 + 15u, act(acc0_15 + bias[n0 + 15u]));
+                    store(k, p0 + 0u, n0 + 15u, act(acc0_15 + bb15));
                 }
             }
         }
@@ -1183,82 +1204,82 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         if (p0 + 1u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 1u, n0 + 0u, act(acc1_0 + bias[n0 + 0u]));
+                    store(k, p0 + 1u, n0 + 0u, act(acc1_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 1u, n0 + 1u, act(acc1_1 + bias[n0 + 1u]));
+                    store(k, p0 + 1u, n0 + 1u, act(acc1_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 1u, n0 + 2u, act(acc1_2 + bias[n0 + 2u]));
+                    store(k, p0 + 1u, n0 + 2u, act(acc1_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 1u, n0 + 3u, act(acc1_3 + bias[n0 + 3u]));
+                    store(k, p0 + 1u, n0 + 3u, act(acc1_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 1u, n0 + 4u, act(acc1_4 + bias[n0 + 4u]));
+                    store(k, p0 + 1u, n0 + 4u, act(acc1_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 1u, n0 + 5u, act(acc1_5 + bias[n0 + 5u]));
+                    store(k, p0 + 1u, n0 + 5u, act(acc1_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 1u, n0 + 6u, act(acc1_6 + bias[n0 + 6u]));
+                    store(k, p0 + 1u, n0 + 6u, act(acc1_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 1u, n0 + 7u, act(acc1_7 + bias[n0 + 7u]));
+                    store(k, p0 + 1u, n0 + 7u, act(acc1_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 1u, n0 + 8u, act(acc1_8 + bias[n0 + 8u]));
+                    store(k, p0 + 1u, n0 + 8u, act(acc1_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 1u, n0 + 9u, act(acc1_9 + bias[n0 + 9u]));
+                    store(k, p0 + 1u, n0 + 9u, act(acc1_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 1u, n0 + 10u, act(acc1_10 + bias[n0 + 10u]));
+                    store(k, p0 + 1u, n0 + 10u, act(acc1_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 1u, n0 + 11u, act(acc1_11 + bias[n0 + 11u]));
+                    store(k, p0 + 1u, n0 + 11u, act(acc1_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 1u, n0 + 12u, act(acc1_12 + bias[n0 + 12u]));
+                    store(k, p0 + 1u, n0 + 12u, act(acc1_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 1u, n0 + 13u, act(acc1_13 + bias[n0 + 13u]));
+                    store(k, p0 + 1u, n0 + 13u, act(acc1_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 1u, n0 + 14u, act(acc1_14 + bias[n0 + 14u]));
+                    store(k, p0 + 1u, n0 + 14u, act(acc1_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 1u, n0 + 15u, act(acc1_15 + bias[n0 + 15u]));
+                    store(k, p0 + 1u, n0 + 15u, act(acc1_15 + bb15));
                 }
             }
         }
@@ -1267,82 +1288,82 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         if (p0 + 2u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 2u, n0 + 0u, act(acc2_0 + bias[n0 + 0u]));
+                    store(k, p0 + 2u, n0 + 0u, act(acc2_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 2u, n0 + 1u, act(acc2_1 + bias[n0 + 1u]));
+                    store(k, p0 + 2u, n0 + 1u, act(acc2_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 2u, n0 + 2u, act(acc2_2 + bias[n0 + 2u]));
+                    store(k, p0 + 2u, n0 + 2u, act(acc2_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 2u, n0 + 3u, act(acc2_3 + bias[n0 + 3u]));
+                    store(k, p0 + 2u, n0 + 3u, act(acc2_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 2u, n0 + 4u, act(acc2_4 + bias[n0 + 4u]));
+                    store(k, p0 + 2u, n0 + 4u, act(acc2_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 2u, n0 + 5u, act(acc2_5 + bias[n0 + 5u]));
+                    store(k, p0 + 2u, n0 + 5u, act(acc2_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 2u, n0 + 6u, act(acc2_6 + bias[n0 + 6u]));
+                    store(k, p0 + 2u, n0 + 6u, act(acc2_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 2u, n0 + 7u, act(acc2_7 + bias[n0 + 7u]));
+                    store(k, p0 + 2u, n0 + 7u, act(acc2_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 2u, n0 + 8u, act(acc2_8 + bias[n0 + 8u]));
+                    store(k, p0 + 2u, n0 + 8u, act(acc2_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 2u, n0 + 9u, act(acc2_9 + bias[n0 + 9u]));
+                    store(k, p0 + 2u, n0 + 9u, act(acc2_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 2u, n0 + 10u, act(acc2_10 + bias[n0 + 10u]));
+                    store(k, p0 + 2u, n0 + 10u, act(acc2_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 2u, n0 + 11u, act(acc2_11 + bias[n0 + 11u]));
+                    store(k, p0 + 2u, n0 + 11u, act(acc2_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 2u, n0 + 12u, act(acc2_12 + bias[n0 + 12u]));
+                    store(k, p0 + 2u, n0 + 12u, act(acc2_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 2u, n0 + 13u, act(acc2_13 + bias[n0 + 13u]));
+                    store(k, p0 + 2u, n0 + 13u, act(acc2_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 2u, n0 + 14u, act(acc2_14 + bias[n0 + 14u]));
+                    store(k, p0 + 2u, n0 + 14u, act(acc2_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 2u, n0 + 15u, act(acc2_15 + bias[n0 + 15u]));
+                    store(k, p0 + 2u, n0 + 15u, act(acc2_15 + bb15));
                 }
             }
         }
@@ -1351,82 +1372,82 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         if (p0 + 3u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 3u, n0 + 0u, act(acc3_0 + bias[n0 + 0u]));
+                    store(k, p0 + 3u, n0 + 0u, act(acc3_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 3u, n0 + 1u, act(acc3_1 + bias[n0 + 1u]));
+                    store(k, p0 + 3u, n0 + 1u, act(acc3_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 3u, n0 + 2u, act(acc3_2 + bias[n0 + 2u]));
+                    store(k, p0 + 3u, n0 + 2u, act(acc3_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 3u, n0 + 3u, act(acc3_3 + bias[n0 + 3u]));
+                    store(k, p0 + 3u, n0 + 3u, act(acc3_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 3u, n0 + 4u, act(acc3_4 + bias[n0 + 4u]));
+                    store(k, p0 + 3u, n0 + 4u, act(acc3_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 3u, n0 + 5u, act(acc3_5 + bias[n0 + 5u]));
+                    store(k, p0 + 3u, n0 + 5u, act(acc3_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 3u, n0 + 6u, act(acc3_6 + bias[n0 + 6u]));
+                    store(k, p0 + 3u, n0 + 6u, act(acc3_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 3u, n0 + 7u, act(acc3_7 + bias[n0 + 7u]));
+                    store(k, p0 + 3u, n0 + 7u, act(acc3_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 3u, n0 + 8u, act(acc3_8 + bias[n0 + 8u]));
+                    store(k, p0 + 3u, n0 + 8u, act(acc3_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 3u, n0 + 9u, act(acc3_9 + bias[n0 + 9u]));
+                    store(k, p0 + 3u, n0 + 9u, act(acc3_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 3u, n0 + 10u, act(acc3_10 + bias[n0 + 10u]));
+                    store(k, p0 + 3u, n0 + 10u, act(acc3_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 3u, n0 + 11u, act(acc3_11 + bias[n0 + 11u]));
+                    store(k, p0 + 3u, n0 + 11u, act(acc3_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 3u, n0 + 12u, act(acc3_12 + bias[n0 + 12u]));
+                    store(k, p0 + 3u, n0 + 12u, act(acc3_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 3u, n0 + 13u, act(acc3_13 + bias[n0 + 13u]));
+                    store(k, p0 + 3u, n0 + 13u, act(acc3_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 3u, n0 + 14u, act(acc3_14 + bias[n0 + 14u]));
+                    store(k, p0 + 3u, n0 + 14u, act(acc3_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 3u, n0 + 15u, act(acc3_15 + bias[n0 + 15u]));
+                    store(k, p0 + 3u, n0 + 15u, act(acc3_15 + bb15));
                 }
             }
         }
@@ -1435,82 +1456,82 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         if (p0 + 4u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 4u, n0 + 0u, act(acc4_0 + bias[n0 + 0u]));
+                    store(k, p0 + 4u, n0 + 0u, act(acc4_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 4u, n0 + 1u, act(acc4_1 + bias[n0 + 1u]));
+                    store(k, p0 + 4u, n0 + 1u, act(acc4_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 4u, n0 + 2u, act(acc4_2 + bias[n0 + 2u]));
+                    store(k, p0 + 4u, n0 + 2u, act(acc4_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 4u, n0 + 3u, act(acc4_3 + bias[n0 + 3u]));
+                    store(k, p0 + 4u, n0 + 3u, act(acc4_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 4u, n0 + 4u, act(acc4_4 + bias[n0 + 4u]));
+                    store(k, p0 + 4u, n0 + 4u, act(acc4_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 4u, n0 + 5u, act(acc4_5 + bias[n0 + 5u]));
+                    store(k, p0 + 4u, n0 + 5u, act(acc4_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 4u, n0 + 6u, act(acc4_6 + bias[n0 + 6u]));
+                    store(k, p0 + 4u, n0 + 6u, act(acc4_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 4u, n0 + 7u, act(acc4_7 + bias[n0 + 7u]));
+                    store(k, p0 + 4u, n0 + 7u, act(acc4_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 4u, n0 + 8u, act(acc4_8 + bias[n0 + 8u]));
+                    store(k, p0 + 4u, n0 + 8u, act(acc4_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 4u, n0 + 9u, act(acc4_9 + bias[n0 + 9u]));
+                    store(k, p0 + 4u, n0 + 9u, act(acc4_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 4u, n0 + 10u, act(acc4_10 + bias[n0 + 10u]));
+                    store(k, p0 + 4u, n0 + 10u, act(acc4_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 4u, n0 + 11u, act(acc4_11 + bias[n0 + 11u]));
+                    store(k, p0 + 4u, n0 + 11u, act(acc4_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 4u, n0 + 12u, act(acc4_12 + bias[n0 + 12u]));
+                    store(k, p0 + 4u, n0 + 12u, act(acc4_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 4u, n0 + 13u, act(acc4_13 + bias[n0 + 13u]));
+                    store(k, p0 + 4u, n0 + 13u, act(acc4_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 4u, n0 + 14u, act(acc4_14 + bias[n0 + 14u]));
+                    store(k, p0 + 4u, n0 + 14u, act(acc4_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 4u, n0 + 15u, act(acc4_15 + bias[n0 + 15u]));
+                    store(k, p0 + 4u, n0 + 15u, act(acc4_15 + bb15));
                 }
             }
         }
@@ -1519,82 +1540,82 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         if (p0 + 5u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 5u, n0 + 0u, act(acc5_0 + bias[n0 + 0u]));
+                    store(k, p0 + 5u, n0 + 0u, act(acc5_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 5u, n0 + 1u, act(acc5_1 + bias[n0 + 1u]));
+                    store(k, p0 + 5u, n0 + 1u, act(acc5_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 5u, n0 + 2u, act(acc5_2 + bias[n0 + 2u]));
+                    store(k, p0 + 5u, n0 + 2u, act(acc5_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 5u, n0 + 3u, act(acc5_3 + bias[n0 + 3u]));
+                    store(k, p0 + 5u, n0 + 3u, act(acc5_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 5u, n0 + 4u, act(acc5_4 + bias[n0 + 4u]));
+                    store(k, p0 + 5u, n0 + 4u, act(acc5_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 5u, n0 + 5u, act(acc5_5 + bias[n0 + 5u]));
+                    store(k, p0 + 5u, n0 + 5u, act(acc5_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 5u, n0 + 6u, act(acc5_6 + bias[n0 + 6u]));
+                    store(k, p0 + 5u, n0 + 6u, act(acc5_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 5u, n0 + 7u, act(acc5_7 + bias[n0 + 7u]));
+                    store(k, p0 + 5u, n0 + 7u, act(acc5_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 5u, n0 + 8u, act(acc5_8 + bias[n0 + 8u]));
+                    store(k, p0 + 5u, n0 + 8u, act(acc5_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 5u, n0 + 9u, act(acc5_9 + bias[n0 + 9u]));
+                    store(k, p0 + 5u, n0 + 9u, act(acc5_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 5u, n0 + 10u, act(acc5_10 + bias[n0 + 10u]));
+                    store(k, p0 + 5u, n0 + 10u, act(acc5_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 5u, n0 + 11u, act(acc5_11 + bias[n0 + 11u]));
+                    store(k, p0 + 5u, n0 + 11u, act(acc5_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 5u, n0 + 12u, act(acc5_12 + bias[n0 + 12u]));
+                    store(k, p0 + 5u, n0 + 12u, act(acc5_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 5u, n0 + 13u, act(acc5_13 + bias[n0 + 13u]));
+                    store(k, p0 + 5u, n0 + 13u, act(acc5_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 5u, n0 + 14u, act(acc5_14 + bias[n0 + 14u]));
+                    store(k, p0 + 5u, n0 + 14u, act(acc5_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 5u, n0 + 15u, act(acc5_15 + bias[n0 + 15u]));
+                    store(k, p0 + 5u, n0 + 15u, act(acc5_15 + bb15));
                 }
             }
         }
@@ -1603,82 +1624,82 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         if (p0 + 6u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 6u, n0 + 0u, act(acc6_0 + bias[n0 + 0u]));
+                    store(k, p0 + 6u, n0 + 0u, act(acc6_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 6u, n0 + 1u, act(acc6_1 + bias[n0 + 1u]));
+                    store(k, p0 + 6u, n0 + 1u, act(acc6_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 6u, n0 + 2u, act(acc6_2 + bias[n0 + 2u]));
+                    store(k, p0 + 6u, n0 + 2u, act(acc6_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 6u, n0 + 3u, act(acc6_3 + bias[n0 + 3u]));
+                    store(k, p0 + 6u, n0 + 3u, act(acc6_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 6u, n0 + 4u, act(acc6_4 + bias[n0 + 4u]));
+                    store(k, p0 + 6u, n0 + 4u, act(acc6_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 6u, n0 + 5u, act(acc6_5 + bias[n0 + 5u]));
+                    store(k, p0 + 6u, n0 + 5u, act(acc6_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 6u, n0 + 6u, act(acc6_6 + bias[n0 + 6u]));
+                    store(k, p0 + 6u, n0 + 6u, act(acc6_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 6u, n0 + 7u, act(acc6_7 + bias[n0 + 7u]));
+                    store(k, p0 + 6u, n0 + 7u, act(acc6_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 6u, n0 + 8u, act(acc6_8 + bias[n0 + 8u]));
+                    store(k, p0 + 6u, n0 + 8u, act(acc6_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 6u, n0 + 9u, act(acc6_9 + bias[n0 + 9u]));
+                    store(k, p0 + 6u, n0 + 9u, act(acc6_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 6u, n0 + 10u, act(acc6_10 + bias[n0 + 10u]));
+                    store(k, p0 + 6u, n0 + 10u, act(acc6_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 6u, n0 + 11u, act(acc6_11 + bias[n0 + 11u]));
+                    store(k, p0 + 6u, n0 + 11u, act(acc6_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 6u, n0 + 12u, act(acc6_12 + bias[n0 + 12u]));
+                    store(k, p0 + 6u, n0 + 12u, act(acc6_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 6u, n0 + 13u, act(acc6_13 + bias[n0 + 13u]));
+                    store(k, p0 + 6u, n0 + 13u, act(acc6_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 6u, n0 + 14u, act(acc6_14 + bias[n0 + 14u]));
+                    store(k, p0 + 6u, n0 + 14u, act(acc6_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 6u, n0 + 15u, act(acc6_15 + bias[n0 + 15u]));
+                    store(k, p0 + 6u, n0 + 15u, act(acc6_15 + bb15));
                 }
             }
         }
@@ -1687,82 +1708,82 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         if (p0 + 7u < npix) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 7u, n0 + 0u, act(acc7_0 + bias[n0 + 0u]));
+                    store(k, p0 + 7u, n0 + 0u, act(acc7_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 7u, n0 + 1u, act(acc7_1 + bias[n0 + 1u]));
+                    store(k, p0 + 7u, n0 + 1u, act(acc7_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 7u, n0 + 2u, act(acc7_2 + bias[n0 + 2u]));
+                    store(k, p0 + 7u, n0 + 2u, act(acc7_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 7u, n0 + 3u, act(acc7_3 + bias[n0 + 3u]));
+                    store(k, p0 + 7u, n0 + 3u, act(acc7_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 7u, n0 + 4u, act(acc7_4 + bias[n0 + 4u]));
+                    store(k, p0 + 7u, n0 + 4u, act(acc7_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 7u, n0 + 5u, act(acc7_5 + bias[n0 + 5u]));
+                    store(k, p0 + 7u, n0 + 5u, act(acc7_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 7u, n0 + 6u, act(acc7_6 + bias[n0 + 6u]));
+                    store(k, p0 + 7u, n0 + 6u, act(acc7_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 7u, n0 + 7u, act(acc7_7 + bias[n0 + 7u]));
+                    store(k, p0 + 7u, n0 + 7u, act(acc7_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 7u, n0 + 8u, act(acc7_8 + bias[n0 + 8u]));
+                    store(k, p0 + 7u, n0 + 8u, act(acc7_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 7u, n0 + 9u, act(acc7_9 + bias[n0 + 9u]));
+                    store(k, p0 + 7u, n0 + 9u, act(acc7_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 7u, n0 + 10u, act(acc7_10 + bias[n0 + 10u]));
+                    store(k, p0 + 7u, n0 + 10u, act(acc7_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 7u, n0 + 11u, act(acc7_11 + bias[n0 + 11u]));
+                    store(k, p0 + 7u, n0 + 11u, act(acc7_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 7u, n0 + 12u, act(acc7_12 + bias[n0 + 12u]));
+                    store(k, p0 + 7u, n0 + 12u, act(acc7_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 7u, n0 + 13u, act(acc7_13 + bias[n0 + 13u]));
+                    store(k, p0 + 7u, n0 + 13u, act(acc7_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 7u, n0 + 14u, act(acc7_14 + bias[n0 + 14u]));
+                    store(k, p0 + 7u, n0 + 14u, act(acc7_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 7u, n0 + 15u, act(acc7_15 + bias[n0 + 15u]));
+                    store(k, p0 + 7u, n0 + 15u, act(acc7_15 + bb15));
                 }
             }
         }

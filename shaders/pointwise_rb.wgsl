@@ -523,13 +523,45 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
     }
+    var bb0 = vec4<f32>(0.0);
+    {
+        bb0 = bias[nc0];
+    }
+    var bb1 = vec4<f32>(0.0);
+    if (CN > 1u) {
+        bb1 = bias[nc1];
+    }
+    var bb2 = vec4<f32>(0.0);
+    if (CN > 2u) {
+        bb2 = bias[nc2];
+    }
+    var bb3 = vec4<f32>(0.0);
+    if (CN > 3u) {
+        bb3 = bias[nc3];
+    }
+    var bb4 = vec4<f32>(0.0);
+    if (CN > 4u) {
+        bb4 = bias[nc4];
+    }
+    var bb5 = vec4<f32>(0.0);
+    if (CN > 5u) {
+        bb5 = bias[nc5];
+    }
+    var bb6 = vec4<f32>(0.0);
+    if (CN > 6u) {
+        bb6 = bias[nc6];
+    }
+    var bb7 = vec4<f32>(0.0);
+    if (CN > 7u) {
+        bb7 = bias[nc7];
+    }
     {
         let m = m0 + 0u;
         if (m < M) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc0_0 + bias[n]);
+                    var v = act(acc0_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -539,7 +571,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc0_1 + bias[n]);
+                    var v = act(acc0_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -549,7 +581,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc0_2 + bias[n]);
+                    var v = act(acc0_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -559,7 +591,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc0_3 + bias[n]);
+                    var v = act(acc0_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -569,7 +601,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc0_4 + bias[n]);
+                    var v = act(acc0_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -579,7 +611,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc0_5 + bias[n]);
+                    var v = act(acc0_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -589,7 +621,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc0_6 + bias[n]);
+                    var v = act(acc0_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -599,7 +631,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc0_7 + bias[n]);
+                    var v = act(acc0_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -614,7 +646,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc1_0 + bias[n]);
+                    var v = act(acc1_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -624,7 +656,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc1_1 + bias[n]);
+                    var v = act(acc1_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -634,7 +666,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc1_2 + bias[n]);
+                    var v = act(acc1_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -644,7 +676,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc1_3 + bias[n]);
+                    var v = act(acc1_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -654,7 +686,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc1_4 + bias[n]);
+                    var v = act(acc1_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -664,7 +696,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc1_5 + bias[n]);
+                    var v = act(acc1_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -674,7 +706,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc1_6 + bias[n]);
+                    var v = act(acc1_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -684,7 +716,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc1_7 + bias[n]);
+                    var v = act(acc1_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -699,7 +731,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc2_0 + bias[n]);
+                    var v = act(acc2_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -709,7 +741,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc2_1 + bias[n]);
+                    var v = act(acc2_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -719,7 +751,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc2_2 + bias[n]);
+                    var v = act(acc2_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -729,7 +761,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc2_3 + bias[n]);
+                    var v = act(acc2_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -739,7 +771,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc2_4 + bias[n]);
+                    var v = act(acc2_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -749,7 +781,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc2_5 + bias[n]);
+                    var v = act(acc2_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -759,7 +791,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc2_6 + bias[n]);
+                    var v = act(acc2_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -769,7 +801,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc2_7 + bias[n]);
+                    var v = act(acc2_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -784,7 +816,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc3_0 + bias[n]);
+                    var v = act(acc3_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -794,7 +826,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc3_1 + bias[n]);
+                    var v = act(acc3_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -804,7 +836,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc3_2 + bias[n]);
+                    var v = act(acc3_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -814,7 +846,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc3_3 + bias[n]);
+                    var v = act(acc3_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -824,7 +856,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc3_4 + bias[n]);
+                    var v = act(acc3_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -834,7 +866,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc3_5 + bias[n]);
+                    var v = act(acc3_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -844,7 +876,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc3_6 + bias[n]);
+                    var v = act(acc3_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -854,7 +886,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc3_7 + bias[n]);
+                    var v = act(acc3_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -869,7 +901,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc4_0 + bias[n]);
+                    var v = act(acc4_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -879,7 +911,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc4_1 + bias[n]);
+                    var v = act(acc4_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -889,7 +921,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc4_2 + bias[n]);
+                    var v = act(acc4_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -899,7 +931,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc4_3 + bias[n]);
+                    var v = act(acc4_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -909,7 +941,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc4_4 + bias[n]);
+                    var v = act(acc4_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -919,7 +951,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc4_5 + bias[n]);
+                    var v = act(acc4_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -929,7 +961,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc4_6 + bias[n]);
+                    var v = act(acc4_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -939,7 +971,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc4_7 + bias[n]);
+                    var v = act(acc4_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -954,7 +986,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc5_0 + bias[n]);
+                    var v = act(acc5_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -964,7 +996,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc5_1 + bias[n]);
+                    var v = act(acc5_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -974,7 +1006,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc5_2 + bias[n]);
+                    var v = act(acc5_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -984,7 +1016,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc5_3 + bias[n]);
+                    var v = act(acc5_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -994,7 +1026,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc5_4 + bias[n]);
+                    var v = act(acc5_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1004,7 +1036,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc5_5 + bias[n]);
+                    var v = act(acc5_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1014,7 +1046,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc5_6 + bias[n]);
+                    var v = act(acc5_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1024,7 +1056,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc5_7 + bias[n]);
+                    var v = act(acc5_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1039,7 +1071,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc6_0 + bias[n]);
+                    var v = act(acc6_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1049,7 +1081,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc6_1 + bias[n]);
+                    var v = act(acc6_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1059,7 +1091,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc6_2 + bias[n]);
+                    var v = act(acc6_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1069,7 +1101,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc6_3 + bias[n]);
+                    var v = act(acc6_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1079,7 +1111,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc6_4 + bias[n]);
+                    var v = act(acc6_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1089,7 +1121,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc6_5 + bias[n]);
+                    var v = act(acc6_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1099,7 +1131,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc6_6 + bias[n]);
+                    var v = act(acc6_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1109,7 +1141,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc6_7 + bias[n]);
+                    var v = act(acc6_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1124,7 +1156,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc7_0 + bias[n]);
+                    var v = act(acc7_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1134,7 +1166,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc7_1 + bias[n]);
+                    var v = act(acc7_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1144,7 +1176,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc7_2 + bias[n]);
+                    var v = act(acc7_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1154,7 +1186,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc7_3 + bias[n]);
+                    var v = act(acc7_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1164,7 +1196,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc7_4 + bias[n]);
+                    var v = act(acc7_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1174,7 +1206,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc7_5 + bias[n]);
+                    var v = act(acc7_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1184,7 +1216,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc7_6 + bias[n]);
+                    var v = act(acc7_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1194,7 +1226,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc7_7 + bias[n]);
+                    var v = act(acc7_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }

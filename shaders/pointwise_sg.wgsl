@@ -980,13 +980,34 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
     }
+    let bm0 = bias[min(n0 + lane, N4 - 1u)];
+    var bm1 = bm0;
+    if (CN > 8u) {
+        bm1 = bias[min(n0 + 8u + lane, N4 - 1u)];
+    }
+    let bb0 = subgroupBroadcast(bm0, 0u);
+    let bb1 = subgroupBroadcast(bm0, 1u);
+    let bb2 = subgroupBroadcast(bm0, 2u);
+    let bb3 = subgroupBroadcast(bm0, 3u);
+    let bb4 = subgroupBroadcast(bm0, 4u);
+    let bb5 = subgroupBroadcast(bm0, 5u);
+    let bb6 = subgroupBroadcast(bm0, 6u);
+    let bb7 = subgroupBroadcast(bm0, 7u);
+    let bb8 = subgroupBroadcast(bm1, 0u);
+    let bb9 = subgroupBroadcast(bm1, 1u);
+    let bb10 = subgroupBroadcast(bm1, 2u);
+    let bb11 = subgroupBroadcast(bm1, 3u);
+    let bb12 = subgroupBroadcast(bm1, 4u);
+    let bb13 = subgroupBroadcast(bm1, 5u);
+    let bb14 = subgroupBroadcast(bm1, 6u);
+    let bb15 = subgroupBroadcast(bm1, 7u);
     {
         let m = m0 + 0u;
         if (m < M) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc0_0 + bias[n]);
+                    var v = act(acc0_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -996,7 +1017,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc0_1 + bias[n]);
+                    var v = act(acc0_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1006,7 +1027,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc0_2 + bias[n]);
+                    var v = act(acc0_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1016,7 +1037,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc0_3 + bias[n]);
+                    var v = act(acc0_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1026,7 +1047,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc0_4 + bias[n]);
+                    var v = act(acc0_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1036,7 +1057,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc0_5 + bias[n]);
+                    var v = act(acc0_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1046,7 +1067,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc0_6 + bias[n]);
+                    var v = act(acc0_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1056,7 +1077,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc0_7 + bias[n]);
+                    var v = act(acc0_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1066,7 +1087,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 8u) {
                 let n = n0 + 8u;
                 if (n < N4) {
-                    var v = act(acc0_8 + bias[n]);
+                    var v = act(acc0_8 + bb8);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1076,7 +1097,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 9u) {
                 let n = n0 + 9u;
                 if (n < N4) {
-                    var v = act(acc0_9 + bias[n]);
+                    var v = act(acc0_9 + bb9);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1086,7 +1107,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 10u) {
                 let n = n0 + 10u;
                 if (n < N4) {
-                    var v = act(acc0_10 + bias[n]);
+                    var v = act(acc0_10 + bb10);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1096,7 +1117,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 11u) {
                 let n = n0 + 11u;
                 if (n < N4) {
-                    var v = act(acc0_11 + bias[n]);
+                    var v = act(acc0_11 + bb11);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1106,7 +1127,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 12u) {
                 let n = n0 + 12u;
                 if (n < N4) {
-                    var v = act(acc0_12 + bias[n]);
+                    var v = act(acc0_12 + bb12);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1116,7 +1137,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 13u) {
                 let n = n0 + 13u;
                 if (n < N4) {
-                    var v = act(acc0_13 + bias[n]);
+                    var v = act(acc0_13 + bb13);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1126,7 +1147,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 14u) {
                 let n = n0 + 14u;
                 if (n < N4) {
-                    var v = act(acc0_14 + bias[n]);
+                    var v = act(acc0_14 + bb14);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1136,7 +1157,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 15u) {
                 let n = n0 + 15u;
                 if (n < N4) {
-                    var v = act(acc0_15 + bias[n]);
+                    var v = act(acc0_15 + bb15);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1151,7 +1172,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc1_0 + bias[n]);
+                    var v = act(acc1_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1161,7 +1182,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc1_1 + bias[n]);
+                    var v = act(acc1_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1171,7 +1192,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc1_2 + bias[n]);
+                    var v = act(acc1_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1181,7 +1202,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc1_3 + bias[n]);
+                    var v = act(acc1_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1191,7 +1212,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc1_4 + bias[n]);
+                    var v = act(acc1_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1201,7 +1222,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc1_5 + bias[n]);
+                    var v = act(acc1_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1211,7 +1232,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc1_6 + bias[n]);
+                    var v = act(acc1_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1221,7 +1242,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc1_7 + bias[n]);
+                    var v = act(acc1_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1231,7 +1252,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 8u) {
                 let n = n0 + 8u;
                 if (n < N4) {
-                    var v = act(acc1_8 + bias[n]);
+                    var v = act(acc1_8 + bb8);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1241,7 +1262,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 9u) {
                 let n = n0 + 9u;
                 if (n < N4) {
-                    var v = act(acc1_9 + bias[n]);
+                    var v = act(acc1_9 + bb9);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1251,7 +1272,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 10u) {
                 let n = n0 + 10u;
                 if (n < N4) {
-                    var v = act(acc1_10 + bias[n]);
+                    var v = act(acc1_10 + bb10);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1261,7 +1282,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 11u) {
                 let n = n0 + 11u;
                 if (n < N4) {
-                    var v = act(acc1_11 + bias[n]);
+                    var v = act(acc1_11 + bb11);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1271,7 +1292,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 12u) {
                 let n = n0 + 12u;
                 if (n < N4) {
-                    var v = act(acc1_12 + bias[n]);
+                    var v = act(acc1_12 + bb12);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1281,7 +1302,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 13u) {
                 let n = n0 + 13u;
                 if (n < N4) {
-                    var v = act(acc1_13 + bias[n]);
+                    var v = act(acc1_13 + bb13);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1291,7 +1312,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 14u) {
                 let n = n0 + 14u;
                 if (n < N4) {
-                    var v = act(acc1_14 + bias[n]);
+                    var v = act(acc1_14 + bb14);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1301,7 +1322,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 15u) {
                 let n = n0 + 15u;
                 if (n < N4) {
-                    var v = act(acc1_15 + bias[n]);
+                    var v = act(acc1_15 + bb15);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1316,7 +1337,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc2_0 + bias[n]);
+                    var v = act(acc2_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1326,7 +1347,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc2_1 + bias[n]);
+                    var v = act(acc2_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1336,7 +1357,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc2_2 + bias[n]);
+                    var v = act(acc2_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1346,7 +1367,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc2_3 + bias[n]);
+                    var v = act(acc2_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1356,7 +1377,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc2_4 + bias[n]);
+                    var v = act(acc2_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1366,7 +1387,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc2_5 + bias[n]);
+                    var v = act(acc2_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1376,7 +1397,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc2_6 + bias[n]);
+                    var v = act(acc2_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1386,7 +1407,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc2_7 + bias[n]);
+                    var v = act(acc2_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1396,7 +1417,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 8u) {
                 let n = n0 + 8u;
                 if (n < N4) {
-                    var v = act(acc2_8 + bias[n]);
+                    var v = act(acc2_8 + bb8);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1406,7 +1427,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 9u) {
                 let n = n0 + 9u;
                 if (n < N4) {
-                    var v = act(acc2_9 + bias[n]);
+                    var v = act(acc2_9 + bb9);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1416,7 +1437,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 10u) {
                 let n = n0 + 10u;
                 if (n < N4) {
-                    var v = act(acc2_10 + bias[n]);
+                    var v = act(acc2_10 + bb10);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1426,7 +1447,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 11u) {
                 let n = n0 + 11u;
                 if (n < N4) {
-                    var v = act(acc2_11 + bias[n]);
+                    var v = act(acc2_11 + bb11);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1436,7 +1457,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 12u) {
                 let n = n0 + 12u;
                 if (n < N4) {
-                    var v = act(acc2_12 + bias[n]);
+                    var v = act(acc2_12 + bb12);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1446,7 +1467,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 13u) {
                 let n = n0 + 13u;
                 if (n < N4) {
-                    var v = act(acc2_13 + bias[n]);
+                    var v = act(acc2_13 + bb13);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1456,7 +1477,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 14u) {
                 let n = n0 + 14u;
                 if (n < N4) {
-                    var v = act(acc2_14 + bias[n]);
+                    var v = act(acc2_14 + bb14);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1466,7 +1487,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 15u) {
                 let n = n0 + 15u;
                 if (n < N4) {
-                    var v = act(acc2_15 + bias[n]);
+                    var v = act(acc2_15 + bb15);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1481,7 +1502,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc3_0 + bias[n]);
+                    var v = act(acc3_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1491,7 +1512,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc3_1 + bias[n]);
+                    var v = act(acc3_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1501,7 +1522,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc3_2 + bias[n]);
+                    var v = act(acc3_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1511,7 +1532,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc3_3 + bias[n]);
+                    var v = act(acc3_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1521,7 +1542,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc3_4 + bias[n]);
+                    var v = act(acc3_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1531,7 +1552,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc3_5 + bias[n]);
+                    var v = act(acc3_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1541,7 +1562,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc3_6 + bias[n]);
+                    var v = act(acc3_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1551,7 +1572,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc3_7 + bias[n]);
+                    var v = act(acc3_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1561,7 +1582,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 8u) {
                 let n = n0 + 8u;
                 if (n < N4) {
-                    var v = act(acc3_8 + bias[n]);
+                    var v = act(acc3_8 + bb8);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1571,7 +1592,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 9u) {
                 let n = n0 + 9u;
                 if (n < N4) {
-                    var v = act(acc3_9 + bias[n]);
+                    var v = act(acc3_9 + bb9);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1581,7 +1602,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 10u) {
                 let n = n0 + 10u;
                 if (n < N4) {
-                    var v = act(acc3_10 + bias[n]);
+                    var v = act(acc3_10 + bb10);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1591,7 +1612,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 11u) {
                 let n = n0 + 11u;
                 if (n < N4) {
-                    var v = act(acc3_11 + bias[n]);
+                    var v = act(acc3_11 + bb11);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1601,7 +1622,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 12u) {
                 let n = n0 + 12u;
                 if (n < N4) {
-                    var v = act(acc3_12 + bias[n]);
+                    var v = act(acc3_12 + bb12);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1611,7 +1632,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 13u) {
                 let n = n0 + 13u;
                 if (n < N4) {
-                    var v = act(acc3_13 + bias[n]);
+                    var v = act(acc3_13 + bb13);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1621,7 +1642,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 14u) {
                 let n = n0 + 14u;
                 if (n < N4) {
-                    var v = act(acc3_14 + bias[n]);
+                    var v = act(acc3_14 + bb14);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1631,7 +1652,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 15u) {
                 let n = n0 + 15u;
                 if (n < N4) {
-                    var v = act(acc3_15 + bias[n]);
+                    var v = act(acc3_15 + bb15);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1646,7 +1667,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc4_0 + bias[n]);
+                    var v = act(acc4_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1656,7 +1677,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc4_1 + bias[n]);
+                    var v = act(acc4_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1666,7 +1687,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc4_2 + bias[n]);
+                    var v = act(acc4_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1676,7 +1697,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc4_3 + bias[n]);
+                    var v = act(acc4_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1686,7 +1707,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc4_4 + bias[n]);
+                    var v = act(acc4_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1696,7 +1717,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc4_5 + bias[n]);
+                    var v = act(acc4_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1706,7 +1727,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc4_6 + bias[n]);
+                    var v = act(acc4_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1716,7 +1737,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc4_7 + bias[n]);
+                    var v = act(acc4_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1726,7 +1747,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 8u) {
                 let n = n0 + 8u;
                 if (n < N4) {
-                    var v = act(acc4_8 + bias[n]);
+                    var v = act(acc4_8 + bb8);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1736,7 +1757,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 9u) {
                 let n = n0 + 9u;
                 if (n < N4) {
-                    var v = act(acc4_9 + bias[n]);
+                    var v = act(acc4_9 + bb9);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1746,7 +1767,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 10u) {
                 let n = n0 + 10u;
                 if (n < N4) {
-                    var v = act(acc4_10 + bias[n]);
+                    var v = act(acc4_10 + bb10);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1756,7 +1777,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 11u) {
                 let n = n0 + 11u;
                 if (n < N4) {
-                    var v = act(acc4_11 + bias[n]);
+                    var v = act(acc4_11 + bb11);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1766,7 +1787,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 12u) {
                 let n = n0 + 12u;
                 if (n < N4) {
-                    var v = act(acc4_12 + bias[n]);
+                    var v = act(acc4_12 + bb12);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1776,7 +1797,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 13u) {
                 let n = n0 + 13u;
                 if (n < N4) {
-                    var v = act(acc4_13 + bias[n]);
+                    var v = act(acc4_13 + bb13);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1786,7 +1807,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 14u) {
                 let n = n0 + 14u;
                 if (n < N4) {
-                    var v = act(acc4_14 + bias[n]);
+                    var v = act(acc4_14 + bb14);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1796,7 +1817,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 15u) {
                 let n = n0 + 15u;
                 if (n < N4) {
-                    var v = act(acc4_15 + bias[n]);
+                    var v = act(acc4_15 + bb15);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1811,7 +1832,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc5_0 + bias[n]);
+                    var v = act(acc5_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1821,7 +1842,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc5_1 + bias[n]);
+                    var v = act(acc5_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1831,7 +1852,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc5_2 + bias[n]);
+                    var v = act(acc5_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1841,7 +1862,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc5_3 + bias[n]);
+                    var v = act(acc5_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1851,7 +1872,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc5_4 + bias[n]);
+                    var v = act(acc5_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1861,7 +1882,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc5_5 + bias[n]);
+                    var v = act(acc5_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1871,7 +1892,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc5_6 + bias[n]);
+                    var v = act(acc5_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1881,7 +1902,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc5_7 + bias[n]);
+                    var v = act(acc5_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1891,7 +1912,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 8u) {
                 let n = n0 + 8u;
                 if (n < N4) {
-                    var v = act(acc5_8 + bias[n]);
+                    var v = act(acc5_8 + bb8);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1901,7 +1922,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 9u) {
                 let n = n0 + 9u;
                 if (n < N4) {
-                    var v = act(acc5_9 + bias[n]);
+                    var v = act(acc5_9 + bb9);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1911,7 +1932,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 10u) {
                 let n = n0 + 10u;
                 if (n < N4) {
-                    var v = act(acc5_10 + bias[n]);
+                    var v = act(acc5_10 + bb10);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1921,7 +1942,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 11u) {
                 let n = n0 + 11u;
                 if (n < N4) {
-                    var v = act(acc5_11 + bias[n]);
+                    var v = act(acc5_11 + bb11);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1931,7 +1952,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 12u) {
                 let n = n0 + 12u;
                 if (n < N4) {
-                    var v = act(acc5_12 + bias[n]);
+                    var v = act(acc5_12 + bb12);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1941,7 +1962,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 13u) {
                 let n = n0 + 13u;
                 if (n < N4) {
-                    var v = act(acc5_13 + bias[n]);
+                    var v = act(acc5_13 + bb13);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1951,7 +1972,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 14u) {
                 let n = n0 + 14u;
                 if (n < N4) {
-                    var v = act(acc5_14 + bias[n]);
+                    var v = act(acc5_14 + bb14);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1961,7 +1982,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 15u) {
                 let n = n0 + 15u;
                 if (n < N4) {
-                    var v = act(acc5_15 + bias[n]);
+                    var v = act(acc5_15 + bb15);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1976,7 +1997,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc6_0 + bias[n]);
+                    var v = act(acc6_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1986,7 +2007,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc6_1 + bias[n]);
+                    var v = act(acc6_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -1996,7 +2017,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc6_2 + bias[n]);
+                    var v = act(acc6_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2006,7 +2027,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc6_3 + bias[n]);
+                    var v = act(acc6_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2016,7 +2037,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc6_4 + bias[n]);
+                    var v = act(acc6_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2026,7 +2047,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc6_5 + bias[n]);
+                    var v = act(acc6_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2036,7 +2057,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc6_6 + bias[n]);
+                    var v = act(acc6_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2046,7 +2067,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc6_7 + bias[n]);
+                    var v = act(acc6_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2056,7 +2077,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 8u) {
                 let n = n0 + 8u;
                 if (n < N4) {
-                    var v = act(acc6_8 + bias[n]);
+                    var v = act(acc6_8 + bb8);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2066,7 +2087,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 9u) {
                 let n = n0 + 9u;
                 if (n < N4) {
-                    var v = act(acc6_9 + bias[n]);
+                    var v = act(acc6_9 + bb9);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2076,7 +2097,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 10u) {
                 let n = n0 + 10u;
                 if (n < N4) {
-                    var v = act(acc6_10 + bias[n]);
+                    var v = act(acc6_10 + bb10);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2086,7 +2107,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 11u) {
                 let n = n0 + 11u;
                 if (n < N4) {
-                    var v = act(acc6_11 + bias[n]);
+                    var v = act(acc6_11 + bb11);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2096,7 +2117,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 12u) {
                 let n = n0 + 12u;
                 if (n < N4) {
-                    var v = act(acc6_12 + bias[n]);
+                    var v = act(acc6_12 + bb12);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2106,7 +2127,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 13u) {
                 let n = n0 + 13u;
                 if (n < N4) {
-                    var v = act(acc6_13 + bias[n]);
+                    var v = act(acc6_13 + bb13);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2116,7 +2137,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 14u) {
                 let n = n0 + 14u;
                 if (n < N4) {
-                    var v = act(acc6_14 + bias[n]);
+                    var v = act(acc6_14 + bb14);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2126,7 +2147,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 15u) {
                 let n = n0 + 15u;
                 if (n < N4) {
-                    var v = act(acc6_15 + bias[n]);
+                    var v = act(acc6_15 + bb15);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2141,7 +2162,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             {
                 let n = n0 + 0u;
                 if (n < N4) {
-                    var v = act(acc7_0 + bias[n]);
+                    var v = act(acc7_0 + bb0);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2151,7 +2172,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 1u) {
                 let n = n0 + 1u;
                 if (n < N4) {
-                    var v = act(acc7_1 + bias[n]);
+                    var v = act(acc7_1 + bb1);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2161,7 +2182,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let n = n0 + 2u;
                 if (n < N4) {
-                    var v = act(acc7_2 + bias[n]);
+                    var v = act(acc7_2 + bb2);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2171,7 +2192,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 3u) {
                 let n = n0 + 3u;
                 if (n < N4) {
-                    var v = act(acc7_3 + bias[n]);
+                    var v = act(acc7_3 + bb3);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2181,7 +2202,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let n = n0 + 4u;
                 if (n < N4) {
-                    var v = act(acc7_4 + bias[n]);
+                    var v = act(acc7_4 + bb4);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2191,7 +2212,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 5u) {
                 let n = n0 + 5u;
                 if (n < N4) {
-                    var v = act(acc7_5 + bias[n]);
+                    var v = act(acc7_5 + bb5);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2201,7 +2222,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let n = n0 + 6u;
                 if (n < N4) {
-                    var v = act(acc7_6 + bias[n]);
+                    var v = act(acc7_6 + bb6);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2211,7 +2232,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 7u) {
                 let n = n0 + 7u;
                 if (n < N4) {
-                    var v = act(acc7_7 + bias[n]);
+                    var v = act(acc7_7 + bb7);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2221,7 +2242,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 8u) {
                 let n = n0 + 8u;
                 if (n < N4) {
-                    var v = act(acc7_8 + bias[n]);
+                    var v = act(acc7_8 + bb8);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2231,7 +2252,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 9u) {
                 let n = n0 + 9u;
                 if (n < N4) {
-                    var v = act(acc7_9 + bias[n]);
+                    var v = act(acc7_9 + bb9);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2241,7 +2262,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 10u) {
                 let n = n0 + 10u;
                 if (n < N4) {
-                    var v = act(acc7_10 + bias[n]);
+                    var v = act(acc7_10 + bb10);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2251,7 +2272,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 11u) {
                 let n = n0 + 11u;
                 if (n < N4) {
-                    var v = act(acc7_11 + bias[n]);
+                    var v = act(acc7_11 + bb11);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2261,7 +2282,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 12u) {
                 let n = n0 + 12u;
                 if (n < N4) {
-                    var v = act(acc7_12 + bias[n]);
+                    var v = act(acc7_12 + bb12);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2271,7 +2292,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 13u) {
                 let n = n0 + 13u;
                 if (n < N4) {
-                    var v = act(acc7_13 + bias[n]);
+                    var v = act(acc7_13 + bb13);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2281,7 +2302,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 14u) {
                 let n = n0 + 14u;
                 if (n < N4) {
-                    var v = act(acc7_14 + bias[n]);
+                    var v = act(acc7_14 + bb14);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }
@@ -2291,7 +2312,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 15u) {
                 let n = n0 + 15u;
                 if (n < N4) {
-                    var v = act(acc7_15 + bias[n]);
+                    var v = act(acc7_15 + bb15);
                     if (HAS_RES) {
                         v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
                     }

@@ -1023,14 +1023,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
     }
+    let bm0 = bias[min(2u * p0 + lane, 2u * N8 - 1u)];
+    let bb0 = subgroupBroadcast(bm0, 0u);
+    let bb1 = subgroupBroadcast(bm0, 1u);
+    let bb2 = subgroupBroadcast(bm0, 2u);
+    let bb3 = subgroupBroadcast(bm0, 3u);
+    let bb4 = subgroupBroadcast(bm0, 4u);
+    let bb5 = subgroupBroadcast(bm0, 5u);
+    let bb6 = subgroupBroadcast(bm0, 6u);
+    let bb7 = subgroupBroadcast(bm0, 7u);
     {
         let m = m0 + 0u;
         if (m < M) {
             {
                 let p = p0 + 0u;
                 if (p < N8) {
-                    var v0 = act(acc0_0 + bias[2u * p]);
-                    var v1 = act(acc0_1 + bias[2u * p + 1u]);
+                    var v0 = act(acc0_0 + bb0);
+                    var v1 = act(acc0_1 + bb1);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1042,8 +1051,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let p = p0 + 1u;
                 if (p < N8) {
-                    var v0 = act(acc0_2 + bias[2u * p]);
-                    var v1 = act(acc0_3 + bias[2u * p + 1u]);
+                    var v0 = act(acc0_2 + bb2);
+                    var v1 = act(acc0_3 + bb3);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1055,8 +1064,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let p = p0 + 2u;
                 if (p < N8) {
-                    var v0 = act(acc0_4 + bias[2u * p]);
-                    var v1 = act(acc0_5 + bias[2u * p + 1u]);
+                    var v0 = act(acc0_4 + bb4);
+                    var v1 = act(acc0_5 + bb5);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1068,8 +1077,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let p = p0 + 3u;
                 if (p < N8) {
-                    var v0 = act(acc0_6 + bias[2u * p]);
-                    var v1 = act(acc0_7 + bias[2u * p + 1u]);
+                    var v0 = act(acc0_6 + bb6);
+                    var v1 = act(acc0_7 + bb7);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1086,8 +1095,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             {
                 let p = p0 + 0u;
                 if (p < N8) {
-                    var v0 = act(acc1_0 + bias[2u * p]);
-                    var v1 = act(acc1_1 + bias[2u * p + 1u]);
+                    var v0 = act(acc1_0 + bb0);
+                    var v1 = act(acc1_1 + bb1);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1099,8 +1108,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let p = p0 + 1u;
                 if (p < N8) {
-                    var v0 = act(acc1_2 + bias[2u * p]);
-                    var v1 = act(acc1_3 + bias[2u * p + 1u]);
+                    var v0 = act(acc1_2 + bb2);
+                    var v1 = act(acc1_3 + bb3);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1112,8 +1121,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let p = p0 + 2u;
                 if (p < N8) {
-                    var v0 = act(acc1_4 + bias[2u * p]);
-                    var v1 = act(acc1_5 + bias[2u * p + 1u]);
+                    var v0 = act(acc1_4 + bb4);
+                    var v1 = act(acc1_5 + bb5);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1125,8 +1134,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let p = p0 + 3u;
                 if (p < N8) {
-                    var v0 = act(acc1_6 + bias[2u * p]);
-                    var v1 = act(acc1_7 + bias[2u * p + 1u]);
+                    var v0 = act(acc1_6 + bb6);
+                    var v1 = act(acc1_7 + bb7);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1143,8 +1152,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             {
                 let p = p0 + 0u;
                 if (p < N8) {
-                    var v0 = act(acc2_0 + bias[2u * p]);
-                    var v1 = act(acc2_1 + bias[2u * p + 1u]);
+                    var v0 = act(acc2_0 + bb0);
+                    var v1 = act(acc2_1 + bb1);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1156,8 +1165,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let p = p0 + 1u;
                 if (p < N8) {
-                    var v0 = act(acc2_2 + bias[2u * p]);
-                    var v1 = act(acc2_3 + bias[2u * p + 1u]);
+                    var v0 = act(acc2_2 + bb2);
+                    var v1 = act(acc2_3 + bb3);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1169,8 +1178,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let p = p0 + 2u;
                 if (p < N8) {
-                    var v0 = act(acc2_4 + bias[2u * p]);
-                    var v1 = act(acc2_5 + bias[2u * p + 1u]);
+                    var v0 = act(acc2_4 + bb4);
+                    var v1 = act(acc2_5 + bb5);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1182,8 +1191,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let p = p0 + 3u;
                 if (p < N8) {
-                    var v0 = act(acc2_6 + bias[2u * p]);
-                    var v1 = act(acc2_7 + bias[2u * p + 1u]);
+                    var v0 = act(acc2_6 + bb6);
+                    var v1 = act(acc2_7 + bb7);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1200,8 +1209,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             {
                 let p = p0 + 0u;
                 if (p < N8) {
-                    var v0 = act(acc3_0 + bias[2u * p]);
-                    var v1 = act(acc3_1 + bias[2u * p + 1u]);
+                    var v0 = act(acc3_0 + bb0);
+                    var v1 = act(acc3_1 + bb1);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1213,8 +1222,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let p = p0 + 1u;
                 if (p < N8) {
-                    var v0 = act(acc3_2 + bias[2u * p]);
-                    var v1 = act(acc3_3 + bias[2u * p + 1u]);
+                    var v0 = act(acc3_2 + bb2);
+                    var v1 = act(acc3_3 + bb3);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1226,8 +1235,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let p = p0 + 2u;
                 if (p < N8) {
-                    var v0 = act(acc3_4 + bias[2u * p]);
-                    var v1 = act(acc3_5 + bias[2u * p + 1u]);
+                    var v0 = act(acc3_4 + bb4);
+                    var v1 = act(acc3_5 + bb5);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1239,8 +1248,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let p = p0 + 3u;
                 if (p < N8) {
-                    var v0 = act(acc3_6 + bias[2u * p]);
-                    var v1 = act(acc3_7 + bias[2u * p + 1u]);
+                    var v0 = act(acc3_6 + bb6);
+                    var v1 = act(acc3_7 + bb7);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1257,8 +1266,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             {
                 let p = p0 + 0u;
                 if (p < N8) {
-                    var v0 = act(acc4_0 + bias[2u * p]);
-                    var v1 = act(acc4_1 + bias[2u * p + 1u]);
+                    var v0 = act(acc4_0 + bb0);
+                    var v1 = act(acc4_1 + bb1);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1270,8 +1279,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let p = p0 + 1u;
                 if (p < N8) {
-                    var v0 = act(acc4_2 + bias[2u * p]);
-                    var v1 = act(acc4_3 + bias[2u * p + 1u]);
+                    var v0 = act(acc4_2 + bb2);
+                    var v1 = act(acc4_3 + bb3);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1283,8 +1292,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let p = p0 + 2u;
                 if (p < N8) {
-                    var v0 = act(acc4_4 + bias[2u * p]);
-                    var v1 = act(acc4_5 + bias[2u * p + 1u]);
+                    var v0 = act(acc4_4 + bb4);
+                    var v1 = act(acc4_5 + bb5);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1296,8 +1305,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let p = p0 + 3u;
                 if (p < N8) {
-                    var v0 = act(acc4_6 + bias[2u * p]);
-                    var v1 = act(acc4_7 + bias[2u * p + 1u]);
+                    var v0 = act(acc4_6 + bb6);
+                    var v1 = act(acc4_7 + bb7);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1314,8 +1323,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             {
                 let p = p0 + 0u;
                 if (p < N8) {
-                    var v0 = act(acc5_0 + bias[2u * p]);
-                    var v1 = act(acc5_1 + bias[2u * p + 1u]);
+                    var v0 = act(acc5_0 + bb0);
+                    var v1 = act(acc5_1 + bb1);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1327,8 +1336,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let p = p0 + 1u;
                 if (p < N8) {
-                    var v0 = act(acc5_2 + bias[2u * p]);
-                    var v1 = act(acc5_3 + bias[2u * p + 1u]);
+                    var v0 = act(acc5_2 + bb2);
+                    var v1 = act(acc5_3 + bb3);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1340,8 +1349,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let p = p0 + 2u;
                 if (p < N8) {
-                    var v0 = act(acc5_4 + bias[2u * p]);
-                    var v1 = act(acc5_5 + bias[2u * p + 1u]);
+                    var v0 = act(acc5_4 + bb4);
+                    var v1 = act(acc5_5 + bb5);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1353,8 +1362,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let p = p0 + 3u;
                 if (p < N8) {
-                    var v0 = act(acc5_6 + bias[2u * p]);
-                    var v1 = act(acc5_7 + bias[2u * p + 1u]);
+                    var v0 = act(acc5_6 + bb6);
+                    var v1 = act(acc5_7 + bb7);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1371,8 +1380,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             {
                 let p = p0 + 0u;
                 if (p < N8) {
-                    var v0 = act(acc6_0 + bias[2u * p]);
-                    var v1 = act(acc6_1 + bias[2u * p + 1u]);
+                    var v0 = act(acc6_0 + bb0);
+                    var v1 = act(acc6_1 + bb1);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1384,8 +1393,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let p = p0 + 1u;
                 if (p < N8) {
-                    var v0 = act(acc6_2 + bias[2u * p]);
-                    var v1 = act(acc6_3 + bias[2u * p + 1u]);
+                    var v0 = act(acc6_2 + bb2);
+                    var v1 = act(acc6_3 + bb3);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1397,8 +1406,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let p = p0 + 2u;
                 if (p < N8) {
-                    var v0 = act(acc6_4 + bias[2u * p]);
-                    var v1 = act(acc6_5 + bias[2u * p + 1u]);
+                    var v0 = act(acc6_4 + bb4);
+                    var v1 = act(acc6_5 + bb5);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1410,8 +1419,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let p = p0 + 3u;
                 if (p < N8) {
-                    var v0 = act(acc6_6 + bias[2u * p]);
-                    var v1 = act(acc6_7 + bias[2u * p + 1u]);
+                    var v0 = act(acc6_6 + bb6);
+                    var v1 = act(acc6_7 + bb7);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1428,8 +1437,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             {
                 let p = p0 + 0u;
                 if (p < N8) {
-                    var v0 = act(acc7_0 + bias[2u * p]);
-                    var v1 = act(acc7_1 + bias[2u * p + 1u]);
+                    var v0 = act(acc7_0 + bb0);
+                    var v1 = act(acc7_1 + bb1);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1441,8 +1450,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 2u) {
                 let p = p0 + 1u;
                 if (p < N8) {
-                    var v0 = act(acc7_2 + bias[2u * p]);
-                    var v1 = act(acc7_3 + bias[2u * p + 1u]);
+                    var v0 = act(acc7_2 + bb2);
+                    var v1 = act(acc7_3 + bb3);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1454,8 +1463,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 4u) {
                 let p = p0 + 2u;
                 if (p < N8) {
-                    var v0 = act(acc7_4 + bias[2u * p]);
-                    var v1 = act(acc7_5 + bias[2u * p + 1u]);
+                    var v0 = act(acc7_4 + bb4);
+                    var v1 = act(acc7_5 + bb5);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);
@@ -1467,8 +1476,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             if (CN > 6u) {
                 let p = p0 + 3u;
                 if (p < N8) {
-                    var v0 = act(acc7_6 + bias[2u * p]);
-                    var v1 = act(acc7_7 + bias[2u * p + 1u]);
+                    var v0 = act(acc7_6 + bb6);
+                    var v1 = act(acc7_7 + bb7);
                     if (HAS_RES) {
                         let rv = res[(f * M + m) * N8 + p];
                         v0 = v0 + lo(rv);

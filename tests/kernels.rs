@@ -674,6 +674,42 @@ fn conv2d_wide_subgroup_blocks_random_shapes() {
     }
 }
 
+/// `conv2d_sg_v4` (whole-vec4 stores) on random shapes whose output layout allows it: plain
+/// maps and both heads of a level split at a multiple of 4, at offsets that are multiples of 4;
+/// the layouts one float off take the scalar `conv2d_sg`.
+#[test]
+fn conv2d_vec4_store_random_shapes() {
+    if !subgroups_of_8() {
+        return;
+    }
+    let mut rng = Rng::new(14);
+    for i in 0..6u64 {
+        let p = Conv2d { co: 4 * (1 + rng.below(23)), ..random_conv(&mut rng) };
+        let (px, co) = (p.ho * p.wo, p.co);
+        let p = if i % 2 == 0 || co == 4 {
+            Conv2d { out_pix: co, out_offset: 0, split: co, out_frame: px * co + 4 * rng.below(3), ..p }
+        } else {
+            let split = 4 * (1 + rng.below(co / 4 - 1));
+            let out_offset = 4 * rng.below(5);
+            let out2_offset = out_offset + px * split + 4 * rng.below(5);
+            let out_frame = out2_offset + px * (co - split) + 4 * rng.below(3);
+            Conv2d { out_pix: split, out_offset, split, out2_offset, out2_pix: co - split, out_frame, ..p }
+        };
+        for variant in [SG_WIDE[0], SG_WIDE[2], SG_WIDE[7], Variant::SubgroupBlocked { rm: 8, cn: 8 }] {
+            let p = Conv2d { variant, ..p.clone() };
+            assert!(p.vec4_store(), "{p:?}");
+            assert_eq!(Kernel::Conv2d(p.clone()).shader().name, "conv2d_sg_v4");
+            check_conv(&p, Storage::F32, 3, 2, 1500 + i);
+            let off = Conv2d { out_offset: p.out_offset + 1, out_frame: p.out_frame + 4, ..p.clone() };
+            assert_eq!(Kernel::Conv2d(off).shader().name, "conv2d_sg", "one float off: scalar stores");
+        }
+        if has_f16() {
+            let p = Conv2d { variant: SG_WIDE[i as usize % SG_WIDE.len()], ..p };
+            check_conv(&p, Storage::F16, 3, 1, 1550 + i);
+        }
+    }
+}
+
 /// The subgroup column rule (1x1 and dense): the fewest blocks of at most 16 vec4 columns, as even as
 /// they can be, so no block computes a column that is not there but for the rounding.
 #[test]
@@ -821,6 +857,16 @@ fn every_real_layer(config: &str, maps: Dtype) {
     // The subgroup family fuses features.2.0 and .3.0 (expand + depthwise), f32 or f16 maps.
     if subgroups_of_8() && !overridden {
         assert_eq!(fused, 2, "{config}: fused expand + depthwise launches in the subgroup plan");
+    }
+    // With two classes (person and background) every dense layer of the subgroup plan (stem,
+    // extras, fused heads) stores whole vec4s; three classes give class heads of 3 x 6 values per
+    // pixel, which take the scalar stores (and so are checked here too).
+    let scalar: Vec<&str> =
+        ops.iter().filter(|op| op.kernel.shader().name == "conv2d_sg").map(|op| op.name.as_str()).collect();
+    if !config.contains("_c3") {
+        assert!(scalar.is_empty(), "{config}: dense layers with scalar stores in the subgroup plan: {scalar:?}");
+    } else if subgroups_of_8() && !overridden {
+        assert!(!scalar.is_empty(), "{config}: the three-class heads should take the scalar stores");
     }
     let mut seen = std::collections::HashSet::new();
     for (i, op) in ops.iter().enumerate() {

@@ -66,6 +66,17 @@ impl Conv2d {
         c
     }
 
+    /// Whether every output vec4 (4 consecutive channels from a multiple of 4) lands on 4
+    /// consecutive floats at a multiple of 4 in either region, so that the subgroup kernel can
+    /// store it as one vec4 (`conv2d_sg_v4.wgsl`; on lavapipe a store costs about the same
+    /// whatever its width). True for the stem, the extras and the fused heads of both
+    /// backbones; other layouts take the scalar stores of `conv2d_sg.wgsl`.
+    pub fn vec4_store(&self) -> bool {
+        let whole = |v: u32| v % 4 == 0;
+        let second = self.split >= self.co || (whole(self.split) && whole(self.out2_offset) && whole(self.out2_pix));
+        whole(self.co) && whole(self.out_frame) && whole(self.out_offset) && whole(self.out_pix) && second
+    }
+
     pub fn workgroups(&self) -> (u32, u32) {
         let co4 = pad4(self.co) / 4;
         match self.variant {

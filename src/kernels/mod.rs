@@ -179,6 +179,12 @@ pub static CONV2D_SG: Shader = Shader {
     source: include_str!("../../shaders/conv2d_sg.wgsl"),
     writable: &[false, false, false, false, true],
 };
+/// `conv2d_sg` storing whole vec4s, for outputs laid out in whole vec4s ([`Conv2d::vec4_store`]).
+pub static CONV2D_SG_V4: Shader = Shader {
+    name: "conv2d_sg_v4",
+    source: include_str!("../../shaders/conv2d_sg_v4.wgsl"),
+    writable: &[false, false, false, false, true],
+};
 pub static DEPTHWISE_RB: Shader = Shader {
     name: "depthwise_rb",
     source: include_str!("../../shaders/depthwise_rb.wgsl"),
@@ -263,6 +269,7 @@ pub static ALL_SHADERS: &[&Shader] = &[
     &POINTWISE_SG,
     &POINTWISE_SGH,
     &CONV2D_SG,
+    &CONV2D_SG_V4,
     &DEPTHWISE_SG_K3S1,
     &DEPTHWISE_SG_K3S2,
     &DEPTHWISE_SG_K5S1,
@@ -458,6 +465,9 @@ impl Kernel {
             Kernel::Pointwise(_) => &POINTWISE,
             Kernel::Depthwise(k) => k.shader(),
             Kernel::ExpandDepthwise(k) => k.shader(),
+            Kernel::Conv2d(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) && k.vec4_store() => {
+                &CONV2D_SG_V4
+            }
             Kernel::Conv2d(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) => &CONV2D_SG,
             Kernel::Conv2d(k) if k.variant != Variant::Tiled => &CONV2D_RB,
             Kernel::Conv2d(_) => &CONV2D,

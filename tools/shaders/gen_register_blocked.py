@@ -169,12 +169,13 @@ override CN: u32 = 2u;      // vec4 columns per thread: """ + ("1 to 16" if subg
         body = [f"let a{r} = x[xr{r} + k4] * s;"] + fma_block(f"a{r}", "b", f"acc{r}", max_cn=mc)
         L += wrap(guard_r(r), body, 8)
     L.append("    }")
+    L += bias_block("N4", lambda c: f"nc{c}", mc, subgroup, 4, first="n0")
     for r in range(MAX_RM):
         body = [f"let m = m0 + {r}u;", "if (m < M) {"]
         for c in range(mc):
             inner = [f"let n = n0 + {c}u;",
                      "if (n < N4) {",
-                     f"    var v = act(acc{r}_{c} + bias[n]);",
+                     f"    var v = act(acc{r}_{c} + bb{c});",
                      "    if (HAS_RES) {",
                      "        v = v + res[(f * M + m) * N4 + n];",
                      "    }",
@@ -295,13 +296,15 @@ def pointwise_sg_packed():
             body += wrap(guard_r(r), inner, 0)
         L += wrap(None, body, 8)
     L.append("    }")
+    # The block's CN bias vec4s (columns 2 * p0 ..), one load per lane, shared by broadcast.
+    L += bias_block("2u * N8", None, MAX_CN, True, 4, first="2u * p0")
     for r in range(MAX_RM):
         body = [f"let m = m0 + {r}u;", "if (m < M) {"]
         for q in range(MAX_CN // 2):
             inner = [f"let p = p0 + {q}u;",
                      "if (p < N8) {",
-                     f"    var v0 = act(acc{r}_{2 * q} + bias[2u * p]);",
-                     f"    var v1 = act(acc{r}_{2 * q + 1} + bias[2u * p + 1u]);",
+                     f"    var v0 = act(acc{r}_{2 * q} + bb{2 * q});",
+                     f"    var v1 = act(acc{r}_{2 * q + 1} + bb{2 * q + 1});",
                      "    if (HAS_RES) {",
                      "        let rv = res[(f * M + m) * N8 + p];",
                      "        v0 = v0 + lo(rv);",
@@ -341,6 +344,29 @@ def sg_weights(n4, indent, max_cn=MAX_CN):
         for c in range(max_cn):
             L.append(pad + f"let b{j}_{c} = subgroupBroadcast(mine{c // 2}, {(c % 2) * 4 + j}u);")
     return L
+
+def bias_block(n4, nc, max_cn, subgroup, indent, first=None):
+    """The CN bias vectors bb{c} of the thread's column block, loaded once before the stores
+    (not once per stored value: on lavapipe every load is a loop over the lanes, and the
+    compiler cannot reuse a load across the stores in between). Subgroup kernels share one
+    column block per subgroup, so each lane loads one bias vec4 in 8 and the others arrive by
+    broadcast. `first` is the block's first vec4 column (subgroup), `nc` the clamped column
+    index of the plain kernels."""
+    pad = " " * indent
+    L = []
+    if subgroup:
+        L.append(pad + f"let bm0 = bias[min({first} + lane, {n4} - 1u)];")
+        for q in range(1, (max_cn + 7) // 8):
+            L.append(pad + f"var bm{q} = bm0;")
+            L += [pad + l for l in wrap(f"CN > {8 * q}u", [f"bm{q} = bias[min({first} + {8 * q}u + lane, {n4} - 1u)];"], 0)]
+        for c in range(max_cn):
+            L.append(pad + f"let bb{c} = subgroupBroadcast(bm{c // 8}, {c % 8}u);")
+    else:
+        for c in range(max_cn):
+            L.append(pad + f"var bb{c} = vec4<f32>(0.0);")
+            L += [pad + l for l in wrap(guard_c(c), [f"bb{c} = bias[{nc(c)}];"], 0)]
+    return L
+
 
 PLAIN_MAIN = """@compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -407,9 +433,44 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
 """
 
 
-def conv2d(subgroup=False):
+VEC4_STORE_INTRO = """// Vec4-store variant (conv2d_sg_v4.wgsl): the same kernel, for outputs whose layout is whole
+// vec4s (CO, OUT_FRAME, OUT_OFFSET, OUT_PIX and, where SPLIT < CO, SPLIT, OUT2_OFFSET and
+// OUT2_PIX multiples of 4: every real layer's; `Conv2d::vec4_store`). Each result is one vec4
+// store instead of four scalar ones: on lavapipe each store is a loop over the lanes, and the
+// stem (32 outputs for 27 MACs each) spent a large part of its time storing.
+"""
+
+STORE_SCALAR = """// The output is scalar (the heads write into concatenated maps at free offsets). The trip
+// count is left to run time on purpose: unrolled, the 4 guarded stores of each of the RM x CN
+// results made this kernel the slowest to compile by far, for no faster run.
+fn store(k: u32, p: u32, co4: u32, v: vec4<f32>) {
+    let n = min(4u, CO - min(co4 * 4u, CO));
+    for (var j = 0u; j < n; j++) {
+        let c = co4 * 4u + j;
+        var at = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + c;
+        if (c >= SPLIT) {
+            at = k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + (c - SPLIT);
+        }
+        y[at] = v[j];
+    }
+}
+"""
+
+STORE_VEC4 = """// The output is whole vec4s (see above): `at` is a multiple of 4.
+fn store(k: u32, p: u32, co4: u32, v: vec4<f32>) {
+    let c = co4 * 4u;
+    var at = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + c;
+    if (c >= SPLIT) {
+        at = k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + (c - SPLIT);
+    }
+    y[at / 4u] = v;
+}
+"""
+
+
+def conv2d(subgroup=False, vec4_store=False):
     mc = MAX_CN_SG if subgroup else MAX_CN
-    L = [HEADER, (SG_CONV_INTRO if subgroup else "") + """// Dense KHxKW convolution for CPU adapters, register-blocked like pointwise_rb.wgsl: each
+    L = [HEADER, (SG_CONV_INTRO if subgroup else "") + (VEC4_STORE_INTRO if vec4_store else "") + """// Dense KHxKW convolution for CPU adapters, register-blocked like pointwise_rb.wgsl: each
 // thread computes RM output pixels x CN vec4 output channels, looping over taps and input
 // channels; per tap the pixels' input offsets and validity (zero padding) are computed once.
 // Same contract and bindings as conv2d.wgsl (scalar output with free strides for the heads,
@@ -442,24 +503,10 @@ override CN: u32 = 2u;      // vec4 output channels per thread: """ + ("1 to 16"
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> frames: array<u32>;
-@group(0) @binding(4) var<storage, read_write> y: array<f32>;
+@group(0) @binding(4) var<storage, read_write> y: array<""" + ("vec4<f32>" if vec4_store else "f32") + """>;
 
 """ + ACT + """
-// The output is scalar (the heads write into concatenated maps at free offsets). The trip
-// count is left to run time on purpose: unrolled, the 4 guarded stores of each of the RM x CN
-// results made this kernel the slowest to compile by far, for no faster run.
-fn store(k: u32, p: u32, co4: u32, v: vec4<f32>) {
-    let n = min(4u, CO - min(co4 * 4u, CO));
-    for (var j = 0u; j < n; j++) {
-        let c = co4 * 4u + j;
-        var at = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + c;
-        if (c >= SPLIT) {
-            at = k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + (c - SPLIT);
-        }
-        y[at] = v[j];
-    }
-}
-
+""" + (STORE_VEC4 if vec4_store else STORE_SCALAR) + """
 """ + (SG_CONV_MAIN if subgroup else PLAIN_CONV_MAIN) + """    let n0 = nb * CN;
     let k = gid.z;
     let fbase = frames[k] * H * W;
@@ -500,11 +547,12 @@ fn store(k: u32, p: u32, co4: u32, v: vec4<f32>) {
         L += wrap(guard_r(r), body, 12)
     L.append("        }")
     L.append("    }")
+    L += bias_block("co4n", lambda c: f"nc{c}", mc, subgroup, 4, first="n0")
     for r in range(MAX_RM):
         body = [f"if (p0 + {r}u < npix) {{"]
         for c in range(mc):
             inner = [f"if (n0 + {c}u < co4n) {{",
-                     f"    store(k, p0 + {r}u, n0 + {c}u, act(acc{r}_{c} + bias[n0 + {c}u]));",
+                     f"    store(k, p0 + {r}u, n0 + {c}u, act(acc{r}_{c} + bb{c}));",
                      "}"]
             body += ["    " + l for l in wrap(guard_c(c), inner, 0)]
         body.append("}")
@@ -860,6 +908,7 @@ def dw_row():
 def main():
     files = [("pointwise_rb.wgsl", pointwise()), ("pointwise_sg.wgsl", pointwise(subgroup=True)),
              ("conv2d_rb.wgsl", conv2d()), ("conv2d_sg.wgsl", conv2d(subgroup=True)),
+             ("conv2d_sg_v4.wgsl", conv2d(subgroup=True, vec4_store=True)),
              ("depthwise_rb.wgsl", depthwise())]
     files += [(f"depthwise_sg_k{ks}s{st}.wgsl", depthwise_sg(ks, st)) for ks, st in DW_SG]
     files += [(f"expand_dw_k{ks}s{st}_i{4 * k4}.wgsl", expand_dw_sg(ks, st, k4)) for ks, st, k4 in EXPAND_DW]
