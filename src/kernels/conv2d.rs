@@ -72,7 +72,7 @@ impl Conv2d {
     /// whatever its width). True for the stem, the extras and the fused heads of both
     /// backbones; other layouts take the scalar stores of `conv2d_sg.wgsl`.
     pub fn vec4_store(&self) -> bool {
-        let whole = |v: u32| v % 4 == 0;
+        let whole = |v: u32| (v & 3) == 0; // a multiple of 4
         let second = self.split >= self.co || (whole(self.split) && whole(self.out2_offset) && whole(self.out2_pix));
         whole(self.co) && whole(self.out_frame) && whole(self.out_offset) && whole(self.out_pix) && second
     }
