@@ -6,7 +6,8 @@ Metrics: VOC-style AP50 (all-point interpolation) for person on coco128-held (re
 also on vtest-held against teacher boxes (score >= 0.5; agreement, favours the teacher).
 Gate (all held-out frames; "person frame" = has >= 1 box): share of person frames dispatched
 (p > thr), share of empty frames skipped (p <= thr), and detections lost to gating = among the
-ungated detector's detections with score >= 0.5, the share on frames the gate skips.
+ungated detector's detections with score >= 0.5, the share on frames the gate skips. The same
+with the threshold chosen on one half of the split and measured on the other (`cross_fitted`).
 """
 import argparse
 import json
@@ -148,6 +149,49 @@ def choose_threshold(res, items, max_lost=0.01, min_score=0.5):
     return round(best, 3)
 
 
+def two_folds(items):
+    """Two halves of the split for choosing a threshold on one and measuring it on the other:
+    the vtest frames as two contiguous halves (neighbouring video frames are near copies), every
+    other source's photos alternately within (source, has a person), so both halves hold person
+    and empty frames of every source."""
+    fold, seen = [0] * len(items), {}
+    vt = [i for i, it in enumerate(items) if it["source"] == "vtest"]
+    for j, i in enumerate(vt):
+        fold[i] = int(2 * j >= len(vt))
+    for i, it in enumerate(items):
+        if it["source"] != "vtest":
+            key = (it["source"], len(it["boxes"]) > 0)
+            fold[i] = seen.get(key, 0) % 2
+            seen[key] = seen.get(key, 0) + 1
+    return fold
+
+
+def cross_fitted(res, items, det_score):
+    """The gate threshold chosen as for the shipped file (the largest losing <= 1 % of the
+    detections scoring >= 0.5 and >= `det_score`), but on one half of the split, and measured
+    on the other half; both ways, counts pooled. An estimate of the gate figures free of the
+    choice being made on the frames it is measured on."""
+    fold = two_folds(items)
+    out = dict(thresholds=[], person=0, person_dispatched=0, empty=0, empty_skipped=0, dets05=0, dets05_lost=0,
+               dets_ds=0, dets_ds_lost=0, det_score=det_score)
+    for f in (0, 1):
+        tune = [i for i in range(len(items)) if fold[i] != f]
+        test = [i for i in range(len(items)) if fold[i] == f]
+        sub = lambda idx: ([res[i] for i in idx], [items[i] for i in idx])
+        t = min(choose_threshold(*sub(tune)), choose_threshold(*sub(tune), min_score=det_score))
+        g5, gd = gate_metrics(*sub(test), t), gate_metrics(*sub(test), t, det_score)
+        out["thresholds"].append(t)
+        out["person"] += g5["person_frames"]
+        out["empty"] += g5["empty_frames"]
+        out["person_dispatched"] += round(g5["person_dispatched"] * g5["person_frames"])
+        out["empty_skipped"] += round(g5["empty_skipped"] * g5["empty_frames"])
+        out["dets05"] += g5["dets05"]
+        out["dets05_lost"] += g5["dets05_lost"]
+        out["dets_ds"] += gd["dets05"]
+        out["dets_ds_lost"] += gd["dets05_lost"]
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", action="append", required=True, help="name=path (.safetensors or .pt)")
@@ -217,6 +261,7 @@ def main():
             r["gate"] = gate_metrics(res, items, thr)
             r["gate_at_det_score"] = gate_metrics(res, items, thr, ds)
             r["gate_at_0.5"] = gate_metrics(res, items, 0.5)
+            r["gate_cross_fitted"] = cross_fitted(res, items, ds)
             idx = subsets["coco128-held (COCO GT)"]
             keep = [(res[i][0], res[i][1]) if res[i][2] > thr else (res[i][0][:0], res[i][1][:0]) for i in idx]
             r["AP50 coco128-held gated"] = round(ap50(keep, [gts[i] for i in idx])[0], 4)
@@ -262,6 +307,19 @@ def main():
             L.append(f"| {name}, detections >= {g['min_score']:g} | {g['threshold']} | {g['person_dispatched']:.3f} | "
                      f"{g['empty_skipped']:.3f} | {g['lost_to_gating']:.4f} ({g['dets05_lost']}/{g['dets05']}) | "
                      f"{g['dets05_lost_on_person_frames']} | {r['threshold_for_lost<=1% at det_score']} |")
+    L += ["", "Threshold chosen on one half of the split and measured on the other (two folds: vtest frames "
+          "as contiguous halves, other photos alternately per source and label; counts pooled):", "",
+          "| model | thresholds used on fold A, B (each chosen on the other) | person frames dispatched | empty frames skipped | "
+          "detections >= 0.5 lost | detections >= det_score lost |", "| --- | --- | --- | --- | --- | --- |"]
+    for name, r in report["models"].items():
+        if "gate_cross_fitted" in r:
+            c = r["gate_cross_fitted"]
+            L.append(f"| {name} | {c['thresholds'][0]:g}, {c['thresholds'][1]:g} | "
+                     f"{c['person_dispatched'] / max(1, c['person']):.3f} ({c['person_dispatched']}/{c['person']}) | "
+                     f"{c['empty_skipped'] / max(1, c['empty']):.3f} ({c['empty_skipped']}/{c['empty']}) | "
+                     f"{c['dets05_lost'] / max(1, c['dets05']):.4f} ({c['dets05_lost']}/{c['dets05']}) | "
+                     f"{c['dets_ds_lost'] / max(1, c['dets_ds']):.4f} ({c['dets_ds_lost']}/{c['dets_ds']}, "
+                     f">= {c['det_score']:g}) |")
     L += ["", "Best F1 over all held-out person boxes (IoU 0.5, score grid 0.05): " + ", ".join(
         f"{n} {r['max_F1']['f1']:.3f} at score {r['max_F1']['score']:g} (P {r['max_F1']['precision']:.3f}, "
         f"R {r['max_F1']['recall']:.3f})" for n, r in report["models"].items() if "max_F1" in r)]
