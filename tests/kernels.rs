@@ -700,8 +700,35 @@ fn conv2d_vec4_store_random_shapes() {
             assert!(p.vec4_store(), "{p:?}");
             assert_eq!(Kernel::Conv2d(p.clone()).shader().name, "conv2d_sg_v4");
             check_conv(&p, Storage::F32, 3, 2, 1500 + i);
-            let off = Conv2d { out_offset: p.out_offset + 1, out_frame: p.out_frame + 4, ..p.clone() };
-            assert_eq!(Kernel::Conv2d(off).shader().name, "conv2d_sg", "one float off: scalar stores");
+        }
+        // Each field of the layout one float off in turn (the frame and the regions grown to
+        // fit): the scalar kernel, and still the right floats.
+        let px = p.ho * p.wo;
+        let two = p.split < p.co;
+        let mut off = vec![
+            Conv2d {
+                out_offset: p.out_offset + 1,
+                out2_offset: p.out2_offset + 4,
+                out_frame: p.out_frame + 8,
+                ..p.clone()
+            },
+            Conv2d { out_frame: p.out_frame + 1, ..p.clone() },
+            Conv2d {
+                out_pix: p.out_pix + 1,
+                out2_offset: p.out2_offset + px,
+                out_frame: p.out_frame + 2 * px,
+                ..p.clone()
+            },
+        ];
+        if two {
+            off.push(Conv2d { out2_offset: p.out2_offset + 1, out_frame: p.out_frame + 4, ..p.clone() });
+            off.push(Conv2d { out2_pix: p.out2_pix + 1, out_frame: p.out_frame + px, ..p.clone() });
+        }
+        for (j, o) in off.into_iter().enumerate() {
+            let o = Conv2d { variant: SG_WIDE[j % SG_WIDE.len()], ..o };
+            assert!(!o.vec4_store(), "{o:?}");
+            assert_eq!(Kernel::Conv2d(o.clone()).shader().name, "conv2d_sg", "one float off: scalar stores");
+            check_conv(&o, Storage::F32, 3, 2, 1600 + 10 * i + j as u64);
         }
         if has_f16() {
             let p = Conv2d { variant: SG_WIDE[i as usize % SG_WIDE.len()], ..p };
@@ -859,14 +886,20 @@ fn every_real_layer(config: &str, maps: Dtype) {
         assert_eq!(fused, 2, "{config}: fused expand + depthwise launches in the subgroup plan");
     }
     // With two classes (person and background) every dense layer of the subgroup plan (stem,
-    // extras, fused heads) stores whole vec4s; three classes give class heads of 3 x 6 values per
-    // pixel, which take the scalar stores (and so are checked here too).
-    let scalar: Vec<&str> =
-        ops.iter().filter(|op| op.kernel.shader().name == "conv2d_sg").map(|op| op.name.as_str()).collect();
+    // extras, fused heads) stores whole vec4s; with three classes the heads of the 6-anchor
+    // levels have 3 x 6 class values per pixel and take the scalar stores (and so are checked
+    // here too), the 4-anchor ones (12 values) the vec4 stores.
+    let named = |shader: &str| -> Vec<&str> {
+        ops.iter().filter(|op| op.kernel.shader().name == shader).map(|op| op.name.as_str()).collect()
+    };
+    let (scalar, vec4) = (named("conv2d_sg"), named("conv2d_sg_v4"));
     if !config.contains("_c3") {
         assert!(scalar.is_empty(), "{config}: dense layers with scalar stores in the subgroup plan: {scalar:?}");
     } else if subgroups_of_8() && !overridden {
-        assert!(!scalar.is_empty(), "{config}: the three-class heads should take the scalar stores");
+        assert!(!scalar.is_empty(), "{config}: the 6-anchor three-class heads should take the scalar stores");
+    }
+    if subgroups_of_8() && !overridden {
+        assert!(vec4.len() >= 4, "{config}: only {vec4:?} dense layers store vec4s in the subgroup plan");
     }
     let mut seen = std::collections::HashSet::new();
     for (i, op) in ops.iter().enumerate() {

@@ -69,8 +69,8 @@ impl Conv2d {
     /// Whether every output vec4 (4 consecutive channels from a multiple of 4) lands on 4
     /// consecutive floats at a multiple of 4 in either region, so that the subgroup kernel can
     /// store it as one vec4 (`conv2d_sg_v4.wgsl`; on lavapipe a store costs about the same
-    /// whatever its width). True for the stem, the extras and the fused heads of both
-    /// backbones; other layouts take the scalar stores of `conv2d_sg.wgsl`.
+    /// whatever its width). True for the stem, the extras and the fused heads of the two-class
+    /// models (both backbones); other layouts take the scalar stores of `conv2d_sg.wgsl`.
     pub fn vec4_store(&self) -> bool {
         let whole = |v: u32| (v & 3) == 0; // a multiple of 4
         let second = self.split >= self.co || (whole(self.split) && whole(self.out2_offset) && whole(self.out2_pix));

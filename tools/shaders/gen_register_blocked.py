@@ -435,7 +435,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
 
 VEC4_STORE_INTRO = """// Vec4-store variant (conv2d_sg_v4.wgsl): the same kernel, for outputs whose layout is whole
 // vec4s (CO, OUT_FRAME, OUT_OFFSET, OUT_PIX and, where SPLIT < CO, SPLIT, OUT2_OFFSET and
-// OUT2_PIX multiples of 4: every real layer's; `Conv2d::vec4_store`). Each result is one vec4
+// OUT2_PIX multiples of 4: every dense layer of the two-class models; `Conv2d::vec4_store`). Each result is one vec4
 // store instead of four scalar ones: on lavapipe each store is a loop over the lanes, and the
 // stem (32 outputs for 27 MACs each) spent a large part of its time storing.
 """

@@ -183,8 +183,8 @@ def cross_fitted(res, items, det_score):
         out["thresholds"].append(t)
         out["person"] += g5["person_frames"]
         out["empty"] += g5["empty_frames"]
-        out["person_dispatched"] += round(g5["person_dispatched"] * g5["person_frames"])
-        out["empty_skipped"] += round(g5["empty_skipped"] * g5["empty_frames"])
+        out["person_dispatched"] += round((g5["person_dispatched"] or 0.0) * g5["person_frames"])  # None: no such frame
+        out["empty_skipped"] += round((g5["empty_skipped"] or 0.0) * g5["empty_frames"])
         out["dets05"] += g5["dets05"]
         out["dets05_lost"] += g5["dets05_lost"]
         out["dets_ds"] += gd["dets05"]
