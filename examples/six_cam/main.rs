@@ -38,7 +38,9 @@ pub const CAMERAS: [(&str, f32); 6] = [
 pub const DEFAULT_FRAMES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/six_cam/frames");
 pub const DEFAULT_OUT: &str = "out/six_cam";
 pub const DEFAULT_SCORE: f32 = 0.5;
-pub const DEFAULT_RUNS: usize = 5;
+/// Timed runs per mode: on a shared 2-vCPU host the medians of 5 interleaved runs still swung
+/// from -14 % to +28 % gated vs default between two demo runs; 9 cost about 3 s more.
+pub const DEFAULT_RUNS: usize = 9;
 
 pub const USAGE: &str = "\
 six_cam: the six-camera demo (gated EfficientNet-B0 SSD300), writing annotated PNGs
@@ -60,7 +62,7 @@ cargo run --release --example six_cam -- [OPTIONS] [IMAGE x6]
                        recommended `score_threshold`, else 0.5)
   --max-detections N   at most N detections per frame, best first (default 200)
   --runs N             timed runs per mode for default SSD vs gated, after a warm-up
-                       (default 5; 0 skips the comparison; not done with --sequence)
+                       (default 9, interleaved; 0 skips the comparison; not done with --sequence)
 
 Writes camN.png, overview.png and summary.json. Exit status: 0 on success, 1 when a frame is
 missing or unreadable or the number of frames is wrong, 2 on a usage, weights or GPU error.";
