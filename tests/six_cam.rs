@@ -242,6 +242,11 @@ fn demo_writes_annotated_pngs_matching_its_summary() {
     assert_eq!(cmp["runs"], 1);
     let (o, g) = (cmp["default_ssd"]["total_ms"].as_f64().unwrap(), cmp["gated"]["total_ms"].as_f64().unwrap());
     assert!(o > 0.0 && g > 0.0);
+    // One run per mode: its fastest and slowest batch are the median.
+    for (key, median) in [("default_ssd_range_ms", o), ("gated_range_ms", g)] {
+        let r: Vec<f64> = cmp[key].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        assert_eq!(r, vec![median, median], "{key}");
+    }
     assert_eq!(cmp["default_ssd"]["dispatched"], 6);
     let _ = std::fs::remove_dir_all(&dir);
 }

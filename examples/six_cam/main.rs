@@ -281,12 +281,15 @@ fn sequence_steps(dir: &Path) -> Result<Vec<Vec<PathBuf>>, Failure> {
 
 // ---- the run --------------------------------------------------------------------------
 
-/// Median wall-clock times of the timing runs, per mode.
+/// Median wall-clock times of the timing runs, per mode, and the fastest and slowest batch of
+/// each (on a shared host the spread says how far to trust the difference of the medians).
 #[derive(Debug, Clone)]
 pub struct Comparison {
     pub runs: usize,
     pub default_ssd: Timing,
     pub gated: Timing,
+    pub default_range_ms: (f64, f64),
+    pub gated_range_ms: (f64, f64),
 }
 
 struct Setup {
@@ -512,7 +515,16 @@ fn compare(s: &mut Setup, imgs: &[RgbImage], runs: usize) -> Result<Comparison, 
         off.push(detect(s, imgs)?.1);
     }
     s.det.set_gate_mode(s.mode);
-    Ok(Comparison { runs, default_ssd: median_timing(&off), gated: median_timing(&gated) })
+    let range = |ts: &[Timing]| {
+        ts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), t| (lo.min(t.total_ms), hi.max(t.total_ms)))
+    };
+    Ok(Comparison {
+        runs,
+        default_range_ms: range(&off),
+        gated_range_ms: range(&gated),
+        default_ssd: median_timing(&off),
+        gated: median_timing(&gated),
+    })
 }
 
 fn median(v: &[f64]) -> f64 {
@@ -617,11 +629,17 @@ fn print_comparison(s: &Setup, c: &Comparison) {
         "timing of this batch ({} frames), median of {} runs after a warm-up, on {}:",
         g.frames, c.runs, s.adapter
     );
-    println!("  default SSD (no gate)  {:>9.1} ms   all {} frames through extras + heads", o.total_ms, o.frames);
+    let (od, gd) = (c.default_range_ms, c.gated_range_ms);
+    println!(
+        "  default SSD (no gate)  {:>9.1} ms   (runs {:.1}-{:.1})   all {} frames through extras + heads",
+        o.total_ms, od.0, od.1, o.frames
+    );
     let saved = 100.0 * (1.0 - g.total_ms / o.total_ms);
     println!(
-        "  gated                  {:>9.1} ms   {} of {} dispatched ({:.2}), {:+.1}% vs default",
+        "  gated                  {:>9.1} ms   (runs {:.1}-{:.1})   {} of {} dispatched ({:.2}), {:+.1}% vs default",
         g.total_ms,
+        gd.0,
+        gd.1,
         g.dispatched,
         g.frames,
         s.det.gate_threshold(),
@@ -710,6 +728,8 @@ fn write_outputs(
             "runs": c.runs,
             "default_ssd": t(&c.default_ssd),
             "gated": t(&c.gated),
+            "default_ssd_range_ms": [c.default_range_ms.0, c.default_range_ms.1],
+            "gated_range_ms": [c.gated_range_ms.0, c.gated_range_ms.1],
         })),
     });
     let p = out.join("summary.json");
