@@ -1008,6 +1008,14 @@ fn overview(
                 let tw = text_width(&fonts.bold, 17.0, &t);
                 draw_text(&mut sheet, &fonts.bold, 17.0, mx + MID_W as f32 - 24.0 - tw, y, col, &t);
             }
+            let (od, gd) = (c.default_range_ms, c.gated_range_ms);
+            line(
+                &mut sheet,
+                &fonts.regular,
+                15.0,
+                grey,
+                &format!("single runs {:.0}–{:.0} and {:.0}–{:.0} ms", od.0, od.1, gd.0, gd.1),
+            );
             line(
                 &mut sheet,
                 &fonts.regular,
