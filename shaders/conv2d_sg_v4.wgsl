@@ -6,9 +6,10 @@
 // and gets the others by subgroupBroadcast.
 // Vec4-store variant (conv2d_sg_v4.wgsl): the same kernel, for outputs whose layout is whole
 // vec4s (CO, OUT_FRAME, OUT_OFFSET, OUT_PIX and, where SPLIT < CO, SPLIT, OUT2_OFFSET and
-// OUT2_PIX multiples of 4: every dense layer of the two-class models; `Conv2d::vec4_store`). Each result is one vec4
-// store instead of four scalar ones: on lavapipe each store is a loop over the lanes, and the
-// stem (32 outputs for 27 MACs each) spent a large part of its time storing.
+// OUT2_PIX multiples of 4: every dense layer of the two-class models; `Conv2d::vec4_store`).
+// Each result is one vec4 store instead of four scalar ones: on lavapipe each store is a loop
+// over the lanes, and the stem (32 outputs for 27 MACs each) spent a large part of its time
+// storing.
 // Dense KHxKW convolution for CPU adapters, register-blocked like pointwise_rb.wgsl: each
 // thread computes RM output pixels x CN vec4 output channels, looping over taps and input
 // channels; per tap the pixels' input offsets and validity (zero padding) are computed once.

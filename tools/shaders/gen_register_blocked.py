@@ -16,6 +16,7 @@ guarded: their values go unused, and the driver drops them).
 """
 import os
 import re
+import textwrap
 
 ROOT = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 MAX_RM = 8   # rows (pixels) per thread
@@ -435,9 +436,18 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
 
 VEC4_STORE_INTRO = """// Vec4-store variant (conv2d_sg_v4.wgsl): the same kernel, for outputs whose layout is whole
 // vec4s (CO, OUT_FRAME, OUT_OFFSET, OUT_PIX and, where SPLIT < CO, SPLIT, OUT2_OFFSET and
-// OUT2_PIX multiples of 4: every dense layer of the two-class models; `Conv2d::vec4_store`). Each result is one vec4
-// store instead of four scalar ones: on lavapipe each store is a loop over the lanes, and the
-// stem (32 outputs for 27 MACs each) spent a large part of its time storing.
+// OUT2_PIX multiples of 4: every dense layer of the two-class models; `Conv2d::vec4_store`).
+// Each result is one vec4 store instead of four scalar ones: on lavapipe each store is a loop
+// over the lanes, and the stem (32 outputs for 27 MACs each) spent a large part of its time
+// storing.
+"""
+
+# Float offset `at` of channel `c` of output pixel `p` in frame slot `k` (channels from SPLIT on
+# in the second region), for both store functions below.
+OUT_AT = """var at = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + c;
+if (c >= SPLIT) {
+    at = k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + (c - SPLIT);
+}
 """
 
 STORE_SCALAR = """// The output is scalar (the heads write into concatenated maps at free offsets). The trip
@@ -447,11 +457,7 @@ fn store(k: u32, p: u32, co4: u32, v: vec4<f32>) {
     let n = min(4u, CO - min(co4 * 4u, CO));
     for (var j = 0u; j < n; j++) {
         let c = co4 * 4u + j;
-        var at = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + c;
-        if (c >= SPLIT) {
-            at = k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + (c - SPLIT);
-        }
-        y[at] = v[j];
+""" + textwrap.indent(OUT_AT, " " * 8) + """        y[at] = v[j];
     }
 }
 """
@@ -459,11 +465,7 @@ fn store(k: u32, p: u32, co4: u32, v: vec4<f32>) {
 STORE_VEC4 = """// The output is whole vec4s (see above): `at` is a multiple of 4.
 fn store(k: u32, p: u32, co4: u32, v: vec4<f32>) {
     let c = co4 * 4u;
-    var at = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + c;
-    if (c >= SPLIT) {
-        at = k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + (c - SPLIT);
-    }
-    y[at / 4u] = v;
+""" + textwrap.indent(OUT_AT, " " * 4) + """    y[at / 4u] = v;
 }
 """
 
