@@ -107,6 +107,7 @@ def gate_metrics(res, items, thr, min_score=0.5):
     lost = n05[~disp].sum() / max(1, n05.sum())
     lost_p = n05[~disp & person].sum()
     return dict(threshold=thr, min_score=min_score, person_frames=int(person.sum()), empty_frames=int((~person).sum()),
+                person_dispatched_n=int(disp[person].sum()), empty_skipped_n=int((~disp[~person]).sum()),
                 person_dispatched=float(disp[person].mean()) if person.any() else None,
                 empty_skipped=float((~disp[~person]).mean()) if (~person).any() else None,
                 dets05=int(n05.sum()), dets05_lost=int(n05[~disp].sum()), lost_to_gating=float(lost),
@@ -183,8 +184,8 @@ def cross_fitted(res, items, det_score):
         out["thresholds"].append(t)
         out["person"] += g5["person_frames"]
         out["empty"] += g5["empty_frames"]
-        out["person_dispatched"] += round((g5["person_dispatched"] or 0.0) * g5["person_frames"])  # None: no such frame
-        out["empty_skipped"] += round((g5["empty_skipped"] or 0.0) * g5["empty_frames"])
+        out["person_dispatched"] += g5["person_dispatched_n"]
+        out["empty_skipped"] += g5["empty_skipped_n"]
         out["dets05"] += g5["dets05"]
         out["dets05_lost"] += g5["dets05_lost"]
         out["dets_ds"] += gd["dets05"]
