@@ -139,8 +139,13 @@ def init_model(a):
         m.load_state_dict(lite0_backbone_sd(), strict=False)
     else:
         m.load_state_dict(torch.load(a.mimic, weights_only=True), strict=False)
+    if a.init and a.arch == "efficientnet_b0" and a.recal_upto > a.freeze:
+        # the --mimic backbone was recalibrated from this init's features (cache --recal_from):
+        # its BN statistics are b0's, so only the extras, head and gate come from --init
+        src = {k: v for k, v in src.items() if not k.startswith("backbone.features")}
     if a.init:  # e.g. the trained lite0 for b0: features.6.. + extras/head/gate
-        if a.arch == "efficientnet_b0":
+        lite_names = not any(".fc1." in k for k in src if k.startswith("backbone.features"))
+        if a.arch == "efficientnet_b0" and lite_names and any(k.startswith("backbone.features") for k in src):
             feats = {k: v for k, v in src.items() if k.startswith("backbone.features")}
             mapped = lite0_to_b0(feats)
             src = {**{k: v for k, v in src.items() if not k.startswith("backbone.features")}, **mapped}
@@ -153,16 +158,23 @@ def init_model(a):
 
 @torch.no_grad()
 def recal_bn(a, v):
-    """b0 from lite0 convs without `mimic`: re-estimate features.0..5 BN statistics under SiLU/SE
-    (cumulative average over `--recal_bn` views); writes the backbone to --mimic."""
+    """b0 from lite0 convs without `mimic`: re-estimate the BN statistics of features.0..N under
+    SiLU/SE (N = --recal_upto, default --freeze; cumulative average over `--recal_bn` views);
+    writes the backbone to --mimic. The convs are ImageNet lite0's, or with --recal_from those
+    of a trained lite0 file (its features.freeze+1.. are trained; features.0..freeze are
+    ImageNet's anyway)."""
     m = build("efficientnet_b0")
-    m.load_state_dict(lite0_to_b0(lite0_backbone_sd()), strict=False)
-    f = m.backbone.features[:a.freeze + 1]
+    lite = lite0_backbone_sd()
+    if a.recal_from:
+        lite = {**lite, **{k: v for k, v in load_state(a.recal_from)[0].items()
+                           if k.startswith("backbone.features")}}
+    m.load_state_dict(lite0_to_b0(lite), strict=False)
+    f = m.backbone.features[:max(a.freeze, a.recal_upto) + 1].eval()
     for mod in f.modules():
         if isinstance(mod, torch.nn.BatchNorm2d):
             mod.reset_running_stats()
             mod.momentum = None
-    f.train()
+            mod.train()  # only BN: stochastic depth and the rest stay in eval mode
     idx = torch.randperm(len(v["imgs"]), generator=torch.Generator().manual_seed(a.seed))[:a.recal_bn]
     for i in tqdm(range(0, len(idx), 32), desc="recal bn"):
         f((v["imgs"][idx[i:i + 32]].float() / 255 - MEAN) / STD)
@@ -501,6 +513,10 @@ def main():
     ap.add_argument("--empty_w", type=float, default=1.5)
     ap.add_argument("--vtest_w", type=float, default=0.5)
     ap.add_argument("--recal_bn", type=int, default=0, help="b0 cache: recalibrate BN on N views")
+    ap.add_argument("--recal_upto", type=int, default=-1,
+                    help="b0 cache: recalibrate BN of features.0..N (default: --freeze); train: pass the "
+                    "same N when the --mimic backbone came from --recal_from, so --init gives only the heads")
+    ap.add_argument("--recal_from", help="b0 cache: trained lite0 file whose backbone convs b0 starts from")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--opt", default="sgd", choices=["sgd", "adam"], help="mimic only")
     ap.add_argument("--clip", type=float, default=10.0, help="max grad norm")
