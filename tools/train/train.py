@@ -213,7 +213,7 @@ def multibox_loss(m, targets, head, anchors, min_neg):
     matched = []
     for t, anc in zip(targets, anchors):
         if t["boxes"].numel() == 0:
-            matched.append(torch.full((anc.size(0),), -1, dtype=torch.int64))
+            matched.append(torch.full((anc.size(0),), -1, dtype=torch.int64, device=anc.device))
             continue
         matched.append(m.proposal_matcher(box_ops.box_iou(t["boxes"], anc)))
     bbox_reg, cls_logits = head["bbox_regression"], head["cls_logits"]
@@ -226,7 +226,7 @@ def multibox_loss(m, targets, head, anchors, min_neg):
         br, anc = br[fg, :], anc[fg, :]
         tr = m.box_coder.encode_single(mgt, anc)
         bbox_loss.append(F.smooth_l1_loss(br, tr, reduction="sum"))
-        gt = torch.zeros((cls_logits.size(1),), dtype=torch.int64)
+        gt = torch.zeros((cls_logits.size(1),), dtype=torch.int64, device=cls_logits.device)
         gt[fg] = t["labels"][fmi]
         cls_targets.append(gt)
     bbox_loss = torch.stack(bbox_loss)
