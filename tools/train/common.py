@@ -74,6 +74,8 @@ def lite0_to_b0(sd_lite, se_bias=3.0):
             out[k] = torch.zeros_like(v)
         elif ".fc2.bias" in k and k.startswith("backbone.features"):
             out[k] = torch.full_like(v, se_bias)
+        elif k.endswith("num_batches_tracked") and k.startswith("backbone.features") and k not in out:
+            out[k] = v  # exported files carry none
     missing = [k for k in tgt if k.startswith("backbone.features") and k not in out]
     assert not missing, missing[:5]
     return out

@@ -14,8 +14,15 @@ checkpoint is needed there), keeps BatchNorm in eval mode (frozen statistics, as
 trains everything from `--train_from` on (default features.1) with the paper's loss
 L = L_multibox + beta * L_binary, SGD momentum 0.9, wd 5e-4, cosine LR over the step count
 that fits in `--minutes` (timed on the first steps), bf16 autocast on CUDA, and writes a
-`train.py`-style checkpoint (`model`, `args`, `log`) that evaluate.py and export.py read.
-`--device cpu --steps 2` is the smoke test here.
+`train.py`-style checkpoint (`model`, `args`, `log`) that evaluate.py and export.py read, every
+`--save_every` steps and at the end; the loop also stops when `--minutes` have passed, whatever
+the step count, so a call that runs slow still returns a checkpoint.
+`--device cpu --steps 4 --bs 4 --workers 2` is the smoke test here.
+
+The data mix is not `train.py`'s cached one: real views are drawn with the r2 view counts per
+source as weights (no `--empty_w` / `--vtest_w` reweighting), a view is a composite with
+probability `--composite_p` (0.35; 5,000 of the 8,948 cached views were), and images are
+packed at 512 px on the long side, so zoomed-in crops are coarser than from the originals.
 """
 import argparse
 import io
@@ -125,14 +132,22 @@ def cmd_train(a):
     anchors = None
     total = a.steps or 10 ** 9  # with --minutes: set after the timed first steps
     t0, log, sums, it = time.time(), [], np.zeros(4), 0
+    t_rate = None  # the step rate is timed from step 5 on: workers and CUDA are warm by then
+
+    def save():
+        args = dict(vars(a), arch=arch, freeze=a.train_from - 1, cmd="gpu_train", steps_done=it)
+        torch.save(dict(model={k: v.cpu() for k, v in m.state_dict().items()}, args=args, log=log), a.out + ".tmp")
+        os.replace(a.out + ".tmp", a.out)
     m.train()
     m.backbone.features.eval()  # frozen BN statistics, no stochastic depth (as train.py)
     for x, bxs in dl:
-        if it >= total:
+        if it >= total or (not a.steps and time.time() - t0 > a.minutes * 60):
             break
-        if not a.steps and it == a.time_steps:
-            rate = (time.time() - t0) / it
-            total = max(it + 1, int(a.minutes * 60 / rate))
+        if it == 5:
+            t_rate = time.time()
+        if not a.steps and it == max(a.time_steps, 6):
+            rate = (time.time() - t_rate) / (it - 5)
+            total = max(it + 1, it + int((a.minutes * 60 - (time.time() - t0)) / rate))
             print(f"{rate:.3f} s/step -> {total} steps in {a.minutes} min", flush=True)
         lr_f = min(1.0, (it + 1) / a.warmup) * 0.5 * (1 + math.cos(math.pi * it / max(total, a.time_steps + 1)))
         for g, b_ in zip(opt.param_groups, base):
@@ -165,8 +180,9 @@ def cmd_train(a):
                             lr=opt.param_groups[-1]["lr"], wall_s=round(time.time() - t0, 1)))
             print(json.dumps(log[-1]), flush=True)
             sums[:] = 0
-    args = dict(vars(a), arch=arch, freeze=a.train_from - 1, cmd="gpu_train")
-    torch.save(dict(model={k: v.cpu() for k, v in m.state_dict().items()}, args=args, log=log), a.out)
+        if it % a.save_every == 0:
+            save()
+    save()
     print("wrote", a.out, "after", it, "steps,", round(time.time() - t0), "s")
 
 
@@ -193,6 +209,7 @@ def main():
     ap.add_argument("--composite_p", type=float, default=0.35)
     ap.add_argument("--workers", type=int, default=min(12, os.cpu_count() or 1))
     ap.add_argument("--log_every", type=int, default=50)
+    ap.add_argument("--save_every", type=int, default=500, help="steps between checkpoints written to --out")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
     if a.device == "cpu":

@@ -139,13 +139,16 @@ def init_model(a):
         m.load_state_dict(lite0_backbone_sd(), strict=False)
     else:
         m.load_state_dict(torch.load(a.mimic, weights_only=True), strict=False)
-    if a.init and a.arch == "efficientnet_b0" and a.recal_upto > a.freeze:
+    # a Lite0 file or checkpoint as --init for b0 (its features have no SE): mapped onto b0 names
+    lite_init = a.init and a.arch == "efficientnet_b0" and any(k.startswith("backbone.features") for k in src) \
+        and not any(".fc1." in k for k in src if k.startswith("backbone.features"))
+    if lite_init and a.recal_upto > a.freeze:
         # the --mimic backbone was recalibrated from this init's features (cache --recal_from):
         # its BN statistics are b0's, so only the extras, head and gate come from --init
         src = {k: v for k, v in src.items() if not k.startswith("backbone.features")}
+        lite_init = False
     if a.init:  # e.g. the trained lite0 for b0: features.6.. + extras/head/gate
-        lite_names = not any(".fc1." in k for k in src if k.startswith("backbone.features"))
-        if a.arch == "efficientnet_b0" and lite_names and any(k.startswith("backbone.features") for k in src):
+        if lite_init:
             feats = {k: v for k, v in src.items() if k.startswith("backbone.features")}
             mapped = lite0_to_b0(feats)
             src = {**{k: v for k, v in src.items() if not k.startswith("backbone.features")}, **mapped}
