@@ -46,6 +46,15 @@ def _feather(h, w, core):
     return ramp(ys, y1, y2, h) * ramp(xs, x1, x2, w)
 
 
+# person images are drawn by group, so that the 300 near-identical vtest frames do not swamp
+# the COCO photos
+PERSON_GROUP_P = dict(photo=0.6, vtest=0.4)
+
+
+def person_group(source):
+    return "vtest" if source == "vtest" else "photo"
+
+
 class CopyPaste:
     def __init__(self, person_items, bg_items, groups=None, group_p=None, seed=0):
         """person_items / bg_items: lists of (uint8 [3,H,W], boxes [N,4] float) training images.
@@ -210,6 +219,16 @@ class CopyPaste:
         b = self._paste(canvas, patch, core, nw / w, nh / h, [], boxes)
         b = torch.zeros(0, 4) if b is None else b
         return canvas.round().clamp(0, 255).to(torch.uint8), b
+
+    def mixed(self, r):
+        """The training mix, from a uniform draw r in [0, 1): 70 % `composite` (person crops
+        pasted), 15 % `zoom_paste` (a whole person image shrunk), 15 % `negative`. Returns
+        (kind, image, boxes)."""
+        if r < 0.7:
+            return ("paste", *self.composite())
+        if r < 0.85:
+            return ("zoom", *self.zoom_paste())
+        return ("negative", *self.negative())
 
     def negative(self):
         canvas = self.background()

@@ -25,7 +25,6 @@ probability `--composite_p` (0.35; 5,000 of the 8,948 cached views were), and im
 packed at 512 px on the long side, so zoomed-in crops are coarser than from the originals.
 """
 import argparse
-import io
 import json
 import math
 import os
@@ -42,7 +41,7 @@ from torchvision.models.detection.image_list import ImageList
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from augment import make_aug  # noqa: E402
 from common import MEAN, SCRATCH, STD, build, load_state  # noqa: E402
-from train import multibox_loss, n_views_r2  # noqa: E402
+from train import load_u8, multibox_loss, n_views_r2, view_300  # noqa: E402
 
 ROOT = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 PACK = os.path.join(ROOT, ".gpu_pack")
@@ -75,33 +74,27 @@ class Views(torch.utils.data.IterableDataset):
         self.pack, self.composite_p, self.seed = pack, composite_p, seed
 
     def __iter__(self):
-        from copypaste import CopyPaste
+        from copypaste import PERSON_GROUP_P, CopyPaste, person_group
         wi = torch.utils.data.get_worker_info()
         seed = self.seed + (wi.id if wi else 0)
         random.seed(seed)
         torch.manual_seed(seed)
         items = json.load(open(os.path.join(self.pack, "train.json")))
-        imgs = [torch.from_numpy(np.asarray(Image.open(os.path.join(self.pack, it["file"])).convert("RGB")).copy())
-                .permute(2, 0, 1) for it in items]
+        imgs = [load_u8(os.path.join(self.pack, it["file"])) for it in items]
         boxes = [torch.tensor(it["boxes"], dtype=torch.float32).reshape(-1, 4) for it in items]
         weights = [n_views_r2(it) for it in items]
         person = [i for i in range(len(items)) if len(boxes[i])]
         cp = CopyPaste([(imgs[i], boxes[i]) for i in person],
                        [(imgs[i], boxes[i]) for i in range(len(items)) if not len(boxes[i])],
-                       ["vtest" if items[i]["source"] == "vtest" else "photo" for i in person],
-                       dict(photo=0.6, vtest=0.4), seed=seed)
+                       [person_group(items[i]["source"]) for i in person], PERSON_GROUP_P, seed=seed)
         aug = make_aug()
         while True:
             if random.random() < self.composite_p:
-                r = random.random()
-                im, bb = cp.composite() if r < 0.7 else cp.zoom_paste() if r < 0.85 else cp.negative()
+                _, im, bb = cp.mixed(random.random())
             else:
                 i = random.choices(range(len(items)), weights=weights)[0]
                 im, bb = aug(imgs[i], boxes[i])
-            h, w = im.shape[-2:]
-            im = F.interpolate(im[None].float(), size=(300, 300), mode="bilinear", align_corners=False)[0]
-            yield im.round().clamp(0, 255).to(torch.uint8), bb.reshape(-1, 4).float() * torch.tensor(
-                [300 / w, 300 / h, 300 / w, 300 / h])
+            yield view_300(im, bb)
 
 
 def collate(batch):

@@ -64,14 +64,12 @@ def cmd_views(a):
     aug = make_aug()
     imgs, boxes, meta = [], [], []
     for it in tqdm(items, desc="views"):
-        u8 = torch.from_numpy(np.asarray(Image.open(it["path"]).convert("RGB")).copy()).permute(2, 0, 1)
+        u8 = load_u8(it["path"])
         b0 = torch.tensor(it["boxes"], dtype=torch.float32).reshape(-1, 4)
         for v in range(n_views(it)):
-            im, bb = (u8, b0) if v == 0 else aug(u8, b0)
-            h, w = im.shape[-2:]
-            im = F.interpolate(im[None].float(), size=(300, 300), mode="bilinear", align_corners=False)[0]
-            imgs.append(im.round().clamp(0, 255).to(torch.uint8))
-            boxes.append(bb * torch.tensor([300 / w, 300 / h, 300 / w, 300 / h]))
+            im, bb = view_300(*((u8, b0) if v == 0 else aug(u8, b0)))
+            imgs.append(im)
+            boxes.append(bb)
             meta.append(dict(path=it["path"], source=it["source"], view=v))
     torch.save(dict(imgs=torch.stack(imgs), boxes=boxes, meta=meta), a.out)
     print("views", len(imgs), "with person", sum(len(b) > 0 for b in boxes))
@@ -81,11 +79,21 @@ def load_u8(path):
     return torch.from_numpy(np.asarray(Image.open(path).convert("RGB")).copy()).permute(2, 0, 1)
 
 
+def view_300(im, bb):
+    """A view as training stores it: [3,300,300] uint8 (bilinear resize unless already that
+    size) and its boxes [N,4] float scaled with it."""
+    h, w = im.shape[-2:]
+    if (h, w) != (300, 300):
+        im = F.interpolate(im[None].float(), size=(300, 300), mode="bilinear", align_corners=False)[0]
+        bb = bb * torch.tensor([300 / w, 300 / h, 300 / w, 300 / h])
+    return im.round().clamp(0, 255).to(torch.uint8), bb.reshape(-1, 4).float()
+
+
 def cmd_views_r2(a):
     """Real SSD-augmented views (n_views_r2 per training image) + `--composites` copy-paste views
     (70 % crops of persons, 15 % whole person images shrunk onto a background, 15 % person-free
     composites with distractor patches). Only the TRAIN split is read."""
-    from copypaste import CopyPaste
+    from copypaste import PERSON_GROUP_P, CopyPaste, person_group
     items = [it for it in json.load(open(a.manifest)) if it["split"] == "train"]
     random.seed(a.seed)
     torch.manual_seed(a.seed)
@@ -94,12 +102,9 @@ def cmd_views_r2(a):
     person_items, bg_items, groups = [], [], []
 
     def add(im, bb, m_):
-        h, w = im.shape[-2:]
-        if (h, w) != (300, 300):
-            im = F.interpolate(im[None].float(), size=(300, 300), mode="bilinear", align_corners=False)[0]
-            bb = bb * torch.tensor([300 / w, 300 / h, 300 / w, 300 / h])
-        imgs.append(im.round().clamp(0, 255).to(torch.uint8))
-        boxes.append(bb.reshape(-1, 4).float())
+        im, bb = view_300(im, bb)
+        imgs.append(im)
+        boxes.append(bb)
         meta.append(m_)
 
     for it in tqdm(items, desc="real views", mininterval=10):
@@ -107,21 +112,19 @@ def cmd_views_r2(a):
         b0 = torch.tensor(it["boxes"], dtype=torch.float32).reshape(-1, 4)
         if len(b0):
             person_items.append((u8, b0))
-            groups.append("vtest" if it["source"] == "vtest" else "photo")
+            groups.append(person_group(it["source"]))
         else:
             bg_items.append((u8, b0))
         for v in range(n_views_r2(it)):
             pause()
             im, bb = (u8, b0) if v == 0 else aug(u8, b0)
             add(im, bb, dict(path=it["path"], source=it["source"], view=v))
-    cp = CopyPaste(person_items, bg_items, groups, dict(photo=0.6, vtest=0.4), seed=a.seed)
+    cp = CopyPaste(person_items, bg_items, groups, PERSON_GROUP_P, seed=a.seed)
     print("person crops", {g: len(v) for g, v in cp.crops.items()}, "person images", len(person_items),
           "backgrounds", len(bg_items))
     for k in tqdm(range(a.composites), desc="composites", mininterval=10):
         pause()
-        r = random.random()
-        kind = "paste" if r < 0.7 else "zoom" if r < 0.85 else "negative"
-        im, bb = cp.composite() if kind == "paste" else cp.zoom_paste() if kind == "zoom" else cp.negative()
+        kind, im, bb = cp.mixed(random.random())
         add(im, bb, dict(path=f"composite/{kind}/{k}", source="composite", view=k))
     torch.save(dict(imgs=torch.stack(imgs), boxes=boxes, meta=meta), a.out)
     print("views", len(imgs), "with person", sum(len(b) > 0 for b in boxes),
