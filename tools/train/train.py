@@ -46,13 +46,15 @@ def pause():
 
 def n_views(it):
     person = bool(it["boxes"])
-    return {"coco128": 16 if person else 6, "vtest": 2, "photos": 12 if person else 8}[it["source"]]
+    return {"coco128": 16 if person else 6, "vtest": 2, "photos": 12 if person else 8,
+            "extra": 12 if person else 8}[it["source"]]
 
 
 def n_views_r2(it):
     """Round 2: many more real views (same SSD augmentation), plus copy-paste composites."""
     person = bool(it["boxes"])
-    return {"coco128": 40 if person else 16, "vtest": 4, "photos": 20 if person else 16}[it["source"]]
+    return {"coco128": 40 if person else 16, "vtest": 4, "photos": 20 if person else 16,
+            "extra": 24 if person else 16}[it["source"]]
 
 
 def cmd_views(a):
@@ -92,9 +94,12 @@ def view_300(im, bb):
 def cmd_views_r2(a):
     """Real SSD-augmented views (n_views_r2 per training image) + `--composites` copy-paste views
     (70 % crops of persons, 15 % whole person images shrunk onto a background, 15 % person-free
-    composites with distractor patches). Only the TRAIN split is read."""
+    composites with distractor patches). Only the TRAIN split is read. With `--sources`, only
+    those sources' images give real views and composite backgrounds (person crops still come
+    from every training image): the views a new source adds to an existing views file."""
     from copypaste import PERSON_GROUP_P, CopyPaste, person_group
     items = [it for it in json.load(open(a.manifest)) if it["split"] == "train"]
+    sources = set(a.sources.split(",")) if a.sources else {it["source"] for it in items}
     random.seed(a.seed)
     torch.manual_seed(a.seed)
     aug = make_aug()
@@ -110,11 +115,17 @@ def cmd_views_r2(a):
     for it in tqdm(items, desc="real views", mininterval=10):
         u8 = load_u8(it["path"])
         b0 = torch.tensor(it["boxes"], dtype=torch.float32).reshape(-1, 4)
+        if it["source"] == "extra" and max(u8.shape[-2:]) > 1024:  # wallpapers up to 4K: views are 300 px
+            f = 1024 / max(u8.shape[-2:])
+            u8 = F.interpolate(u8[None].float(), scale_factor=f, mode="bilinear", antialias=True)[0]
+            u8, b0 = u8.round().clamp(0, 255).to(torch.uint8), b0 * f
         if len(b0):
             person_items.append((u8, b0))
             groups.append(person_group(it["source"]))
-        else:
+        elif it["source"] in sources:
             bg_items.append((u8, b0))
+        if it["source"] not in sources:
+            continue
         for v in range(n_views_r2(it)):
             pause()
             im, bb = (u8, b0) if v == 0 else aug(u8, b0)
@@ -213,6 +224,27 @@ def cmd_cache(a):
     torch.save(out, a.out)
 
 
+def load_cache(spec):
+    """One cache file, or several joined by commas (a new source's cache beside an existing one,
+    made with the same --arch and --freeze): tensors concatenated, lists extended."""
+    parts = [torch.load(p, weights_only=False) for p in spec.split(",")]
+    keys = set(parts[0])
+    if any(set(p) != keys for p in parts):
+        raise SystemExit(f"caches {spec} hold different taps: {[sorted(p) for p in parts]}")
+    out = {}
+    for k in keys:
+        v = [p[k] for p in parts]
+        if torch.is_tensor(v[0]):
+            out[k] = torch.cat(v)
+        elif isinstance(v[0], list):
+            out[k] = sum(v, [])
+        elif any(x != v[0] for x in v):
+            raise SystemExit(f"caches {spec} differ in {k}: {v}")
+        else:
+            out[k] = v[0]
+    return out
+
+
 def multibox_loss(m, targets, head, anchors, min_neg):
     """torchvision SSD.compute_loss, plus at least `min_neg` hard negatives per image so that
     person-free images also teach the classifier (torchvision mines 3 x positives only)."""
@@ -272,7 +304,7 @@ def forward_from_cache(m, t3, t5, freeze, t8=None):
 def cmd_train(a):
     run_dir = os.path.join(SCRATCH, "runs", a.run)
     os.makedirs(run_dir, exist_ok=True)
-    c = torch.load(a.cache, weights_only=False)
+    c = load_cache(a.cache)
     n = len(c["boxes"])
     m = init_model(a)
     for i in range(a.freeze + 1):
@@ -361,7 +393,7 @@ def cmd_gate(a):
     """Second stage for the binary term: features.8 outputs of the trained detector are cached
     for every view and the gate (conv 1x1 + fc) alone is trained on them with beta * L_binary
     (the multibox part is unaffected since nothing it uses changes)."""
-    c = torch.load(a.cache, weights_only=False)
+    c = load_cache(a.cache)
     ck = torch.load(a.init, weights_only=False)  # the trained detector (same arch)
     m = build(ck["args"]["arch"], gate_width=ck["model"]["gate.conv.weight"].shape[0])
     m.load_state_dict(ck["model"])
@@ -530,6 +562,7 @@ def main():
     ap.add_argument("--fresh", action="store_true")
     ap.add_argument("--recipe", default="r1", choices=["r1", "r2"], help="views: r1 (round 1) or r2 (copy-paste)")
     ap.add_argument("--composites", type=int, default=4000, help="views r2: number of copy-paste views")
+    ap.add_argument("--sources", help="views r2: comma list; only these sources give real views and backgrounds")
     ap.add_argument("--gate_width", type=int, default=0, help="gate: train a fresh gate of this width")
     ap.add_argument("--negatives", type=int, default=0,
                     help="gate: add up to N person-free crops of training person images as negatives")
