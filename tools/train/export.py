@@ -30,7 +30,8 @@ def main():
     dt = torch.float16 if a.dtype == "f16" else torch.float32
     sd = {k: v.detach().to(dt).contiguous() for k, v in m.state_dict().items() if not k.endswith("num_batches_tracked")}
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+        # --dirty: an export from uncommitted training code says so
+        commit = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True).stdout.strip()
     except OSError:
         commit = ""
     meta = {"arch": arch, "classes": "background,person", "gate_threshold": f"{a.threshold:g}",

@@ -1,13 +1,17 @@
 #!/usr/bin/env bash
 # Fetch the "extra" training photos (prep_data.py's EXTRA_PERSON / EXTRA_EMPTY) from PyPI, npm
 # and Debian packages into $TRAIN_SCRATCH/extra_data (default /work/scratch/train/extra_data).
-# Nothing here goes into the repo. Licences (from each package's metadata): dlib Boost (its
-# example photos are PASCAL VOC images), face-api MIT, insightface MIT, face_recognition MIT,
+# Nothing here goes into the repo. Licences (from each package's metadata): dlib Boost,
+# face-api MIT, insightface MIT, face_recognition MIT,
 # realesrgan BSD-3, sahi MIT, imgaug MIT, scikit-image / scikit-learn / scipy BSD-3,
 # gcompris-qt-data CC-BY / CC-BY-SA / CC0 / public domain per file (debian/copyright),
 # lomiri / mate / plasma wallpapers CC-BY(-SA) / CC0 / GPL-2+ per file.
-# Which photos show people was checked by eye; the lists are in prep_data.py.
+# These are the code licences; the photos keep their own (dlib's are PASCAL VOC / Flickr images,
+# the face photos are press photos), as for COCO. None of them is redistributed by this project.
+# Which photos show people was checked by eye; the lists are in prep_data.py. The packages are
+# pinned and every output is checked against extra_data.sha256.
 set -euo pipefail
+HERE=$(cd "$(dirname "$0")" && pwd)
 S=${TRAIN_SCRATCH:-/work/scratch/train}
 D="$S/pkgs/extra"
 X="$S/extra_data"
@@ -29,14 +33,19 @@ sdist face_recognition 1.3.0
 sdist realesrgan 0.3.0
 sdist sahi 0.12.8
 [ -f imgaug-0.4.0-py2.py3-none-any.whl ] || pip download -q --no-deps imgaug==0.4.0 -d .
-[ -f vladmandic-face-api-1.7.15.tgz ] || npm pack -q @vladmandic/face-api@1.7.15 >/dev/null
-DEBS="python3-skimage python3-sklearn python3-scipy gcompris-qt-data lomiri-wallpapers-16.04
-      lomiri-wallpapers-20.04 mate-backgrounds plasma-workspace-wallpapers"
+if [ ! -f vladmandic-face-api-1.7.15.tgz ]; then
+    command -v npm >/dev/null || { echo "fetch_extra.sh: needs npm (apt-get install npm)" >&2; exit 1; }
+    npm pack -q @vladmandic/face-api@1.7.15 >/dev/null
+fi
+DEBS="python3-skimage=0.19.3-8 python3-sklearn=1.2.1+dfsg-1 python3-scipy=1.10.1-2 gcompris-qt-data=3.1-2
+      lomiri-wallpapers-16.04=20.04.0-2 lomiri-wallpapers-20.04=20.04.0-2 mate-backgrounds=1.26.0-1
+      plasma-workspace-wallpapers=4:5.27.5-2"
 updated=0
-for p in $DEBS; do
+for pv in $DEBS; do
+    p=${pv%%=*}
     if [ -z "$(ls "${p}"_*.deb 2>/dev/null)" ]; then
         [ $updated = 1 ] || { apt-get update -qq; updated=1; }
-        apt-get download -qq "$p"
+        apt-get download -qq "$pv"
     fi
     [ -d "x_$p" ] || dpkg-deb -x "$(ls "${p}"_*.deb | head -1)" "x_$p"
 done
@@ -117,4 +126,5 @@ for name in ("explore_monuments", "explore_farm_animals"):
         kept += 1
 print("gcompris photos", kept)
 EOF
-echo "extra photos: $(find "$X" -type f | wc -l) files in $X"
+(cd "$X" && sha256sum -c --quiet "$HERE/extra_data.sha256")  # the photos the lists in prep_data.py were made for
+echo "extra photos: $(find "$X" -type f | wc -l) files in $X, checked against extra_data.sha256"

@@ -53,7 +53,8 @@ EXTRA_PERSON = [f"dlib/faces/{n}.jpg" for n in (
     "2008_007676", "2009_004587")] + ["dlib/mmod_cars_test_image.jpg"] + [
     f"face-api/sample{i}.jpg" for i in range(1, 7)] + ["insightface/t1.jpg"] + [
     f"face_recognition/{n}.jpg" for n in ("biden", "obama", "obama2", "obama3")] + [
-    "skimage/astronaut.png", "skimage/camera.png", "scipy/ascent.png", "realesrgan/00017_gray.png"]
+    "skimage/astronaut.png", "skimage/camera.png", "realesrgan/00017_gray.png"]
+# (scipy's ascent.png, stairs with two tiny people, was tried too: the teacher finds nobody)
 # person-free photos, each checked by eye: the gate's negatives (the TRAIN split had 66 such scenes)
 EXTRA_EMPTY = ["dlib/video_frames/frame_000100.jpg", "dlib/video_frames/frame_000200.jpg", "dlib/faces/dogs.jpg",
                "realesrgan/00003.png", "realesrgan/ADE_val_00000114.jpg", "realesrgan/OST_009.png",
@@ -61,13 +62,17 @@ EXTRA_EMPTY = ["dlib/video_frames/frame_000100.jpg", "dlib/video_frames/frame_00
                "imgaug/quokka.jpg", "skimage/chelsea.png", "skimage/coffee.png", "skimage/rocket.jpg",
                "skimage/motorcycle_left.png", "sklearn/china.jpg", "sklearn/flower.jpg", "scipy/face_raccoon.png"]
 EXTRA_EMPTY_GLOBS = ["gcompris/*.jpg", "wallpapers/*.jpg"]  # gcompris' monuments with visitors are not fetched
+# gcompris monuments where a second look (after round 5) found small, distant visitors: round 5
+# trained them as person-free; they are left out unless --r5_labels rebuilds round 5's manifest
+EXTRA_EMPTY_VISITORS = {f"gcompris/explore_monuments_{i:04d}.jpg" for i in (6, 24, 26, 27, 31, 36, 39, 41, 46, 51)}
 
 
-def extra_items():
+def extra_items(r5_labels=False):
     """The extra TRAIN-split items, in a fixed order (missing files are an error: run fetch_extra.sh)."""
     out = []
     empty = EXTRA_EMPTY + [os.path.relpath(p, EXTRA) for g in EXTRA_EMPTY_GLOBS
                            for p in sorted(glob.glob(os.path.join(EXTRA, g)))]
+    empty = [r for r in empty if r5_labels or r not in EXTRA_EMPTY_VISITORS]
     for rel, person in [(r, True) for r in EXTRA_PERSON] + [(r, False) for r in empty]:
         p = os.path.join(EXTRA, rel)
         if not os.path.exists(p):
@@ -120,6 +125,8 @@ def main():
     ap.add_argument("--root", default="/work/scratch/train/data")
     ap.add_argument("--pseudo", type=float, default=0.5)
     ap.add_argument("--no_extra", action="store_true", help="leave out the extra source (rounds 1-4)")
+    ap.add_argument("--r5_labels", action="store_true",
+                    help="keep the 10 monument photos with visitors as person-free, as round 5 was trained")
     a = ap.parse_args()
     os.makedirs(f"{a.root}/vtest", exist_ok=True)
     import cv2
@@ -147,7 +154,7 @@ def main():
     for p in PHOTOS_HELD:
         items.append(dict(path=mpl(p), source="photos", split="held", label="teacher"))
     if not a.no_extra:
-        items += extra_items()
+        items += extra_items(a.r5_labels)
         check_no_copies(items)
     t = Teacher()
     teach, keep = {}, []

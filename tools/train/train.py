@@ -100,6 +100,8 @@ def cmd_views_r2(a):
     from copypaste import PERSON_GROUP_P, CopyPaste, person_group
     items = [it for it in json.load(open(a.manifest)) if it["split"] == "train"]
     sources = set(a.sources.split(",")) if a.sources else {it["source"] for it in items}
+    if sources - {it["source"] for it in items}:
+        raise SystemExit(f"--sources {a.sources}: no TRAIN items from {sorted(sources - {it['source'] for it in items})}")
     random.seed(a.seed)
     torch.manual_seed(a.seed)
     aug = make_aug()
@@ -216,7 +218,7 @@ def cmd_cache(a):
                 t5.append(x.half())
         if a.freeze == 8:
             t8.append(x.half())
-    out = dict(t3=torch.cat(t3), boxes=v["boxes"], meta=v["meta"], freeze=a.freeze)
+    out = dict(t3=torch.cat(t3), boxes=v["boxes"], meta=v["meta"], freeze=a.freeze, arch=a.arch)
     if t5:  # --freeze 3 stops at features.3: training recomputes features.4..5
         out["t5"] = torch.cat(t5)
     if t8:
@@ -226,8 +228,14 @@ def cmd_cache(a):
 
 def load_cache(spec):
     """One cache file, or several joined by commas (a new source's cache beside an existing one,
-    made with the same --arch and --freeze): tensors concatenated, lists extended."""
+    made with the same --arch and --freeze): tensors concatenated, lists extended. Caches made
+    before `arch` was stored (rounds 1-4) count as the arch of the others."""
     parts = [torch.load(p, weights_only=False) for p in spec.split(",")]
+    arch = {p["arch"] for p in parts if "arch" in p}
+    if len(arch) > 1:
+        raise SystemExit(f"caches {spec} come from different backbones: {sorted(arch)}")
+    for p in parts:
+        p.setdefault("arch", next(iter(arch), None))
     keys = set(parts[0])
     if any(set(p) != keys for p in parts):
         raise SystemExit(f"caches {spec} hold different taps: {[sorted(p) for p in parts]}")
@@ -305,6 +313,8 @@ def cmd_train(a):
     run_dir = os.path.join(SCRATCH, "runs", a.run)
     os.makedirs(run_dir, exist_ok=True)
     c = load_cache(a.cache)
+    if c["arch"] not in (None, a.arch):
+        raise SystemExit(f"--cache {a.cache} holds {c['arch']} features, --arch is {a.arch}")
     n = len(c["boxes"])
     m = init_model(a)
     for i in range(a.freeze + 1):
