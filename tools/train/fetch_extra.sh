@@ -57,7 +57,6 @@ mkdir -p "$X"/{dlib/faces,dlib/video_frames,face-api,insightface,face_recognitio
 cp dlib-19.5/examples/faces/*.jpg "$X/dlib/faces/"
 cp dlib-19.5/examples/mmod_cars_test_image.jpg "$X/dlib/"
 cp dlib-19.5/examples/video_frames/frame_000{100,200}.jpg "$X/dlib/video_frames/"
-tar xzf vladmandic-face-api-1.7.15.tgz -O package/demo/sample1.jpg >/dev/null  # fails early if the layout changed
 for i in 1 2 3 4 5 6; do tar xzf vladmandic-face-api-1.7.15.tgz -O "package/demo/sample$i.jpg" > "$X/face-api/sample$i.jpg"; done
 tar xzf insightface-2.1.tar.gz -O insightface-2.1/insightface/data/images/t1.jpg > "$X/insightface/t1.jpg"
 for n in biden obama obama2 obama3 obama_partial_face obama_partial_face2; do

@@ -99,9 +99,10 @@ def cmd_views_r2(a):
     from every training image): the views a new source adds to an existing views file."""
     from copypaste import PERSON_GROUP_P, CopyPaste, person_group
     items = [it for it in json.load(open(a.manifest)) if it["split"] == "train"]
-    sources = set(a.sources.split(",")) if a.sources else {it["source"] for it in items}
-    if sources - {it["source"] for it in items}:
-        raise SystemExit(f"--sources {a.sources}: no TRAIN items from {sorted(sources - {it['source'] for it in items})}")
+    known = {it["source"] for it in items}
+    sources = set(a.sources.split(",")) if a.sources else known
+    if sources - known:
+        raise SystemExit(f"--sources {a.sources}: no TRAIN items from {sorted(sources - known)}")
     random.seed(a.seed)
     torch.manual_seed(a.seed)
     aug = make_aug()
