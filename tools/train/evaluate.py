@@ -1,4 +1,5 @@
-"""Evaluate gated-SSD weights and the teacher on the HELD-OUT split; write report.md/.json + pr.png.
+"""Evaluate gated-SSD weights and the teacher on the HELD-OUT split; write report.md/.json, pr.png
+(precision-recall) and gate.png (every frame's gate probability).
 
   python evaluate.py --model lite0=weights/person.safetensors --model b0=/path/final.pt --out weights/eval
 
@@ -8,6 +9,9 @@ Gate (all held-out frames; "person frame" = has >= 1 box): share of person frame
 (p > thr), share of empty frames skipped (p <= thr), and detections lost to gating = among the
 ungated detector's detections with score >= 0.5, the share on frames the gate skips. The same
 with the threshold chosen on one half of the split and measured on the other (`cross_fitted`).
+Also "person boxes lost": among the labelled person boxes the ungated detector finds (a detection
+scoring >= s matched at IoU 0.5), the share on skipped frames. Unlike "detections lost", it does
+not count false positives on empty frames, which a skip removes rather than loses.
 """
 import argparse
 import json
@@ -97,21 +101,36 @@ def paired_bootstrap(res_a, res_b, gts, n=2000, seed=0):
                 b_better=float((d > 0).mean()), resamples=n)
 
 
-def gate_metrics(res, items, thr, min_score=0.5):
+def found_boxes(res, items, min_score):
+    """Per frame, how many labelled person boxes the ungated detector finds: detections scoring
+    >= `min_score`, greedily matched in score order at IoU 0.5 (as `matches`)."""
+    out = []
+    for (b, s, _), it in zip(res, items):
+        k = s >= min_score
+        recs, _ = matches([(b[k], s[k])], [it["boxes"]])
+        out.append(sum(tp for _, tp in recs))
+    return np.array(out, dtype=np.int64)
+
+
+def gate_metrics(res, items, thr, min_score=0.5, found=None):
     """Dispatch shares at gate threshold `thr`, and the share of the ungated detector's
-    detections scoring >= `min_score` that fall on skipped frames ("lost to gating")."""
+    detections scoring >= `min_score` that fall on skipped frames ("lost to gating"); with
+    `found` (`found_boxes` at the same score) also the person boxes found that are lost."""
     person = np.array([len(it["boxes"]) > 0 for it in items])
     p = np.array([r[2] for r in res])
     disp = p > thr
     n05 = np.array([int((r[1] >= min_score).sum()) for r in res])
     lost = n05[~disp].sum() / max(1, n05.sum())
     lost_p = n05[~disp & person].sum()
-    return dict(threshold=thr, min_score=min_score, person_frames=int(person.sum()), empty_frames=int((~person).sum()),
-                person_dispatched_n=int(disp[person].sum()), empty_skipped_n=int((~disp[~person]).sum()),
-                person_dispatched=float(disp[person].mean()) if person.any() else None,
-                empty_skipped=float((~disp[~person]).mean()) if (~person).any() else None,
-                dets05=int(n05.sum()), dets05_lost=int(n05[~disp].sum()), lost_to_gating=float(lost),
-                dets05_lost_on_person_frames=int(lost_p))
+    out = dict(threshold=thr, min_score=min_score, person_frames=int(person.sum()), empty_frames=int((~person).sum()),
+               person_dispatched_n=int(disp[person].sum()), empty_skipped_n=int((~disp[~person]).sum()),
+               person_dispatched=float(disp[person].mean()) if person.any() else None,
+               empty_skipped=float((~disp[~person]).mean()) if (~person).any() else None,
+               dets05=int(n05.sum()), dets05_lost=int(n05[~disp].sum()), lost_to_gating=float(lost),
+               dets05_lost_on_person_frames=int(lost_p))
+    if found is not None:
+        out.update(boxes_found=int(found.sum()), boxes_found_lost=int(found[~disp].sum()))
+    return out
 
 
 def max_f1(res, gts):
@@ -173,14 +192,15 @@ def cross_fitted(res, items, det_score):
     on the other half; both ways, counts pooled. An estimate of the gate figures free of the
     choice being made on the frames it is measured on."""
     fold = two_folds(items)
+    found = found_boxes(res, items, det_score)
     out = dict(thresholds=[], person=0, person_dispatched=0, empty=0, empty_skipped=0, dets05=0, dets05_lost=0,
-               dets_ds=0, dets_ds_lost=0, det_score=det_score)
+               dets_ds=0, dets_ds_lost=0, det_score=det_score, boxes_found=0, boxes_found_lost=0)
     for f in (0, 1):
         tune = [i for i in range(len(items)) if fold[i] != f]
         test = [i for i in range(len(items)) if fold[i] == f]
         sub = lambda idx: ([res[i] for i in idx], [items[i] for i in idx])
         t = min(choose_threshold(*sub(tune)), choose_threshold(*sub(tune), min_score=det_score))
-        g5, gd = gate_metrics(*sub(test), t), gate_metrics(*sub(test), t, det_score)
+        g5, gd = gate_metrics(*sub(test), t), gate_metrics(*sub(test), t, det_score, found[test])
         out["thresholds"].append(t)
         out["person"] += g5["person_frames"]
         out["empty"] += g5["empty_frames"]
@@ -190,7 +210,44 @@ def cross_fitted(res, items, det_score):
         out["dets05_lost"] += g5["dets05_lost"]
         out["dets_ds"] += gd["dets05"]
         out["dets_ds_lost"] += gd["dets05_lost"]
+        out["boxes_found"] += gd["boxes_found"]
+        out["boxes_found_lost"] += gd["boxes_found_lost"]
     return out
+
+
+def gate_figure(allres, report, items, path):
+    """One strip per model: the gate probability of each held-out frame, person frames above and
+    empty frames below, on a logit axis (the decisions happen near both ends); dot size grows with
+    the frame's detections at the display score, so the frames a skip would cost stand out."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    names = [n for n, r in report["models"].items() if "gate" in r]
+    person = np.array([len(it["boxes"]) > 0 for it in items])
+    fig, axes = plt.subplots(len(names), 1, figsize=(7, 0.6 + 1.25 * len(names)), sharex=True, squeeze=False)
+    rng = np.random.default_rng(0)
+    for ax, name in zip(axes[:, 0], names):
+        r, res = report["models"][name], allres[name]
+        g, ds = r["gate"], r["gate_at_det_score"]["min_score"]
+        p = np.clip([x[2] for x in res], 1e-4, 1 - 1e-4)
+        n = np.array([int((x[1] >= ds).sum()) for x in res])
+        for lab, y0, color in ((True, 1, "tab:green"), (False, 0, "tab:red")):
+            k = person == lab
+            ax.scatter(p[k], y0 + rng.uniform(-0.3, 0.3, k.sum()), s=6 + 5 * np.minimum(n[k], 12), c=color,
+                       alpha=0.55, edgecolors="none")
+        ax.axvline(min(max(g["threshold"], 1e-4), 1 - 1e-4), color="k", lw=1)
+        ax.set_yticks([0, 1], [f"empty ({g['empty_frames']})", f"person ({g['person_frames']})"], fontsize=7)
+        ax.set_ylim(-0.6, 1.6)
+        ax.set_title(f"{name}: threshold {g['threshold']:g}, {100 * g['empty_skipped']:.1f} % of empty frames skipped, "
+                     f"{g['person_frames'] - g['person_dispatched_n']} of {g['person_frames']} person frames skipped", fontsize=8)
+        ax.grid(alpha=0.3, axis="x")
+    ax = axes[-1, 0]
+    ax.set_xscale("logit")
+    ax.set_xlim(1e-4, 1 - 1e-4)
+    ax.set_xlabel("gate p(person)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def main():
@@ -259,8 +316,8 @@ def main():
             r["threshold_for_lost<=1%"] = chosen
             r["threshold_for_lost<=1% at det_score"] = chosen_ds
             thr = min(chosen, chosen_ds) if thr is None else thr
-            r["gate"] = gate_metrics(res, items, thr)
-            r["gate_at_det_score"] = gate_metrics(res, items, thr, ds)
+            r["gate"] = gate_metrics(res, items, thr, found=found_boxes(res, items, 0.5))
+            r["gate_at_det_score"] = gate_metrics(res, items, thr, ds, found_boxes(res, items, ds))
             r["gate_at_0.5"] = gate_metrics(res, items, 0.5)
             r["gate_cross_fitted"] = cross_fitted(res, items, ds)
             idx = subsets["coco128-held (COCO GT)"]
@@ -287,6 +344,7 @@ def main():
     plt.legend()
     plt.tight_layout()
     plt.savefig(os.path.join(a.out, "pr.png"), dpi=100)
+    gate_figure(allres, report, items, os.path.join(a.out, "gate.png"))
     L = [f"# Held-out evaluation ({len(items)} images: coco128-held {len(subsets['coco128-held (COCO GT)'])}, "
          f"vtest frames 650-794, {len(items) - sum(len(v) for v in subsets.values())} person-free/other photos)", "",
          "| model | arch | AP50 coco128-held (COCO GT) | AP50 coco128-held, gated | AP50 vtest-held (vs teacher) | frame AUC |",
@@ -296,22 +354,25 @@ def main():
                  f"{r.get('AP50 coco128-held gated', float('nan')):.3f} | {r['AP50 vtest-held (teacher boxes)']:.3f} | "
                  f"{(r['frame AUC (p vs has-person)'] or float('nan')):.3f} |")
     L += ["", "Frame AUC: gate probability (teacher: its max detection score) vs 'frame has a person'.", "",
-          "| model | gate threshold | person frames dispatched | empty frames skipped | detections (score>=0.5) lost to gating | of which on person frames | threshold giving lost<=1% |",
-          "| --- | --- | --- | --- | --- | --- | --- |"]
+          "| model | gate threshold | person frames dispatched | empty frames skipped | detections (score>=0.5) lost to gating | of which on person frames | person boxes found, lost | threshold giving lost<=1% |",
+          "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, r in report["models"].items():
         if "gate" in r:
             g = r["gate"]
             L.append(f"| {name} | {g['threshold']} | {g['person_dispatched']:.3f} ({g['person_frames']}) | "
                      f"{g['empty_skipped']:.3f} ({g['empty_frames']}) | {g['lost_to_gating']:.4f} "
-                     f"({g['dets05_lost']}/{g['dets05']}) | {g['dets05_lost_on_person_frames']} | {r['threshold_for_lost<=1%']} |")
+                     f"({g['dets05_lost']}/{g['dets05']}) | {g['dets05_lost_on_person_frames']} | "
+                     f"{g['boxes_found_lost']}/{g['boxes_found']} | {r['threshold_for_lost<=1%']} |")
             g = r["gate_at_det_score"]
             L.append(f"| {name}, detections >= {g['min_score']:g} | {g['threshold']} | {g['person_dispatched']:.3f} | "
                      f"{g['empty_skipped']:.3f} | {g['lost_to_gating']:.4f} ({g['dets05_lost']}/{g['dets05']}) | "
-                     f"{g['dets05_lost_on_person_frames']} | {r['threshold_for_lost<=1% at det_score']} |")
+                     f"{g['dets05_lost_on_person_frames']} | {g['boxes_found_lost']}/{g['boxes_found']} | "
+                     f"{r['threshold_for_lost<=1% at det_score']} |")
     L += ["", "Threshold chosen on one half of the split and measured on the other (two folds: vtest frames "
           "as contiguous halves, other photos alternately per source and label; counts pooled):", "",
           "| model | thresholds used on fold A, B (each chosen on the other) | person frames dispatched | empty frames skipped | "
-          "detections >= 0.5 lost | detections >= det_score lost |", "| --- | --- | --- | --- | --- | --- |"]
+          "detections >= 0.5 lost | detections >= det_score lost | person boxes found (>= det_score), lost |",
+          "| --- | --- | --- | --- | --- | --- | --- |"]
     for name, r in report["models"].items():
         if "gate_cross_fitted" in r:
             c = r["gate_cross_fitted"]
@@ -320,7 +381,7 @@ def main():
                      f"{c['empty_skipped'] / max(1, c['empty']):.3f} ({c['empty_skipped']}/{c['empty']}) | "
                      f"{c['dets05_lost'] / max(1, c['dets05']):.4f} ({c['dets05_lost']}/{c['dets05']}) | "
                      f"{c['dets_ds_lost'] / max(1, c['dets_ds']):.4f} ({c['dets_ds_lost']}/{c['dets_ds']}, "
-                     f">= {c['det_score']:g}) |")
+                     f">= {c['det_score']:g}) | {c['boxes_found_lost']}/{c['boxes_found']} |")
     L += ["", "Best F1 over all held-out person boxes (IoU 0.5, score grid 0.05): " + ", ".join(
         f"{n} {r['max_F1']['f1']:.3f} at score {r['max_F1']['score']:g} (P {r['max_F1']['precision']:.3f}, "
         f"R {r['max_F1']['recall']:.3f})" for n, r in report["models"].items() if "max_F1" in r)]
@@ -329,7 +390,10 @@ def main():
         L += ["", f"AP50 coco128-held, {name} minus {names[0]}, paired bootstrap over the {len(idx)} images "
               f"({b['resamples']} resamples): median {b['p50']:+.3f}, 90 % interval [{b['p5']:+.3f}, {b['p95']:+.3f}], "
               f"{name} better in {100 * b['b_better']:.0f} % of resamples"]
-    L += ["", "![PR](pr.png)", ""]
+    L += ["", "![PR](pr.png)", "",
+          "Gate probability of every held-out frame (dot size: the ungated detector's detections at the "
+          "model's display score; line: the gate threshold, frames left of it are skipped):", "",
+          "![gate](gate.png)", ""]
     open(os.path.join(a.out, "report.md"), "w").write("\n".join(L))
     print("\n".join(L))
 
