@@ -186,13 +186,14 @@ def two_folds(items):
     return fold
 
 
-def cross_fitted(res, items, det_score):
+def cross_fitted(res, items, det_score, found=None):
     """The gate threshold chosen as for the shipped file (the largest losing <= 1 % of the
     detections scoring >= 0.5 and >= `det_score`), but on one half of the split, and measured
     on the other half; both ways, counts pooled. An estimate of the gate figures free of the
-    choice being made on the frames it is measured on."""
+    choice being made on the frames it is measured on. `found`: `found_boxes` at `det_score`,
+    if the caller has it."""
     fold = two_folds(items)
-    found = found_boxes(res, items, det_score)
+    found = found_boxes(res, items, det_score) if found is None else found
     out = dict(thresholds=[], person=0, person_dispatched=0, empty=0, empty_skipped=0, dets05=0, dets05_lost=0,
                dets_ds=0, dets_ds_lost=0, det_score=det_score, boxes_found=0, boxes_found_lost=0)
     for f in (0, 1):
@@ -316,10 +317,11 @@ def main():
             r["threshold_for_lost<=1%"] = chosen
             r["threshold_for_lost<=1% at det_score"] = chosen_ds
             thr = min(chosen, chosen_ds) if thr is None else thr
+            found_ds = found_boxes(res, items, ds)
             r["gate"] = gate_metrics(res, items, thr, found=found_boxes(res, items, 0.5))
-            r["gate_at_det_score"] = gate_metrics(res, items, thr, ds, found_boxes(res, items, ds))
+            r["gate_at_det_score"] = gate_metrics(res, items, thr, ds, found_ds)
             r["gate_at_0.5"] = gate_metrics(res, items, 0.5)
-            r["gate_cross_fitted"] = cross_fitted(res, items, ds)
+            r["gate_cross_fitted"] = cross_fitted(res, items, ds, found_ds)
             idx = subsets["coco128-held (COCO GT)"]
             keep = [(res[i][0], res[i][1]) if res[i][2] > thr else (res[i][0][:0], res[i][1][:0]) for i in idx]
             r["AP50 coco128-held gated"] = round(ap50(keep, [gts[i] for i in idx])[0], 4)
