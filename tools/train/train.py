@@ -47,14 +47,14 @@ def pause():
 def n_views(it):
     person = bool(it["boxes"])
     return {"coco128": 16 if person else 6, "vtest": 2, "photos": 12 if person else 8,
-            "extra": 12 if person else 8}[it["source"]]
+            "extra": 12 if person else 8, "extra6": 12 if person else 8}[it["source"]]
 
 
 def n_views_r2(it):
     """Round 2: many more real views (same SSD augmentation), plus copy-paste composites."""
     person = bool(it["boxes"])
     return {"coco128": 40 if person else 16, "vtest": 4, "photos": 20 if person else 16,
-            "extra": 24 if person else 16}[it["source"]]
+            "extra": 24 if person else 16, "extra6": 24 if person else 16}[it["source"]]
 
 
 def cmd_views(a):
@@ -118,7 +118,7 @@ def cmd_views_r2(a):
     for it in tqdm(items, desc="real views", mininterval=10):
         u8 = load_u8(it["path"])
         b0 = torch.tensor(it["boxes"], dtype=torch.float32).reshape(-1, 4)
-        if it["source"] == "extra" and max(u8.shape[-2:]) > 1024:  # wallpapers up to 4K: views are 300 px
+        if it["source"] in ("extra", "extra6") and max(u8.shape[-2:]) > 1024:  # wallpapers up to 4K: views are 300 px
             f = 1024 / max(u8.shape[-2:])
             u8 = F.interpolate(u8[None].float(), scale_factor=f, mode="bilinear", antialias=True)[0]
             u8, b0 = u8.round().clamp(0, 255).to(torch.uint8), b0 * f
@@ -227,6 +227,54 @@ def cmd_cache(a):
     torch.save(out, a.out)
 
 
+def cmd_ignore(a):
+    """Teacher run on every stored view (`--views`, one file; `--out` written beside the cache made
+    from it). Pseudo-labels keep the teacher's boxes >= 0.5 only, and on the walkway the teacher
+    scores many real pedestrians lower: training would mine them as hard negatives. So, per view
+    with person labels from the teacher (every source but coco128, whose labels are COCO's), its
+    detections >= `--ignore_lo` that match no label (IoU < 0.5) become ignore regions: anchors
+    on them are left out of the negatives (`multibox_loss`). Views of the walkway frames in
+    prep_data.VTEST_RELABEL (no box >= 0.5, people by eye) take the detections >= 0.3 as labels."""
+    from prep_data import VTEST_RELABEL
+    from teacher import Teacher
+    v = torch.load(a.views, weights_only=False)
+    t = Teacher()
+    ignore, relabel = [], {}
+    for i in tqdm(range(len(v["boxes"])), desc="teacher on views", mininterval=10):
+        pause()
+        mt, bb = v["meta"][i], v["boxes"][i]
+        d = torch.from_numpy(t(np.ascontiguousarray(v["imgs"][i].permute(1, 2, 0).numpy())))
+        frame = os.path.splitext(os.path.basename(mt["path"]))[0]
+        if mt["source"] == "vtest" and frame in VTEST_RELABEL and not len(bb):
+            relabel[i] = bb = d[d[:, 4] >= 0.3, :4].reshape(-1, 4)
+        d = d[d[:, 4] >= a.ignore_lo, :4]
+        if mt["source"] == "coco128" or not len(bb) or not len(d):
+            ignore.append(torch.zeros(0, 4))
+            continue
+        ignore.append(d[box_ops.box_iou(d, bb).max(1).values < 0.5])
+    torch.save(dict(ignore=ignore, relabel=relabel, paths=[m_["path"] for m_ in v["meta"]], lo=a.ignore_lo,
+                    views=a.views), a.out)
+    print("views", len(ignore), "with ignore regions", sum(len(x) > 0 for x in ignore), "regions",
+          sum(len(x) for x in ignore), "relabelled", len(relabel))
+
+
+def load_ignore(spec, c):
+    """`--ignore` files (comma list, in the order of `--cache`'s parts): per-view ignore regions,
+    and the relabelled views' boxes written into `c`. Checked against the cache's views."""
+    ign, paths, rel = [], [], 0
+    for p in spec.split(","):
+        f = torch.load(p, weights_only=False)
+        for i, bb in f["relabel"].items():
+            c["boxes"][len(ign) + i] = bb
+        rel += len(f["relabel"])
+        ign += f["ignore"]
+        paths += f["paths"]
+    if paths != [m_["path"] for m_ in c["meta"]]:
+        raise SystemExit(f"--ignore {spec}: its views are not the cache's ({len(paths)} vs {len(c['meta'])})")
+    print("ignore regions on", sum(len(x) > 0 for x in ign), "views; relabelled views", rel, flush=True)
+    return ign
+
+
 def load_cache(spec):
     """One cache file, or several joined by commas (a new source's cache beside an existing one,
     made with the same --arch and --freeze): tensors concatenated, lists extended. Caches made
@@ -254,9 +302,11 @@ def load_cache(spec):
     return out
 
 
-def multibox_loss(m, targets, head, anchors, min_neg):
+def multibox_loss(m, targets, head, anchors, min_neg, ignores=None):
     """torchvision SSD.compute_loss, plus at least `min_neg` hard negatives per image so that
-    person-free images also teach the classifier (torchvision mines 3 x positives only)."""
+    person-free images also teach the classifier (torchvision mines 3 x positives only).
+    `ignores`: per image, boxes whose anchors (IoU >= 0.5, not matched to a label) are never
+    negatives."""
     matched = []
     for t, anc in zip(targets, anchors):
         if t["boxes"].numel() == 0:
@@ -285,9 +335,14 @@ def multibox_loss(m, targets, head, anchors, min_neg):
     num_neg = (m.neg_to_pos_ratio * fg_idx.sum(1, keepdim=True)).clamp(min=min_neg)
     neg = cls_loss.clone()
     neg[fg_idx] = -float("inf")
+    ign = torch.zeros_like(fg_idx)
+    for j, (ib, anc) in enumerate(zip(ignores or [], anchors)):
+        if len(ib):
+            ign[j] = (box_ops.box_iou(ib, anc).max(0).values >= 0.5) & ~fg_idx[j]
+    neg[ign] = -float("inf")
     _, idx = neg.sort(1, descending=True)
     _, order = idx.sort(1)
-    bg_idx = order < num_neg
+    bg_idx = (order < num_neg) & ~ign
     N = max(1, num_fg)
     return bbox_loss.sum() / N, (cls_loss[fg_idx].sum() + cls_loss[bg_idx].sum()) / N
 
@@ -316,6 +371,7 @@ def cmd_train(a):
     c = load_cache(a.cache)
     if c["arch"] not in (None, a.arch):
         raise SystemExit(f"--cache {a.cache} holds {c['arch']} features, --arch is {a.arch}")
+    ign = load_ignore(a.ignore, c) if a.ignore else None
     n = len(c["boxes"])
     m = init_model(a)
     for i in range(a.freeze + 1):
@@ -376,7 +432,8 @@ def cmd_train(a):
             if ilist_anchor is None or len(ilist_anchor) != len(idx):
                 il = ImageList(torch.zeros(1, 3, 300, 300).expand(len(idx), -1, -1, -1), [(300, 300)] * len(idx))
                 ilist_anchor = m.anchor_generator(il, feats)
-            l_reg, l_cls = multibox_loss(m, tg, head, ilist_anchor, a.min_neg)
+            l_reg, l_cls = multibox_loss(m, tg, head, ilist_anchor, a.min_neg,
+                                         [ign[j] for j in idx.tolist()] if ign else None)
             y = torch.tensor([int(len(t["boxes"]) > 0) for t in tg])
             l_gate = F.cross_entropy(gate, y)
             loss = l_reg + l_cls + a.beta * l_gate
@@ -542,7 +599,7 @@ def cmd_mimic(a):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("cmd", choices=["views", "cache", "train", "mimic", "gate"])
+    ap.add_argument("cmd", choices=["views", "cache", "train", "mimic", "gate", "ignore"])
     ap.add_argument("--manifest", default=os.path.join(SCRATCH, "data/manifest.json"))
     ap.add_argument("--arch", default="efficientnet_lite0")
     ap.add_argument("--views", default=os.path.join(SCRATCH, "views.pt"))
@@ -579,9 +636,11 @@ def main():
                     help="gate: add up to N person-free crops of training person images as negatives")
     ap.add_argument("--teacher", default=os.path.join(SCRATCH, "data/teacher_dets.json"))
     ap.add_argument("--steps", type=int, default=0, help="train: total steps (overrides --epochs)")
+    ap.add_argument("--ignore", help="train: ignore-region files from `ignore`, one per --cache part, same order")
+    ap.add_argument("--ignore_lo", type=float, default=0.25, help="ignore: lowest teacher score of a region")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
-    dict(views=cmd_views, cache=cmd_cache, train=cmd_train, mimic=cmd_mimic, gate=cmd_gate)[a.cmd](a)
+    dict(views=cmd_views, cache=cmd_cache, train=cmd_train, mimic=cmd_mimic, gate=cmd_gate, ignore=cmd_ignore)[a.cmd](a)
 
 
 if __name__ == "__main__":
