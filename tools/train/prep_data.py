@@ -42,7 +42,9 @@ PHOTOS_HELD = [f"{OCV}/{n}" for n in (
 
 
 # walkway frames where the teacher has no box >= 0.5 but people are plainly visible (each checked by
-# eye after round 5c; 0767 shows six walkers): labelled with the teacher's boxes >= 0.3 instead of empty. 0767 is the only held-out one; --r5c_labels (and --r5_labels) keep them empty
+# eye after round 5c; 0767 shows six walkers): labelled with the teacher's boxes >= 0.3 instead of empty.
+# 0767 is the only held-out one. The older rounds' manifests (--no_extra, --r5_labels, --r5c_labels) keep
+# them empty
 VTEST_RELABEL = ("0418", "0460", "0590", "0767")
 RELABEL_SCORE = 0.3
 # teacher false positives checked by eye (fruit, no person): labelled empty
@@ -202,7 +204,7 @@ def main():
             if os.path.basename(it["path"]) in FORCE_EMPTY:
                 it["boxes"] = []
             frame = os.path.splitext(os.path.basename(it["path"]))[0]
-            if it["source"] == "vtest" and frame in VTEST_RELABEL and not (a.r5_labels or a.r5c_labels):
+            if it["source"] == "vtest" and frame in VTEST_RELABEL and not (a.no_extra or a.r5_labels or a.r5c_labels):
                 assert not it["boxes"], f"{it['path']} has teacher boxes >= {a.pseudo}: no longer needs relabelling"
                 it["boxes"] = [r[:4] for r in d.tolist() if r[4] >= RELABEL_SCORE]
             if it["source"] in ("extra", "extra6") and not it["boxes"]:
