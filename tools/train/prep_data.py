@@ -47,6 +47,11 @@ PHOTOS_HELD = [f"{OCV}/{n}" for n in (
 # them empty
 VTEST_RELABEL = ("0418", "0460", "0590", "0767")
 RELABEL_SCORE = 0.3
+
+
+def relabelled(source, path):
+    """Is this one of the VTEST_RELABEL walkway frames (for the manifest and for train.py's views)?"""
+    return source == "vtest" and os.path.splitext(os.path.basename(path))[0] in VTEST_RELABEL
 # teacher false positives checked by eye (fruit, no person): labelled empty
 FORCE_EMPTY = {"apple.jpg", "orange.jpg"}
 # left out: left06.jpg (unclear), kite.jpg (small people the teacher misses), basketball2.png
@@ -96,6 +101,7 @@ EXTRA6_EMPTY = ["piexif/large.jpg", "piexif/L01.jpg", "piexif/02.jpg", "kivy/Wal
     f"gcompris_music/{n}.webp" for n in ("africa", "america", "middleeast")] + [
     f"bikes/frame_{i:04d}.jpg" for i in (0, 10, 20, 60, 70, 230, 240)]
 EXTRA6_EMPTY_GLOBS = ["gcompris_erase/*.webp"]  # 33 animal photos
+EXTRA_SOURCES = ("extra", "extra6")  # the train-only package photos, rounds 5/5c and 6
 
 
 def extra_items(r5_labels=False, round6=True):
@@ -126,7 +132,7 @@ def check_no_copies(items):
     held = [it for it in items if it["split"] == "held"]
     h = np.stack([thumb(it["path"]) for it in held])
     for it in items:
-        if it["source"] in ("extra", "extra6"):
+        if it["source"] in EXTRA_SOURCES:
             c = h @ thumb(it["path"])
             if c.max() > 0.9:
                 raise SystemExit(f"{it['path']} looks like held-out {held[int(c.argmax())]['path']} (r = {c.max():.3f})")
@@ -189,8 +195,9 @@ def main():
         items.append(dict(path=mpl(p), source="photos", split="train", label="teacher"))
     for p in PHOTOS_HELD:
         items.append(dict(path=mpl(p), source="photos", split="held", label="teacher"))
+    before_round6 = a.no_extra or a.r5_labels or a.r5c_labels  # no extra6 photos, no VTEST_RELABEL
     if not a.no_extra:
-        items += extra_items(a.r5_labels, round6=not (a.r5_labels or a.r5c_labels))
+        items += extra_items(a.r5_labels, round6=not before_round6)
         check_no_copies(items)
     t = Teacher()
     teach, keep = {}, []
@@ -203,11 +210,10 @@ def main():
             it["boxes"] = [r[:4] for r in d.tolist() if r[4] >= a.pseudo]
             if os.path.basename(it["path"]) in FORCE_EMPTY:
                 it["boxes"] = []
-            frame = os.path.splitext(os.path.basename(it["path"]))[0]
-            if it["source"] == "vtest" and frame in VTEST_RELABEL and not (a.no_extra or a.r5_labels or a.r5c_labels):
+            if relabelled(it["source"], it["path"]) and not before_round6:
                 assert not it["boxes"], f"{it['path']} has teacher boxes >= {a.pseudo}: no longer needs relabelling"
                 it["boxes"] = [r[:4] for r in d.tolist() if r[4] >= RELABEL_SCORE]
-            if it["source"] in ("extra", "extra6") and not it["boxes"]:
+            if it["source"] in EXTRA_SOURCES and not it["boxes"]:
                 print("extra: teacher finds nobody in", it["path"], "- left out")
                 continue
         elif it["label"] == "empty":
@@ -218,7 +224,7 @@ def main():
     items = keep
     json.dump(teach, open(f"{a.root}/teacher_dets.json", "w"))
     json.dump(items, open(f"{a.root}/manifest.json", "w"), indent=0)
-    for src in ("coco128", "vtest", "photos", "extra", "extra6"):
+    for src in ("coco128", "vtest", "photos") + EXTRA_SOURCES:
         for sp in ("train", "held"):
             s = [it for it in items if it["source"] == src and it["split"] == sp]
             print(src, sp, len(s), "with person:", sum(bool(it["boxes"]) for it in s),

@@ -29,6 +29,7 @@ from tqdm import tqdm
 from augment import make_aug
 from common import MEAN, SCRATCH, STD, build, lite0_backbone_sd, lite0_to_b0, load_state
 from gated_ssd.model import Gate
+from prep_data import EXTRA_SOURCES, RELABEL_SCORE, relabelled
 
 torch.set_num_threads(2)
 PAUSE = os.environ.get("TRAIN_PAUSE_FILE", "/work/scratch/PAUSE")
@@ -118,7 +119,7 @@ def cmd_views_r2(a):
     for it in tqdm(items, desc="real views", mininterval=10):
         u8 = load_u8(it["path"])
         b0 = torch.tensor(it["boxes"], dtype=torch.float32).reshape(-1, 4)
-        if it["source"] in ("extra", "extra6") and max(u8.shape[-2:]) > 1024:  # wallpapers up to 4K: views are 300 px
+        if it["source"] in EXTRA_SOURCES and max(u8.shape[-2:]) > 1024:  # wallpapers up to 4K: views are 300 px
             f = 1024 / max(u8.shape[-2:])
             u8 = F.interpolate(u8[None].float(), scale_factor=f, mode="bilinear", antialias=True)[0]
             u8, b0 = u8.round().clamp(0, 255).to(torch.uint8), b0 * f
@@ -234,8 +235,8 @@ def cmd_ignore(a):
     with person labels from the teacher (every source but coco128, whose labels are COCO's), its
     detections >= `--ignore_lo` that match no label (IoU < 0.5) become ignore regions: anchors
     on them are left out of the negatives (`multibox_loss`). Views of the walkway frames in
-    prep_data.VTEST_RELABEL (no box >= 0.5, people by eye) take the detections >= 0.3 as labels."""
-    from prep_data import VTEST_RELABEL
+    prep_data.VTEST_RELABEL (no box >= 0.5, people by eye) take the detections >= RELABEL_SCORE
+    (0.3) as labels, as prep_data labels the frames themselves."""
     from teacher import Teacher
     v = torch.load(a.views, weights_only=False)
     t = Teacher()
@@ -244,9 +245,8 @@ def cmd_ignore(a):
         pause()
         mt, bb = v["meta"][i], v["boxes"][i]
         d = torch.from_numpy(t(np.ascontiguousarray(v["imgs"][i].permute(1, 2, 0).numpy())))
-        frame = os.path.splitext(os.path.basename(mt["path"]))[0]
-        if mt["source"] == "vtest" and frame in VTEST_RELABEL and not len(bb):
-            relabel[i] = bb = d[d[:, 4] >= 0.3, :4].reshape(-1, 4)
+        if relabelled(mt["source"], mt["path"]) and not len(bb):
+            relabel[i] = bb = d[d[:, 4] >= RELABEL_SCORE, :4].reshape(-1, 4)
         d = d[d[:, 4] >= a.ignore_lo, :4]
         if mt["source"] == "coco128" or not len(bb) or not len(d):
             ignore.append(torch.zeros(0, 4))
