@@ -304,793 +304,657 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             let b3_15 = subgroupBroadcast(mine7, 7u);
             {
                 let a0 = vec4<f32>(x[xr0 + ci]) * z0;
-                {
-                    acc0_0 = fma(vec4<f32>(a0.x), b0_0, acc0_0);
-                    acc0_0 = fma(vec4<f32>(a0.y), b1_0, acc0_0);
-                    acc0_0 = fma(vec4<f32>(a0.z), b2_0, acc0_0);
-                    acc0_0 = fma(vec4<f32>(a0.w), b3_0, acc0_0);
-                }
-                if (CN > 1u) {
-                    acc0_1 = fma(vec4<f32>(a0.x), b0_1, acc0_1);
-                    acc0_1 = fma(vec4<f32>(a0.y), b1_1, acc0_1);
-                    acc0_1 = fma(vec4<f32>(a0.z), b2_1, acc0_1);
-                    acc0_1 = fma(vec4<f32>(a0.w), b3_1, acc0_1);
-                }
-                if (CN > 2u) {
-                    acc0_2 = fma(vec4<f32>(a0.x), b0_2, acc0_2);
-                    acc0_2 = fma(vec4<f32>(a0.y), b1_2, acc0_2);
-                    acc0_2 = fma(vec4<f32>(a0.z), b2_2, acc0_2);
-                    acc0_2 = fma(vec4<f32>(a0.w), b3_2, acc0_2);
-                }
-                if (CN > 3u) {
-                    acc0_3 = fma(vec4<f32>(a0.x), b0_3, acc0_3);
-                    acc0_3 = fma(vec4<f32>(a0.y), b1_3, acc0_3);
-                    acc0_3 = fma(vec4<f32>(a0.z), b2_3, acc0_3);
-                    acc0_3 = fma(vec4<f32>(a0.w), b3_3, acc0_3);
-                }
-                if (CN > 4u) {
-                    acc0_4 = fma(vec4<f32>(a0.x), b0_4, acc0_4);
-                    acc0_4 = fma(vec4<f32>(a0.y), b1_4, acc0_4);
-                    acc0_4 = fma(vec4<f32>(a0.z), b2_4, acc0_4);
-                    acc0_4 = fma(vec4<f32>(a0.w), b3_4, acc0_4);
-                }
-                if (CN > 5u) {
-                    acc0_5 = fma(vec4<f32>(a0.x), b0_5, acc0_5);
-                    acc0_5 = fma(vec4<f32>(a0.y), b1_5, acc0_5);
-                    acc0_5 = fma(vec4<f32>(a0.z), b2_5, acc0_5);
-                    acc0_5 = fma(vec4<f32>(a0.w), b3_5, acc0_5);
-                }
-                if (CN > 6u) {
-                    acc0_6 = fma(vec4<f32>(a0.x), b0_6, acc0_6);
-                    acc0_6 = fma(vec4<f32>(a0.y), b1_6, acc0_6);
-                    acc0_6 = fma(vec4<f32>(a0.z), b2_6, acc0_6);
-                    acc0_6 = fma(vec4<f32>(a0.w), b3_6, acc0_6);
-                }
-                if (CN > 7u) {
-                    acc0_7 = fma(vec4<f32>(a0.x), b0_7, acc0_7);
-                    acc0_7 = fma(vec4<f32>(a0.y), b1_7, acc0_7);
-                    acc0_7 = fma(vec4<f32>(a0.z), b2_7, acc0_7);
-                    acc0_7 = fma(vec4<f32>(a0.w), b3_7, acc0_7);
-                }
-                if (CN > 8u) {
-                    acc0_8 = fma(vec4<f32>(a0.x), b0_8, acc0_8);
-                    acc0_8 = fma(vec4<f32>(a0.y), b1_8, acc0_8);
-                    acc0_8 = fma(vec4<f32>(a0.z), b2_8, acc0_8);
-                    acc0_8 = fma(vec4<f32>(a0.w), b3_8, acc0_8);
-                }
-                if (CN > 9u) {
-                    acc0_9 = fma(vec4<f32>(a0.x), b0_9, acc0_9);
-                    acc0_9 = fma(vec4<f32>(a0.y), b1_9, acc0_9);
-                    acc0_9 = fma(vec4<f32>(a0.z), b2_9, acc0_9);
-                    acc0_9 = fma(vec4<f32>(a0.w), b3_9, acc0_9);
-                }
-                if (CN > 10u) {
-                    acc0_10 = fma(vec4<f32>(a0.x), b0_10, acc0_10);
-                    acc0_10 = fma(vec4<f32>(a0.y), b1_10, acc0_10);
-                    acc0_10 = fma(vec4<f32>(a0.z), b2_10, acc0_10);
-                    acc0_10 = fma(vec4<f32>(a0.w), b3_10, acc0_10);
-                }
-                if (CN > 11u) {
-                    acc0_11 = fma(vec4<f32>(a0.x), b0_11, acc0_11);
-                    acc0_11 = fma(vec4<f32>(a0.y), b1_11, acc0_11);
-                    acc0_11 = fma(vec4<f32>(a0.z), b2_11, acc0_11);
-                    acc0_11 = fma(vec4<f32>(a0.w), b3_11, acc0_11);
-                }
-                if (CN > 12u) {
-                    acc0_12 = fma(vec4<f32>(a0.x), b0_12, acc0_12);
-                    acc0_12 = fma(vec4<f32>(a0.y), b1_12, acc0_12);
-                    acc0_12 = fma(vec4<f32>(a0.z), b2_12, acc0_12);
-                    acc0_12 = fma(vec4<f32>(a0.w), b3_12, acc0_12);
-                }
-                if (CN > 13u) {
-                    acc0_13 = fma(vec4<f32>(a0.x), b0_13, acc0_13);
-                    acc0_13 = fma(vec4<f32>(a0.y), b1_13, acc0_13);
-                    acc0_13 = fma(vec4<f32>(a0.z), b2_13, acc0_13);
-                    acc0_13 = fma(vec4<f32>(a0.w), b3_13, acc0_13);
-                }
-                if (CN > 14u) {
-                    acc0_14 = fma(vec4<f32>(a0.x), b0_14, acc0_14);
-                    acc0_14 = fma(vec4<f32>(a0.y), b1_14, acc0_14);
-                    acc0_14 = fma(vec4<f32>(a0.z), b2_14, acc0_14);
-                    acc0_14 = fma(vec4<f32>(a0.w), b3_14, acc0_14);
-                }
-                if (CN > 15u) {
-                    acc0_15 = fma(vec4<f32>(a0.x), b0_15, acc0_15);
-                    acc0_15 = fma(vec4<f32>(a0.y), b1_15, acc0_15);
-                    acc0_15 = fma(vec4<f32>(a0.z), b2_15, acc0_15);
-                    acc0_15 = fma(vec4<f32>(a0.w), b3_15, acc0_15);
-                }
-            }
-            {
                 let a1 = vec4<f32>(x[xr1 + ci]) * z1;
                 {
+                    acc0_0 = fma(vec4<f32>(a0.x), b0_0, acc0_0);
                     acc1_0 = fma(vec4<f32>(a1.x), b0_0, acc1_0);
+                    acc0_0 = fma(vec4<f32>(a0.y), b1_0, acc0_0);
                     acc1_0 = fma(vec4<f32>(a1.y), b1_0, acc1_0);
+                    acc0_0 = fma(vec4<f32>(a0.z), b2_0, acc0_0);
                     acc1_0 = fma(vec4<f32>(a1.z), b2_0, acc1_0);
+                    acc0_0 = fma(vec4<f32>(a0.w), b3_0, acc0_0);
                     acc1_0 = fma(vec4<f32>(a1.w), b3_0, acc1_0);
                 }
                 if (CN > 1u) {
+                    acc0_1 = fma(vec4<f32>(a0.x), b0_1, acc0_1);
                     acc1_1 = fma(vec4<f32>(a1.x), b0_1, acc1_1);
+                    acc0_1 = fma(vec4<f32>(a0.y), b1_1, acc0_1);
                     acc1_1 = fma(vec4<f32>(a1.y), b1_1, acc1_1);
+                    acc0_1 = fma(vec4<f32>(a0.z), b2_1, acc0_1);
                     acc1_1 = fma(vec4<f32>(a1.z), b2_1, acc1_1);
+                    acc0_1 = fma(vec4<f32>(a0.w), b3_1, acc0_1);
                     acc1_1 = fma(vec4<f32>(a1.w), b3_1, acc1_1);
                 }
                 if (CN > 2u) {
+                    acc0_2 = fma(vec4<f32>(a0.x), b0_2, acc0_2);
                     acc1_2 = fma(vec4<f32>(a1.x), b0_2, acc1_2);
+                    acc0_2 = fma(vec4<f32>(a0.y), b1_2, acc0_2);
                     acc1_2 = fma(vec4<f32>(a1.y), b1_2, acc1_2);
+                    acc0_2 = fma(vec4<f32>(a0.z), b2_2, acc0_2);
                     acc1_2 = fma(vec4<f32>(a1.z), b2_2, acc1_2);
+                    acc0_2 = fma(vec4<f32>(a0.w), b3_2, acc0_2);
                     acc1_2 = fma(vec4<f32>(a1.w), b3_2, acc1_2);
                 }
                 if (CN > 3u) {
+                    acc0_3 = fma(vec4<f32>(a0.x), b0_3, acc0_3);
                     acc1_3 = fma(vec4<f32>(a1.x), b0_3, acc1_3);
+                    acc0_3 = fma(vec4<f32>(a0.y), b1_3, acc0_3);
                     acc1_3 = fma(vec4<f32>(a1.y), b1_3, acc1_3);
+                    acc0_3 = fma(vec4<f32>(a0.z), b2_3, acc0_3);
                     acc1_3 = fma(vec4<f32>(a1.z), b2_3, acc1_3);
+                    acc0_3 = fma(vec4<f32>(a0.w), b3_3, acc0_3);
                     acc1_3 = fma(vec4<f32>(a1.w), b3_3, acc1_3);
                 }
                 if (CN > 4u) {
+                    acc0_4 = fma(vec4<f32>(a0.x), b0_4, acc0_4);
                     acc1_4 = fma(vec4<f32>(a1.x), b0_4, acc1_4);
+                    acc0_4 = fma(vec4<f32>(a0.y), b1_4, acc0_4);
                     acc1_4 = fma(vec4<f32>(a1.y), b1_4, acc1_4);
+                    acc0_4 = fma(vec4<f32>(a0.z), b2_4, acc0_4);
                     acc1_4 = fma(vec4<f32>(a1.z), b2_4, acc1_4);
+                    acc0_4 = fma(vec4<f32>(a0.w), b3_4, acc0_4);
                     acc1_4 = fma(vec4<f32>(a1.w), b3_4, acc1_4);
                 }
                 if (CN > 5u) {
+                    acc0_5 = fma(vec4<f32>(a0.x), b0_5, acc0_5);
                     acc1_5 = fma(vec4<f32>(a1.x), b0_5, acc1_5);
+                    acc0_5 = fma(vec4<f32>(a0.y), b1_5, acc0_5);
                     acc1_5 = fma(vec4<f32>(a1.y), b1_5, acc1_5);
+                    acc0_5 = fma(vec4<f32>(a0.z), b2_5, acc0_5);
                     acc1_5 = fma(vec4<f32>(a1.z), b2_5, acc1_5);
+                    acc0_5 = fma(vec4<f32>(a0.w), b3_5, acc0_5);
                     acc1_5 = fma(vec4<f32>(a1.w), b3_5, acc1_5);
                 }
                 if (CN > 6u) {
+                    acc0_6 = fma(vec4<f32>(a0.x), b0_6, acc0_6);
                     acc1_6 = fma(vec4<f32>(a1.x), b0_6, acc1_6);
+                    acc0_6 = fma(vec4<f32>(a0.y), b1_6, acc0_6);
                     acc1_6 = fma(vec4<f32>(a1.y), b1_6, acc1_6);
+                    acc0_6 = fma(vec4<f32>(a0.z), b2_6, acc0_6);
                     acc1_6 = fma(vec4<f32>(a1.z), b2_6, acc1_6);
+                    acc0_6 = fma(vec4<f32>(a0.w), b3_6, acc0_6);
                     acc1_6 = fma(vec4<f32>(a1.w), b3_6, acc1_6);
                 }
                 if (CN > 7u) {
+                    acc0_7 = fma(vec4<f32>(a0.x), b0_7, acc0_7);
                     acc1_7 = fma(vec4<f32>(a1.x), b0_7, acc1_7);
+                    acc0_7 = fma(vec4<f32>(a0.y), b1_7, acc0_7);
                     acc1_7 = fma(vec4<f32>(a1.y), b1_7, acc1_7);
+                    acc0_7 = fma(vec4<f32>(a0.z), b2_7, acc0_7);
                     acc1_7 = fma(vec4<f32>(a1.z), b2_7, acc1_7);
+                    acc0_7 = fma(vec4<f32>(a0.w), b3_7, acc0_7);
                     acc1_7 = fma(vec4<f32>(a1.w), b3_7, acc1_7);
                 }
                 if (CN > 8u) {
+                    acc0_8 = fma(vec4<f32>(a0.x), b0_8, acc0_8);
                     acc1_8 = fma(vec4<f32>(a1.x), b0_8, acc1_8);
+                    acc0_8 = fma(vec4<f32>(a0.y), b1_8, acc0_8);
                     acc1_8 = fma(vec4<f32>(a1.y), b1_8, acc1_8);
+                    acc0_8 = fma(vec4<f32>(a0.z), b2_8, acc0_8);
                     acc1_8 = fma(vec4<f32>(a1.z), b2_8, acc1_8);
+                    acc0_8 = fma(vec4<f32>(a0.w), b3_8, acc0_8);
                     acc1_8 = fma(vec4<f32>(a1.w), b3_8, acc1_8);
                 }
                 if (CN > 9u) {
+                    acc0_9 = fma(vec4<f32>(a0.x), b0_9, acc0_9);
                     acc1_9 = fma(vec4<f32>(a1.x), b0_9, acc1_9);
+                    acc0_9 = fma(vec4<f32>(a0.y), b1_9, acc0_9);
                     acc1_9 = fma(vec4<f32>(a1.y), b1_9, acc1_9);
+                    acc0_9 = fma(vec4<f32>(a0.z), b2_9, acc0_9);
                     acc1_9 = fma(vec4<f32>(a1.z), b2_9, acc1_9);
+                    acc0_9 = fma(vec4<f32>(a0.w), b3_9, acc0_9);
                     acc1_9 = fma(vec4<f32>(a1.w), b3_9, acc1_9);
                 }
                 if (CN > 10u) {
+                    acc0_10 = fma(vec4<f32>(a0.x), b0_10, acc0_10);
                     acc1_10 = fma(vec4<f32>(a1.x), b0_10, acc1_10);
+                    acc0_10 = fma(vec4<f32>(a0.y), b1_10, acc0_10);
                     acc1_10 = fma(vec4<f32>(a1.y), b1_10, acc1_10);
+                    acc0_10 = fma(vec4<f32>(a0.z), b2_10, acc0_10);
                     acc1_10 = fma(vec4<f32>(a1.z), b2_10, acc1_10);
+                    acc0_10 = fma(vec4<f32>(a0.w), b3_10, acc0_10);
                     acc1_10 = fma(vec4<f32>(a1.w), b3_10, acc1_10);
                 }
                 if (CN > 11u) {
+                    acc0_11 = fma(vec4<f32>(a0.x), b0_11, acc0_11);
                     acc1_11 = fma(vec4<f32>(a1.x), b0_11, acc1_11);
+                    acc0_11 = fma(vec4<f32>(a0.y), b1_11, acc0_11);
                     acc1_11 = fma(vec4<f32>(a1.y), b1_11, acc1_11);
+                    acc0_11 = fma(vec4<f32>(a0.z), b2_11, acc0_11);
                     acc1_11 = fma(vec4<f32>(a1.z), b2_11, acc1_11);
+                    acc0_11 = fma(vec4<f32>(a0.w), b3_11, acc0_11);
                     acc1_11 = fma(vec4<f32>(a1.w), b3_11, acc1_11);
                 }
                 if (CN > 12u) {
+                    acc0_12 = fma(vec4<f32>(a0.x), b0_12, acc0_12);
                     acc1_12 = fma(vec4<f32>(a1.x), b0_12, acc1_12);
+                    acc0_12 = fma(vec4<f32>(a0.y), b1_12, acc0_12);
                     acc1_12 = fma(vec4<f32>(a1.y), b1_12, acc1_12);
+                    acc0_12 = fma(vec4<f32>(a0.z), b2_12, acc0_12);
                     acc1_12 = fma(vec4<f32>(a1.z), b2_12, acc1_12);
+                    acc0_12 = fma(vec4<f32>(a0.w), b3_12, acc0_12);
                     acc1_12 = fma(vec4<f32>(a1.w), b3_12, acc1_12);
                 }
                 if (CN > 13u) {
+                    acc0_13 = fma(vec4<f32>(a0.x), b0_13, acc0_13);
                     acc1_13 = fma(vec4<f32>(a1.x), b0_13, acc1_13);
+                    acc0_13 = fma(vec4<f32>(a0.y), b1_13, acc0_13);
                     acc1_13 = fma(vec4<f32>(a1.y), b1_13, acc1_13);
+                    acc0_13 = fma(vec4<f32>(a0.z), b2_13, acc0_13);
                     acc1_13 = fma(vec4<f32>(a1.z), b2_13, acc1_13);
+                    acc0_13 = fma(vec4<f32>(a0.w), b3_13, acc0_13);
                     acc1_13 = fma(vec4<f32>(a1.w), b3_13, acc1_13);
                 }
                 if (CN > 14u) {
+                    acc0_14 = fma(vec4<f32>(a0.x), b0_14, acc0_14);
                     acc1_14 = fma(vec4<f32>(a1.x), b0_14, acc1_14);
+                    acc0_14 = fma(vec4<f32>(a0.y), b1_14, acc0_14);
                     acc1_14 = fma(vec4<f32>(a1.y), b1_14, acc1_14);
+                    acc0_14 = fma(vec4<f32>(a0.z), b2_14, acc0_14);
                     acc1_14 = fma(vec4<f32>(a1.z), b2_14, acc1_14);
+                    acc0_14 = fma(vec4<f32>(a0.w), b3_14, acc0_14);
                     acc1_14 = fma(vec4<f32>(a1.w), b3_14, acc1_14);
                 }
                 if (CN > 15u) {
+                    acc0_15 = fma(vec4<f32>(a0.x), b0_15, acc0_15);
                     acc1_15 = fma(vec4<f32>(a1.x), b0_15, acc1_15);
+                    acc0_15 = fma(vec4<f32>(a0.y), b1_15, acc0_15);
                     acc1_15 = fma(vec4<f32>(a1.y), b1_15, acc1_15);
+                    acc0_15 = fma(vec4<f32>(a0.z), b2_15, acc0_15);
                     acc1_15 = fma(vec4<f32>(a1.z), b2_15, acc1_15);
+                    acc0_15 = fma(vec4<f32>(a0.w), b3_15, acc0_15);
                     acc1_15 = fma(vec4<f32>(a1.w), b3_15, acc1_15);
                 }
             }
             {
                 let a2 = vec4<f32>(x[xr2 + ci]) * z2;
-                {
-                    acc2_0 = fma(vec4<f32>(a2.x), b0_0, acc2_0);
-                    acc2_0 = fma(vec4<f32>(a2.y), b1_0, acc2_0);
-                    acc2_0 = fma(vec4<f32>(a2.z), b2_0, acc2_0);
-                    acc2_0 = fma(vec4<f32>(a2.w), b3_0, acc2_0);
-                }
-                if (CN > 1u) {
-                    acc2_1 = fma(vec4<f32>(a2.x), b0_1, acc2_1);
-                    acc2_1 = fma(vec4<f32>(a2.y), b1_1, acc2_1);
-                    acc2_1 = fma(vec4<f32>(a2.z), b2_1, acc2_1);
-                    acc2_1 = fma(vec4<f32>(a2.w), b3_1, acc2_1);
-                }
-                if (CN > 2u) {
-                    acc2_2 = fma(vec4<f32>(a2.x), b0_2, acc2_2);
-                    acc2_2 = fma(vec4<f32>(a2.y), b1_2, acc2_2);
-                    acc2_2 = fma(vec4<f32>(a2.z), b2_2, acc2_2);
-                    acc2_2 = fma(vec4<f32>(a2.w), b3_2, acc2_2);
-                }
-                if (CN > 3u) {
-                    acc2_3 = fma(vec4<f32>(a2.x), b0_3, acc2_3);
-                    acc2_3 = fma(vec4<f32>(a2.y), b1_3, acc2_3);
-                    acc2_3 = fma(vec4<f32>(a2.z), b2_3, acc2_3);
-                    acc2_3 = fma(vec4<f32>(a2.w), b3_3, acc2_3);
-                }
-                if (CN > 4u) {
-                    acc2_4 = fma(vec4<f32>(a2.x), b0_4, acc2_4);
-                    acc2_4 = fma(vec4<f32>(a2.y), b1_4, acc2_4);
-                    acc2_4 = fma(vec4<f32>(a2.z), b2_4, acc2_4);
-                    acc2_4 = fma(vec4<f32>(a2.w), b3_4, acc2_4);
-                }
-                if (CN > 5u) {
-                    acc2_5 = fma(vec4<f32>(a2.x), b0_5, acc2_5);
-                    acc2_5 = fma(vec4<f32>(a2.y), b1_5, acc2_5);
-                    acc2_5 = fma(vec4<f32>(a2.z), b2_5, acc2_5);
-                    acc2_5 = fma(vec4<f32>(a2.w), b3_5, acc2_5);
-                }
-                if (CN > 6u) {
-                    acc2_6 = fma(vec4<f32>(a2.x), b0_6, acc2_6);
-                    acc2_6 = fma(vec4<f32>(a2.y), b1_6, acc2_6);
-                    acc2_6 = fma(vec4<f32>(a2.z), b2_6, acc2_6);
-                    acc2_6 = fma(vec4<f32>(a2.w), b3_6, acc2_6);
-                }
-                if (CN > 7u) {
-                    acc2_7 = fma(vec4<f32>(a2.x), b0_7, acc2_7);
-                    acc2_7 = fma(vec4<f32>(a2.y), b1_7, acc2_7);
-                    acc2_7 = fma(vec4<f32>(a2.z), b2_7, acc2_7);
-                    acc2_7 = fma(vec4<f32>(a2.w), b3_7, acc2_7);
-                }
-                if (CN > 8u) {
-                    acc2_8 = fma(vec4<f32>(a2.x), b0_8, acc2_8);
-                    acc2_8 = fma(vec4<f32>(a2.y), b1_8, acc2_8);
-                    acc2_8 = fma(vec4<f32>(a2.z), b2_8, acc2_8);
-                    acc2_8 = fma(vec4<f32>(a2.w), b3_8, acc2_8);
-                }
-                if (CN > 9u) {
-                    acc2_9 = fma(vec4<f32>(a2.x), b0_9, acc2_9);
-                    acc2_9 = fma(vec4<f32>(a2.y), b1_9, acc2_9);
-                    acc2_9 = fma(vec4<f32>(a2.z), b2_9, acc2_9);
-                    acc2_9 = fma(vec4<f32>(a2.w), b3_9, acc2_9);
-                }
-                if (CN > 10u) {
-                    acc2_10 = fma(vec4<f32>(a2.x), b0_10, acc2_10);
-                    acc2_10 = fma(vec4<f32>(a2.y), b1_10, acc2_10);
-                    acc2_10 = fma(vec4<f32>(a2.z), b2_10, acc2_10);
-                    acc2_10 = fma(vec4<f32>(a2.w), b3_10, acc2_10);
-                }
-                if (CN > 11u) {
-                    acc2_11 = fma(vec4<f32>(a2.x), b0_11, acc2_11);
-                    acc2_11 = fma(vec4<f32>(a2.y), b1_11, acc2_11);
-                    acc2_11 = fma(vec4<f32>(a2.z), b2_11, acc2_11);
-                    acc2_11 = fma(vec4<f32>(a2.w), b3_11, acc2_11);
-                }
-                if (CN > 12u) {
-                    acc2_12 = fma(vec4<f32>(a2.x), b0_12, acc2_12);
-                    acc2_12 = fma(vec4<f32>(a2.y), b1_12, acc2_12);
-                    acc2_12 = fma(vec4<f32>(a2.z), b2_12, acc2_12);
-                    acc2_12 = fma(vec4<f32>(a2.w), b3_12, acc2_12);
-                }
-                if (CN > 13u) {
-                    acc2_13 = fma(vec4<f32>(a2.x), b0_13, acc2_13);
-                    acc2_13 = fma(vec4<f32>(a2.y), b1_13, acc2_13);
-                    acc2_13 = fma(vec4<f32>(a2.z), b2_13, acc2_13);
-                    acc2_13 = fma(vec4<f32>(a2.w), b3_13, acc2_13);
-                }
-                if (CN > 14u) {
-                    acc2_14 = fma(vec4<f32>(a2.x), b0_14, acc2_14);
-                    acc2_14 = fma(vec4<f32>(a2.y), b1_14, acc2_14);
-                    acc2_14 = fma(vec4<f32>(a2.z), b2_14, acc2_14);
-                    acc2_14 = fma(vec4<f32>(a2.w), b3_14, acc2_14);
-                }
-                if (CN > 15u) {
-                    acc2_15 = fma(vec4<f32>(a2.x), b0_15, acc2_15);
-                    acc2_15 = fma(vec4<f32>(a2.y), b1_15, acc2_15);
-                    acc2_15 = fma(vec4<f32>(a2.z), b2_15, acc2_15);
-                    acc2_15 = fma(vec4<f32>(a2.w), b3_15, acc2_15);
-                }
-            }
-            {
                 let a3 = vec4<f32>(x[xr3 + ci]) * z3;
                 {
+                    acc2_0 = fma(vec4<f32>(a2.x), b0_0, acc2_0);
                     acc3_0 = fma(vec4<f32>(a3.x), b0_0, acc3_0);
+                    acc2_0 = fma(vec4<f32>(a2.y), b1_0, acc2_0);
                     acc3_0 = fma(vec4<f32>(a3.y), b1_0, acc3_0);
+                    acc2_0 = fma(vec4<f32>(a2.z), b2_0, acc2_0);
                     acc3_0 = fma(vec4<f32>(a3.z), b2_0, acc3_0);
+                    acc2_0 = fma(vec4<f32>(a2.w), b3_0, acc2_0);
                     acc3_0 = fma(vec4<f32>(a3.w), b3_0, acc3_0);
                 }
                 if (CN > 1u) {
+                    acc2_1 = fma(vec4<f32>(a2.x), b0_1, acc2_1);
                     acc3_1 = fma(vec4<f32>(a3.x), b0_1, acc3_1);
+                    acc2_1 = fma(vec4<f32>(a2.y), b1_1, acc2_1);
                     acc3_1 = fma(vec4<f32>(a3.y), b1_1, acc3_1);
+                    acc2_1 = fma(vec4<f32>(a2.z), b2_1, acc2_1);
                     acc3_1 = fma(vec4<f32>(a3.z), b2_1, acc3_1);
+                    acc2_1 = fma(vec4<f32>(a2.w), b3_1, acc2_1);
                     acc3_1 = fma(vec4<f32>(a3.w), b3_1, acc3_1);
                 }
                 if (CN > 2u) {
+                    acc2_2 = fma(vec4<f32>(a2.x), b0_2, acc2_2);
                     acc3_2 = fma(vec4<f32>(a3.x), b0_2, acc3_2);
+                    acc2_2 = fma(vec4<f32>(a2.y), b1_2, acc2_2);
                     acc3_2 = fma(vec4<f32>(a3.y), b1_2, acc3_2);
+                    acc2_2 = fma(vec4<f32>(a2.z), b2_2, acc2_2);
                     acc3_2 = fma(vec4<f32>(a3.z), b2_2, acc3_2);
+                    acc2_2 = fma(vec4<f32>(a2.w), b3_2, acc2_2);
                     acc3_2 = fma(vec4<f32>(a3.w), b3_2, acc3_2);
                 }
                 if (CN > 3u) {
+                    acc2_3 = fma(vec4<f32>(a2.x), b0_3, acc2_3);
                     acc3_3 = fma(vec4<f32>(a3.x), b0_3, acc3_3);
+                    acc2_3 = fma(vec4<f32>(a2.y), b1_3, acc2_3);
                     acc3_3 = fma(vec4<f32>(a3.y), b1_3, acc3_3);
+                    acc2_3 = fma(vec4<f32>(a2.z), b2_3, acc2_3);
                     acc3_3 = fma(vec4<f32>(a3.z), b2_3, acc3_3);
+                    acc2_3 = fma(vec4<f32>(a2.w), b3_3, acc2_3);
                     acc3_3 = fma(vec4<f32>(a3.w), b3_3, acc3_3);
                 }
                 if (CN > 4u) {
+                    acc2_4 = fma(vec4<f32>(a2.x), b0_4, acc2_4);
                     acc3_4 = fma(vec4<f32>(a3.x), b0_4, acc3_4);
+                    acc2_4 = fma(vec4<f32>(a2.y), b1_4, acc2_4);
                     acc3_4 = fma(vec4<f32>(a3.y), b1_4, acc3_4);
+                    acc2_4 = fma(vec4<f32>(a2.z), b2_4, acc2_4);
                     acc3_4 = fma(vec4<f32>(a3.z), b2_4, acc3_4);
+                    acc2_4 = fma(vec4<f32>(a2.w), b3_4, acc2_4);
                     acc3_4 = fma(vec4<f32>(a3.w), b3_4, acc3_4);
                 }
                 if (CN > 5u) {
+                    acc2_5 = fma(vec4<f32>(a2.x), b0_5, acc2_5);
                     acc3_5 = fma(vec4<f32>(a3.x), b0_5, acc3_5);
+                    acc2_5 = fma(vec4<f32>(a2.y), b1_5, acc2_5);
                     acc3_5 = fma(vec4<f32>(a3.y), b1_5, acc3_5);
+                    acc2_5 = fma(vec4<f32>(a2.z), b2_5, acc2_5);
                     acc3_5 = fma(vec4<f32>(a3.z), b2_5, acc3_5);
+                    acc2_5 = fma(vec4<f32>(a2.w), b3_5, acc2_5);
                     acc3_5 = fma(vec4<f32>(a3.w), b3_5, acc3_5);
                 }
                 if (CN > 6u) {
+                    acc2_6 = fma(vec4<f32>(a2.x), b0_6, acc2_6);
                     acc3_6 = fma(vec4<f32>(a3.x), b0_6, acc3_6);
+                    acc2_6 = fma(vec4<f32>(a2.y), b1_6, acc2_6);
                     acc3_6 = fma(vec4<f32>(a3.y), b1_6, acc3_6);
+                    acc2_6 = fma(vec4<f32>(a2.z), b2_6, acc2_6);
                     acc3_6 = fma(vec4<f32>(a3.z), b2_6, acc3_6);
+                    acc2_6 = fma(vec4<f32>(a2.w), b3_6, acc2_6);
                     acc3_6 = fma(vec4<f32>(a3.w), b3_6, acc3_6);
                 }
                 if (CN > 7u) {
+                    acc2_7 = fma(vec4<f32>(a2.x), b0_7, acc2_7);
                     acc3_7 = fma(vec4<f32>(a3.x), b0_7, acc3_7);
+                    acc2_7 = fma(vec4<f32>(a2.y), b1_7, acc2_7);
                     acc3_7 = fma(vec4<f32>(a3.y), b1_7, acc3_7);
+                    acc2_7 = fma(vec4<f32>(a2.z), b2_7, acc2_7);
                     acc3_7 = fma(vec4<f32>(a3.z), b2_7, acc3_7);
+                    acc2_7 = fma(vec4<f32>(a2.w), b3_7, acc2_7);
                     acc3_7 = fma(vec4<f32>(a3.w), b3_7, acc3_7);
                 }
                 if (CN > 8u) {
+                    acc2_8 = fma(vec4<f32>(a2.x), b0_8, acc2_8);
                     acc3_8 = fma(vec4<f32>(a3.x), b0_8, acc3_8);
+                    acc2_8 = fma(vec4<f32>(a2.y), b1_8, acc2_8);
                     acc3_8 = fma(vec4<f32>(a3.y), b1_8, acc3_8);
+                    acc2_8 = fma(vec4<f32>(a2.z), b2_8, acc2_8);
                     acc3_8 = fma(vec4<f32>(a3.z), b2_8, acc3_8);
+                    acc2_8 = fma(vec4<f32>(a2.w), b3_8, acc2_8);
                     acc3_8 = fma(vec4<f32>(a3.w), b3_8, acc3_8);
                 }
                 if (CN > 9u) {
+                    acc2_9 = fma(vec4<f32>(a2.x), b0_9, acc2_9);
                     acc3_9 = fma(vec4<f32>(a3.x), b0_9, acc3_9);
+                    acc2_9 = fma(vec4<f32>(a2.y), b1_9, acc2_9);
                     acc3_9 = fma(vec4<f32>(a3.y), b1_9, acc3_9);
+                    acc2_9 = fma(vec4<f32>(a2.z), b2_9, acc2_9);
                     acc3_9 = fma(vec4<f32>(a3.z), b2_9, acc3_9);
+                    acc2_9 = fma(vec4<f32>(a2.w), b3_9, acc2_9);
                     acc3_9 = fma(vec4<f32>(a3.w), b3_9, acc3_9);
                 }
                 if (CN > 10u) {
+                    acc2_10 = fma(vec4<f32>(a2.x), b0_10, acc2_10);
                     acc3_10 = fma(vec4<f32>(a3.x), b0_10, acc3_10);
+                    acc2_10 = fma(vec4<f32>(a2.y), b1_10, acc2_10);
                     acc3_10 = fma(vec4<f32>(a3.y), b1_10, acc3_10);
+                    acc2_10 = fma(vec4<f32>(a2.z), b2_10, acc2_10);
                     acc3_10 = fma(vec4<f32>(a3.z), b2_10, acc3_10);
+                    acc2_10 = fma(vec4<f32>(a2.w), b3_10, acc2_10);
                     acc3_10 = fma(vec4<f32>(a3.w), b3_10, acc3_10);
                 }
                 if (CN > 11u) {
+                    acc2_11 = fma(vec4<f32>(a2.x), b0_11, acc2_11);
                     acc3_11 = fma(vec4<f32>(a3.x), b0_11, acc3_11);
+                    acc2_11 = fma(vec4<f32>(a2.y), b1_11, acc2_11);
                     acc3_11 = fma(vec4<f32>(a3.y), b1_11, acc3_11);
+                    acc2_11 = fma(vec4<f32>(a2.z), b2_11, acc2_11);
                     acc3_11 = fma(vec4<f32>(a3.z), b2_11, acc3_11);
+                    acc2_11 = fma(vec4<f32>(a2.w), b3_11, acc2_11);
                     acc3_11 = fma(vec4<f32>(a3.w), b3_11, acc3_11);
                 }
                 if (CN > 12u) {
+                    acc2_12 = fma(vec4<f32>(a2.x), b0_12, acc2_12);
                     acc3_12 = fma(vec4<f32>(a3.x), b0_12, acc3_12);
+                    acc2_12 = fma(vec4<f32>(a2.y), b1_12, acc2_12);
                     acc3_12 = fma(vec4<f32>(a3.y), b1_12, acc3_12);
+                    acc2_12 = fma(vec4<f32>(a2.z), b2_12, acc2_12);
                     acc3_12 = fma(vec4<f32>(a3.z), b2_12, acc3_12);
+                    acc2_12 = fma(vec4<f32>(a2.w), b3_12, acc2_12);
                     acc3_12 = fma(vec4<f32>(a3.w), b3_12, acc3_12);
                 }
                 if (CN > 13u) {
+                    acc2_13 = fma(vec4<f32>(a2.x), b0_13, acc2_13);
                     acc3_13 = fma(vec4<f32>(a3.x), b0_13, acc3_13);
+                    acc2_13 = fma(vec4<f32>(a2.y), b1_13, acc2_13);
                     acc3_13 = fma(vec4<f32>(a3.y), b1_13, acc3_13);
+                    acc2_13 = fma(vec4<f32>(a2.z), b2_13, acc2_13);
                     acc3_13 = fma(vec4<f32>(a3.z), b2_13, acc3_13);
+                    acc2_13 = fma(vec4<f32>(a2.w), b3_13, acc2_13);
                     acc3_13 = fma(vec4<f32>(a3.w), b3_13, acc3_13);
                 }
                 if (CN > 14u) {
+                    acc2_14 = fma(vec4<f32>(a2.x), b0_14, acc2_14);
                     acc3_14 = fma(vec4<f32>(a3.x), b0_14, acc3_14);
+                    acc2_14 = fma(vec4<f32>(a2.y), b1_14, acc2_14);
                     acc3_14 = fma(vec4<f32>(a3.y), b1_14, acc3_14);
+                    acc2_14 = fma(vec4<f32>(a2.z), b2_14, acc2_14);
                     acc3_14 = fma(vec4<f32>(a3.z), b2_14, acc3_14);
+                    acc2_14 = fma(vec4<f32>(a2.w), b3_14, acc2_14);
                     acc3_14 = fma(vec4<f32>(a3.w), b3_14, acc3_14);
                 }
                 if (CN > 15u) {
+                    acc2_15 = fma(vec4<f32>(a2.x), b0_15, acc2_15);
                     acc3_15 = fma(vec4<f32>(a3.x), b0_15, acc3_15);
+                    acc2_15 = fma(vec4<f32>(a2.y), b1_15, acc2_15);
                     acc3_15 = fma(vec4<f32>(a3.y), b1_15, acc3_15);
+                    acc2_15 = fma(vec4<f32>(a2.z), b2_15, acc2_15);
                     acc3_15 = fma(vec4<f32>(a3.z), b2_15, acc3_15);
+                    acc2_15 = fma(vec4<f32>(a2.w), b3_15, acc2_15);
                     acc3_15 = fma(vec4<f32>(a3.w), b3_15, acc3_15);
                 }
             }
             if (RM > 4u) {
                 let a4 = vec4<f32>(x[xr4 + ci]) * z4;
-                {
-                    acc4_0 = fma(vec4<f32>(a4.x), b0_0, acc4_0);
-                    acc4_0 = fma(vec4<f32>(a4.y), b1_0, acc4_0);
-                    acc4_0 = fma(vec4<f32>(a4.z), b2_0, acc4_0);
-                    acc4_0 = fma(vec4<f32>(a4.w), b3_0, acc4_0);
-                }
-                if (CN > 1u) {
-                    acc4_1 = fma(vec4<f32>(a4.x), b0_1, acc4_1);
-                    acc4_1 = fma(vec4<f32>(a4.y), b1_1, acc4_1);
-                    acc4_1 = fma(vec4<f32>(a4.z), b2_1, acc4_1);
-                    acc4_1 = fma(vec4<f32>(a4.w), b3_1, acc4_1);
-                }
-                if (CN > 2u) {
-                    acc4_2 = fma(vec4<f32>(a4.x), b0_2, acc4_2);
-                    acc4_2 = fma(vec4<f32>(a4.y), b1_2, acc4_2);
-                    acc4_2 = fma(vec4<f32>(a4.z), b2_2, acc4_2);
-                    acc4_2 = fma(vec4<f32>(a4.w), b3_2, acc4_2);
-                }
-                if (CN > 3u) {
-                    acc4_3 = fma(vec4<f32>(a4.x), b0_3, acc4_3);
-                    acc4_3 = fma(vec4<f32>(a4.y), b1_3, acc4_3);
-                    acc4_3 = fma(vec4<f32>(a4.z), b2_3, acc4_3);
-                    acc4_3 = fma(vec4<f32>(a4.w), b3_3, acc4_3);
-                }
-                if (CN > 4u) {
-                    acc4_4 = fma(vec4<f32>(a4.x), b0_4, acc4_4);
-                    acc4_4 = fma(vec4<f32>(a4.y), b1_4, acc4_4);
-                    acc4_4 = fma(vec4<f32>(a4.z), b2_4, acc4_4);
-                    acc4_4 = fma(vec4<f32>(a4.w), b3_4, acc4_4);
-                }
-                if (CN > 5u) {
-                    acc4_5 = fma(vec4<f32>(a4.x), b0_5, acc4_5);
-                    acc4_5 = fma(vec4<f32>(a4.y), b1_5, acc4_5);
-                    acc4_5 = fma(vec4<f32>(a4.z), b2_5, acc4_5);
-                    acc4_5 = fma(vec4<f32>(a4.w), b3_5, acc4_5);
-                }
-                if (CN > 6u) {
-                    acc4_6 = fma(vec4<f32>(a4.x), b0_6, acc4_6);
-                    acc4_6 = fma(vec4<f32>(a4.y), b1_6, acc4_6);
-                    acc4_6 = fma(vec4<f32>(a4.z), b2_6, acc4_6);
-                    acc4_6 = fma(vec4<f32>(a4.w), b3_6, acc4_6);
-                }
-                if (CN > 7u) {
-                    acc4_7 = fma(vec4<f32>(a4.x), b0_7, acc4_7);
-                    acc4_7 = fma(vec4<f32>(a4.y), b1_7, acc4_7);
-                    acc4_7 = fma(vec4<f32>(a4.z), b2_7, acc4_7);
-                    acc4_7 = fma(vec4<f32>(a4.w), b3_7, acc4_7);
-                }
-                if (CN > 8u) {
-                    acc4_8 = fma(vec4<f32>(a4.x), b0_8, acc4_8);
-                    acc4_8 = fma(vec4<f32>(a4.y), b1_8, acc4_8);
-                    acc4_8 = fma(vec4<f32>(a4.z), b2_8, acc4_8);
-                    acc4_8 = fma(vec4<f32>(a4.w), b3_8, acc4_8);
-                }
-                if (CN > 9u) {
-                    acc4_9 = fma(vec4<f32>(a4.x), b0_9, acc4_9);
-                    acc4_9 = fma(vec4<f32>(a4.y), b1_9, acc4_9);
-                    acc4_9 = fma(vec4<f32>(a4.z), b2_9, acc4_9);
-                    acc4_9 = fma(vec4<f32>(a4.w), b3_9, acc4_9);
-                }
-                if (CN > 10u) {
-                    acc4_10 = fma(vec4<f32>(a4.x), b0_10, acc4_10);
-                    acc4_10 = fma(vec4<f32>(a4.y), b1_10, acc4_10);
-                    acc4_10 = fma(vec4<f32>(a4.z), b2_10, acc4_10);
-                    acc4_10 = fma(vec4<f32>(a4.w), b3_10, acc4_10);
-                }
-                if (CN > 11u) {
-                    acc4_11 = fma(vec4<f32>(a4.x), b0_11, acc4_11);
-                    acc4_11 = fma(vec4<f32>(a4.y), b1_11, acc4_11);
-                    acc4_11 = fma(vec4<f32>(a4.z), b2_11, acc4_11);
-                    acc4_11 = fma(vec4<f32>(a4.w), b3_11, acc4_11);
-                }
-                if (CN > 12u) {
-                    acc4_12 = fma(vec4<f32>(a4.x), b0_12, acc4_12);
-                    acc4_12 = fma(vec4<f32>(a4.y), b1_12, acc4_12);
-                    acc4_12 = fma(vec4<f32>(a4.z), b2_12, acc4_12);
-                    acc4_12 = fma(vec4<f32>(a4.w), b3_12, acc4_12);
-                }
-                if (CN > 13u) {
-                    acc4_13 = fma(vec4<f32>(a4.x), b0_13, acc4_13);
-                    acc4_13 = fma(vec4<f32>(a4.y), b1_13, acc4_13);
-                    acc4_13 = fma(vec4<f32>(a4.z), b2_13, acc4_13);
-                    acc4_13 = fma(vec4<f32>(a4.w), b3_13, acc4_13);
-                }
-                if (CN > 14u) {
-                    acc4_14 = fma(vec4<f32>(a4.x), b0_14, acc4_14);
-                    acc4_14 = fma(vec4<f32>(a4.y), b1_14, acc4_14);
-                    acc4_14 = fma(vec4<f32>(a4.z), b2_14, acc4_14);
-                    acc4_14 = fma(vec4<f32>(a4.w), b3_14, acc4_14);
-                }
-                if (CN > 15u) {
-                    acc4_15 = fma(vec4<f32>(a4.x), b0_15, acc4_15);
-                    acc4_15 = fma(vec4<f32>(a4.y), b1_15, acc4_15);
-                    acc4_15 = fma(vec4<f32>(a4.z), b2_15, acc4_15);
-                    acc4_15 = fma(vec4<f32>(a4.w), b3_15, acc4_15);
-                }
-            }
-            if (RM > 5u) {
                 let a5 = vec4<f32>(x[xr5 + ci]) * z5;
                 {
+                    acc4_0 = fma(vec4<f32>(a4.x), b0_0, acc4_0);
                     acc5_0 = fma(vec4<f32>(a5.x), b0_0, acc5_0);
+                    acc4_0 = fma(vec4<f32>(a4.y), b1_0, acc4_0);
                     acc5_0 = fma(vec4<f32>(a5.y), b1_0, acc5_0);
+                    acc4_0 = fma(vec4<f32>(a4.z), b2_0, acc4_0);
                     acc5_0 = fma(vec4<f32>(a5.z), b2_0, acc5_0);
+                    acc4_0 = fma(vec4<f32>(a4.w), b3_0, acc4_0);
                     acc5_0 = fma(vec4<f32>(a5.w), b3_0, acc5_0);
                 }
                 if (CN > 1u) {
+                    acc4_1 = fma(vec4<f32>(a4.x), b0_1, acc4_1);
                     acc5_1 = fma(vec4<f32>(a5.x), b0_1, acc5_1);
+                    acc4_1 = fma(vec4<f32>(a4.y), b1_1, acc4_1);
                     acc5_1 = fma(vec4<f32>(a5.y), b1_1, acc5_1);
+                    acc4_1 = fma(vec4<f32>(a4.z), b2_1, acc4_1);
                     acc5_1 = fma(vec4<f32>(a5.z), b2_1, acc5_1);
+                    acc4_1 = fma(vec4<f32>(a4.w), b3_1, acc4_1);
                     acc5_1 = fma(vec4<f32>(a5.w), b3_1, acc5_1);
                 }
                 if (CN > 2u) {
+                    acc4_2 = fma(vec4<f32>(a4.x), b0_2, acc4_2);
                     acc5_2 = fma(vec4<f32>(a5.x), b0_2, acc5_2);
+                    acc4_2 = fma(vec4<f32>(a4.y), b1_2, acc4_2);
                     acc5_2 = fma(vec4<f32>(a5.y), b1_2, acc5_2);
+                    acc4_2 = fma(vec4<f32>(a4.z), b2_2, acc4_2);
                     acc5_2 = fma(vec4<f32>(a5.z), b2_2, acc5_2);
+                    acc4_2 = fma(vec4<f32>(a4.w), b3_2, acc4_2);
                     acc5_2 = fma(vec4<f32>(a5.w), b3_2, acc5_2);
                 }
                 if (CN > 3u) {
+                    acc4_3 = fma(vec4<f32>(a4.x), b0_3, acc4_3);
                     acc5_3 = fma(vec4<f32>(a5.x), b0_3, acc5_3);
+                    acc4_3 = fma(vec4<f32>(a4.y), b1_3, acc4_3);
                     acc5_3 = fma(vec4<f32>(a5.y), b1_3, acc5_3);
+                    acc4_3 = fma(vec4<f32>(a4.z), b2_3, acc4_3);
                     acc5_3 = fma(vec4<f32>(a5.z), b2_3, acc5_3);
+                    acc4_3 = fma(vec4<f32>(a4.w), b3_3, acc4_3);
                     acc5_3 = fma(vec4<f32>(a5.w), b3_3, acc5_3);
                 }
                 if (CN > 4u) {
+                    acc4_4 = fma(vec4<f32>(a4.x), b0_4, acc4_4);
                     acc5_4 = fma(vec4<f32>(a5.x), b0_4, acc5_4);
+                    acc4_4 = fma(vec4<f32>(a4.y), b1_4, acc4_4);
                     acc5_4 = fma(vec4<f32>(a5.y), b1_4, acc5_4);
+                    acc4_4 = fma(vec4<f32>(a4.z), b2_4, acc4_4);
                     acc5_4 = fma(vec4<f32>(a5.z), b2_4, acc5_4);
+                    acc4_4 = fma(vec4<f32>(a4.w), b3_4, acc4_4);
                     acc5_4 = fma(vec4<f32>(a5.w), b3_4, acc5_4);
                 }
                 if (CN > 5u) {
+                    acc4_5 = fma(vec4<f32>(a4.x), b0_5, acc4_5);
                     acc5_5 = fma(vec4<f32>(a5.x), b0_5, acc5_5);
+                    acc4_5 = fma(vec4<f32>(a4.y), b1_5, acc4_5);
                     acc5_5 = fma(vec4<f32>(a5.y), b1_5, acc5_5);
+                    acc4_5 = fma(vec4<f32>(a4.z), b2_5, acc4_5);
                     acc5_5 = fma(vec4<f32>(a5.z), b2_5, acc5_5);
+                    acc4_5 = fma(vec4<f32>(a4.w), b3_5, acc4_5);
                     acc5_5 = fma(vec4<f32>(a5.w), b3_5, acc5_5);
                 }
                 if (CN > 6u) {
+                    acc4_6 = fma(vec4<f32>(a4.x), b0_6, acc4_6);
                     acc5_6 = fma(vec4<f32>(a5.x), b0_6, acc5_6);
+                    acc4_6 = fma(vec4<f32>(a4.y), b1_6, acc4_6);
                     acc5_6 = fma(vec4<f32>(a5.y), b1_6, acc5_6);
+                    acc4_6 = fma(vec4<f32>(a4.z), b2_6, acc4_6);
                     acc5_6 = fma(vec4<f32>(a5.z), b2_6, acc5_6);
+                    acc4_6 = fma(vec4<f32>(a4.w), b3_6, acc4_6);
                     acc5_6 = fma(vec4<f32>(a5.w), b3_6, acc5_6);
                 }
                 if (CN > 7u) {
+                    acc4_7 = fma(vec4<f32>(a4.x), b0_7, acc4_7);
                     acc5_7 = fma(vec4<f32>(a5.x), b0_7, acc5_7);
+                    acc4_7 = fma(vec4<f32>(a4.y), b1_7, acc4_7);
                     acc5_7 = fma(vec4<f32>(a5.y), b1_7, acc5_7);
+                    acc4_7 = fma(vec4<f32>(a4.z), b2_7, acc4_7);
                     acc5_7 = fma(vec4<f32>(a5.z), b2_7, acc5_7);
+                    acc4_7 = fma(vec4<f32>(a4.w), b3_7, acc4_7);
                     acc5_7 = fma(vec4<f32>(a5.w), b3_7, acc5_7);
                 }
                 if (CN > 8u) {
+                    acc4_8 = fma(vec4<f32>(a4.x), b0_8, acc4_8);
                     acc5_8 = fma(vec4<f32>(a5.x), b0_8, acc5_8);
+                    acc4_8 = fma(vec4<f32>(a4.y), b1_8, acc4_8);
                     acc5_8 = fma(vec4<f32>(a5.y), b1_8, acc5_8);
+                    acc4_8 = fma(vec4<f32>(a4.z), b2_8, acc4_8);
                     acc5_8 = fma(vec4<f32>(a5.z), b2_8, acc5_8);
+                    acc4_8 = fma(vec4<f32>(a4.w), b3_8, acc4_8);
                     acc5_8 = fma(vec4<f32>(a5.w), b3_8, acc5_8);
                 }
                 if (CN > 9u) {
+                    acc4_9 = fma(vec4<f32>(a4.x), b0_9, acc4_9);
                     acc5_9 = fma(vec4<f32>(a5.x), b0_9, acc5_9);
+                    acc4_9 = fma(vec4<f32>(a4.y), b1_9, acc4_9);
                     acc5_9 = fma(vec4<f32>(a5.y), b1_9, acc5_9);
+                    acc4_9 = fma(vec4<f32>(a4.z), b2_9, acc4_9);
                     acc5_9 = fma(vec4<f32>(a5.z), b2_9, acc5_9);
+                    acc4_9 = fma(vec4<f32>(a4.w), b3_9, acc4_9);
                     acc5_9 = fma(vec4<f32>(a5.w), b3_9, acc5_9);
                 }
                 if (CN > 10u) {
+                    acc4_10 = fma(vec4<f32>(a4.x), b0_10, acc4_10);
                     acc5_10 = fma(vec4<f32>(a5.x), b0_10, acc5_10);
+                    acc4_10 = fma(vec4<f32>(a4.y), b1_10, acc4_10);
                     acc5_10 = fma(vec4<f32>(a5.y), b1_10, acc5_10);
+                    acc4_10 = fma(vec4<f32>(a4.z), b2_10, acc4_10);
                     acc5_10 = fma(vec4<f32>(a5.z), b2_10, acc5_10);
+                    acc4_10 = fma(vec4<f32>(a4.w), b3_10, acc4_10);
                     acc5_10 = fma(vec4<f32>(a5.w), b3_10, acc5_10);
                 }
                 if (CN > 11u) {
+                    acc4_11 = fma(vec4<f32>(a4.x), b0_11, acc4_11);
                     acc5_11 = fma(vec4<f32>(a5.x), b0_11, acc5_11);
+                    acc4_11 = fma(vec4<f32>(a4.y), b1_11, acc4_11);
                     acc5_11 = fma(vec4<f32>(a5.y), b1_11, acc5_11);
+                    acc4_11 = fma(vec4<f32>(a4.z), b2_11, acc4_11);
                     acc5_11 = fma(vec4<f32>(a5.z), b2_11, acc5_11);
+                    acc4_11 = fma(vec4<f32>(a4.w), b3_11, acc4_11);
                     acc5_11 = fma(vec4<f32>(a5.w), b3_11, acc5_11);
                 }
                 if (CN > 12u) {
+                    acc4_12 = fma(vec4<f32>(a4.x), b0_12, acc4_12);
                     acc5_12 = fma(vec4<f32>(a5.x), b0_12, acc5_12);
+                    acc4_12 = fma(vec4<f32>(a4.y), b1_12, acc4_12);
                     acc5_12 = fma(vec4<f32>(a5.y), b1_12, acc5_12);
+                    acc4_12 = fma(vec4<f32>(a4.z), b2_12, acc4_12);
                     acc5_12 = fma(vec4<f32>(a5.z), b2_12, acc5_12);
+                    acc4_12 = fma(vec4<f32>(a4.w), b3_12, acc4_12);
                     acc5_12 = fma(vec4<f32>(a5.w), b3_12, acc5_12);
                 }
                 if (CN > 13u) {
+                    acc4_13 = fma(vec4<f32>(a4.x), b0_13, acc4_13);
                     acc5_13 = fma(vec4<f32>(a5.x), b0_13, acc5_13);
+                    acc4_13 = fma(vec4<f32>(a4.y), b1_13, acc4_13);
                     acc5_13 = fma(vec4<f32>(a5.y), b1_13, acc5_13);
+                    acc4_13 = fma(vec4<f32>(a4.z), b2_13, acc4_13);
                     acc5_13 = fma(vec4<f32>(a5.z), b2_13, acc5_13);
+                    acc4_13 = fma(vec4<f32>(a4.w), b3_13, acc4_13);
                     acc5_13 = fma(vec4<f32>(a5.w), b3_13, acc5_13);
                 }
                 if (CN > 14u) {
+                    acc4_14 = fma(vec4<f32>(a4.x), b0_14, acc4_14);
                     acc5_14 = fma(vec4<f32>(a5.x), b0_14, acc5_14);
+                    acc4_14 = fma(vec4<f32>(a4.y), b1_14, acc4_14);
                     acc5_14 = fma(vec4<f32>(a5.y), b1_14, acc5_14);
+                    acc4_14 = fma(vec4<f32>(a4.z), b2_14, acc4_14);
                     acc5_14 = fma(vec4<f32>(a5.z), b2_14, acc5_14);
+                    acc4_14 = fma(vec4<f32>(a4.w), b3_14, acc4_14);
                     acc5_14 = fma(vec4<f32>(a5.w), b3_14, acc5_14);
                 }
                 if (CN > 15u) {
+                    acc4_15 = fma(vec4<f32>(a4.x), b0_15, acc4_15);
                     acc5_15 = fma(vec4<f32>(a5.x), b0_15, acc5_15);
+                    acc4_15 = fma(vec4<f32>(a4.y), b1_15, acc4_15);
                     acc5_15 = fma(vec4<f32>(a5.y), b1_15, acc5_15);
+                    acc4_15 = fma(vec4<f32>(a4.z), b2_15, acc4_15);
                     acc5_15 = fma(vec4<f32>(a5.z), b2_15, acc5_15);
+                    acc4_15 = fma(vec4<f32>(a4.w), b3_15, acc4_15);
                     acc5_15 = fma(vec4<f32>(a5.w), b3_15, acc5_15);
                 }
             }
             if (RM > 6u) {
                 let a6 = vec4<f32>(x[xr6 + ci]) * z6;
-                {
-                    acc6_0 = fma(vec4<f32>(a6.x), b0_0, acc6_0);
-                    acc6_0 = fma(vec4<f32>(a6.y), b1_0, acc6_0);
-                    acc6_0 = fma(vec4<f32>(a6.z), b2_0, acc6_0);
-                    acc6_0 = fma(vec4<f32>(a6.w), b3_0, acc6_0);
-                }
-                if (CN > 1u) {
-                    acc6_1 = fma(vec4<f32>(a6.x), b0_1, acc6_1);
-                    acc6_1 = fma(vec4<f32>(a6.y), b1_1, acc6_1);
-                    acc6_1 = fma(vec4<f32>(a6.z), b2_1, acc6_1);
-                    acc6_1 = fma(vec4<f32>(a6.w), b3_1, acc6_1);
-                }
-                if (CN > 2u) {
-                    acc6_2 = fma(vec4<f32>(a6.x), b0_2, acc6_2);
-                    acc6_2 = fma(vec4<f32>(a6.y), b1_2, acc6_2);
-                    acc6_2 = fma(vec4<f32>(a6.z), b2_2, acc6_2);
-                    acc6_2 = fma(vec4<f32>(a6.w), b3_2, acc6_2);
-                }
-                if (CN > 3u) {
-                    acc6_3 = fma(vec4<f32>(a6.x), b0_3, acc6_3);
-                    acc6_3 = fma(vec4<f32>(a6.y), b1_3, acc6_3);
-                    acc6_3 = fma(vec4<f32>(a6.z), b2_3, acc6_3);
-                    acc6_3 = fma(vec4<f32>(a6.w), b3_3, acc6_3);
-                }
-                if (CN > 4u) {
-                    acc6_4 = fma(vec4<f32>(a6.x), b0_4, acc6_4);
-                    acc6_4 = fma(vec4<f32>(a6.y), b1_4, acc6_4);
-                    acc6_4 = fma(vec4<f32>(a6.z), b2_4, acc6_4);
-                    acc6_4 = fma(vec4<f32>(a6.w), b3_4, acc6_4);
-                }
-                if (CN > 5u) {
-                    acc6_5 = fma(vec4<f32>(a6.x), b0_5, acc6_5);
-                    acc6_5 = fma(vec4<f32>(a6.y), b1_5, acc6_5);
-                    acc6_5 = fma(vec4<f32>(a6.z), b2_5, acc6_5);
-                    acc6_5 = fma(vec4<f32>(a6.w), b3_5, acc6_5);
-                }
-                if (CN > 6u) {
-                    acc6_6 = fma(vec4<f32>(a6.x), b0_6, acc6_6);
-                    acc6_6 = fma(vec4<f32>(a6.y), b1_6, acc6_6);
-                    acc6_6 = fma(vec4<f32>(a6.z), b2_6, acc6_6);
-                    acc6_6 = fma(vec4<f32>(a6.w), b3_6, acc6_6);
-                }
-                if (CN > 7u) {
-                    acc6_7 = fma(vec4<f32>(a6.x), b0_7, acc6_7);
-                    acc6_7 = fma(vec4<f32>(a6.y), b1_7, acc6_7);
-                    acc6_7 = fma(vec4<f32>(a6.z), b2_7, acc6_7);
-                    acc6_7 = fma(vec4<f32>(a6.w), b3_7, acc6_7);
-                }
-                if (CN > 8u) {
-                    acc6_8 = fma(vec4<f32>(a6.x), b0_8, acc6_8);
-                    acc6_8 = fma(vec4<f32>(a6.y), b1_8, acc6_8);
-                    acc6_8 = fma(vec4<f32>(a6.z), b2_8, acc6_8);
-                    acc6_8 = fma(vec4<f32>(a6.w), b3_8, acc6_8);
-                }
-                if (CN > 9u) {
-                    acc6_9 = fma(vec4<f32>(a6.x), b0_9, acc6_9);
-                    acc6_9 = fma(vec4<f32>(a6.y), b1_9, acc6_9);
-                    acc6_9 = fma(vec4<f32>(a6.z), b2_9, acc6_9);
-                    acc6_9 = fma(vec4<f32>(a6.w), b3_9, acc6_9);
-                }
-                if (CN > 10u) {
-                    acc6_10 = fma(vec4<f32>(a6.x), b0_10, acc6_10);
-                    acc6_10 = fma(vec4<f32>(a6.y), b1_10, acc6_10);
-                    acc6_10 = fma(vec4<f32>(a6.z), b2_10, acc6_10);
-                    acc6_10 = fma(vec4<f32>(a6.w), b3_10, acc6_10);
-                }
-                if (CN > 11u) {
-                    acc6_11 = fma(vec4<f32>(a6.x), b0_11, acc6_11);
-                    acc6_11 = fma(vec4<f32>(a6.y), b1_11, acc6_11);
-                    acc6_11 = fma(vec4<f32>(a6.z), b2_11, acc6_11);
-                    acc6_11 = fma(vec4<f32>(a6.w), b3_11, acc6_11);
-                }
-                if (CN > 12u) {
-                    acc6_12 = fma(vec4<f32>(a6.x), b0_12, acc6_12);
-                    acc6_12 = fma(vec4<f32>(a6.y), b1_12, acc6_12);
-                    acc6_12 = fma(vec4<f32>(a6.z), b2_12, acc6_12);
-                    acc6_12 = fma(vec4<f32>(a6.w), b3_12, acc6_12);
-                }
-                if (CN > 13u) {
-                    acc6_13 = fma(vec4<f32>(a6.x), b0_13, acc6_13);
-                    acc6_13 = fma(vec4<f32>(a6.y), b1_13, acc6_13);
-                    acc6_13 = fma(vec4<f32>(a6.z), b2_13, acc6_13);
-                    acc6_13 = fma(vec4<f32>(a6.w), b3_13, acc6_13);
-                }
-                if (CN > 14u) {
-                    acc6_14 = fma(vec4<f32>(a6.x), b0_14, acc6_14);
-                    acc6_14 = fma(vec4<f32>(a6.y), b1_14, acc6_14);
-                    acc6_14 = fma(vec4<f32>(a6.z), b2_14, acc6_14);
-                    acc6_14 = fma(vec4<f32>(a6.w), b3_14, acc6_14);
-                }
-                if (CN > 15u) {
-                    acc6_15 = fma(vec4<f32>(a6.x), b0_15, acc6_15);
-                    acc6_15 = fma(vec4<f32>(a6.y), b1_15, acc6_15);
-                    acc6_15 = fma(vec4<f32>(a6.z), b2_15, acc6_15);
-                    acc6_15 = fma(vec4<f32>(a6.w), b3_15, acc6_15);
-                }
-            }
-            if (RM > 7u) {
                 let a7 = vec4<f32>(x[xr7 + ci]) * z7;
                 {
+                    acc6_0 = fma(vec4<f32>(a6.x), b0_0, acc6_0);
                     acc7_0 = fma(vec4<f32>(a7.x), b0_0, acc7_0);
+                    acc6_0 = fma(vec4<f32>(a6.y), b1_0, acc6_0);
                     acc7_0 = fma(vec4<f32>(a7.y), b1_0, acc7_0);
+                    acc6_0 = fma(vec4<f32>(a6.z), b2_0, acc6_0);
                     acc7_0 = fma(vec4<f32>(a7.z), b2_0, acc7_0);
+                    acc6_0 = fma(vec4<f32>(a6.w), b3_0, acc6_0);
                     acc7_0 = fma(vec4<f32>(a7.w), b3_0, acc7_0);
                 }
                 if (CN > 1u) {
+                    acc6_1 = fma(vec4<f32>(a6.x), b0_1, acc6_1);
                     acc7_1 = fma(vec4<f32>(a7.x), b0_1, acc7_1);
+                    acc6_1 = fma(vec4<f32>(a6.y), b1_1, acc6_1);
                     acc7_1 = fma(vec4<f32>(a7.y), b1_1, acc7_1);
+                    acc6_1 = fma(vec4<f32>(a6.z), b2_1, acc6_1);
                     acc7_1 = fma(vec4<f32>(a7.z), b2_1, acc7_1);
+                    acc6_1 = fma(vec4<f32>(a6.w), b3_1, acc6_1);
                     acc7_1 = fma(vec4<f32>(a7.w), b3_1, acc7_1);
                 }
                 if (CN > 2u) {
+                    acc6_2 = fma(vec4<f32>(a6.x), b0_2, acc6_2);
                     acc7_2 = fma(vec4<f32>(a7.x), b0_2, acc7_2);
+                    acc6_2 = fma(vec4<f32>(a6.y), b1_2, acc6_2);
                     acc7_2 = fma(vec4<f32>(a7.y), b1_2, acc7_2);
+                    acc6_2 = fma(vec4<f32>(a6.z), b2_2, acc6_2);
                     acc7_2 = fma(vec4<f32>(a7.z), b2_2, acc7_2);
+                    acc6_2 = fma(vec4<f32>(a6.w), b3_2, acc6_2);
                     acc7_2 = fma(vec4<f32>(a7.w), b3_2, acc7_2);
                 }
                 if (CN > 3u) {
+                    acc6_3 = fma(vec4<f32>(a6.x), b0_3, acc6_3);
                     acc7_3 = fma(vec4<f32>(a7.x), b0_3, acc7_3);
+                    acc6_3 = fma(vec4<f32>(a6.y), b1_3, acc6_3);
                     acc7_3 = fma(vec4<f32>(a7.y), b1_3, acc7_3);
+                    acc6_3 = fma(vec4<f32>(a6.z), b2_3, acc6_3);
                     acc7_3 = fma(vec4<f32>(a7.z), b2_3, acc7_3);
+                    acc6_3 = fma(vec4<f32>(a6.w), b3_3, acc6_3);
                     acc7_3 = fma(vec4<f32>(a7.w), b3_3, acc7_3);
                 }
                 if (CN > 4u) {
+                    acc6_4 = fma(vec4<f32>(a6.x), b0_4, acc6_4);
                     acc7_4 = fma(vec4<f32>(a7.x), b0_4, acc7_4);
+                    acc6_4 = fma(vec4<f32>(a6.y), b1_4, acc6_4);
                     acc7_4 = fma(vec4<f32>(a7.y), b1_4, acc7_4);
+                    acc6_4 = fma(vec4<f32>(a6.z), b2_4, acc6_4);
                     acc7_4 = fma(vec4<f32>(a7.z), b2_4, acc7_4);
+                    acc6_4 = fma(vec4<f32>(a6.w), b3_4, acc6_4);
                     acc7_4 = fma(vec4<f32>(a7.w), b3_4, acc7_4);
                 }
                 if (CN > 5u) {
+                    acc6_5 = fma(vec4<f32>(a6.x), b0_5, acc6_5);
                     acc7_5 = fma(vec4<f32>(a7.x), b0_5, acc7_5);
+                    acc6_5 = fma(vec4<f32>(a6.y), b1_5, acc6_5);
                     acc7_5 = fma(vec4<f32>(a7.y), b1_5, acc7_5);
+                    acc6_5 = fma(vec4<f32>(a6.z), b2_5, acc6_5);
                     acc7_5 = fma(vec4<f32>(a7.z), b2_5, acc7_5);
+                    acc6_5 = fma(vec4<f32>(a6.w), b3_5, acc6_5);
                     acc7_5 = fma(vec4<f32>(a7.w), b3_5, acc7_5);
                 }
                 if (CN > 6u) {
+                    acc6_6 = fma(vec4<f32>(a6.x), b0_6, acc6_6);
                     acc7_6 = fma(vec4<f32>(a7.x), b0_6, acc7_6);
+                    acc6_6 = fma(vec4<f32>(a6.y), b1_6, acc6_6);
                     acc7_6 = fma(vec4<f32>(a7.y), b1_6, acc7_6);
+                    acc6_6 = fma(vec4<f32>(a6.z), b2_6, acc6_6);
                     acc7_6 = fma(vec4<f32>(a7.z), b2_6, acc7_6);
+                    acc6_6 = fma(vec4<f32>(a6.w), b3_6, acc6_6);
                     acc7_6 = fma(vec4<f32>(a7.w), b3_6, acc7_6);
                 }
                 if (CN > 7u) {
+                    acc6_7 = fma(vec4<f32>(a6.x), b0_7, acc6_7);
                     acc7_7 = fma(vec4<f32>(a7.x), b0_7, acc7_7);
+                    acc6_7 = fma(vec4<f32>(a6.y), b1_7, acc6_7);
                     acc7_7 = fma(vec4<f32>(a7.y), b1_7, acc7_7);
+                    acc6_7 = fma(vec4<f32>(a6.z), b2_7, acc6_7);
                     acc7_7 = fma(vec4<f32>(a7.z), b2_7, acc7_7);
+                    acc6_7 = fma(vec4<f32>(a6.w), b3_7, acc6_7);
                     acc7_7 = fma(vec4<f32>(a7.w), b3_7, acc7_7);
                 }
                 if (CN > 8u) {
+                    acc6_8 = fma(vec4<f32>(a6.x), b0_8, acc6_8);
                     acc7_8 = fma(vec4<f32>(a7.x), b0_8, acc7_8);
+                    acc6_8 = fma(vec4<f32>(a6.y), b1_8, acc6_8);
                     acc7_8 = fma(vec4<f32>(a7.y), b1_8, acc7_8);
+                    acc6_8 = fma(vec4<f32>(a6.z), b2_8, acc6_8);
                     acc7_8 = fma(vec4<f32>(a7.z), b2_8, acc7_8);
+                    acc6_8 = fma(vec4<f32>(a6.w), b3_8, acc6_8);
                     acc7_8 = fma(vec4<f32>(a7.w), b3_8, acc7_8);
                 }
                 if (CN > 9u) {
+                    acc6_9 = fma(vec4<f32>(a6.x), b0_9, acc6_9);
                     acc7_9 = fma(vec4<f32>(a7.x), b0_9, acc7_9);
+                    acc6_9 = fma(vec4<f32>(a6.y), b1_9, acc6_9);
                     acc7_9 = fma(vec4<f32>(a7.y), b1_9, acc7_9);
+                    acc6_9 = fma(vec4<f32>(a6.z), b2_9, acc6_9);
                     acc7_9 = fma(vec4<f32>(a7.z), b2_9, acc7_9);
+                    acc6_9 = fma(vec4<f32>(a6.w), b3_9, acc6_9);
                     acc7_9 = fma(vec4<f32>(a7.w), b3_9, acc7_9);
                 }
                 if (CN > 10u) {
+                    acc6_10 = fma(vec4<f32>(a6.x), b0_10, acc6_10);
                     acc7_10 = fma(vec4<f32>(a7.x), b0_10, acc7_10);
+                    acc6_10 = fma(vec4<f32>(a6.y), b1_10, acc6_10);
                     acc7_10 = fma(vec4<f32>(a7.y), b1_10, acc7_10);
+                    acc6_10 = fma(vec4<f32>(a6.z), b2_10, acc6_10);
                     acc7_10 = fma(vec4<f32>(a7.z), b2_10, acc7_10);
+                    acc6_10 = fma(vec4<f32>(a6.w), b3_10, acc6_10);
                     acc7_10 = fma(vec4<f32>(a7.w), b3_10, acc7_10);
                 }
                 if (CN > 11u) {
+                    acc6_11 = fma(vec4<f32>(a6.x), b0_11, acc6_11);
                     acc7_11 = fma(vec4<f32>(a7.x), b0_11, acc7_11);
+                    acc6_11 = fma(vec4<f32>(a6.y), b1_11, acc6_11);
                     acc7_11 = fma(vec4<f32>(a7.y), b1_11, acc7_11);
+                    acc6_11 = fma(vec4<f32>(a6.z), b2_11, acc6_11);
                     acc7_11 = fma(vec4<f32>(a7.z), b2_11, acc7_11);
+                    acc6_11 = fma(vec4<f32>(a6.w), b3_11, acc6_11);
                     acc7_11 = fma(vec4<f32>(a7.w), b3_11, acc7_11);
                 }
                 if (CN > 12u) {
+                    acc6_12 = fma(vec4<f32>(a6.x), b0_12, acc6_12);
                     acc7_12 = fma(vec4<f32>(a7.x), b0_12, acc7_12);
+                    acc6_12 = fma(vec4<f32>(a6.y), b1_12, acc6_12);
                     acc7_12 = fma(vec4<f32>(a7.y), b1_12, acc7_12);
+                    acc6_12 = fma(vec4<f32>(a6.z), b2_12, acc6_12);
                     acc7_12 = fma(vec4<f32>(a7.z), b2_12, acc7_12);
+                    acc6_12 = fma(vec4<f32>(a6.w), b3_12, acc6_12);
                     acc7_12 = fma(vec4<f32>(a7.w), b3_12, acc7_12);
                 }
                 if (CN > 13u) {
+                    acc6_13 = fma(vec4<f32>(a6.x), b0_13, acc6_13);
                     acc7_13 = fma(vec4<f32>(a7.x), b0_13, acc7_13);
+                    acc6_13 = fma(vec4<f32>(a6.y), b1_13, acc6_13);
                     acc7_13 = fma(vec4<f32>(a7.y), b1_13, acc7_13);
+                    acc6_13 = fma(vec4<f32>(a6.z), b2_13, acc6_13);
                     acc7_13 = fma(vec4<f32>(a7.z), b2_13, acc7_13);
+                    acc6_13 = fma(vec4<f32>(a6.w), b3_13, acc6_13);
                     acc7_13 = fma(vec4<f32>(a7.w), b3_13, acc7_13);
                 }
                 if (CN > 14u) {
+                    acc6_14 = fma(vec4<f32>(a6.x), b0_14, acc6_14);
                     acc7_14 = fma(vec4<f32>(a7.x), b0_14, acc7_14);
+                    acc6_14 = fma(vec4<f32>(a6.y), b1_14, acc6_14);
                     acc7_14 = fma(vec4<f32>(a7.y), b1_14, acc7_14);
+                    acc6_14 = fma(vec4<f32>(a6.z), b2_14, acc6_14);
                     acc7_14 = fma(vec4<f32>(a7.z), b2_14, acc7_14);
+                    acc6_14 = fma(vec4<f32>(a6.w), b3_14, acc6_14);
                     acc7_14 = fma(vec4<f32>(a7.w), b3_14, acc7_14);
                 }
                 if (CN > 15u) {
+                    acc6_15 = fma(vec4<f32>(a6.x), b0_15, acc6_15);
                     acc7_15 = fma(vec4<f32>(a7.x), b0_15, acc7_15);
+                    acc6_15 = fma(vec4<f32>(a6.y), b1_15, acc6_15);
                     acc7_15 = fma(vec4<f32>(a7.y), b1_15, acc7_15);
+                    acc6_15 = fma(vec4<f32>(a6.z), b2_15, acc6_15);
                     acc7_15 = fma(vec4<f32>(a7.z), b2_15, acc7_15);
+                    acc6_15 = fma(vec4<f32>(a6.w), b3_15, acc6_15);
                     acc7_15 = fma(vec4<f32>(a7.w), b3_15, acc7_15);
                 }
             }

@@ -379,7 +379,7 @@ impl<'a> Builder<'a> {
             pad_t: pad,
             pad_l: pad,
             act: self.arch.act,
-            variant: self.profile.depthwise_variant(),
+            variant: self.profile.depthwise_variant(wo),
             packed: false,
         };
         d.packed = d.prefer_packed(self.storage(x, y));

@@ -514,6 +514,10 @@ fn depthwise_variants() -> Vec<Variant> {
             Variant::SubgroupBlocked { rm: 8, cn: 2 },
             Variant::SubgroupBlocked { rm: 4, cn: 4 },
             Variant::SubgroupBlocked { rm: 8, cn: 4 },
+            // The even splits of `depthwise_variant` on 10- and 19-wide maps, and one between.
+            Variant::SubgroupBlocked { rm: 5, cn: 4 },
+            Variant::SubgroupBlocked { rm: 7, cn: 4 },
+            Variant::SubgroupBlocked { rm: 6, cn: 2 },
         ]);
     }
     v
@@ -737,6 +741,35 @@ fn conv2d_vec4_store_random_shapes() {
     }
 }
 
+/// The subgroup depthwise rule: pixels along x in the fewest blocks of at most 8, split evenly,
+/// at least 4 (the shipped maps: 150, 75 and 38 wide take 8, 19 wide 7, 10 wide 5); 4 output rows.
+#[test]
+fn depthwise_pixel_rule() {
+    if ["GATED_SSD_DW_RX", "GATED_SSD_DW_RY", "GATED_SSD_DW_SG"].iter().any(|v| std::env::var(v).is_ok()) {
+        return;
+    }
+    let sg = KernelProfile::RegisterBlockedSubgroup;
+    for wo in 1..=400u32 {
+        let Variant::SubgroupBlocked { rm, cn } = sg.depthwise_variant(wo) else {
+            panic!("wo {wo}: not a subgroup variant")
+        };
+        assert!((4..=8).contains(&rm) && cn == 4, "wo {wo}: {rm} x {cn}");
+        assert_eq!(wo.div_ceil(rm), wo.div_ceil(8).max(1), "wo {wo}: {rm} pixels need more blocks than 8 would");
+        assert!(
+            wo < 4 || wo.div_ceil(rm) * rm - wo < wo.div_ceil(rm),
+            "wo {wo}: {rm} pixels leave a whole idle pixel per block"
+        );
+    }
+    let rms: Vec<u32> = [150, 75, 38, 19, 10, 3]
+        .iter()
+        .map(|&wo| match sg.depthwise_variant(wo) {
+            Variant::SubgroupBlocked { rm, .. } => rm,
+            v => panic!("{v:?}"),
+        })
+        .collect();
+    assert_eq!(rms, [8, 8, 8, 7, 5, 4]);
+}
+
 /// The subgroup column rule (1x1 and dense): the fewest blocks of at most 16 vec4 columns, as even as
 /// they can be, so no block computes a column that is not there but for the rounding.
 #[test]
@@ -766,6 +799,7 @@ fn subgroup_column_rule() {
         assert_eq!(sg.dense_variant(100, 36), Variant::SubgroupBlocked { rm: 8, cn: 9 });
         for p in [KernelProfile::Tiled, KernelProfile::RegisterBlocked] {
             assert_eq!(p.pointwise_variant(361, 160), p.conv_variant(361, 160), "{p:?}");
+            assert_eq!(p.depthwise_variant(10), p.depthwise_variant(150), "{p:?}");
             assert_eq!(p.dense_variant(100, 24), p.conv_variant(100, 24), "{p:?}");
         }
     }

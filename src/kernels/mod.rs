@@ -398,16 +398,21 @@ impl KernelProfile {
         }
     }
 
-    /// Depthwise: `rm` output pixels along x per thread (4 or 8); with subgroups of 8 the
-    /// lanes of a subgroup share a channel and its tap weights.
-    pub fn depthwise_variant(self) -> Variant {
+    /// Depthwise on an output `wo` pixels wide: `rm` output pixels along x per thread; with
+    /// subgroups of 8 the lanes of a subgroup share a channel and its tap weights.
+    pub fn depthwise_variant(self, wo: u32) -> Variant {
         // 8 pixels per thread measured ~30 % faster than 4 on lavapipe (docs/PERFORMANCE.md);
         // tuning knobs: GATED_SSD_DW_RX=4|8, GATED_SSD_DW_SG=0 for the plain kernel.
-        let rm = env_choice("GATED_SSD_DW_RX", &[4, 8]).unwrap_or(8);
+        let knob = env_choice("GATED_SSD_DW_RX", &[4, 8]);
+        let rm = knob.unwrap_or(8);
         match self {
             KernelProfile::Tiled => Variant::Tiled,
             KernelProfile::RegisterBlockedSubgroup if std::env::var("GATED_SSD_DW_SG").as_deref() != Ok("0") => {
-                // `cn` = output rows per thread (GATED_SSD_DW_RY=1|2|4).
+                // `cn` = output rows per thread (GATED_SSD_DW_RY=1|2|4). Pixels along x: the
+                // fewest blocks of at most 8, split evenly (at least 4), so that a 10-wide map
+                // takes 2 x 5 pixels instead of 2 x 8 and a 19-wide one 3 x 7 instead of 3 x 8:
+                // on lavapipe the pixels past the edge cost their loads and FMAs like real ones.
+                let rm = knob.unwrap_or_else(|| ceil_div(wo.max(1), ceil_div(wo.max(1), 8)).max(4));
                 Variant::SubgroupBlocked { rm, cn: env_choice("GATED_SSD_DW_RY", &[1, 2, 4]).unwrap_or(4) }
             }
             KernelProfile::RegisterBlocked | KernelProfile::RegisterBlockedSubgroup => {

@@ -113,6 +113,32 @@ def fma_block(a, bname, acc_r, cn_guard=True, max_cn=MAX_CN):
     return out
 
 
+# Rows whose FMAs are interleaved in the GEMM kernels: each broadcast weight value feeds
+# ROW_GROUP rows in turn before the next one is needed. On lavapipe a thread's accumulators live
+# in memory (an 8 x 16 block of vec4s is 512 SIMD registers' worth): with two rows, the two
+# rows' accumulators of one column stay in registers for the k step's four components and each
+# weight value is fetched once for both. block_scan, 2026-12-17: the 34 1x1 launches 196.1 ms
+# with 1 row, 186.7 with 2, 195.4 with 4; in a second scan 192.8 -> 182.4 ms (1 -> 2 rows, 33 of
+# 34 launches faster), the dense launches 3-6 % faster too.
+ROW_GROUP = 2
+
+
+def fma_rows(load, acc_prefix, mc):
+    """The k step of a register-blocked GEMM, rows in groups of ROW_GROUP: `load(r)` is row r's
+    `let a{r} = ...;` line; acc{r}_c += a{r}.x*b0_c + ... + a{r}.w*b3_c, the rows of a group
+    taking each weight vector in turn. Rows past 4 are behind `RM > r` (RM is 4 or 8)."""
+    out = []
+    for r0 in range(0, MAX_RM, ROW_GROUP):
+        rows = range(r0, r0 + ROW_GROUP)
+        body = [load(r) for r in rows]
+        for c in range(mc):
+            lines = [f"{acc_prefix}{r}_{c} = fma(vec4<f32>(a{r}.{comp}), b{j}_{c}, {acc_prefix}{r}_{c});"
+                     for j, comp in enumerate("xyzw") for r in rows]
+            body += wrap(guard_c(c), lines, 0)
+        out += wrap(guard_r(r0), body, 0)
+    return out
+
+
 def pointwise(subgroup=False):
     mc = MAX_CN_SG if subgroup else MAX_CN
     L = [HEADER, (SG_INTRO if subgroup else "") + """// 1x1 convolution as a register-blocked GEMM for CPU adapters: each thread computes RM rows
@@ -166,9 +192,7 @@ override CN: u32 = 2u;      // vec4 columns per thread: """ + ("1 to 16" if subg
     L.append("        if (HAS_SCALE) {")
     L.append("            s = scale[k * K4 + k4];")
     L.append("        }")
-    for r in range(MAX_RM):
-        body = [f"let a{r} = x[xr{r} + k4] * s;"] + fma_block(f"a{r}", "b", f"acc{r}", max_cn=mc)
-        L += wrap(guard_r(r), body, 8)
+    L += ["        " + l for l in fma_rows(lambda r: f"let a{r} = x[xr{r} + k4] * s;", "acc", mc)]
     L.append("    }")
     L += bias_block("N4", lambda c: f"nc{c}", mc, subgroup, 4, first="n0")
     for r in range(MAX_RM):
@@ -544,9 +568,7 @@ override CN: u32 = 2u;      // vec4 output channels per thread: """ + ("1 to 16"
         for j in range(4):
             for c in range(MAX_CN):
                 L.append(f"            let b{j}_{c} = w[wr + {j}u * co4n + nc{c}];")
-    for r in range(MAX_RM):
-        body = [f"let a{r} = x[xr{r} + ci] * z{r};"] + fma_block(f"a{r}", "b", f"acc{r}", max_cn=mc)
-        L += wrap(guard_r(r), body, 12)
+    L += [" " * 12 + l for l in fma_rows(lambda r: f"let a{r} = x[xr{r} + ci] * z{r};", "acc", mc)]
     L.append("        }")
     L.append("    }")
     L += bias_block("co4n", lambda c: f"nc{c}", mc, subgroup, 4, first="n0")
