@@ -24,7 +24,7 @@ const STRIDE: u32 = 2u;
 override PAD_T: u32;
 override PAD_L: u32;
 override ACT: u32 = 0u;
-override RX: u32 = 8u;      // output pixels along x per thread: 4 or 8
+override RX: u32 = 8u;      // output pixels along x per thread: 4 to 8
 override RY: u32 = 4u;      // output rows per thread: 1, 2 or 4
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;

@@ -585,7 +585,7 @@ override CN: u32 = 2u;      // vec4 output channels per thread: """ + ("1 to 16"
     return "\n".join(L) + "\n"
 
 
-MAX_RX = 8    # output pixels along x per thread (override RX: 4 or 8)
+MAX_RX = 8    # output pixels along x per thread (override RX: 4 to 8)
 MAX_KS = 5
 MAX_SEG = (MAX_RX - 1) * 2 + MAX_KS  # input pixels a row segment needs at stride 2
 
@@ -686,7 +686,7 @@ def depthwise_sg(ks, st, packed=False):
     `packed`: depthwise_sgh_k{ks}s{st}.wgsl, the same over words of 8 f16 channels."""
     halves = ("L", "H") if packed else ("",)
     cu = "C8" if packed else "C4"      # channel units per pixel: words or vec4s
-    decls = dw_decls("override RX: u32 = 8u;      // output pixels along x per thread: 4 or 8\n"
+    decls = dw_decls("override RX: u32 = 8u;      // output pixels along x per thread: 4 to 8\n"
                      "override RY: u32 = 4u;      // output rows per thread: 1, 2 or 4", ks, st)
     if packed:
         decls = decls.replace("override C4: u32;", "override C8: u32;          // channels / 8")
