@@ -50,6 +50,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 Kernel::ExpandDepthwise(p) => {
                     format!("1x1+dw{}/{} k{} c{} {}x{}", p.ks(), p.stride(), p.k, p.c, p.ho, p.wo)
                 }
+                Kernel::DepthwiseProject(p) => format!("dw3/1+1x1 c{} n{} {}x{}", p.c, p.n, p.h, p.w),
                 _ => return None,
             };
             Some((op.name.clone(), s))

@@ -6,8 +6,8 @@
 use crate::arch::{self, Arch, EXTRAS, HEAD_CHANNELS, INPUT_SIZE, STEM_CHANNELS, TAP_FEATURES};
 use crate::error::{Result, WeightsProblem};
 use crate::kernels::{
-    pad4, Act, Conv2d, Depthwise, Dtype, ExpandDepthwise, Kernel, KernelProfile, Linear, Pointwise, PoolMean,
-    Preprocess, Storage,
+    pad4, Act, Conv2d, Depthwise, DepthwiseProject, Dtype, ExpandDepthwise, Kernel, KernelProfile, Linear, Pointwise,
+    PoolMean, Preprocess, Storage,
 };
 use crate::weights::WeightFile;
 
@@ -439,6 +439,59 @@ impl<'a> Builder<'a> {
         y
     }
 
+    /// Whether an MBConv block runs its depthwise and projection convs as one launch
+    /// ([`DepthwiseProject`]): the subgroup family with fusion on, no SE, a 3x3 stride-1
+    /// depthwise conv keeping the map's size (padding 1), a projection of at most `MAX_N4`
+    /// vec4s, f32 maps.
+    fn fuses_depthwise_project(&self, x: Fm, k: u32, s: u32, cout: u32) -> bool {
+        ExpandDepthwise::enabled(self.profile)
+            && !self.arch.se
+            && (k, s) == (3, 1)
+            && self.depthwise_geometry(x, 3, 1) == (x.h, x.w, 1)
+            && pad4(cout) / 4 <= DepthwiseProject::MAX_N4
+            && self.maps == Dtype::F32
+    }
+
+    /// An MBConv block (expand conv, if any, as its own launch) whose depthwise and projection
+    /// convs run as one launch named `block.{d}+{d+1}`, writing the projection's map.
+    fn depthwise_project(&mut self, prefix: &str, x: Fm, expand: u32, cexp: u32, cout: u32) -> Result<Fm> {
+        let (din, d) = if expand != 1 {
+            let p = format!("{prefix}.block.0");
+            let wb = self.conv_bn(&p, cexp, x.c, 1)?;
+            (self.pointwise(&p, Stage::Backbone, x, FrameSet::Identity, wb, cexp, self.arch.act, None, None), 1)
+        } else {
+            (x, 0)
+        };
+        let (dname, pname) = (format!("{prefix}.block.{d}"), format!("{prefix}.block.{}", d + 1));
+        let (wdb, bdb) = self.depthwise_weights(&dname, din.c, 3)?;
+        let (w, b) = self.conv_bn(&pname, cout, din.c, 1)?;
+        let wpb = self.upload(gemm_layout(&w, cout, din.c, 1, 1));
+        let bpb = self.upload(pad_vec(&b, pad4(cout) as usize));
+        let y = self.fm(&pname, din.h, din.w, cout);
+        let residual = (x.c == cout).then_some(x);
+        let kern = DepthwiseProject {
+            h: din.h,
+            w: din.w,
+            c: din.c,
+            pad: 1,
+            act: self.arch.act,
+            n: cout,
+            residual: residual.is_some(),
+        };
+        let binds = vec![
+            Bind::Tensor(din.t),
+            wdb,
+            bdb,
+            wpb,
+            bpb,
+            residual.map_or(Bind::Unused, |r| Bind::Tensor(r.t)),
+            Bind::Frames(FrameSet::Identity),
+            Bind::Tensor(y.t),
+        ];
+        self.op(&format!("{dname}+{}", d + 1), Stage::Backbone, Kernel::DepthwiseProject(kern), binds);
+        Ok(y)
+    }
+
     fn mbconv(&mut self, prefix: &str, x: Fm, expand: u32, k: u32, s: u32, cout: u32) -> Result<Fm> {
         let act = self.arch.act;
         let cexp = x.c * expand;
@@ -447,6 +500,9 @@ impl<'a> Builder<'a> {
         } else {
             None
         };
+        if fused.is_none() && self.fuses_depthwise_project(x, k, s, cout) {
+            return self.depthwise_project(prefix, x, expand, cexp, cout);
+        }
         // `h`: the depthwise output; `idx`: the index of the next layer in `block`.
         let (h, mut idx) = match fused {
             Some(y) => (y, 2),

@@ -14,8 +14,8 @@ mod common;
 
 use common::{ctx, SplitMix64};
 use gated_ssd::kernels::{
-    pad4, run_kernel, run_kernel_typed, Act, Conv2d, Depthwise, Dtype, ExpandDepthwise, ExpandDwFile, Kernel,
-    KernelProfile, Linear, Pointwise, PoolMean, Preprocess, Storage, Variant,
+    pad4, run_kernel, run_kernel_typed, Act, Conv2d, Depthwise, DepthwiseProject, Dtype, ExpandDepthwise, ExpandDwFile,
+    Kernel, KernelProfile, Linear, Pointwise, PoolMean, Preprocess, Storage, Variant,
 };
 
 struct Rng(SplitMix64);
@@ -854,6 +854,109 @@ fn expand_depthwise_random_shapes() {
     assert!(!ExpandDepthwise::enabled(KernelProfile::Tiled));
 }
 
+/// The fused depthwise + projection kernel against the two layers in f64: the depthwise map
+/// with its own tolerance (`depthwise_ref`), then the projection over it, whose tolerance adds
+/// the depthwise values' tolerances times |weight|, then the residual.
+fn check_depthwise_project(p: &DepthwiseProject, st: Storage, frames: u32, slots: u32, seed: u64) {
+    let mut rng = Rng::new(seed);
+    let (cp, np) = (pad4(p.c) as usize, pad4(p.n) as usize);
+    let (h, w) = (p.h as usize, p.w as usize);
+    let (ho, wo) = p.out_hw();
+    let (ho, wo) = (ho as usize, wo as usize);
+    let dw = Depthwise {
+        h: p.h,
+        w: p.w,
+        c: p.c,
+        ho: ho as u32,
+        wo: wo as u32,
+        ks: 3,
+        stride: 1,
+        pad_t: p.pad,
+        pad_l: p.pad,
+        act: p.act,
+        variant: Variant::Tiled,
+        packed: false,
+    };
+    let (xb, x) = stored(&rng.padded(frames as usize, h * w, p.c, 1.0), st.x);
+    let wd = rng.padded(9, 1, p.c, 1.0 / 3.0);
+    let bd = rng.padded(1, 1, p.c, 0.1);
+    let ws = (3.0 / p.c as f32).sqrt();
+    let mut wp = vec![0f32; cp * np];
+    for i in 0..p.c as usize {
+        for o in 0..p.n as usize {
+            wp[i * np + o] = rng.f() * ws;
+        }
+    }
+    let bp = rng.padded(1, 1, p.n, 0.1);
+    let (rb, r) =
+        stored(&if p.residual { rng.padded(frames as usize, ho * wo, p.n, 1.0) } else { vec![0f32; 4] }, st.x);
+    let fl = frame_list(&mut rng, frames, slots);
+    let out = run_kernel_typed(
+        &ctx(),
+        &Kernel::DepthwiseProject(p.clone()),
+        st,
+        &[&xb, bytes(&wd), bytes(&bd), bytes(&wp), bytes(&bp), &rb, bytemuck::cast_slice(&fl)],
+        slots as usize * ho * wo * np * st.y.bytes(),
+        slots,
+    )
+    .expect("dw_project runs");
+    let mut e = Expect::zeros(slots as usize * ho * wo * np);
+    for (k, &f) in fl.iter().enumerate() {
+        let f = f as usize;
+        let mut d = Expect::zeros(ho * wo * cp);
+        depthwise_ref(&dw, &wd, &bd, 0, |j| (x[f * h * w * cp + j] as f64, 0.0), &mut d);
+        for px in 0..ho * wo {
+            for o in 0..np {
+                let (mut acc, mut abs, mut carried) = (bp[o] as f64, (bp[o] as f64).abs(), 0.0);
+                for c in 0..p.c as usize {
+                    let wv = wp[c * np + o] as f64;
+                    let t = d.v[px * cp + c] * wv;
+                    acc += t;
+                    abs += t.abs();
+                    carried += d.tol[px * cp + c] * wv.abs();
+                }
+                let i = (k * ho * wo + px) * np + o;
+                e.set(i, acc, abs, Act::None);
+                e.tol[i] += 1.2 * carried;
+                if p.residual {
+                    let rv = r[(f * ho * wo + px) * np + o] as f64;
+                    e.v[i] += rv;
+                    e.tol[i] += 1e-7 * rv.abs();
+                }
+            }
+        }
+    }
+    e.stored_as(st.y).check(&format!("{p:?} {st:?}"), &load(&out, slots as usize * ho * wo * np, st.y));
+}
+
+/// The fused depthwise + projection kernel on random shapes: maps from 1x1 to 40x40 (partial
+/// pixel blocks, lanes past the last block), 1 to 60 depthwise channels (vec4s half filled),
+/// 1 to 32 projection channels (one column block of 1 to 8 vec4s), padding 1 and 0, every
+/// activation, with and without residual; f32 maps and, where the adapter has f16, f16 maps.
+#[test]
+fn depthwise_project_random_shapes() {
+    if !subgroups_of_8() {
+        return;
+    }
+    let mut rng = Rng::new(15);
+    for i in 0..10u64 {
+        let (h, w) = if i == 0 { (1, 1) } else { (1 + rng.below(40), 1 + rng.below(40)) };
+        let p = DepthwiseProject {
+            h,
+            w,
+            c: 1 + rng.below(60),
+            pad: if i == 3 { 0 } else { 1 },
+            act: ACTS[rng.below(4) as usize],
+            n: if i == 1 { 32 } else { 1 + rng.below(32) },
+            residual: rng.below(2) == 1,
+        };
+        check_depthwise_project(&p, Storage::F32, 3, 2, 1500 + i);
+        if i % 2 == 1 && ctx().report().f16 {
+            check_depthwise_project(&p, Storage::F16, 3, 2, 1550 + i);
+        }
+    }
+}
+
 #[test]
 fn conv2d_random_shapes() {
     let mut rng = Rng::new(3);
@@ -915,9 +1018,14 @@ fn every_real_layer(config: &str, maps: Dtype) {
         assert!(packed >= 20, "{config}: only {packed} packed 1x1 launches in the f16 plan");
         assert!(packed_dw >= 14, "{config}: only {packed_dw} packed depthwise launches in the f16 plan");
     }
-    // The subgroup family fuses features.2.0 and .3.0 (expand + depthwise), f32 or f16 maps.
+    // The subgroup family fuses features.2.0 and .3.0 (expand + depthwise), f32 or f16 maps;
+    // and, without SE (Lite0) and with f32 maps, the depthwise + projection of features.1.0 and
+    // .2.1 (3x3 stride 1, projections of 16 and 24 channels).
+    let dwp = ops.iter().filter(|op| matches!(op.kernel, Kernel::DepthwiseProject(_))).count();
     if subgroups_of_8() && !overridden {
         assert_eq!(fused, 2, "{config}: fused expand + depthwise launches in the subgroup plan");
+        let want = if config.contains("lite0") && maps == Dtype::F32 { 2 } else { 0 };
+        assert_eq!(dwp, want, "{config} ({maps:?}): fused depthwise + projection launches in the subgroup plan");
     }
     // With two classes (person and background) every dense layer of the subgroup plan (stem,
     // extras, fused heads) stores whole vec4s; with three classes the heads of the 6-anchor
@@ -946,6 +1054,7 @@ fn every_real_layer(config: &str, maps: Dtype) {
             Kernel::Pointwise(p) => check_pointwise(p, op.storage, 2, 1, seed),
             Kernel::Depthwise(p) => check_depthwise(p, op.storage, 2, 1, seed),
             Kernel::ExpandDepthwise(p) => check_expand_dw(p, op.storage, 2, 1, seed),
+            Kernel::DepthwiseProject(p) => check_depthwise_project(p, op.storage, 2, 1, seed),
             Kernel::Conv2d(p) => check_conv(p, op.storage, 2, 1, seed),
             Kernel::PoolMean(p) => check_pool(p, op.storage, 2, 1, seed),
             Kernel::Linear(p) => {

@@ -5,6 +5,7 @@
 
 mod conv2d;
 mod depthwise;
+mod dw_project;
 mod expand_dw;
 mod fma_peak;
 mod gate_compact;
@@ -16,6 +17,7 @@ mod runner;
 
 pub use conv2d::Conv2d;
 pub use depthwise::Depthwise;
+pub use dw_project::{DepthwiseProject, DW_PROJECT_K3S1};
 pub use expand_dw::{ExpandDepthwise, ExpandDwFile, EXPAND_DW_K3S2_I16, EXPAND_DW_K5S2_I24};
 pub use fma_peak::measure_fma_peak;
 pub use gate_compact::GateCompact;
@@ -278,6 +280,7 @@ pub static ALL_SHADERS: &[&Shader] = &[
     &DEPTHWISE_SGH_K3S2,
     &DEPTHWISE_SGH_K5S1,
     &DEPTHWISE_SGH_K5S2,
+    &DW_PROJECT_K3S1,
     &EXPAND_DW_K3S2_I16,
     &EXPAND_DW_K5S2_I24,
     &GATE_COMPACT,
@@ -454,6 +457,8 @@ pub enum Kernel {
     Depthwise(Depthwise),
     /// An MBConv block's expand and depthwise convs in one launch.
     ExpandDepthwise(ExpandDepthwise),
+    /// An MBConv block's depthwise and projection convs in one launch (no SE).
+    DepthwiseProject(DepthwiseProject),
     Conv2d(Conv2d),
     PoolMean(PoolMean),
     Linear(Linear),
@@ -470,6 +475,7 @@ impl Kernel {
             Kernel::Pointwise(_) => &POINTWISE,
             Kernel::Depthwise(k) => k.shader(),
             Kernel::ExpandDepthwise(k) => k.shader(),
+            Kernel::DepthwiseProject(_) => &DW_PROJECT_K3S1,
             Kernel::Conv2d(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) && k.vec4_store() => {
                 &CONV2D_SG_V4
             }
@@ -489,6 +495,7 @@ impl Kernel {
             Kernel::Pointwise(k) => k.constants(),
             Kernel::Depthwise(k) => k.constants(),
             Kernel::ExpandDepthwise(k) => k.constants(),
+            Kernel::DepthwiseProject(k) => k.constants(),
             Kernel::Conv2d(k) => k.constants(),
             Kernel::PoolMean(k) => k.constants(),
             Kernel::Linear(k) => k.constants(),
@@ -503,6 +510,7 @@ impl Kernel {
             Kernel::Pointwise(k) => k.workgroups(),
             Kernel::Depthwise(k) => k.workgroups(),
             Kernel::ExpandDepthwise(k) => k.workgroups(),
+            Kernel::DepthwiseProject(k) => k.workgroups(),
             Kernel::Conv2d(k) => k.workgroups(),
             Kernel::PoolMean(k) => k.workgroups(),
             Kernel::Linear(k) => k.workgroups(),
@@ -517,6 +525,7 @@ impl Kernel {
             Kernel::Pointwise(k) => k.m as u64 * k.k as u64 * k.n as u64,
             Kernel::Depthwise(k) => (k.ho * k.wo * k.c * k.ks * k.ks) as u64,
             Kernel::ExpandDepthwise(k) => k.macs(),
+            Kernel::DepthwiseProject(k) => k.macs(),
             Kernel::Conv2d(k) => (k.ho * k.wo) as u64 * k.co as u64 * (k.kh * k.kw * k.ci) as u64,
             Kernel::Linear(k) => k.i as u64 * k.o as u64,
         }

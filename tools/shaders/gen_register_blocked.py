@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Writes the register-blocked kernels shaders/pointwise_rb.wgsl, shaders/pointwise_sg.wgsl,
 shaders/conv2d_rb.wgsl, shaders/conv2d_sg.wgsl, shaders/depthwise_rb.wgsl,
-shaders/depthwise_sg_k*s*.wgsl, the fused MBConv expand + depthwise shaders/expand_dw_k*s*_i*.wgsl
-and the packed-f16 shaders/pointwise_sgh.wgsl and shaders/depthwise_sgh_k*s*.wgsl.
+shaders/depthwise_sg_k*s*.wgsl, the fused MBConv expand + depthwise shaders/expand_dw_k*s*_i*.wgsl,
+the fused depthwise + projection shaders/dw_project_k*s*.wgsl and the packed-f16 shaders/pointwise_sgh.wgsl and shaders/depthwise_sgh_k*s*.wgsl.
 
 Why generated: WGSL has no macros, and these kernels must be fully unrolled by hand — on CPU
 adapters (lavapipe) every storage-buffer load is a per-lane scalar loop, so a kernel is fast
@@ -908,6 +908,140 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     return "\n".join(L) + "\n"
 
 
+# The fused depthwise + projection kernels: (KS, STRIDE) and the widest projection (vec4
+# columns) they take; the plan fuses only where the projection fits one such block, since each
+# further column block would compute the depthwise values again (DepthwiseProject::MAX_N4;
+# docs/PERFORMANCE.md, "Fused depthwise + projection").
+DW_PROJECT = ((3, 1),)
+DWP_MAX_CN = 8
+
+
+def depthwise_project_sg(ks, st, max_cn=DWP_MAX_CN):
+    rx, ry = 8, 4
+    seg = (rx - 1) * st + ks
+    """dw_project_k{ks}s{st}.wgsl: the depthwise conv of an MBConv block without squeeze-excitation
+    and its projection 1x1 conv in one launch, so that the depthwise map is never stored and
+    read back. The 8 lanes of a subgroup take 8 blocks of RY x RX output pixels (as in
+    depthwise_sg) and one column block of the projection; the k loop of the projection GEMM runs
+    over the depthwise channel vec4s: per step the lanes share that vec4's taps and the
+    projection weights by subgroupBroadcast, compute the depthwise values of their 32 pixels in
+    registers and feed them to the GEMM (32 rows x CN columns per lane, FMAs in row pairs)."""
+    L = [HEADER, f"""// Fused MBConv depthwise {ks}x{ks} (stride {st}) + projection 1x1 for blocks without squeeze-excitation,
+// for adapters whose subgroups are exactly 8 consecutive invocations (lavapipe on AVX2). The 8
+// lanes of a subgroup take 8 blocks of 4 x 8 output pixels and one block of CN output vec4s;
+// the loop runs over the depthwise channel vec4s (the projection's k steps): per step the lanes
+// share that vec4's taps and its projection weights by subgroupBroadcast, compute the
+// depthwise values of their 32 pixels in registers (act applied) and feed them to the GEMM.
+// The depthwise map is never stored. Output: the projection (no activation), + residual.
+//   d[p][c] = act(b[c] + sum_{{ky,kx}} x[f][oy*S-PT+ky][ox*S-PL+kx][c] * w[ky][kx][c])
+//   y[k][p][n] = bp[n] + sum_c d[p][c] * wp[c][n] (+ res[f][p][n]),  f = frames[k]
+override H: u32;
+override W: u32;
+override C4: u32;
+override HO: u32;
+override WO: u32;
+const KS: u32 = {ks}u;
+const STRIDE: u32 = {st}u;
+override PAD_T: u32;
+override PAD_L: u32;
+override ACT: u32 = 0u;
+override N4: u32;
+override HAS_RES: bool = false;
+override CN: u32 = 4u;
+
+@group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> wp: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> bp: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> res: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read> frames: array<u32>;
+@group(0) @binding(7) var<storage, read_write> y: array<vec4<f32>>;
+
+""" + ACT_NO_SIGMOID + f"""
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {{
+    let xb = (WO + {rx}u - 1u) / {rx}u;
+    let nq = ((HO + {ry}u - 1u) / {ry}u) * xb;
+    let ncb = (N4 + CN - 1u) / CN;
+    let sg = gid.x / 8u;
+    let nb = sg % ncb;
+    let qg = sg / ncb;
+    if (qg * 8u >= nq) {{
+        return;
+    }}
+    let live = qg * 8u + lane < nq;
+    let q = min(qg * 8u + lane, nq - 1u);
+    let ox0 = (q % xb) * {rx}u;
+    let oy0 = (q / xb) * {ry}u;
+    let n0 = nb * CN;
+    let k = gid.z;
+    let f = frames[k];
+    let xbase = f * H * W * C4;
+    let ix0 = i32(ox0 * STRIDE) - i32(PAD_L);
+"""]
+    rows = [(j, p) for j in range(ry) for p in range(rx)]
+    for r, _ in enumerate(rows):
+        L.append("    " + " ".join(f"var acc{r}_{c} = vec4<f32>(0.0);" for c in range(max_cn)))
+    L += sg_lane_setup("N4", 4, max_cn)
+    L.append("    for (var c4 = 0u; c4 < C4; c4++) {")
+    nw = (ks * ks + 7) // 8
+    for qq in range(nw):
+        L.append(f"        let wl{qq} = w[min({8 * qq}u + lane, KS * KS - 1u) * C4 + c4];")
+    for t in range(ks * ks):
+        L.append(f"        let t{t} = subgroupBroadcast(wl{t // 8}, {t % 8}u);")
+    L.append("        let db = bias[c4];")
+    for j in range(ry):
+        L.append("        " + " ".join(f"var d{j}_{p} = db;" for p in range(rx)))
+    for r in range((ry - 1) * st + ks):
+        L.append("        {")
+        L.append(f"            let iy = i32(oy0 * STRIDE + {r}u) - i32(PAD_T);")
+        L.append("            if (iy >= 0 && iy < i32(H)) {")
+        L.append("                let row = xbase + u32(iy) * W * C4 + c4;")
+        L.append(f"                var v: array<vec4<f32>, {seg}>;")
+        for sx in range(seg):
+            L.append(f"                {{ let ix = ix0 + {sx}; if (ix >= 0 && ix < i32(W)) {{ v[{sx}] = x[row + u32(ix) * C4]; }} }}")
+        for j in range(ry):
+            ky = r - j * st
+            if not 0 <= ky < ks:
+                continue
+            for kx in range(ks):
+                for p in range(rx):
+                    L.append(f"                d{j}_{p} = fma(v[{p * st + kx}], t{ky * ks + kx}, d{j}_{p});")
+        L.append("            }")
+        L.append("        }")
+    for j in range(ry):
+        L.append("        " + " ".join(f"let a{j * rx + p} = act(d{j}_{p});" for p in range(rx)))
+    L.append("        let wr = c4 * 4u * N4;")
+    L += [l.replace("= w[", "= wp[") for l in sg_weights("N4", 8, max_cn)]
+    L += ["        " + l for l in fma_row_pairs(len(rows), max_cn)]
+    L.append("    }")
+    for c in range(max_cn):
+        L.append(f"    let bb{c} = bp[min(n0 + {c}u, N4 - 1u)];")
+    for r, (j, p) in enumerate(rows):
+        L.append(f"    if (live && oy0 + {j}u < HO && ox0 + {p}u < WO) {{")
+        L.append(f"        let m = (oy0 + {j}u) * WO + ox0 + {p}u;")
+        for c in range(max_cn):
+            L.append(f"        if (CN > {c}u && n0 + {c}u < N4) {{")
+            L.append(f"            var o = acc{r}_{c} + bb{c};")
+            L.append(f"            if (HAS_RES) {{ o = o + res[(f * HO * WO + m) * N4 + n0 + {c}u]; }}")
+            L.append(f"            y[(k * HO * WO + m) * N4 + n0 + {c}u] = o;")
+            L.append("        }")
+        L.append("    }")
+    L.append("}")
+    return "\n".join(L) + "\n"
+
+def fma_row_pairs(nrows, mc):
+    """fma_rows for `nrows` rows held as a{r} (any count, in pairs)."""
+    out = []
+    for r0 in range(0, nrows, 2):
+        rws = range(r0, r0 + 2)
+        for c in range(mc):
+            lines = [f"acc{r}_{c} = fma(vec4<f32>(a{r}.{comp}), b{j}_{c}, acc{r}_{c});" for j, comp in enumerate("xyzw") for r in rws]
+            out += wrap(guard_c(c), lines, 0)
+    return out
+
+
 def dw_row():
     """One input row of the plain kernel: load its segment, then each of the KS taps (behind
     override guards, weights loaded per tap from row offset `wr`) into every pixel."""
@@ -935,6 +1069,7 @@ def main():
              ("conv2d_sg_v4.wgsl", conv2d(subgroup=True, vec4_store=True)),
              ("depthwise_rb.wgsl", depthwise())]
     files += [(f"depthwise_sg_k{ks}s{st}.wgsl", depthwise_sg(ks, st)) for ks, st in DW_SG]
+    files += [(f"dw_project_k{ks}s{st}.wgsl", depthwise_project_sg(ks, st)) for ks, st in DW_PROJECT]
     files += [(f"expand_dw_k{ks}s{st}_i{4 * k4}.wgsl", expand_dw_sg(ks, st, k4)) for ks, st, k4 in EXPAND_DW]
     files = [(name, typed_storage(text)) for name, text in files]
     # Packed f16 words throughout: no typed_storage (their loads and stores are u32 words).
