@@ -565,1284 +565,1316 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         let b3_6 = subgroupBroadcast(mine3, 3u);
         let b3_7 = subgroupBroadcast(mine3, 7u);
         {
-            acc0_0 = fma(vec4<f32>(a0.x), b0_0, acc0_0);
-            acc1_0 = fma(vec4<f32>(a1.x), b0_0, acc1_0);
-            acc0_0 = fma(vec4<f32>(a0.y), b1_0, acc0_0);
-            acc1_0 = fma(vec4<f32>(a1.y), b1_0, acc1_0);
-            acc0_0 = fma(vec4<f32>(a0.z), b2_0, acc0_0);
-            acc1_0 = fma(vec4<f32>(a1.z), b2_0, acc1_0);
-            acc0_0 = fma(vec4<f32>(a0.w), b3_0, acc0_0);
-            acc1_0 = fma(vec4<f32>(a1.w), b3_0, acc1_0);
-        }
-        if (CN > 1u) {
-            acc0_1 = fma(vec4<f32>(a0.x), b0_1, acc0_1);
-            acc1_1 = fma(vec4<f32>(a1.x), b0_1, acc1_1);
-            acc0_1 = fma(vec4<f32>(a0.y), b1_1, acc0_1);
-            acc1_1 = fma(vec4<f32>(a1.y), b1_1, acc1_1);
-            acc0_1 = fma(vec4<f32>(a0.z), b2_1, acc0_1);
-            acc1_1 = fma(vec4<f32>(a1.z), b2_1, acc1_1);
-            acc0_1 = fma(vec4<f32>(a0.w), b3_1, acc0_1);
-            acc1_1 = fma(vec4<f32>(a1.w), b3_1, acc1_1);
-        }
-        if (CN > 2u) {
-            acc0_2 = fma(vec4<f32>(a0.x), b0_2, acc0_2);
-            acc1_2 = fma(vec4<f32>(a1.x), b0_2, acc1_2);
-            acc0_2 = fma(vec4<f32>(a0.y), b1_2, acc0_2);
-            acc1_2 = fma(vec4<f32>(a1.y), b1_2, acc1_2);
-            acc0_2 = fma(vec4<f32>(a0.z), b2_2, acc0_2);
-            acc1_2 = fma(vec4<f32>(a1.z), b2_2, acc1_2);
-            acc0_2 = fma(vec4<f32>(a0.w), b3_2, acc0_2);
-            acc1_2 = fma(vec4<f32>(a1.w), b3_2, acc1_2);
-        }
-        if (CN > 3u) {
-            acc0_3 = fma(vec4<f32>(a0.x), b0_3, acc0_3);
-            acc1_3 = fma(vec4<f32>(a1.x), b0_3, acc1_3);
-            acc0_3 = fma(vec4<f32>(a0.y), b1_3, acc0_3);
-            acc1_3 = fma(vec4<f32>(a1.y), b1_3, acc1_3);
-            acc0_3 = fma(vec4<f32>(a0.z), b2_3, acc0_3);
-            acc1_3 = fma(vec4<f32>(a1.z), b2_3, acc1_3);
-            acc0_3 = fma(vec4<f32>(a0.w), b3_3, acc0_3);
-            acc1_3 = fma(vec4<f32>(a1.w), b3_3, acc1_3);
-        }
-        if (CN > 4u) {
-            acc0_4 = fma(vec4<f32>(a0.x), b0_4, acc0_4);
-            acc1_4 = fma(vec4<f32>(a1.x), b0_4, acc1_4);
-            acc0_4 = fma(vec4<f32>(a0.y), b1_4, acc0_4);
-            acc1_4 = fma(vec4<f32>(a1.y), b1_4, acc1_4);
-            acc0_4 = fma(vec4<f32>(a0.z), b2_4, acc0_4);
-            acc1_4 = fma(vec4<f32>(a1.z), b2_4, acc1_4);
-            acc0_4 = fma(vec4<f32>(a0.w), b3_4, acc0_4);
-            acc1_4 = fma(vec4<f32>(a1.w), b3_4, acc1_4);
-        }
-        if (CN > 5u) {
-            acc0_5 = fma(vec4<f32>(a0.x), b0_5, acc0_5);
-            acc1_5 = fma(vec4<f32>(a1.x), b0_5, acc1_5);
-            acc0_5 = fma(vec4<f32>(a0.y), b1_5, acc0_5);
-            acc1_5 = fma(vec4<f32>(a1.y), b1_5, acc1_5);
-            acc0_5 = fma(vec4<f32>(a0.z), b2_5, acc0_5);
-            acc1_5 = fma(vec4<f32>(a1.z), b2_5, acc1_5);
-            acc0_5 = fma(vec4<f32>(a0.w), b3_5, acc0_5);
-            acc1_5 = fma(vec4<f32>(a1.w), b3_5, acc1_5);
-        }
-        if (CN > 6u) {
-            acc0_6 = fma(vec4<f32>(a0.x), b0_6, acc0_6);
-            acc1_6 = fma(vec4<f32>(a1.x), b0_6, acc1_6);
-            acc0_6 = fma(vec4<f32>(a0.y), b1_6, acc0_6);
-            acc1_6 = fma(vec4<f32>(a1.y), b1_6, acc1_6);
-            acc0_6 = fma(vec4<f32>(a0.z), b2_6, acc0_6);
-            acc1_6 = fma(vec4<f32>(a1.z), b2_6, acc1_6);
-            acc0_6 = fma(vec4<f32>(a0.w), b3_6, acc0_6);
-            acc1_6 = fma(vec4<f32>(a1.w), b3_6, acc1_6);
-        }
-        if (CN > 7u) {
-            acc0_7 = fma(vec4<f32>(a0.x), b0_7, acc0_7);
-            acc1_7 = fma(vec4<f32>(a1.x), b0_7, acc1_7);
-            acc0_7 = fma(vec4<f32>(a0.y), b1_7, acc0_7);
-            acc1_7 = fma(vec4<f32>(a1.y), b1_7, acc1_7);
-            acc0_7 = fma(vec4<f32>(a0.z), b2_7, acc0_7);
-            acc1_7 = fma(vec4<f32>(a1.z), b2_7, acc1_7);
-            acc0_7 = fma(vec4<f32>(a0.w), b3_7, acc0_7);
-            acc1_7 = fma(vec4<f32>(a1.w), b3_7, acc1_7);
-        }
-        {
-            acc2_0 = fma(vec4<f32>(a2.x), b0_0, acc2_0);
-            acc3_0 = fma(vec4<f32>(a3.x), b0_0, acc3_0);
-            acc2_0 = fma(vec4<f32>(a2.y), b1_0, acc2_0);
-            acc3_0 = fma(vec4<f32>(a3.y), b1_0, acc3_0);
-            acc2_0 = fma(vec4<f32>(a2.z), b2_0, acc2_0);
-            acc3_0 = fma(vec4<f32>(a3.z), b2_0, acc3_0);
-            acc2_0 = fma(vec4<f32>(a2.w), b3_0, acc2_0);
-            acc3_0 = fma(vec4<f32>(a3.w), b3_0, acc3_0);
-        }
-        if (CN > 1u) {
-            acc2_1 = fma(vec4<f32>(a2.x), b0_1, acc2_1);
-            acc3_1 = fma(vec4<f32>(a3.x), b0_1, acc3_1);
-            acc2_1 = fma(vec4<f32>(a2.y), b1_1, acc2_1);
-            acc3_1 = fma(vec4<f32>(a3.y), b1_1, acc3_1);
-            acc2_1 = fma(vec4<f32>(a2.z), b2_1, acc2_1);
-            acc3_1 = fma(vec4<f32>(a3.z), b2_1, acc3_1);
-            acc2_1 = fma(vec4<f32>(a2.w), b3_1, acc2_1);
-            acc3_1 = fma(vec4<f32>(a3.w), b3_1, acc3_1);
-        }
-        if (CN > 2u) {
-            acc2_2 = fma(vec4<f32>(a2.x), b0_2, acc2_2);
-            acc3_2 = fma(vec4<f32>(a3.x), b0_2, acc3_2);
-            acc2_2 = fma(vec4<f32>(a2.y), b1_2, acc2_2);
-            acc3_2 = fma(vec4<f32>(a3.y), b1_2, acc3_2);
-            acc2_2 = fma(vec4<f32>(a2.z), b2_2, acc2_2);
-            acc3_2 = fma(vec4<f32>(a3.z), b2_2, acc3_2);
-            acc2_2 = fma(vec4<f32>(a2.w), b3_2, acc2_2);
-            acc3_2 = fma(vec4<f32>(a3.w), b3_2, acc3_2);
-        }
-        if (CN > 3u) {
-            acc2_3 = fma(vec4<f32>(a2.x), b0_3, acc2_3);
-            acc3_3 = fma(vec4<f32>(a3.x), b0_3, acc3_3);
-            acc2_3 = fma(vec4<f32>(a2.y), b1_3, acc2_3);
-            acc3_3 = fma(vec4<f32>(a3.y), b1_3, acc3_3);
-            acc2_3 = fma(vec4<f32>(a2.z), b2_3, acc2_3);
-            acc3_3 = fma(vec4<f32>(a3.z), b2_3, acc3_3);
-            acc2_3 = fma(vec4<f32>(a2.w), b3_3, acc2_3);
-            acc3_3 = fma(vec4<f32>(a3.w), b3_3, acc3_3);
-        }
-        if (CN > 4u) {
-            acc2_4 = fma(vec4<f32>(a2.x), b0_4, acc2_4);
-            acc3_4 = fma(vec4<f32>(a3.x), b0_4, acc3_4);
-            acc2_4 = fma(vec4<f32>(a2.y), b1_4, acc2_4);
-            acc3_4 = fma(vec4<f32>(a3.y), b1_4, acc3_4);
-            acc2_4 = fma(vec4<f32>(a2.z), b2_4, acc2_4);
-            acc3_4 = fma(vec4<f32>(a3.z), b2_4, acc3_4);
-            acc2_4 = fma(vec4<f32>(a2.w), b3_4, acc2_4);
-            acc3_4 = fma(vec4<f32>(a3.w), b3_4, acc3_4);
-        }
-        if (CN > 5u) {
-            acc2_5 = fma(vec4<f32>(a2.x), b0_5, acc2_5);
-            acc3_5 = fma(vec4<f32>(a3.x), b0_5, acc3_5);
-            acc2_5 = fma(vec4<f32>(a2.y), b1_5, acc2_5);
-            acc3_5 = fma(vec4<f32>(a3.y), b1_5, acc3_5);
-            acc2_5 = fma(vec4<f32>(a2.z), b2_5, acc2_5);
-            acc3_5 = fma(vec4<f32>(a3.z), b2_5, acc3_5);
-            acc2_5 = fma(vec4<f32>(a2.w), b3_5, acc2_5);
-            acc3_5 = fma(vec4<f32>(a3.w), b3_5, acc3_5);
-        }
-        if (CN > 6u) {
-            acc2_6 = fma(vec4<f32>(a2.x), b0_6, acc2_6);
-            acc3_6 = fma(vec4<f32>(a3.x), b0_6, acc3_6);
-            acc2_6 = fma(vec4<f32>(a2.y), b1_6, acc2_6);
-            acc3_6 = fma(vec4<f32>(a3.y), b1_6, acc3_6);
-            acc2_6 = fma(vec4<f32>(a2.z), b2_6, acc2_6);
-            acc3_6 = fma(vec4<f32>(a3.z), b2_6, acc3_6);
-            acc2_6 = fma(vec4<f32>(a2.w), b3_6, acc2_6);
-            acc3_6 = fma(vec4<f32>(a3.w), b3_6, acc3_6);
-        }
-        if (CN > 7u) {
-            acc2_7 = fma(vec4<f32>(a2.x), b0_7, acc2_7);
-            acc3_7 = fma(vec4<f32>(a3.x), b0_7, acc3_7);
-            acc2_7 = fma(vec4<f32>(a2.y), b1_7, acc2_7);
-            acc3_7 = fma(vec4<f32>(a3.y), b1_7, acc3_7);
-            acc2_7 = fma(vec4<f32>(a2.z), b2_7, acc2_7);
-            acc3_7 = fma(vec4<f32>(a3.z), b2_7, acc3_7);
-            acc2_7 = fma(vec4<f32>(a2.w), b3_7, acc2_7);
-            acc3_7 = fma(vec4<f32>(a3.w), b3_7, acc3_7);
+            {
+                acc0_0 = fma(vec4<f32>(a0.x), b0_0, acc0_0);
+                acc1_0 = fma(vec4<f32>(a1.x), b0_0, acc1_0);
+                acc0_0 = fma(vec4<f32>(a0.y), b1_0, acc0_0);
+                acc1_0 = fma(vec4<f32>(a1.y), b1_0, acc1_0);
+                acc0_0 = fma(vec4<f32>(a0.z), b2_0, acc0_0);
+                acc1_0 = fma(vec4<f32>(a1.z), b2_0, acc1_0);
+                acc0_0 = fma(vec4<f32>(a0.w), b3_0, acc0_0);
+                acc1_0 = fma(vec4<f32>(a1.w), b3_0, acc1_0);
+            }
+            if (CN > 1u) {
+                acc0_1 = fma(vec4<f32>(a0.x), b0_1, acc0_1);
+                acc1_1 = fma(vec4<f32>(a1.x), b0_1, acc1_1);
+                acc0_1 = fma(vec4<f32>(a0.y), b1_1, acc0_1);
+                acc1_1 = fma(vec4<f32>(a1.y), b1_1, acc1_1);
+                acc0_1 = fma(vec4<f32>(a0.z), b2_1, acc0_1);
+                acc1_1 = fma(vec4<f32>(a1.z), b2_1, acc1_1);
+                acc0_1 = fma(vec4<f32>(a0.w), b3_1, acc0_1);
+                acc1_1 = fma(vec4<f32>(a1.w), b3_1, acc1_1);
+            }
+            if (CN > 2u) {
+                acc0_2 = fma(vec4<f32>(a0.x), b0_2, acc0_2);
+                acc1_2 = fma(vec4<f32>(a1.x), b0_2, acc1_2);
+                acc0_2 = fma(vec4<f32>(a0.y), b1_2, acc0_2);
+                acc1_2 = fma(vec4<f32>(a1.y), b1_2, acc1_2);
+                acc0_2 = fma(vec4<f32>(a0.z), b2_2, acc0_2);
+                acc1_2 = fma(vec4<f32>(a1.z), b2_2, acc1_2);
+                acc0_2 = fma(vec4<f32>(a0.w), b3_2, acc0_2);
+                acc1_2 = fma(vec4<f32>(a1.w), b3_2, acc1_2);
+            }
+            if (CN > 3u) {
+                acc0_3 = fma(vec4<f32>(a0.x), b0_3, acc0_3);
+                acc1_3 = fma(vec4<f32>(a1.x), b0_3, acc1_3);
+                acc0_3 = fma(vec4<f32>(a0.y), b1_3, acc0_3);
+                acc1_3 = fma(vec4<f32>(a1.y), b1_3, acc1_3);
+                acc0_3 = fma(vec4<f32>(a0.z), b2_3, acc0_3);
+                acc1_3 = fma(vec4<f32>(a1.z), b2_3, acc1_3);
+                acc0_3 = fma(vec4<f32>(a0.w), b3_3, acc0_3);
+                acc1_3 = fma(vec4<f32>(a1.w), b3_3, acc1_3);
+            }
+            if (CN > 4u) {
+                acc0_4 = fma(vec4<f32>(a0.x), b0_4, acc0_4);
+                acc1_4 = fma(vec4<f32>(a1.x), b0_4, acc1_4);
+                acc0_4 = fma(vec4<f32>(a0.y), b1_4, acc0_4);
+                acc1_4 = fma(vec4<f32>(a1.y), b1_4, acc1_4);
+                acc0_4 = fma(vec4<f32>(a0.z), b2_4, acc0_4);
+                acc1_4 = fma(vec4<f32>(a1.z), b2_4, acc1_4);
+                acc0_4 = fma(vec4<f32>(a0.w), b3_4, acc0_4);
+                acc1_4 = fma(vec4<f32>(a1.w), b3_4, acc1_4);
+            }
+            if (CN > 5u) {
+                acc0_5 = fma(vec4<f32>(a0.x), b0_5, acc0_5);
+                acc1_5 = fma(vec4<f32>(a1.x), b0_5, acc1_5);
+                acc0_5 = fma(vec4<f32>(a0.y), b1_5, acc0_5);
+                acc1_5 = fma(vec4<f32>(a1.y), b1_5, acc1_5);
+                acc0_5 = fma(vec4<f32>(a0.z), b2_5, acc0_5);
+                acc1_5 = fma(vec4<f32>(a1.z), b2_5, acc1_5);
+                acc0_5 = fma(vec4<f32>(a0.w), b3_5, acc0_5);
+                acc1_5 = fma(vec4<f32>(a1.w), b3_5, acc1_5);
+            }
+            if (CN > 6u) {
+                acc0_6 = fma(vec4<f32>(a0.x), b0_6, acc0_6);
+                acc1_6 = fma(vec4<f32>(a1.x), b0_6, acc1_6);
+                acc0_6 = fma(vec4<f32>(a0.y), b1_6, acc0_6);
+                acc1_6 = fma(vec4<f32>(a1.y), b1_6, acc1_6);
+                acc0_6 = fma(vec4<f32>(a0.z), b2_6, acc0_6);
+                acc1_6 = fma(vec4<f32>(a1.z), b2_6, acc1_6);
+                acc0_6 = fma(vec4<f32>(a0.w), b3_6, acc0_6);
+                acc1_6 = fma(vec4<f32>(a1.w), b3_6, acc1_6);
+            }
+            if (CN > 7u) {
+                acc0_7 = fma(vec4<f32>(a0.x), b0_7, acc0_7);
+                acc1_7 = fma(vec4<f32>(a1.x), b0_7, acc1_7);
+                acc0_7 = fma(vec4<f32>(a0.y), b1_7, acc0_7);
+                acc1_7 = fma(vec4<f32>(a1.y), b1_7, acc1_7);
+                acc0_7 = fma(vec4<f32>(a0.z), b2_7, acc0_7);
+                acc1_7 = fma(vec4<f32>(a1.z), b2_7, acc1_7);
+                acc0_7 = fma(vec4<f32>(a0.w), b3_7, acc0_7);
+                acc1_7 = fma(vec4<f32>(a1.w), b3_7, acc1_7);
+            }
         }
         {
-            acc4_0 = fma(vec4<f32>(a4.x), b0_0, acc4_0);
-            acc5_0 = fma(vec4<f32>(a5.x), b0_0, acc5_0);
-            acc4_0 = fma(vec4<f32>(a4.y), b1_0, acc4_0);
-            acc5_0 = fma(vec4<f32>(a5.y), b1_0, acc5_0);
-            acc4_0 = fma(vec4<f32>(a4.z), b2_0, acc4_0);
-            acc5_0 = fma(vec4<f32>(a5.z), b2_0, acc5_0);
-            acc4_0 = fma(vec4<f32>(a4.w), b3_0, acc4_0);
-            acc5_0 = fma(vec4<f32>(a5.w), b3_0, acc5_0);
-        }
-        if (CN > 1u) {
-            acc4_1 = fma(vec4<f32>(a4.x), b0_1, acc4_1);
-            acc5_1 = fma(vec4<f32>(a5.x), b0_1, acc5_1);
-            acc4_1 = fma(vec4<f32>(a4.y), b1_1, acc4_1);
-            acc5_1 = fma(vec4<f32>(a5.y), b1_1, acc5_1);
-            acc4_1 = fma(vec4<f32>(a4.z), b2_1, acc4_1);
-            acc5_1 = fma(vec4<f32>(a5.z), b2_1, acc5_1);
-            acc4_1 = fma(vec4<f32>(a4.w), b3_1, acc4_1);
-            acc5_1 = fma(vec4<f32>(a5.w), b3_1, acc5_1);
-        }
-        if (CN > 2u) {
-            acc4_2 = fma(vec4<f32>(a4.x), b0_2, acc4_2);
-            acc5_2 = fma(vec4<f32>(a5.x), b0_2, acc5_2);
-            acc4_2 = fma(vec4<f32>(a4.y), b1_2, acc4_2);
-            acc5_2 = fma(vec4<f32>(a5.y), b1_2, acc5_2);
-            acc4_2 = fma(vec4<f32>(a4.z), b2_2, acc4_2);
-            acc5_2 = fma(vec4<f32>(a5.z), b2_2, acc5_2);
-            acc4_2 = fma(vec4<f32>(a4.w), b3_2, acc4_2);
-            acc5_2 = fma(vec4<f32>(a5.w), b3_2, acc5_2);
-        }
-        if (CN > 3u) {
-            acc4_3 = fma(vec4<f32>(a4.x), b0_3, acc4_3);
-            acc5_3 = fma(vec4<f32>(a5.x), b0_3, acc5_3);
-            acc4_3 = fma(vec4<f32>(a4.y), b1_3, acc4_3);
-            acc5_3 = fma(vec4<f32>(a5.y), b1_3, acc5_3);
-            acc4_3 = fma(vec4<f32>(a4.z), b2_3, acc4_3);
-            acc5_3 = fma(vec4<f32>(a5.z), b2_3, acc5_3);
-            acc4_3 = fma(vec4<f32>(a4.w), b3_3, acc4_3);
-            acc5_3 = fma(vec4<f32>(a5.w), b3_3, acc5_3);
-        }
-        if (CN > 4u) {
-            acc4_4 = fma(vec4<f32>(a4.x), b0_4, acc4_4);
-            acc5_4 = fma(vec4<f32>(a5.x), b0_4, acc5_4);
-            acc4_4 = fma(vec4<f32>(a4.y), b1_4, acc4_4);
-            acc5_4 = fma(vec4<f32>(a5.y), b1_4, acc5_4);
-            acc4_4 = fma(vec4<f32>(a4.z), b2_4, acc4_4);
-            acc5_4 = fma(vec4<f32>(a5.z), b2_4, acc5_4);
-            acc4_4 = fma(vec4<f32>(a4.w), b3_4, acc4_4);
-            acc5_4 = fma(vec4<f32>(a5.w), b3_4, acc5_4);
-        }
-        if (CN > 5u) {
-            acc4_5 = fma(vec4<f32>(a4.x), b0_5, acc4_5);
-            acc5_5 = fma(vec4<f32>(a5.x), b0_5, acc5_5);
-            acc4_5 = fma(vec4<f32>(a4.y), b1_5, acc4_5);
-            acc5_5 = fma(vec4<f32>(a5.y), b1_5, acc5_5);
-            acc4_5 = fma(vec4<f32>(a4.z), b2_5, acc4_5);
-            acc5_5 = fma(vec4<f32>(a5.z), b2_5, acc5_5);
-            acc4_5 = fma(vec4<f32>(a4.w), b3_5, acc4_5);
-            acc5_5 = fma(vec4<f32>(a5.w), b3_5, acc5_5);
-        }
-        if (CN > 6u) {
-            acc4_6 = fma(vec4<f32>(a4.x), b0_6, acc4_6);
-            acc5_6 = fma(vec4<f32>(a5.x), b0_6, acc5_6);
-            acc4_6 = fma(vec4<f32>(a4.y), b1_6, acc4_6);
-            acc5_6 = fma(vec4<f32>(a5.y), b1_6, acc5_6);
-            acc4_6 = fma(vec4<f32>(a4.z), b2_6, acc4_6);
-            acc5_6 = fma(vec4<f32>(a5.z), b2_6, acc5_6);
-            acc4_6 = fma(vec4<f32>(a4.w), b3_6, acc4_6);
-            acc5_6 = fma(vec4<f32>(a5.w), b3_6, acc5_6);
-        }
-        if (CN > 7u) {
-            acc4_7 = fma(vec4<f32>(a4.x), b0_7, acc4_7);
-            acc5_7 = fma(vec4<f32>(a5.x), b0_7, acc5_7);
-            acc4_7 = fma(vec4<f32>(a4.y), b1_7, acc4_7);
-            acc5_7 = fma(vec4<f32>(a5.y), b1_7, acc5_7);
-            acc4_7 = fma(vec4<f32>(a4.z), b2_7, acc4_7);
-            acc5_7 = fma(vec4<f32>(a5.z), b2_7, acc5_7);
-            acc4_7 = fma(vec4<f32>(a4.w), b3_7, acc4_7);
-            acc5_7 = fma(vec4<f32>(a5.w), b3_7, acc5_7);
-        }
-        {
-            acc6_0 = fma(vec4<f32>(a6.x), b0_0, acc6_0);
-            acc7_0 = fma(vec4<f32>(a7.x), b0_0, acc7_0);
-            acc6_0 = fma(vec4<f32>(a6.y), b1_0, acc6_0);
-            acc7_0 = fma(vec4<f32>(a7.y), b1_0, acc7_0);
-            acc6_0 = fma(vec4<f32>(a6.z), b2_0, acc6_0);
-            acc7_0 = fma(vec4<f32>(a7.z), b2_0, acc7_0);
-            acc6_0 = fma(vec4<f32>(a6.w), b3_0, acc6_0);
-            acc7_0 = fma(vec4<f32>(a7.w), b3_0, acc7_0);
-        }
-        if (CN > 1u) {
-            acc6_1 = fma(vec4<f32>(a6.x), b0_1, acc6_1);
-            acc7_1 = fma(vec4<f32>(a7.x), b0_1, acc7_1);
-            acc6_1 = fma(vec4<f32>(a6.y), b1_1, acc6_1);
-            acc7_1 = fma(vec4<f32>(a7.y), b1_1, acc7_1);
-            acc6_1 = fma(vec4<f32>(a6.z), b2_1, acc6_1);
-            acc7_1 = fma(vec4<f32>(a7.z), b2_1, acc7_1);
-            acc6_1 = fma(vec4<f32>(a6.w), b3_1, acc6_1);
-            acc7_1 = fma(vec4<f32>(a7.w), b3_1, acc7_1);
-        }
-        if (CN > 2u) {
-            acc6_2 = fma(vec4<f32>(a6.x), b0_2, acc6_2);
-            acc7_2 = fma(vec4<f32>(a7.x), b0_2, acc7_2);
-            acc6_2 = fma(vec4<f32>(a6.y), b1_2, acc6_2);
-            acc7_2 = fma(vec4<f32>(a7.y), b1_2, acc7_2);
-            acc6_2 = fma(vec4<f32>(a6.z), b2_2, acc6_2);
-            acc7_2 = fma(vec4<f32>(a7.z), b2_2, acc7_2);
-            acc6_2 = fma(vec4<f32>(a6.w), b3_2, acc6_2);
-            acc7_2 = fma(vec4<f32>(a7.w), b3_2, acc7_2);
-        }
-        if (CN > 3u) {
-            acc6_3 = fma(vec4<f32>(a6.x), b0_3, acc6_3);
-            acc7_3 = fma(vec4<f32>(a7.x), b0_3, acc7_3);
-            acc6_3 = fma(vec4<f32>(a6.y), b1_3, acc6_3);
-            acc7_3 = fma(vec4<f32>(a7.y), b1_3, acc7_3);
-            acc6_3 = fma(vec4<f32>(a6.z), b2_3, acc6_3);
-            acc7_3 = fma(vec4<f32>(a7.z), b2_3, acc7_3);
-            acc6_3 = fma(vec4<f32>(a6.w), b3_3, acc6_3);
-            acc7_3 = fma(vec4<f32>(a7.w), b3_3, acc7_3);
-        }
-        if (CN > 4u) {
-            acc6_4 = fma(vec4<f32>(a6.x), b0_4, acc6_4);
-            acc7_4 = fma(vec4<f32>(a7.x), b0_4, acc7_4);
-            acc6_4 = fma(vec4<f32>(a6.y), b1_4, acc6_4);
-            acc7_4 = fma(vec4<f32>(a7.y), b1_4, acc7_4);
-            acc6_4 = fma(vec4<f32>(a6.z), b2_4, acc6_4);
-            acc7_4 = fma(vec4<f32>(a7.z), b2_4, acc7_4);
-            acc6_4 = fma(vec4<f32>(a6.w), b3_4, acc6_4);
-            acc7_4 = fma(vec4<f32>(a7.w), b3_4, acc7_4);
-        }
-        if (CN > 5u) {
-            acc6_5 = fma(vec4<f32>(a6.x), b0_5, acc6_5);
-            acc7_5 = fma(vec4<f32>(a7.x), b0_5, acc7_5);
-            acc6_5 = fma(vec4<f32>(a6.y), b1_5, acc6_5);
-            acc7_5 = fma(vec4<f32>(a7.y), b1_5, acc7_5);
-            acc6_5 = fma(vec4<f32>(a6.z), b2_5, acc6_5);
-            acc7_5 = fma(vec4<f32>(a7.z), b2_5, acc7_5);
-            acc6_5 = fma(vec4<f32>(a6.w), b3_5, acc6_5);
-            acc7_5 = fma(vec4<f32>(a7.w), b3_5, acc7_5);
-        }
-        if (CN > 6u) {
-            acc6_6 = fma(vec4<f32>(a6.x), b0_6, acc6_6);
-            acc7_6 = fma(vec4<f32>(a7.x), b0_6, acc7_6);
-            acc6_6 = fma(vec4<f32>(a6.y), b1_6, acc6_6);
-            acc7_6 = fma(vec4<f32>(a7.y), b1_6, acc7_6);
-            acc6_6 = fma(vec4<f32>(a6.z), b2_6, acc6_6);
-            acc7_6 = fma(vec4<f32>(a7.z), b2_6, acc7_6);
-            acc6_6 = fma(vec4<f32>(a6.w), b3_6, acc6_6);
-            acc7_6 = fma(vec4<f32>(a7.w), b3_6, acc7_6);
-        }
-        if (CN > 7u) {
-            acc6_7 = fma(vec4<f32>(a6.x), b0_7, acc6_7);
-            acc7_7 = fma(vec4<f32>(a7.x), b0_7, acc7_7);
-            acc6_7 = fma(vec4<f32>(a6.y), b1_7, acc6_7);
-            acc7_7 = fma(vec4<f32>(a7.y), b1_7, acc7_7);
-            acc6_7 = fma(vec4<f32>(a6.z), b2_7, acc6_7);
-            acc7_7 = fma(vec4<f32>(a7.z), b2_7, acc7_7);
-            acc6_7 = fma(vec4<f32>(a6.w), b3_7, acc6_7);
-            acc7_7 = fma(vec4<f32>(a7.w), b3_7, acc7_7);
+            {
+                acc2_0 = fma(vec4<f32>(a2.x), b0_0, acc2_0);
+                acc3_0 = fma(vec4<f32>(a3.x), b0_0, acc3_0);
+                acc2_0 = fma(vec4<f32>(a2.y), b1_0, acc2_0);
+                acc3_0 = fma(vec4<f32>(a3.y), b1_0, acc3_0);
+                acc2_0 = fma(vec4<f32>(a2.z), b2_0, acc2_0);
+                acc3_0 = fma(vec4<f32>(a3.z), b2_0, acc3_0);
+                acc2_0 = fma(vec4<f32>(a2.w), b3_0, acc2_0);
+                acc3_0 = fma(vec4<f32>(a3.w), b3_0, acc3_0);
+            }
+            if (CN > 1u) {
+                acc2_1 = fma(vec4<f32>(a2.x), b0_1, acc2_1);
+                acc3_1 = fma(vec4<f32>(a3.x), b0_1, acc3_1);
+                acc2_1 = fma(vec4<f32>(a2.y), b1_1, acc2_1);
+                acc3_1 = fma(vec4<f32>(a3.y), b1_1, acc3_1);
+                acc2_1 = fma(vec4<f32>(a2.z), b2_1, acc2_1);
+                acc3_1 = fma(vec4<f32>(a3.z), b2_1, acc3_1);
+                acc2_1 = fma(vec4<f32>(a2.w), b3_1, acc2_1);
+                acc3_1 = fma(vec4<f32>(a3.w), b3_1, acc3_1);
+            }
+            if (CN > 2u) {
+                acc2_2 = fma(vec4<f32>(a2.x), b0_2, acc2_2);
+                acc3_2 = fma(vec4<f32>(a3.x), b0_2, acc3_2);
+                acc2_2 = fma(vec4<f32>(a2.y), b1_2, acc2_2);
+                acc3_2 = fma(vec4<f32>(a3.y), b1_2, acc3_2);
+                acc2_2 = fma(vec4<f32>(a2.z), b2_2, acc2_2);
+                acc3_2 = fma(vec4<f32>(a3.z), b2_2, acc3_2);
+                acc2_2 = fma(vec4<f32>(a2.w), b3_2, acc2_2);
+                acc3_2 = fma(vec4<f32>(a3.w), b3_2, acc3_2);
+            }
+            if (CN > 3u) {
+                acc2_3 = fma(vec4<f32>(a2.x), b0_3, acc2_3);
+                acc3_3 = fma(vec4<f32>(a3.x), b0_3, acc3_3);
+                acc2_3 = fma(vec4<f32>(a2.y), b1_3, acc2_3);
+                acc3_3 = fma(vec4<f32>(a3.y), b1_3, acc3_3);
+                acc2_3 = fma(vec4<f32>(a2.z), b2_3, acc2_3);
+                acc3_3 = fma(vec4<f32>(a3.z), b2_3, acc3_3);
+                acc2_3 = fma(vec4<f32>(a2.w), b3_3, acc2_3);
+                acc3_3 = fma(vec4<f32>(a3.w), b3_3, acc3_3);
+            }
+            if (CN > 4u) {
+                acc2_4 = fma(vec4<f32>(a2.x), b0_4, acc2_4);
+                acc3_4 = fma(vec4<f32>(a3.x), b0_4, acc3_4);
+                acc2_4 = fma(vec4<f32>(a2.y), b1_4, acc2_4);
+                acc3_4 = fma(vec4<f32>(a3.y), b1_4, acc3_4);
+                acc2_4 = fma(vec4<f32>(a2.z), b2_4, acc2_4);
+                acc3_4 = fma(vec4<f32>(a3.z), b2_4, acc3_4);
+                acc2_4 = fma(vec4<f32>(a2.w), b3_4, acc2_4);
+                acc3_4 = fma(vec4<f32>(a3.w), b3_4, acc3_4);
+            }
+            if (CN > 5u) {
+                acc2_5 = fma(vec4<f32>(a2.x), b0_5, acc2_5);
+                acc3_5 = fma(vec4<f32>(a3.x), b0_5, acc3_5);
+                acc2_5 = fma(vec4<f32>(a2.y), b1_5, acc2_5);
+                acc3_5 = fma(vec4<f32>(a3.y), b1_5, acc3_5);
+                acc2_5 = fma(vec4<f32>(a2.z), b2_5, acc2_5);
+                acc3_5 = fma(vec4<f32>(a3.z), b2_5, acc3_5);
+                acc2_5 = fma(vec4<f32>(a2.w), b3_5, acc2_5);
+                acc3_5 = fma(vec4<f32>(a3.w), b3_5, acc3_5);
+            }
+            if (CN > 6u) {
+                acc2_6 = fma(vec4<f32>(a2.x), b0_6, acc2_6);
+                acc3_6 = fma(vec4<f32>(a3.x), b0_6, acc3_6);
+                acc2_6 = fma(vec4<f32>(a2.y), b1_6, acc2_6);
+                acc3_6 = fma(vec4<f32>(a3.y), b1_6, acc3_6);
+                acc2_6 = fma(vec4<f32>(a2.z), b2_6, acc2_6);
+                acc3_6 = fma(vec4<f32>(a3.z), b2_6, acc3_6);
+                acc2_6 = fma(vec4<f32>(a2.w), b3_6, acc2_6);
+                acc3_6 = fma(vec4<f32>(a3.w), b3_6, acc3_6);
+            }
+            if (CN > 7u) {
+                acc2_7 = fma(vec4<f32>(a2.x), b0_7, acc2_7);
+                acc3_7 = fma(vec4<f32>(a3.x), b0_7, acc3_7);
+                acc2_7 = fma(vec4<f32>(a2.y), b1_7, acc2_7);
+                acc3_7 = fma(vec4<f32>(a3.y), b1_7, acc3_7);
+                acc2_7 = fma(vec4<f32>(a2.z), b2_7, acc2_7);
+                acc3_7 = fma(vec4<f32>(a3.z), b2_7, acc3_7);
+                acc2_7 = fma(vec4<f32>(a2.w), b3_7, acc2_7);
+                acc3_7 = fma(vec4<f32>(a3.w), b3_7, acc3_7);
+            }
         }
         {
-            acc8_0 = fma(vec4<f32>(a8.x), b0_0, acc8_0);
-            acc9_0 = fma(vec4<f32>(a9.x), b0_0, acc9_0);
-            acc8_0 = fma(vec4<f32>(a8.y), b1_0, acc8_0);
-            acc9_0 = fma(vec4<f32>(a9.y), b1_0, acc9_0);
-            acc8_0 = fma(vec4<f32>(a8.z), b2_0, acc8_0);
-            acc9_0 = fma(vec4<f32>(a9.z), b2_0, acc9_0);
-            acc8_0 = fma(vec4<f32>(a8.w), b3_0, acc8_0);
-            acc9_0 = fma(vec4<f32>(a9.w), b3_0, acc9_0);
-        }
-        if (CN > 1u) {
-            acc8_1 = fma(vec4<f32>(a8.x), b0_1, acc8_1);
-            acc9_1 = fma(vec4<f32>(a9.x), b0_1, acc9_1);
-            acc8_1 = fma(vec4<f32>(a8.y), b1_1, acc8_1);
-            acc9_1 = fma(vec4<f32>(a9.y), b1_1, acc9_1);
-            acc8_1 = fma(vec4<f32>(a8.z), b2_1, acc8_1);
-            acc9_1 = fma(vec4<f32>(a9.z), b2_1, acc9_1);
-            acc8_1 = fma(vec4<f32>(a8.w), b3_1, acc8_1);
-            acc9_1 = fma(vec4<f32>(a9.w), b3_1, acc9_1);
-        }
-        if (CN > 2u) {
-            acc8_2 = fma(vec4<f32>(a8.x), b0_2, acc8_2);
-            acc9_2 = fma(vec4<f32>(a9.x), b0_2, acc9_2);
-            acc8_2 = fma(vec4<f32>(a8.y), b1_2, acc8_2);
-            acc9_2 = fma(vec4<f32>(a9.y), b1_2, acc9_2);
-            acc8_2 = fma(vec4<f32>(a8.z), b2_2, acc8_2);
-            acc9_2 = fma(vec4<f32>(a9.z), b2_2, acc9_2);
-            acc8_2 = fma(vec4<f32>(a8.w), b3_2, acc8_2);
-            acc9_2 = fma(vec4<f32>(a9.w), b3_2, acc9_2);
-        }
-        if (CN > 3u) {
-            acc8_3 = fma(vec4<f32>(a8.x), b0_3, acc8_3);
-            acc9_3 = fma(vec4<f32>(a9.x), b0_3, acc9_3);
-            acc8_3 = fma(vec4<f32>(a8.y), b1_3, acc8_3);
-            acc9_3 = fma(vec4<f32>(a9.y), b1_3, acc9_3);
-            acc8_3 = fma(vec4<f32>(a8.z), b2_3, acc8_3);
-            acc9_3 = fma(vec4<f32>(a9.z), b2_3, acc9_3);
-            acc8_3 = fma(vec4<f32>(a8.w), b3_3, acc8_3);
-            acc9_3 = fma(vec4<f32>(a9.w), b3_3, acc9_3);
-        }
-        if (CN > 4u) {
-            acc8_4 = fma(vec4<f32>(a8.x), b0_4, acc8_4);
-            acc9_4 = fma(vec4<f32>(a9.x), b0_4, acc9_4);
-            acc8_4 = fma(vec4<f32>(a8.y), b1_4, acc8_4);
-            acc9_4 = fma(vec4<f32>(a9.y), b1_4, acc9_4);
-            acc8_4 = fma(vec4<f32>(a8.z), b2_4, acc8_4);
-            acc9_4 = fma(vec4<f32>(a9.z), b2_4, acc9_4);
-            acc8_4 = fma(vec4<f32>(a8.w), b3_4, acc8_4);
-            acc9_4 = fma(vec4<f32>(a9.w), b3_4, acc9_4);
-        }
-        if (CN > 5u) {
-            acc8_5 = fma(vec4<f32>(a8.x), b0_5, acc8_5);
-            acc9_5 = fma(vec4<f32>(a9.x), b0_5, acc9_5);
-            acc8_5 = fma(vec4<f32>(a8.y), b1_5, acc8_5);
-            acc9_5 = fma(vec4<f32>(a9.y), b1_5, acc9_5);
-            acc8_5 = fma(vec4<f32>(a8.z), b2_5, acc8_5);
-            acc9_5 = fma(vec4<f32>(a9.z), b2_5, acc9_5);
-            acc8_5 = fma(vec4<f32>(a8.w), b3_5, acc8_5);
-            acc9_5 = fma(vec4<f32>(a9.w), b3_5, acc9_5);
-        }
-        if (CN > 6u) {
-            acc8_6 = fma(vec4<f32>(a8.x), b0_6, acc8_6);
-            acc9_6 = fma(vec4<f32>(a9.x), b0_6, acc9_6);
-            acc8_6 = fma(vec4<f32>(a8.y), b1_6, acc8_6);
-            acc9_6 = fma(vec4<f32>(a9.y), b1_6, acc9_6);
-            acc8_6 = fma(vec4<f32>(a8.z), b2_6, acc8_6);
-            acc9_6 = fma(vec4<f32>(a9.z), b2_6, acc9_6);
-            acc8_6 = fma(vec4<f32>(a8.w), b3_6, acc8_6);
-            acc9_6 = fma(vec4<f32>(a9.w), b3_6, acc9_6);
-        }
-        if (CN > 7u) {
-            acc8_7 = fma(vec4<f32>(a8.x), b0_7, acc8_7);
-            acc9_7 = fma(vec4<f32>(a9.x), b0_7, acc9_7);
-            acc8_7 = fma(vec4<f32>(a8.y), b1_7, acc8_7);
-            acc9_7 = fma(vec4<f32>(a9.y), b1_7, acc9_7);
-            acc8_7 = fma(vec4<f32>(a8.z), b2_7, acc8_7);
-            acc9_7 = fma(vec4<f32>(a9.z), b2_7, acc9_7);
-            acc8_7 = fma(vec4<f32>(a8.w), b3_7, acc8_7);
-            acc9_7 = fma(vec4<f32>(a9.w), b3_7, acc9_7);
-        }
-        {
-            acc10_0 = fma(vec4<f32>(a10.x), b0_0, acc10_0);
-            acc11_0 = fma(vec4<f32>(a11.x), b0_0, acc11_0);
-            acc10_0 = fma(vec4<f32>(a10.y), b1_0, acc10_0);
-            acc11_0 = fma(vec4<f32>(a11.y), b1_0, acc11_0);
-            acc10_0 = fma(vec4<f32>(a10.z), b2_0, acc10_0);
-            acc11_0 = fma(vec4<f32>(a11.z), b2_0, acc11_0);
-            acc10_0 = fma(vec4<f32>(a10.w), b3_0, acc10_0);
-            acc11_0 = fma(vec4<f32>(a11.w), b3_0, acc11_0);
-        }
-        if (CN > 1u) {
-            acc10_1 = fma(vec4<f32>(a10.x), b0_1, acc10_1);
-            acc11_1 = fma(vec4<f32>(a11.x), b0_1, acc11_1);
-            acc10_1 = fma(vec4<f32>(a10.y), b1_1, acc10_1);
-            acc11_1 = fma(vec4<f32>(a11.y), b1_1, acc11_1);
-            acc10_1 = fma(vec4<f32>(a10.z), b2_1, acc10_1);
-            acc11_1 = fma(vec4<f32>(a11.z), b2_1, acc11_1);
-            acc10_1 = fma(vec4<f32>(a10.w), b3_1, acc10_1);
-            acc11_1 = fma(vec4<f32>(a11.w), b3_1, acc11_1);
-        }
-        if (CN > 2u) {
-            acc10_2 = fma(vec4<f32>(a10.x), b0_2, acc10_2);
-            acc11_2 = fma(vec4<f32>(a11.x), b0_2, acc11_2);
-            acc10_2 = fma(vec4<f32>(a10.y), b1_2, acc10_2);
-            acc11_2 = fma(vec4<f32>(a11.y), b1_2, acc11_2);
-            acc10_2 = fma(vec4<f32>(a10.z), b2_2, acc10_2);
-            acc11_2 = fma(vec4<f32>(a11.z), b2_2, acc11_2);
-            acc10_2 = fma(vec4<f32>(a10.w), b3_2, acc10_2);
-            acc11_2 = fma(vec4<f32>(a11.w), b3_2, acc11_2);
-        }
-        if (CN > 3u) {
-            acc10_3 = fma(vec4<f32>(a10.x), b0_3, acc10_3);
-            acc11_3 = fma(vec4<f32>(a11.x), b0_3, acc11_3);
-            acc10_3 = fma(vec4<f32>(a10.y), b1_3, acc10_3);
-            acc11_3 = fma(vec4<f32>(a11.y), b1_3, acc11_3);
-            acc10_3 = fma(vec4<f32>(a10.z), b2_3, acc10_3);
-            acc11_3 = fma(vec4<f32>(a11.z), b2_3, acc11_3);
-            acc10_3 = fma(vec4<f32>(a10.w), b3_3, acc10_3);
-            acc11_3 = fma(vec4<f32>(a11.w), b3_3, acc11_3);
-        }
-        if (CN > 4u) {
-            acc10_4 = fma(vec4<f32>(a10.x), b0_4, acc10_4);
-            acc11_4 = fma(vec4<f32>(a11.x), b0_4, acc11_4);
-            acc10_4 = fma(vec4<f32>(a10.y), b1_4, acc10_4);
-            acc11_4 = fma(vec4<f32>(a11.y), b1_4, acc11_4);
-            acc10_4 = fma(vec4<f32>(a10.z), b2_4, acc10_4);
-            acc11_4 = fma(vec4<f32>(a11.z), b2_4, acc11_4);
-            acc10_4 = fma(vec4<f32>(a10.w), b3_4, acc10_4);
-            acc11_4 = fma(vec4<f32>(a11.w), b3_4, acc11_4);
-        }
-        if (CN > 5u) {
-            acc10_5 = fma(vec4<f32>(a10.x), b0_5, acc10_5);
-            acc11_5 = fma(vec4<f32>(a11.x), b0_5, acc11_5);
-            acc10_5 = fma(vec4<f32>(a10.y), b1_5, acc10_5);
-            acc11_5 = fma(vec4<f32>(a11.y), b1_5, acc11_5);
-            acc10_5 = fma(vec4<f32>(a10.z), b2_5, acc10_5);
-            acc11_5 = fma(vec4<f32>(a11.z), b2_5, acc11_5);
-            acc10_5 = fma(vec4<f32>(a10.w), b3_5, acc10_5);
-            acc11_5 = fma(vec4<f32>(a11.w), b3_5, acc11_5);
-        }
-        if (CN > 6u) {
-            acc10_6 = fma(vec4<f32>(a10.x), b0_6, acc10_6);
-            acc11_6 = fma(vec4<f32>(a11.x), b0_6, acc11_6);
-            acc10_6 = fma(vec4<f32>(a10.y), b1_6, acc10_6);
-            acc11_6 = fma(vec4<f32>(a11.y), b1_6, acc11_6);
-            acc10_6 = fma(vec4<f32>(a10.z), b2_6, acc10_6);
-            acc11_6 = fma(vec4<f32>(a11.z), b2_6, acc11_6);
-            acc10_6 = fma(vec4<f32>(a10.w), b3_6, acc10_6);
-            acc11_6 = fma(vec4<f32>(a11.w), b3_6, acc11_6);
-        }
-        if (CN > 7u) {
-            acc10_7 = fma(vec4<f32>(a10.x), b0_7, acc10_7);
-            acc11_7 = fma(vec4<f32>(a11.x), b0_7, acc11_7);
-            acc10_7 = fma(vec4<f32>(a10.y), b1_7, acc10_7);
-            acc11_7 = fma(vec4<f32>(a11.y), b1_7, acc11_7);
-            acc10_7 = fma(vec4<f32>(a10.z), b2_7, acc10_7);
-            acc11_7 = fma(vec4<f32>(a11.z), b2_7, acc11_7);
-            acc10_7 = fma(vec4<f32>(a10.w), b3_7, acc10_7);
-            acc11_7 = fma(vec4<f32>(a11.w), b3_7, acc11_7);
+            {
+                acc4_0 = fma(vec4<f32>(a4.x), b0_0, acc4_0);
+                acc5_0 = fma(vec4<f32>(a5.x), b0_0, acc5_0);
+                acc4_0 = fma(vec4<f32>(a4.y), b1_0, acc4_0);
+                acc5_0 = fma(vec4<f32>(a5.y), b1_0, acc5_0);
+                acc4_0 = fma(vec4<f32>(a4.z), b2_0, acc4_0);
+                acc5_0 = fma(vec4<f32>(a5.z), b2_0, acc5_0);
+                acc4_0 = fma(vec4<f32>(a4.w), b3_0, acc4_0);
+                acc5_0 = fma(vec4<f32>(a5.w), b3_0, acc5_0);
+            }
+            if (CN > 1u) {
+                acc4_1 = fma(vec4<f32>(a4.x), b0_1, acc4_1);
+                acc5_1 = fma(vec4<f32>(a5.x), b0_1, acc5_1);
+                acc4_1 = fma(vec4<f32>(a4.y), b1_1, acc4_1);
+                acc5_1 = fma(vec4<f32>(a5.y), b1_1, acc5_1);
+                acc4_1 = fma(vec4<f32>(a4.z), b2_1, acc4_1);
+                acc5_1 = fma(vec4<f32>(a5.z), b2_1, acc5_1);
+                acc4_1 = fma(vec4<f32>(a4.w), b3_1, acc4_1);
+                acc5_1 = fma(vec4<f32>(a5.w), b3_1, acc5_1);
+            }
+            if (CN > 2u) {
+                acc4_2 = fma(vec4<f32>(a4.x), b0_2, acc4_2);
+                acc5_2 = fma(vec4<f32>(a5.x), b0_2, acc5_2);
+                acc4_2 = fma(vec4<f32>(a4.y), b1_2, acc4_2);
+                acc5_2 = fma(vec4<f32>(a5.y), b1_2, acc5_2);
+                acc4_2 = fma(vec4<f32>(a4.z), b2_2, acc4_2);
+                acc5_2 = fma(vec4<f32>(a5.z), b2_2, acc5_2);
+                acc4_2 = fma(vec4<f32>(a4.w), b3_2, acc4_2);
+                acc5_2 = fma(vec4<f32>(a5.w), b3_2, acc5_2);
+            }
+            if (CN > 3u) {
+                acc4_3 = fma(vec4<f32>(a4.x), b0_3, acc4_3);
+                acc5_3 = fma(vec4<f32>(a5.x), b0_3, acc5_3);
+                acc4_3 = fma(vec4<f32>(a4.y), b1_3, acc4_3);
+                acc5_3 = fma(vec4<f32>(a5.y), b1_3, acc5_3);
+                acc4_3 = fma(vec4<f32>(a4.z), b2_3, acc4_3);
+                acc5_3 = fma(vec4<f32>(a5.z), b2_3, acc5_3);
+                acc4_3 = fma(vec4<f32>(a4.w), b3_3, acc4_3);
+                acc5_3 = fma(vec4<f32>(a5.w), b3_3, acc5_3);
+            }
+            if (CN > 4u) {
+                acc4_4 = fma(vec4<f32>(a4.x), b0_4, acc4_4);
+                acc5_4 = fma(vec4<f32>(a5.x), b0_4, acc5_4);
+                acc4_4 = fma(vec4<f32>(a4.y), b1_4, acc4_4);
+                acc5_4 = fma(vec4<f32>(a5.y), b1_4, acc5_4);
+                acc4_4 = fma(vec4<f32>(a4.z), b2_4, acc4_4);
+                acc5_4 = fma(vec4<f32>(a5.z), b2_4, acc5_4);
+                acc4_4 = fma(vec4<f32>(a4.w), b3_4, acc4_4);
+                acc5_4 = fma(vec4<f32>(a5.w), b3_4, acc5_4);
+            }
+            if (CN > 5u) {
+                acc4_5 = fma(vec4<f32>(a4.x), b0_5, acc4_5);
+                acc5_5 = fma(vec4<f32>(a5.x), b0_5, acc5_5);
+                acc4_5 = fma(vec4<f32>(a4.y), b1_5, acc4_5);
+                acc5_5 = fma(vec4<f32>(a5.y), b1_5, acc5_5);
+                acc4_5 = fma(vec4<f32>(a4.z), b2_5, acc4_5);
+                acc5_5 = fma(vec4<f32>(a5.z), b2_5, acc5_5);
+                acc4_5 = fma(vec4<f32>(a4.w), b3_5, acc4_5);
+                acc5_5 = fma(vec4<f32>(a5.w), b3_5, acc5_5);
+            }
+            if (CN > 6u) {
+                acc4_6 = fma(vec4<f32>(a4.x), b0_6, acc4_6);
+                acc5_6 = fma(vec4<f32>(a5.x), b0_6, acc5_6);
+                acc4_6 = fma(vec4<f32>(a4.y), b1_6, acc4_6);
+                acc5_6 = fma(vec4<f32>(a5.y), b1_6, acc5_6);
+                acc4_6 = fma(vec4<f32>(a4.z), b2_6, acc4_6);
+                acc5_6 = fma(vec4<f32>(a5.z), b2_6, acc5_6);
+                acc4_6 = fma(vec4<f32>(a4.w), b3_6, acc4_6);
+                acc5_6 = fma(vec4<f32>(a5.w), b3_6, acc5_6);
+            }
+            if (CN > 7u) {
+                acc4_7 = fma(vec4<f32>(a4.x), b0_7, acc4_7);
+                acc5_7 = fma(vec4<f32>(a5.x), b0_7, acc5_7);
+                acc4_7 = fma(vec4<f32>(a4.y), b1_7, acc4_7);
+                acc5_7 = fma(vec4<f32>(a5.y), b1_7, acc5_7);
+                acc4_7 = fma(vec4<f32>(a4.z), b2_7, acc4_7);
+                acc5_7 = fma(vec4<f32>(a5.z), b2_7, acc5_7);
+                acc4_7 = fma(vec4<f32>(a4.w), b3_7, acc4_7);
+                acc5_7 = fma(vec4<f32>(a5.w), b3_7, acc5_7);
+            }
         }
         {
-            acc12_0 = fma(vec4<f32>(a12.x), b0_0, acc12_0);
-            acc13_0 = fma(vec4<f32>(a13.x), b0_0, acc13_0);
-            acc12_0 = fma(vec4<f32>(a12.y), b1_0, acc12_0);
-            acc13_0 = fma(vec4<f32>(a13.y), b1_0, acc13_0);
-            acc12_0 = fma(vec4<f32>(a12.z), b2_0, acc12_0);
-            acc13_0 = fma(vec4<f32>(a13.z), b2_0, acc13_0);
-            acc12_0 = fma(vec4<f32>(a12.w), b3_0, acc12_0);
-            acc13_0 = fma(vec4<f32>(a13.w), b3_0, acc13_0);
-        }
-        if (CN > 1u) {
-            acc12_1 = fma(vec4<f32>(a12.x), b0_1, acc12_1);
-            acc13_1 = fma(vec4<f32>(a13.x), b0_1, acc13_1);
-            acc12_1 = fma(vec4<f32>(a12.y), b1_1, acc12_1);
-            acc13_1 = fma(vec4<f32>(a13.y), b1_1, acc13_1);
-            acc12_1 = fma(vec4<f32>(a12.z), b2_1, acc12_1);
-            acc13_1 = fma(vec4<f32>(a13.z), b2_1, acc13_1);
-            acc12_1 = fma(vec4<f32>(a12.w), b3_1, acc12_1);
-            acc13_1 = fma(vec4<f32>(a13.w), b3_1, acc13_1);
-        }
-        if (CN > 2u) {
-            acc12_2 = fma(vec4<f32>(a12.x), b0_2, acc12_2);
-            acc13_2 = fma(vec4<f32>(a13.x), b0_2, acc13_2);
-            acc12_2 = fma(vec4<f32>(a12.y), b1_2, acc12_2);
-            acc13_2 = fma(vec4<f32>(a13.y), b1_2, acc13_2);
-            acc12_2 = fma(vec4<f32>(a12.z), b2_2, acc12_2);
-            acc13_2 = fma(vec4<f32>(a13.z), b2_2, acc13_2);
-            acc12_2 = fma(vec4<f32>(a12.w), b3_2, acc12_2);
-            acc13_2 = fma(vec4<f32>(a13.w), b3_2, acc13_2);
-        }
-        if (CN > 3u) {
-            acc12_3 = fma(vec4<f32>(a12.x), b0_3, acc12_3);
-            acc13_3 = fma(vec4<f32>(a13.x), b0_3, acc13_3);
-            acc12_3 = fma(vec4<f32>(a12.y), b1_3, acc12_3);
-            acc13_3 = fma(vec4<f32>(a13.y), b1_3, acc13_3);
-            acc12_3 = fma(vec4<f32>(a12.z), b2_3, acc12_3);
-            acc13_3 = fma(vec4<f32>(a13.z), b2_3, acc13_3);
-            acc12_3 = fma(vec4<f32>(a12.w), b3_3, acc12_3);
-            acc13_3 = fma(vec4<f32>(a13.w), b3_3, acc13_3);
-        }
-        if (CN > 4u) {
-            acc12_4 = fma(vec4<f32>(a12.x), b0_4, acc12_4);
-            acc13_4 = fma(vec4<f32>(a13.x), b0_4, acc13_4);
-            acc12_4 = fma(vec4<f32>(a12.y), b1_4, acc12_4);
-            acc13_4 = fma(vec4<f32>(a13.y), b1_4, acc13_4);
-            acc12_4 = fma(vec4<f32>(a12.z), b2_4, acc12_4);
-            acc13_4 = fma(vec4<f32>(a13.z), b2_4, acc13_4);
-            acc12_4 = fma(vec4<f32>(a12.w), b3_4, acc12_4);
-            acc13_4 = fma(vec4<f32>(a13.w), b3_4, acc13_4);
-        }
-        if (CN > 5u) {
-            acc12_5 = fma(vec4<f32>(a12.x), b0_5, acc12_5);
-            acc13_5 = fma(vec4<f32>(a13.x), b0_5, acc13_5);
-            acc12_5 = fma(vec4<f32>(a12.y), b1_5, acc12_5);
-            acc13_5 = fma(vec4<f32>(a13.y), b1_5, acc13_5);
-            acc12_5 = fma(vec4<f32>(a12.z), b2_5, acc12_5);
-            acc13_5 = fma(vec4<f32>(a13.z), b2_5, acc13_5);
-            acc12_5 = fma(vec4<f32>(a12.w), b3_5, acc12_5);
-            acc13_5 = fma(vec4<f32>(a13.w), b3_5, acc13_5);
-        }
-        if (CN > 6u) {
-            acc12_6 = fma(vec4<f32>(a12.x), b0_6, acc12_6);
-            acc13_6 = fma(vec4<f32>(a13.x), b0_6, acc13_6);
-            acc12_6 = fma(vec4<f32>(a12.y), b1_6, acc12_6);
-            acc13_6 = fma(vec4<f32>(a13.y), b1_6, acc13_6);
-            acc12_6 = fma(vec4<f32>(a12.z), b2_6, acc12_6);
-            acc13_6 = fma(vec4<f32>(a13.z), b2_6, acc13_6);
-            acc12_6 = fma(vec4<f32>(a12.w), b3_6, acc12_6);
-            acc13_6 = fma(vec4<f32>(a13.w), b3_6, acc13_6);
-        }
-        if (CN > 7u) {
-            acc12_7 = fma(vec4<f32>(a12.x), b0_7, acc12_7);
-            acc13_7 = fma(vec4<f32>(a13.x), b0_7, acc13_7);
-            acc12_7 = fma(vec4<f32>(a12.y), b1_7, acc12_7);
-            acc13_7 = fma(vec4<f32>(a13.y), b1_7, acc13_7);
-            acc12_7 = fma(vec4<f32>(a12.z), b2_7, acc12_7);
-            acc13_7 = fma(vec4<f32>(a13.z), b2_7, acc13_7);
-            acc12_7 = fma(vec4<f32>(a12.w), b3_7, acc12_7);
-            acc13_7 = fma(vec4<f32>(a13.w), b3_7, acc13_7);
-        }
-        {
-            acc14_0 = fma(vec4<f32>(a14.x), b0_0, acc14_0);
-            acc15_0 = fma(vec4<f32>(a15.x), b0_0, acc15_0);
-            acc14_0 = fma(vec4<f32>(a14.y), b1_0, acc14_0);
-            acc15_0 = fma(vec4<f32>(a15.y), b1_0, acc15_0);
-            acc14_0 = fma(vec4<f32>(a14.z), b2_0, acc14_0);
-            acc15_0 = fma(vec4<f32>(a15.z), b2_0, acc15_0);
-            acc14_0 = fma(vec4<f32>(a14.w), b3_0, acc14_0);
-            acc15_0 = fma(vec4<f32>(a15.w), b3_0, acc15_0);
-        }
-        if (CN > 1u) {
-            acc14_1 = fma(vec4<f32>(a14.x), b0_1, acc14_1);
-            acc15_1 = fma(vec4<f32>(a15.x), b0_1, acc15_1);
-            acc14_1 = fma(vec4<f32>(a14.y), b1_1, acc14_1);
-            acc15_1 = fma(vec4<f32>(a15.y), b1_1, acc15_1);
-            acc14_1 = fma(vec4<f32>(a14.z), b2_1, acc14_1);
-            acc15_1 = fma(vec4<f32>(a15.z), b2_1, acc15_1);
-            acc14_1 = fma(vec4<f32>(a14.w), b3_1, acc14_1);
-            acc15_1 = fma(vec4<f32>(a15.w), b3_1, acc15_1);
-        }
-        if (CN > 2u) {
-            acc14_2 = fma(vec4<f32>(a14.x), b0_2, acc14_2);
-            acc15_2 = fma(vec4<f32>(a15.x), b0_2, acc15_2);
-            acc14_2 = fma(vec4<f32>(a14.y), b1_2, acc14_2);
-            acc15_2 = fma(vec4<f32>(a15.y), b1_2, acc15_2);
-            acc14_2 = fma(vec4<f32>(a14.z), b2_2, acc14_2);
-            acc15_2 = fma(vec4<f32>(a15.z), b2_2, acc15_2);
-            acc14_2 = fma(vec4<f32>(a14.w), b3_2, acc14_2);
-            acc15_2 = fma(vec4<f32>(a15.w), b3_2, acc15_2);
-        }
-        if (CN > 3u) {
-            acc14_3 = fma(vec4<f32>(a14.x), b0_3, acc14_3);
-            acc15_3 = fma(vec4<f32>(a15.x), b0_3, acc15_3);
-            acc14_3 = fma(vec4<f32>(a14.y), b1_3, acc14_3);
-            acc15_3 = fma(vec4<f32>(a15.y), b1_3, acc15_3);
-            acc14_3 = fma(vec4<f32>(a14.z), b2_3, acc14_3);
-            acc15_3 = fma(vec4<f32>(a15.z), b2_3, acc15_3);
-            acc14_3 = fma(vec4<f32>(a14.w), b3_3, acc14_3);
-            acc15_3 = fma(vec4<f32>(a15.w), b3_3, acc15_3);
-        }
-        if (CN > 4u) {
-            acc14_4 = fma(vec4<f32>(a14.x), b0_4, acc14_4);
-            acc15_4 = fma(vec4<f32>(a15.x), b0_4, acc15_4);
-            acc14_4 = fma(vec4<f32>(a14.y), b1_4, acc14_4);
-            acc15_4 = fma(vec4<f32>(a15.y), b1_4, acc15_4);
-            acc14_4 = fma(vec4<f32>(a14.z), b2_4, acc14_4);
-            acc15_4 = fma(vec4<f32>(a15.z), b2_4, acc15_4);
-            acc14_4 = fma(vec4<f32>(a14.w), b3_4, acc14_4);
-            acc15_4 = fma(vec4<f32>(a15.w), b3_4, acc15_4);
-        }
-        if (CN > 5u) {
-            acc14_5 = fma(vec4<f32>(a14.x), b0_5, acc14_5);
-            acc15_5 = fma(vec4<f32>(a15.x), b0_5, acc15_5);
-            acc14_5 = fma(vec4<f32>(a14.y), b1_5, acc14_5);
-            acc15_5 = fma(vec4<f32>(a15.y), b1_5, acc15_5);
-            acc14_5 = fma(vec4<f32>(a14.z), b2_5, acc14_5);
-            acc15_5 = fma(vec4<f32>(a15.z), b2_5, acc15_5);
-            acc14_5 = fma(vec4<f32>(a14.w), b3_5, acc14_5);
-            acc15_5 = fma(vec4<f32>(a15.w), b3_5, acc15_5);
-        }
-        if (CN > 6u) {
-            acc14_6 = fma(vec4<f32>(a14.x), b0_6, acc14_6);
-            acc15_6 = fma(vec4<f32>(a15.x), b0_6, acc15_6);
-            acc14_6 = fma(vec4<f32>(a14.y), b1_6, acc14_6);
-            acc15_6 = fma(vec4<f32>(a15.y), b1_6, acc15_6);
-            acc14_6 = fma(vec4<f32>(a14.z), b2_6, acc14_6);
-            acc15_6 = fma(vec4<f32>(a15.z), b2_6, acc15_6);
-            acc14_6 = fma(vec4<f32>(a14.w), b3_6, acc14_6);
-            acc15_6 = fma(vec4<f32>(a15.w), b3_6, acc15_6);
-        }
-        if (CN > 7u) {
-            acc14_7 = fma(vec4<f32>(a14.x), b0_7, acc14_7);
-            acc15_7 = fma(vec4<f32>(a15.x), b0_7, acc15_7);
-            acc14_7 = fma(vec4<f32>(a14.y), b1_7, acc14_7);
-            acc15_7 = fma(vec4<f32>(a15.y), b1_7, acc15_7);
-            acc14_7 = fma(vec4<f32>(a14.z), b2_7, acc14_7);
-            acc15_7 = fma(vec4<f32>(a15.z), b2_7, acc15_7);
-            acc14_7 = fma(vec4<f32>(a14.w), b3_7, acc14_7);
-            acc15_7 = fma(vec4<f32>(a15.w), b3_7, acc15_7);
+            {
+                acc6_0 = fma(vec4<f32>(a6.x), b0_0, acc6_0);
+                acc7_0 = fma(vec4<f32>(a7.x), b0_0, acc7_0);
+                acc6_0 = fma(vec4<f32>(a6.y), b1_0, acc6_0);
+                acc7_0 = fma(vec4<f32>(a7.y), b1_0, acc7_0);
+                acc6_0 = fma(vec4<f32>(a6.z), b2_0, acc6_0);
+                acc7_0 = fma(vec4<f32>(a7.z), b2_0, acc7_0);
+                acc6_0 = fma(vec4<f32>(a6.w), b3_0, acc6_0);
+                acc7_0 = fma(vec4<f32>(a7.w), b3_0, acc7_0);
+            }
+            if (CN > 1u) {
+                acc6_1 = fma(vec4<f32>(a6.x), b0_1, acc6_1);
+                acc7_1 = fma(vec4<f32>(a7.x), b0_1, acc7_1);
+                acc6_1 = fma(vec4<f32>(a6.y), b1_1, acc6_1);
+                acc7_1 = fma(vec4<f32>(a7.y), b1_1, acc7_1);
+                acc6_1 = fma(vec4<f32>(a6.z), b2_1, acc6_1);
+                acc7_1 = fma(vec4<f32>(a7.z), b2_1, acc7_1);
+                acc6_1 = fma(vec4<f32>(a6.w), b3_1, acc6_1);
+                acc7_1 = fma(vec4<f32>(a7.w), b3_1, acc7_1);
+            }
+            if (CN > 2u) {
+                acc6_2 = fma(vec4<f32>(a6.x), b0_2, acc6_2);
+                acc7_2 = fma(vec4<f32>(a7.x), b0_2, acc7_2);
+                acc6_2 = fma(vec4<f32>(a6.y), b1_2, acc6_2);
+                acc7_2 = fma(vec4<f32>(a7.y), b1_2, acc7_2);
+                acc6_2 = fma(vec4<f32>(a6.z), b2_2, acc6_2);
+                acc7_2 = fma(vec4<f32>(a7.z), b2_2, acc7_2);
+                acc6_2 = fma(vec4<f32>(a6.w), b3_2, acc6_2);
+                acc7_2 = fma(vec4<f32>(a7.w), b3_2, acc7_2);
+            }
+            if (CN > 3u) {
+                acc6_3 = fma(vec4<f32>(a6.x), b0_3, acc6_3);
+                acc7_3 = fma(vec4<f32>(a7.x), b0_3, acc7_3);
+                acc6_3 = fma(vec4<f32>(a6.y), b1_3, acc6_3);
+                acc7_3 = fma(vec4<f32>(a7.y), b1_3, acc7_3);
+                acc6_3 = fma(vec4<f32>(a6.z), b2_3, acc6_3);
+                acc7_3 = fma(vec4<f32>(a7.z), b2_3, acc7_3);
+                acc6_3 = fma(vec4<f32>(a6.w), b3_3, acc6_3);
+                acc7_3 = fma(vec4<f32>(a7.w), b3_3, acc7_3);
+            }
+            if (CN > 4u) {
+                acc6_4 = fma(vec4<f32>(a6.x), b0_4, acc6_4);
+                acc7_4 = fma(vec4<f32>(a7.x), b0_4, acc7_4);
+                acc6_4 = fma(vec4<f32>(a6.y), b1_4, acc6_4);
+                acc7_4 = fma(vec4<f32>(a7.y), b1_4, acc7_4);
+                acc6_4 = fma(vec4<f32>(a6.z), b2_4, acc6_4);
+                acc7_4 = fma(vec4<f32>(a7.z), b2_4, acc7_4);
+                acc6_4 = fma(vec4<f32>(a6.w), b3_4, acc6_4);
+                acc7_4 = fma(vec4<f32>(a7.w), b3_4, acc7_4);
+            }
+            if (CN > 5u) {
+                acc6_5 = fma(vec4<f32>(a6.x), b0_5, acc6_5);
+                acc7_5 = fma(vec4<f32>(a7.x), b0_5, acc7_5);
+                acc6_5 = fma(vec4<f32>(a6.y), b1_5, acc6_5);
+                acc7_5 = fma(vec4<f32>(a7.y), b1_5, acc7_5);
+                acc6_5 = fma(vec4<f32>(a6.z), b2_5, acc6_5);
+                acc7_5 = fma(vec4<f32>(a7.z), b2_5, acc7_5);
+                acc6_5 = fma(vec4<f32>(a6.w), b3_5, acc6_5);
+                acc7_5 = fma(vec4<f32>(a7.w), b3_5, acc7_5);
+            }
+            if (CN > 6u) {
+                acc6_6 = fma(vec4<f32>(a6.x), b0_6, acc6_6);
+                acc7_6 = fma(vec4<f32>(a7.x), b0_6, acc7_6);
+                acc6_6 = fma(vec4<f32>(a6.y), b1_6, acc6_6);
+                acc7_6 = fma(vec4<f32>(a7.y), b1_6, acc7_6);
+                acc6_6 = fma(vec4<f32>(a6.z), b2_6, acc6_6);
+                acc7_6 = fma(vec4<f32>(a7.z), b2_6, acc7_6);
+                acc6_6 = fma(vec4<f32>(a6.w), b3_6, acc6_6);
+                acc7_6 = fma(vec4<f32>(a7.w), b3_6, acc7_6);
+            }
+            if (CN > 7u) {
+                acc6_7 = fma(vec4<f32>(a6.x), b0_7, acc6_7);
+                acc7_7 = fma(vec4<f32>(a7.x), b0_7, acc7_7);
+                acc6_7 = fma(vec4<f32>(a6.y), b1_7, acc6_7);
+                acc7_7 = fma(vec4<f32>(a7.y), b1_7, acc7_7);
+                acc6_7 = fma(vec4<f32>(a6.z), b2_7, acc6_7);
+                acc7_7 = fma(vec4<f32>(a7.z), b2_7, acc7_7);
+                acc6_7 = fma(vec4<f32>(a6.w), b3_7, acc6_7);
+                acc7_7 = fma(vec4<f32>(a7.w), b3_7, acc7_7);
+            }
         }
         {
-            acc16_0 = fma(vec4<f32>(a16.x), b0_0, acc16_0);
-            acc17_0 = fma(vec4<f32>(a17.x), b0_0, acc17_0);
-            acc16_0 = fma(vec4<f32>(a16.y), b1_0, acc16_0);
-            acc17_0 = fma(vec4<f32>(a17.y), b1_0, acc17_0);
-            acc16_0 = fma(vec4<f32>(a16.z), b2_0, acc16_0);
-            acc17_0 = fma(vec4<f32>(a17.z), b2_0, acc17_0);
-            acc16_0 = fma(vec4<f32>(a16.w), b3_0, acc16_0);
-            acc17_0 = fma(vec4<f32>(a17.w), b3_0, acc17_0);
-        }
-        if (CN > 1u) {
-            acc16_1 = fma(vec4<f32>(a16.x), b0_1, acc16_1);
-            acc17_1 = fma(vec4<f32>(a17.x), b0_1, acc17_1);
-            acc16_1 = fma(vec4<f32>(a16.y), b1_1, acc16_1);
-            acc17_1 = fma(vec4<f32>(a17.y), b1_1, acc17_1);
-            acc16_1 = fma(vec4<f32>(a16.z), b2_1, acc16_1);
-            acc17_1 = fma(vec4<f32>(a17.z), b2_1, acc17_1);
-            acc16_1 = fma(vec4<f32>(a16.w), b3_1, acc16_1);
-            acc17_1 = fma(vec4<f32>(a17.w), b3_1, acc17_1);
-        }
-        if (CN > 2u) {
-            acc16_2 = fma(vec4<f32>(a16.x), b0_2, acc16_2);
-            acc17_2 = fma(vec4<f32>(a17.x), b0_2, acc17_2);
-            acc16_2 = fma(vec4<f32>(a16.y), b1_2, acc16_2);
-            acc17_2 = fma(vec4<f32>(a17.y), b1_2, acc17_2);
-            acc16_2 = fma(vec4<f32>(a16.z), b2_2, acc16_2);
-            acc17_2 = fma(vec4<f32>(a17.z), b2_2, acc17_2);
-            acc16_2 = fma(vec4<f32>(a16.w), b3_2, acc16_2);
-            acc17_2 = fma(vec4<f32>(a17.w), b3_2, acc17_2);
-        }
-        if (CN > 3u) {
-            acc16_3 = fma(vec4<f32>(a16.x), b0_3, acc16_3);
-            acc17_3 = fma(vec4<f32>(a17.x), b0_3, acc17_3);
-            acc16_3 = fma(vec4<f32>(a16.y), b1_3, acc16_3);
-            acc17_3 = fma(vec4<f32>(a17.y), b1_3, acc17_3);
-            acc16_3 = fma(vec4<f32>(a16.z), b2_3, acc16_3);
-            acc17_3 = fma(vec4<f32>(a17.z), b2_3, acc17_3);
-            acc16_3 = fma(vec4<f32>(a16.w), b3_3, acc16_3);
-            acc17_3 = fma(vec4<f32>(a17.w), b3_3, acc17_3);
-        }
-        if (CN > 4u) {
-            acc16_4 = fma(vec4<f32>(a16.x), b0_4, acc16_4);
-            acc17_4 = fma(vec4<f32>(a17.x), b0_4, acc17_4);
-            acc16_4 = fma(vec4<f32>(a16.y), b1_4, acc16_4);
-            acc17_4 = fma(vec4<f32>(a17.y), b1_4, acc17_4);
-            acc16_4 = fma(vec4<f32>(a16.z), b2_4, acc16_4);
-            acc17_4 = fma(vec4<f32>(a17.z), b2_4, acc17_4);
-            acc16_4 = fma(vec4<f32>(a16.w), b3_4, acc16_4);
-            acc17_4 = fma(vec4<f32>(a17.w), b3_4, acc17_4);
-        }
-        if (CN > 5u) {
-            acc16_5 = fma(vec4<f32>(a16.x), b0_5, acc16_5);
-            acc17_5 = fma(vec4<f32>(a17.x), b0_5, acc17_5);
-            acc16_5 = fma(vec4<f32>(a16.y), b1_5, acc16_5);
-            acc17_5 = fma(vec4<f32>(a17.y), b1_5, acc17_5);
-            acc16_5 = fma(vec4<f32>(a16.z), b2_5, acc16_5);
-            acc17_5 = fma(vec4<f32>(a17.z), b2_5, acc17_5);
-            acc16_5 = fma(vec4<f32>(a16.w), b3_5, acc16_5);
-            acc17_5 = fma(vec4<f32>(a17.w), b3_5, acc17_5);
-        }
-        if (CN > 6u) {
-            acc16_6 = fma(vec4<f32>(a16.x), b0_6, acc16_6);
-            acc17_6 = fma(vec4<f32>(a17.x), b0_6, acc17_6);
-            acc16_6 = fma(vec4<f32>(a16.y), b1_6, acc16_6);
-            acc17_6 = fma(vec4<f32>(a17.y), b1_6, acc17_6);
-            acc16_6 = fma(vec4<f32>(a16.z), b2_6, acc16_6);
-            acc17_6 = fma(vec4<f32>(a17.z), b2_6, acc17_6);
-            acc16_6 = fma(vec4<f32>(a16.w), b3_6, acc16_6);
-            acc17_6 = fma(vec4<f32>(a17.w), b3_6, acc17_6);
-        }
-        if (CN > 7u) {
-            acc16_7 = fma(vec4<f32>(a16.x), b0_7, acc16_7);
-            acc17_7 = fma(vec4<f32>(a17.x), b0_7, acc17_7);
-            acc16_7 = fma(vec4<f32>(a16.y), b1_7, acc16_7);
-            acc17_7 = fma(vec4<f32>(a17.y), b1_7, acc17_7);
-            acc16_7 = fma(vec4<f32>(a16.z), b2_7, acc16_7);
-            acc17_7 = fma(vec4<f32>(a17.z), b2_7, acc17_7);
-            acc16_7 = fma(vec4<f32>(a16.w), b3_7, acc16_7);
-            acc17_7 = fma(vec4<f32>(a17.w), b3_7, acc17_7);
-        }
-        {
-            acc18_0 = fma(vec4<f32>(a18.x), b0_0, acc18_0);
-            acc19_0 = fma(vec4<f32>(a19.x), b0_0, acc19_0);
-            acc18_0 = fma(vec4<f32>(a18.y), b1_0, acc18_0);
-            acc19_0 = fma(vec4<f32>(a19.y), b1_0, acc19_0);
-            acc18_0 = fma(vec4<f32>(a18.z), b2_0, acc18_0);
-            acc19_0 = fma(vec4<f32>(a19.z), b2_0, acc19_0);
-            acc18_0 = fma(vec4<f32>(a18.w), b3_0, acc18_0);
-            acc19_0 = fma(vec4<f32>(a19.w), b3_0, acc19_0);
-        }
-        if (CN > 1u) {
-            acc18_1 = fma(vec4<f32>(a18.x), b0_1, acc18_1);
-            acc19_1 = fma(vec4<f32>(a19.x), b0_1, acc19_1);
-            acc18_1 = fma(vec4<f32>(a18.y), b1_1, acc18_1);
-            acc19_1 = fma(vec4<f32>(a19.y), b1_1, acc19_1);
-            acc18_1 = fma(vec4<f32>(a18.z), b2_1, acc18_1);
-            acc19_1 = fma(vec4<f32>(a19.z), b2_1, acc19_1);
-            acc18_1 = fma(vec4<f32>(a18.w), b3_1, acc18_1);
-            acc19_1 = fma(vec4<f32>(a19.w), b3_1, acc19_1);
-        }
-        if (CN > 2u) {
-            acc18_2 = fma(vec4<f32>(a18.x), b0_2, acc18_2);
-            acc19_2 = fma(vec4<f32>(a19.x), b0_2, acc19_2);
-            acc18_2 = fma(vec4<f32>(a18.y), b1_2, acc18_2);
-            acc19_2 = fma(vec4<f32>(a19.y), b1_2, acc19_2);
-            acc18_2 = fma(vec4<f32>(a18.z), b2_2, acc18_2);
-            acc19_2 = fma(vec4<f32>(a19.z), b2_2, acc19_2);
-            acc18_2 = fma(vec4<f32>(a18.w), b3_2, acc18_2);
-            acc19_2 = fma(vec4<f32>(a19.w), b3_2, acc19_2);
-        }
-        if (CN > 3u) {
-            acc18_3 = fma(vec4<f32>(a18.x), b0_3, acc18_3);
-            acc19_3 = fma(vec4<f32>(a19.x), b0_3, acc19_3);
-            acc18_3 = fma(vec4<f32>(a18.y), b1_3, acc18_3);
-            acc19_3 = fma(vec4<f32>(a19.y), b1_3, acc19_3);
-            acc18_3 = fma(vec4<f32>(a18.z), b2_3, acc18_3);
-            acc19_3 = fma(vec4<f32>(a19.z), b2_3, acc19_3);
-            acc18_3 = fma(vec4<f32>(a18.w), b3_3, acc18_3);
-            acc19_3 = fma(vec4<f32>(a19.w), b3_3, acc19_3);
-        }
-        if (CN > 4u) {
-            acc18_4 = fma(vec4<f32>(a18.x), b0_4, acc18_4);
-            acc19_4 = fma(vec4<f32>(a19.x), b0_4, acc19_4);
-            acc18_4 = fma(vec4<f32>(a18.y), b1_4, acc18_4);
-            acc19_4 = fma(vec4<f32>(a19.y), b1_4, acc19_4);
-            acc18_4 = fma(vec4<f32>(a18.z), b2_4, acc18_4);
-            acc19_4 = fma(vec4<f32>(a19.z), b2_4, acc19_4);
-            acc18_4 = fma(vec4<f32>(a18.w), b3_4, acc18_4);
-            acc19_4 = fma(vec4<f32>(a19.w), b3_4, acc19_4);
-        }
-        if (CN > 5u) {
-            acc18_5 = fma(vec4<f32>(a18.x), b0_5, acc18_5);
-            acc19_5 = fma(vec4<f32>(a19.x), b0_5, acc19_5);
-            acc18_5 = fma(vec4<f32>(a18.y), b1_5, acc18_5);
-            acc19_5 = fma(vec4<f32>(a19.y), b1_5, acc19_5);
-            acc18_5 = fma(vec4<f32>(a18.z), b2_5, acc18_5);
-            acc19_5 = fma(vec4<f32>(a19.z), b2_5, acc19_5);
-            acc18_5 = fma(vec4<f32>(a18.w), b3_5, acc18_5);
-            acc19_5 = fma(vec4<f32>(a19.w), b3_5, acc19_5);
-        }
-        if (CN > 6u) {
-            acc18_6 = fma(vec4<f32>(a18.x), b0_6, acc18_6);
-            acc19_6 = fma(vec4<f32>(a19.x), b0_6, acc19_6);
-            acc18_6 = fma(vec4<f32>(a18.y), b1_6, acc18_6);
-            acc19_6 = fma(vec4<f32>(a19.y), b1_6, acc19_6);
-            acc18_6 = fma(vec4<f32>(a18.z), b2_6, acc18_6);
-            acc19_6 = fma(vec4<f32>(a19.z), b2_6, acc19_6);
-            acc18_6 = fma(vec4<f32>(a18.w), b3_6, acc18_6);
-            acc19_6 = fma(vec4<f32>(a19.w), b3_6, acc19_6);
-        }
-        if (CN > 7u) {
-            acc18_7 = fma(vec4<f32>(a18.x), b0_7, acc18_7);
-            acc19_7 = fma(vec4<f32>(a19.x), b0_7, acc19_7);
-            acc18_7 = fma(vec4<f32>(a18.y), b1_7, acc18_7);
-            acc19_7 = fma(vec4<f32>(a19.y), b1_7, acc19_7);
-            acc18_7 = fma(vec4<f32>(a18.z), b2_7, acc18_7);
-            acc19_7 = fma(vec4<f32>(a19.z), b2_7, acc19_7);
-            acc18_7 = fma(vec4<f32>(a18.w), b3_7, acc18_7);
-            acc19_7 = fma(vec4<f32>(a19.w), b3_7, acc19_7);
+            {
+                acc8_0 = fma(vec4<f32>(a8.x), b0_0, acc8_0);
+                acc9_0 = fma(vec4<f32>(a9.x), b0_0, acc9_0);
+                acc8_0 = fma(vec4<f32>(a8.y), b1_0, acc8_0);
+                acc9_0 = fma(vec4<f32>(a9.y), b1_0, acc9_0);
+                acc8_0 = fma(vec4<f32>(a8.z), b2_0, acc8_0);
+                acc9_0 = fma(vec4<f32>(a9.z), b2_0, acc9_0);
+                acc8_0 = fma(vec4<f32>(a8.w), b3_0, acc8_0);
+                acc9_0 = fma(vec4<f32>(a9.w), b3_0, acc9_0);
+            }
+            if (CN > 1u) {
+                acc8_1 = fma(vec4<f32>(a8.x), b0_1, acc8_1);
+                acc9_1 = fma(vec4<f32>(a9.x), b0_1, acc9_1);
+                acc8_1 = fma(vec4<f32>(a8.y), b1_1, acc8_1);
+                acc9_1 = fma(vec4<f32>(a9.y), b1_1, acc9_1);
+                acc8_1 = fma(vec4<f32>(a8.z), b2_1, acc8_1);
+                acc9_1 = fma(vec4<f32>(a9.z), b2_1, acc9_1);
+                acc8_1 = fma(vec4<f32>(a8.w), b3_1, acc8_1);
+                acc9_1 = fma(vec4<f32>(a9.w), b3_1, acc9_1);
+            }
+            if (CN > 2u) {
+                acc8_2 = fma(vec4<f32>(a8.x), b0_2, acc8_2);
+                acc9_2 = fma(vec4<f32>(a9.x), b0_2, acc9_2);
+                acc8_2 = fma(vec4<f32>(a8.y), b1_2, acc8_2);
+                acc9_2 = fma(vec4<f32>(a9.y), b1_2, acc9_2);
+                acc8_2 = fma(vec4<f32>(a8.z), b2_2, acc8_2);
+                acc9_2 = fma(vec4<f32>(a9.z), b2_2, acc9_2);
+                acc8_2 = fma(vec4<f32>(a8.w), b3_2, acc8_2);
+                acc9_2 = fma(vec4<f32>(a9.w), b3_2, acc9_2);
+            }
+            if (CN > 3u) {
+                acc8_3 = fma(vec4<f32>(a8.x), b0_3, acc8_3);
+                acc9_3 = fma(vec4<f32>(a9.x), b0_3, acc9_3);
+                acc8_3 = fma(vec4<f32>(a8.y), b1_3, acc8_3);
+                acc9_3 = fma(vec4<f32>(a9.y), b1_3, acc9_3);
+                acc8_3 = fma(vec4<f32>(a8.z), b2_3, acc8_3);
+                acc9_3 = fma(vec4<f32>(a9.z), b2_3, acc9_3);
+                acc8_3 = fma(vec4<f32>(a8.w), b3_3, acc8_3);
+                acc9_3 = fma(vec4<f32>(a9.w), b3_3, acc9_3);
+            }
+            if (CN > 4u) {
+                acc8_4 = fma(vec4<f32>(a8.x), b0_4, acc8_4);
+                acc9_4 = fma(vec4<f32>(a9.x), b0_4, acc9_4);
+                acc8_4 = fma(vec4<f32>(a8.y), b1_4, acc8_4);
+                acc9_4 = fma(vec4<f32>(a9.y), b1_4, acc9_4);
+                acc8_4 = fma(vec4<f32>(a8.z), b2_4, acc8_4);
+                acc9_4 = fma(vec4<f32>(a9.z), b2_4, acc9_4);
+                acc8_4 = fma(vec4<f32>(a8.w), b3_4, acc8_4);
+                acc9_4 = fma(vec4<f32>(a9.w), b3_4, acc9_4);
+            }
+            if (CN > 5u) {
+                acc8_5 = fma(vec4<f32>(a8.x), b0_5, acc8_5);
+                acc9_5 = fma(vec4<f32>(a9.x), b0_5, acc9_5);
+                acc8_5 = fma(vec4<f32>(a8.y), b1_5, acc8_5);
+                acc9_5 = fma(vec4<f32>(a9.y), b1_5, acc9_5);
+                acc8_5 = fma(vec4<f32>(a8.z), b2_5, acc8_5);
+                acc9_5 = fma(vec4<f32>(a9.z), b2_5, acc9_5);
+                acc8_5 = fma(vec4<f32>(a8.w), b3_5, acc8_5);
+                acc9_5 = fma(vec4<f32>(a9.w), b3_5, acc9_5);
+            }
+            if (CN > 6u) {
+                acc8_6 = fma(vec4<f32>(a8.x), b0_6, acc8_6);
+                acc9_6 = fma(vec4<f32>(a9.x), b0_6, acc9_6);
+                acc8_6 = fma(vec4<f32>(a8.y), b1_6, acc8_6);
+                acc9_6 = fma(vec4<f32>(a9.y), b1_6, acc9_6);
+                acc8_6 = fma(vec4<f32>(a8.z), b2_6, acc8_6);
+                acc9_6 = fma(vec4<f32>(a9.z), b2_6, acc9_6);
+                acc8_6 = fma(vec4<f32>(a8.w), b3_6, acc8_6);
+                acc9_6 = fma(vec4<f32>(a9.w), b3_6, acc9_6);
+            }
+            if (CN > 7u) {
+                acc8_7 = fma(vec4<f32>(a8.x), b0_7, acc8_7);
+                acc9_7 = fma(vec4<f32>(a9.x), b0_7, acc9_7);
+                acc8_7 = fma(vec4<f32>(a8.y), b1_7, acc8_7);
+                acc9_7 = fma(vec4<f32>(a9.y), b1_7, acc9_7);
+                acc8_7 = fma(vec4<f32>(a8.z), b2_7, acc8_7);
+                acc9_7 = fma(vec4<f32>(a9.z), b2_7, acc9_7);
+                acc8_7 = fma(vec4<f32>(a8.w), b3_7, acc8_7);
+                acc9_7 = fma(vec4<f32>(a9.w), b3_7, acc9_7);
+            }
         }
         {
-            acc20_0 = fma(vec4<f32>(a20.x), b0_0, acc20_0);
-            acc21_0 = fma(vec4<f32>(a21.x), b0_0, acc21_0);
-            acc20_0 = fma(vec4<f32>(a20.y), b1_0, acc20_0);
-            acc21_0 = fma(vec4<f32>(a21.y), b1_0, acc21_0);
-            acc20_0 = fma(vec4<f32>(a20.z), b2_0, acc20_0);
-            acc21_0 = fma(vec4<f32>(a21.z), b2_0, acc21_0);
-            acc20_0 = fma(vec4<f32>(a20.w), b3_0, acc20_0);
-            acc21_0 = fma(vec4<f32>(a21.w), b3_0, acc21_0);
-        }
-        if (CN > 1u) {
-            acc20_1 = fma(vec4<f32>(a20.x), b0_1, acc20_1);
-            acc21_1 = fma(vec4<f32>(a21.x), b0_1, acc21_1);
-            acc20_1 = fma(vec4<f32>(a20.y), b1_1, acc20_1);
-            acc21_1 = fma(vec4<f32>(a21.y), b1_1, acc21_1);
-            acc20_1 = fma(vec4<f32>(a20.z), b2_1, acc20_1);
-            acc21_1 = fma(vec4<f32>(a21.z), b2_1, acc21_1);
-            acc20_1 = fma(vec4<f32>(a20.w), b3_1, acc20_1);
-            acc21_1 = fma(vec4<f32>(a21.w), b3_1, acc21_1);
-        }
-        if (CN > 2u) {
-            acc20_2 = fma(vec4<f32>(a20.x), b0_2, acc20_2);
-            acc21_2 = fma(vec4<f32>(a21.x), b0_2, acc21_2);
-            acc20_2 = fma(vec4<f32>(a20.y), b1_2, acc20_2);
-            acc21_2 = fma(vec4<f32>(a21.y), b1_2, acc21_2);
-            acc20_2 = fma(vec4<f32>(a20.z), b2_2, acc20_2);
-            acc21_2 = fma(vec4<f32>(a21.z), b2_2, acc21_2);
-            acc20_2 = fma(vec4<f32>(a20.w), b3_2, acc20_2);
-            acc21_2 = fma(vec4<f32>(a21.w), b3_2, acc21_2);
-        }
-        if (CN > 3u) {
-            acc20_3 = fma(vec4<f32>(a20.x), b0_3, acc20_3);
-            acc21_3 = fma(vec4<f32>(a21.x), b0_3, acc21_3);
-            acc20_3 = fma(vec4<f32>(a20.y), b1_3, acc20_3);
-            acc21_3 = fma(vec4<f32>(a21.y), b1_3, acc21_3);
-            acc20_3 = fma(vec4<f32>(a20.z), b2_3, acc20_3);
-            acc21_3 = fma(vec4<f32>(a21.z), b2_3, acc21_3);
-            acc20_3 = fma(vec4<f32>(a20.w), b3_3, acc20_3);
-            acc21_3 = fma(vec4<f32>(a21.w), b3_3, acc21_3);
-        }
-        if (CN > 4u) {
-            acc20_4 = fma(vec4<f32>(a20.x), b0_4, acc20_4);
-            acc21_4 = fma(vec4<f32>(a21.x), b0_4, acc21_4);
-            acc20_4 = fma(vec4<f32>(a20.y), b1_4, acc20_4);
-            acc21_4 = fma(vec4<f32>(a21.y), b1_4, acc21_4);
-            acc20_4 = fma(vec4<f32>(a20.z), b2_4, acc20_4);
-            acc21_4 = fma(vec4<f32>(a21.z), b2_4, acc21_4);
-            acc20_4 = fma(vec4<f32>(a20.w), b3_4, acc20_4);
-            acc21_4 = fma(vec4<f32>(a21.w), b3_4, acc21_4);
-        }
-        if (CN > 5u) {
-            acc20_5 = fma(vec4<f32>(a20.x), b0_5, acc20_5);
-            acc21_5 = fma(vec4<f32>(a21.x), b0_5, acc21_5);
-            acc20_5 = fma(vec4<f32>(a20.y), b1_5, acc20_5);
-            acc21_5 = fma(vec4<f32>(a21.y), b1_5, acc21_5);
-            acc20_5 = fma(vec4<f32>(a20.z), b2_5, acc20_5);
-            acc21_5 = fma(vec4<f32>(a21.z), b2_5, acc21_5);
-            acc20_5 = fma(vec4<f32>(a20.w), b3_5, acc20_5);
-            acc21_5 = fma(vec4<f32>(a21.w), b3_5, acc21_5);
-        }
-        if (CN > 6u) {
-            acc20_6 = fma(vec4<f32>(a20.x), b0_6, acc20_6);
-            acc21_6 = fma(vec4<f32>(a21.x), b0_6, acc21_6);
-            acc20_6 = fma(vec4<f32>(a20.y), b1_6, acc20_6);
-            acc21_6 = fma(vec4<f32>(a21.y), b1_6, acc21_6);
-            acc20_6 = fma(vec4<f32>(a20.z), b2_6, acc20_6);
-            acc21_6 = fma(vec4<f32>(a21.z), b2_6, acc21_6);
-            acc20_6 = fma(vec4<f32>(a20.w), b3_6, acc20_6);
-            acc21_6 = fma(vec4<f32>(a21.w), b3_6, acc21_6);
-        }
-        if (CN > 7u) {
-            acc20_7 = fma(vec4<f32>(a20.x), b0_7, acc20_7);
-            acc21_7 = fma(vec4<f32>(a21.x), b0_7, acc21_7);
-            acc20_7 = fma(vec4<f32>(a20.y), b1_7, acc20_7);
-            acc21_7 = fma(vec4<f32>(a21.y), b1_7, acc21_7);
-            acc20_7 = fma(vec4<f32>(a20.z), b2_7, acc20_7);
-            acc21_7 = fma(vec4<f32>(a21.z), b2_7, acc21_7);
-            acc20_7 = fma(vec4<f32>(a20.w), b3_7, acc20_7);
-            acc21_7 = fma(vec4<f32>(a21.w), b3_7, acc21_7);
-        }
-        {
-            acc22_0 = fma(vec4<f32>(a22.x), b0_0, acc22_0);
-            acc23_0 = fma(vec4<f32>(a23.x), b0_0, acc23_0);
-            acc22_0 = fma(vec4<f32>(a22.y), b1_0, acc22_0);
-            acc23_0 = fma(vec4<f32>(a23.y), b1_0, acc23_0);
-            acc22_0 = fma(vec4<f32>(a22.z), b2_0, acc22_0);
-            acc23_0 = fma(vec4<f32>(a23.z), b2_0, acc23_0);
-            acc22_0 = fma(vec4<f32>(a22.w), b3_0, acc22_0);
-            acc23_0 = fma(vec4<f32>(a23.w), b3_0, acc23_0);
-        }
-        if (CN > 1u) {
-            acc22_1 = fma(vec4<f32>(a22.x), b0_1, acc22_1);
-            acc23_1 = fma(vec4<f32>(a23.x), b0_1, acc23_1);
-            acc22_1 = fma(vec4<f32>(a22.y), b1_1, acc22_1);
-            acc23_1 = fma(vec4<f32>(a23.y), b1_1, acc23_1);
-            acc22_1 = fma(vec4<f32>(a22.z), b2_1, acc22_1);
-            acc23_1 = fma(vec4<f32>(a23.z), b2_1, acc23_1);
-            acc22_1 = fma(vec4<f32>(a22.w), b3_1, acc22_1);
-            acc23_1 = fma(vec4<f32>(a23.w), b3_1, acc23_1);
-        }
-        if (CN > 2u) {
-            acc22_2 = fma(vec4<f32>(a22.x), b0_2, acc22_2);
-            acc23_2 = fma(vec4<f32>(a23.x), b0_2, acc23_2);
-            acc22_2 = fma(vec4<f32>(a22.y), b1_2, acc22_2);
-            acc23_2 = fma(vec4<f32>(a23.y), b1_2, acc23_2);
-            acc22_2 = fma(vec4<f32>(a22.z), b2_2, acc22_2);
-            acc23_2 = fma(vec4<f32>(a23.z), b2_2, acc23_2);
-            acc22_2 = fma(vec4<f32>(a22.w), b3_2, acc22_2);
-            acc23_2 = fma(vec4<f32>(a23.w), b3_2, acc23_2);
-        }
-        if (CN > 3u) {
-            acc22_3 = fma(vec4<f32>(a22.x), b0_3, acc22_3);
-            acc23_3 = fma(vec4<f32>(a23.x), b0_3, acc23_3);
-            acc22_3 = fma(vec4<f32>(a22.y), b1_3, acc22_3);
-            acc23_3 = fma(vec4<f32>(a23.y), b1_3, acc23_3);
-            acc22_3 = fma(vec4<f32>(a22.z), b2_3, acc22_3);
-            acc23_3 = fma(vec4<f32>(a23.z), b2_3, acc23_3);
-            acc22_3 = fma(vec4<f32>(a22.w), b3_3, acc22_3);
-            acc23_3 = fma(vec4<f32>(a23.w), b3_3, acc23_3);
-        }
-        if (CN > 4u) {
-            acc22_4 = fma(vec4<f32>(a22.x), b0_4, acc22_4);
-            acc23_4 = fma(vec4<f32>(a23.x), b0_4, acc23_4);
-            acc22_4 = fma(vec4<f32>(a22.y), b1_4, acc22_4);
-            acc23_4 = fma(vec4<f32>(a23.y), b1_4, acc23_4);
-            acc22_4 = fma(vec4<f32>(a22.z), b2_4, acc22_4);
-            acc23_4 = fma(vec4<f32>(a23.z), b2_4, acc23_4);
-            acc22_4 = fma(vec4<f32>(a22.w), b3_4, acc22_4);
-            acc23_4 = fma(vec4<f32>(a23.w), b3_4, acc23_4);
-        }
-        if (CN > 5u) {
-            acc22_5 = fma(vec4<f32>(a22.x), b0_5, acc22_5);
-            acc23_5 = fma(vec4<f32>(a23.x), b0_5, acc23_5);
-            acc22_5 = fma(vec4<f32>(a22.y), b1_5, acc22_5);
-            acc23_5 = fma(vec4<f32>(a23.y), b1_5, acc23_5);
-            acc22_5 = fma(vec4<f32>(a22.z), b2_5, acc22_5);
-            acc23_5 = fma(vec4<f32>(a23.z), b2_5, acc23_5);
-            acc22_5 = fma(vec4<f32>(a22.w), b3_5, acc22_5);
-            acc23_5 = fma(vec4<f32>(a23.w), b3_5, acc23_5);
-        }
-        if (CN > 6u) {
-            acc22_6 = fma(vec4<f32>(a22.x), b0_6, acc22_6);
-            acc23_6 = fma(vec4<f32>(a23.x), b0_6, acc23_6);
-            acc22_6 = fma(vec4<f32>(a22.y), b1_6, acc22_6);
-            acc23_6 = fma(vec4<f32>(a23.y), b1_6, acc23_6);
-            acc22_6 = fma(vec4<f32>(a22.z), b2_6, acc22_6);
-            acc23_6 = fma(vec4<f32>(a23.z), b2_6, acc23_6);
-            acc22_6 = fma(vec4<f32>(a22.w), b3_6, acc22_6);
-            acc23_6 = fma(vec4<f32>(a23.w), b3_6, acc23_6);
-        }
-        if (CN > 7u) {
-            acc22_7 = fma(vec4<f32>(a22.x), b0_7, acc22_7);
-            acc23_7 = fma(vec4<f32>(a23.x), b0_7, acc23_7);
-            acc22_7 = fma(vec4<f32>(a22.y), b1_7, acc22_7);
-            acc23_7 = fma(vec4<f32>(a23.y), b1_7, acc23_7);
-            acc22_7 = fma(vec4<f32>(a22.z), b2_7, acc22_7);
-            acc23_7 = fma(vec4<f32>(a23.z), b2_7, acc23_7);
-            acc22_7 = fma(vec4<f32>(a22.w), b3_7, acc22_7);
-            acc23_7 = fma(vec4<f32>(a23.w), b3_7, acc23_7);
+            {
+                acc10_0 = fma(vec4<f32>(a10.x), b0_0, acc10_0);
+                acc11_0 = fma(vec4<f32>(a11.x), b0_0, acc11_0);
+                acc10_0 = fma(vec4<f32>(a10.y), b1_0, acc10_0);
+                acc11_0 = fma(vec4<f32>(a11.y), b1_0, acc11_0);
+                acc10_0 = fma(vec4<f32>(a10.z), b2_0, acc10_0);
+                acc11_0 = fma(vec4<f32>(a11.z), b2_0, acc11_0);
+                acc10_0 = fma(vec4<f32>(a10.w), b3_0, acc10_0);
+                acc11_0 = fma(vec4<f32>(a11.w), b3_0, acc11_0);
+            }
+            if (CN > 1u) {
+                acc10_1 = fma(vec4<f32>(a10.x), b0_1, acc10_1);
+                acc11_1 = fma(vec4<f32>(a11.x), b0_1, acc11_1);
+                acc10_1 = fma(vec4<f32>(a10.y), b1_1, acc10_1);
+                acc11_1 = fma(vec4<f32>(a11.y), b1_1, acc11_1);
+                acc10_1 = fma(vec4<f32>(a10.z), b2_1, acc10_1);
+                acc11_1 = fma(vec4<f32>(a11.z), b2_1, acc11_1);
+                acc10_1 = fma(vec4<f32>(a10.w), b3_1, acc10_1);
+                acc11_1 = fma(vec4<f32>(a11.w), b3_1, acc11_1);
+            }
+            if (CN > 2u) {
+                acc10_2 = fma(vec4<f32>(a10.x), b0_2, acc10_2);
+                acc11_2 = fma(vec4<f32>(a11.x), b0_2, acc11_2);
+                acc10_2 = fma(vec4<f32>(a10.y), b1_2, acc10_2);
+                acc11_2 = fma(vec4<f32>(a11.y), b1_2, acc11_2);
+                acc10_2 = fma(vec4<f32>(a10.z), b2_2, acc10_2);
+                acc11_2 = fma(vec4<f32>(a11.z), b2_2, acc11_2);
+                acc10_2 = fma(vec4<f32>(a10.w), b3_2, acc10_2);
+                acc11_2 = fma(vec4<f32>(a11.w), b3_2, acc11_2);
+            }
+            if (CN > 3u) {
+                acc10_3 = fma(vec4<f32>(a10.x), b0_3, acc10_3);
+                acc11_3 = fma(vec4<f32>(a11.x), b0_3, acc11_3);
+                acc10_3 = fma(vec4<f32>(a10.y), b1_3, acc10_3);
+                acc11_3 = fma(vec4<f32>(a11.y), b1_3, acc11_3);
+                acc10_3 = fma(vec4<f32>(a10.z), b2_3, acc10_3);
+                acc11_3 = fma(vec4<f32>(a11.z), b2_3, acc11_3);
+                acc10_3 = fma(vec4<f32>(a10.w), b3_3, acc10_3);
+                acc11_3 = fma(vec4<f32>(a11.w), b3_3, acc11_3);
+            }
+            if (CN > 4u) {
+                acc10_4 = fma(vec4<f32>(a10.x), b0_4, acc10_4);
+                acc11_4 = fma(vec4<f32>(a11.x), b0_4, acc11_4);
+                acc10_4 = fma(vec4<f32>(a10.y), b1_4, acc10_4);
+                acc11_4 = fma(vec4<f32>(a11.y), b1_4, acc11_4);
+                acc10_4 = fma(vec4<f32>(a10.z), b2_4, acc10_4);
+                acc11_4 = fma(vec4<f32>(a11.z), b2_4, acc11_4);
+                acc10_4 = fma(vec4<f32>(a10.w), b3_4, acc10_4);
+                acc11_4 = fma(vec4<f32>(a11.w), b3_4, acc11_4);
+            }
+            if (CN > 5u) {
+                acc10_5 = fma(vec4<f32>(a10.x), b0_5, acc10_5);
+                acc11_5 = fma(vec4<f32>(a11.x), b0_5, acc11_5);
+                acc10_5 = fma(vec4<f32>(a10.y), b1_5, acc10_5);
+                acc11_5 = fma(vec4<f32>(a11.y), b1_5, acc11_5);
+                acc10_5 = fma(vec4<f32>(a10.z), b2_5, acc10_5);
+                acc11_5 = fma(vec4<f32>(a11.z), b2_5, acc11_5);
+                acc10_5 = fma(vec4<f32>(a10.w), b3_5, acc10_5);
+                acc11_5 = fma(vec4<f32>(a11.w), b3_5, acc11_5);
+            }
+            if (CN > 6u) {
+                acc10_6 = fma(vec4<f32>(a10.x), b0_6, acc10_6);
+                acc11_6 = fma(vec4<f32>(a11.x), b0_6, acc11_6);
+                acc10_6 = fma(vec4<f32>(a10.y), b1_6, acc10_6);
+                acc11_6 = fma(vec4<f32>(a11.y), b1_6, acc11_6);
+                acc10_6 = fma(vec4<f32>(a10.z), b2_6, acc10_6);
+                acc11_6 = fma(vec4<f32>(a11.z), b2_6, acc11_6);
+                acc10_6 = fma(vec4<f32>(a10.w), b3_6, acc10_6);
+                acc11_6 = fma(vec4<f32>(a11.w), b3_6, acc11_6);
+            }
+            if (CN > 7u) {
+                acc10_7 = fma(vec4<f32>(a10.x), b0_7, acc10_7);
+                acc11_7 = fma(vec4<f32>(a11.x), b0_7, acc11_7);
+                acc10_7 = fma(vec4<f32>(a10.y), b1_7, acc10_7);
+                acc11_7 = fma(vec4<f32>(a11.y), b1_7, acc11_7);
+                acc10_7 = fma(vec4<f32>(a10.z), b2_7, acc10_7);
+                acc11_7 = fma(vec4<f32>(a11.z), b2_7, acc11_7);
+                acc10_7 = fma(vec4<f32>(a10.w), b3_7, acc10_7);
+                acc11_7 = fma(vec4<f32>(a11.w), b3_7, acc11_7);
+            }
         }
         {
-            acc24_0 = fma(vec4<f32>(a24.x), b0_0, acc24_0);
-            acc25_0 = fma(vec4<f32>(a25.x), b0_0, acc25_0);
-            acc24_0 = fma(vec4<f32>(a24.y), b1_0, acc24_0);
-            acc25_0 = fma(vec4<f32>(a25.y), b1_0, acc25_0);
-            acc24_0 = fma(vec4<f32>(a24.z), b2_0, acc24_0);
-            acc25_0 = fma(vec4<f32>(a25.z), b2_0, acc25_0);
-            acc24_0 = fma(vec4<f32>(a24.w), b3_0, acc24_0);
-            acc25_0 = fma(vec4<f32>(a25.w), b3_0, acc25_0);
-        }
-        if (CN > 1u) {
-            acc24_1 = fma(vec4<f32>(a24.x), b0_1, acc24_1);
-            acc25_1 = fma(vec4<f32>(a25.x), b0_1, acc25_1);
-            acc24_1 = fma(vec4<f32>(a24.y), b1_1, acc24_1);
-            acc25_1 = fma(vec4<f32>(a25.y), b1_1, acc25_1);
-            acc24_1 = fma(vec4<f32>(a24.z), b2_1, acc24_1);
-            acc25_1 = fma(vec4<f32>(a25.z), b2_1, acc25_1);
-            acc24_1 = fma(vec4<f32>(a24.w), b3_1, acc24_1);
-            acc25_1 = fma(vec4<f32>(a25.w), b3_1, acc25_1);
-        }
-        if (CN > 2u) {
-            acc24_2 = fma(vec4<f32>(a24.x), b0_2, acc24_2);
-            acc25_2 = fma(vec4<f32>(a25.x), b0_2, acc25_2);
-            acc24_2 = fma(vec4<f32>(a24.y), b1_2, acc24_2);
-            acc25_2 = fma(vec4<f32>(a25.y), b1_2, acc25_2);
-            acc24_2 = fma(vec4<f32>(a24.z), b2_2, acc24_2);
-            acc25_2 = fma(vec4<f32>(a25.z), b2_2, acc25_2);
-            acc24_2 = fma(vec4<f32>(a24.w), b3_2, acc24_2);
-            acc25_2 = fma(vec4<f32>(a25.w), b3_2, acc25_2);
-        }
-        if (CN > 3u) {
-            acc24_3 = fma(vec4<f32>(a24.x), b0_3, acc24_3);
-            acc25_3 = fma(vec4<f32>(a25.x), b0_3, acc25_3);
-            acc24_3 = fma(vec4<f32>(a24.y), b1_3, acc24_3);
-            acc25_3 = fma(vec4<f32>(a25.y), b1_3, acc25_3);
-            acc24_3 = fma(vec4<f32>(a24.z), b2_3, acc24_3);
-            acc25_3 = fma(vec4<f32>(a25.z), b2_3, acc25_3);
-            acc24_3 = fma(vec4<f32>(a24.w), b3_3, acc24_3);
-            acc25_3 = fma(vec4<f32>(a25.w), b3_3, acc25_3);
-        }
-        if (CN > 4u) {
-            acc24_4 = fma(vec4<f32>(a24.x), b0_4, acc24_4);
-            acc25_4 = fma(vec4<f32>(a25.x), b0_4, acc25_4);
-            acc24_4 = fma(vec4<f32>(a24.y), b1_4, acc24_4);
-            acc25_4 = fma(vec4<f32>(a25.y), b1_4, acc25_4);
-            acc24_4 = fma(vec4<f32>(a24.z), b2_4, acc24_4);
-            acc25_4 = fma(vec4<f32>(a25.z), b2_4, acc25_4);
-            acc24_4 = fma(vec4<f32>(a24.w), b3_4, acc24_4);
-            acc25_4 = fma(vec4<f32>(a25.w), b3_4, acc25_4);
-        }
-        if (CN > 5u) {
-            acc24_5 = fma(vec4<f32>(a24.x), b0_5, acc24_5);
-            acc25_5 = fma(vec4<f32>(a25.x), b0_5, acc25_5);
-            acc24_5 = fma(vec4<f32>(a24.y), b1_5, acc24_5);
-            acc25_5 = fma(vec4<f32>(a25.y), b1_5, acc25_5);
-            acc24_5 = fma(vec4<f32>(a24.z), b2_5, acc24_5);
-            acc25_5 = fma(vec4<f32>(a25.z), b2_5, acc25_5);
-            acc24_5 = fma(vec4<f32>(a24.w), b3_5, acc24_5);
-            acc25_5 = fma(vec4<f32>(a25.w), b3_5, acc25_5);
-        }
-        if (CN > 6u) {
-            acc24_6 = fma(vec4<f32>(a24.x), b0_6, acc24_6);
-            acc25_6 = fma(vec4<f32>(a25.x), b0_6, acc25_6);
-            acc24_6 = fma(vec4<f32>(a24.y), b1_6, acc24_6);
-            acc25_6 = fma(vec4<f32>(a25.y), b1_6, acc25_6);
-            acc24_6 = fma(vec4<f32>(a24.z), b2_6, acc24_6);
-            acc25_6 = fma(vec4<f32>(a25.z), b2_6, acc25_6);
-            acc24_6 = fma(vec4<f32>(a24.w), b3_6, acc24_6);
-            acc25_6 = fma(vec4<f32>(a25.w), b3_6, acc25_6);
-        }
-        if (CN > 7u) {
-            acc24_7 = fma(vec4<f32>(a24.x), b0_7, acc24_7);
-            acc25_7 = fma(vec4<f32>(a25.x), b0_7, acc25_7);
-            acc24_7 = fma(vec4<f32>(a24.y), b1_7, acc24_7);
-            acc25_7 = fma(vec4<f32>(a25.y), b1_7, acc25_7);
-            acc24_7 = fma(vec4<f32>(a24.z), b2_7, acc24_7);
-            acc25_7 = fma(vec4<f32>(a25.z), b2_7, acc25_7);
-            acc24_7 = fma(vec4<f32>(a24.w), b3_7, acc24_7);
-            acc25_7 = fma(vec4<f32>(a25.w), b3_7, acc25_7);
-        }
-        {
-            acc26_0 = fma(vec4<f32>(a26.x), b0_0, acc26_0);
-            acc27_0 = fma(vec4<f32>(a27.x), b0_0, acc27_0);
-            acc26_0 = fma(vec4<f32>(a26.y), b1_0, acc26_0);
-            acc27_0 = fma(vec4<f32>(a27.y), b1_0, acc27_0);
-            acc26_0 = fma(vec4<f32>(a26.z), b2_0, acc26_0);
-            acc27_0 = fma(vec4<f32>(a27.z), b2_0, acc27_0);
-            acc26_0 = fma(vec4<f32>(a26.w), b3_0, acc26_0);
-            acc27_0 = fma(vec4<f32>(a27.w), b3_0, acc27_0);
-        }
-        if (CN > 1u) {
-            acc26_1 = fma(vec4<f32>(a26.x), b0_1, acc26_1);
-            acc27_1 = fma(vec4<f32>(a27.x), b0_1, acc27_1);
-            acc26_1 = fma(vec4<f32>(a26.y), b1_1, acc26_1);
-            acc27_1 = fma(vec4<f32>(a27.y), b1_1, acc27_1);
-            acc26_1 = fma(vec4<f32>(a26.z), b2_1, acc26_1);
-            acc27_1 = fma(vec4<f32>(a27.z), b2_1, acc27_1);
-            acc26_1 = fma(vec4<f32>(a26.w), b3_1, acc26_1);
-            acc27_1 = fma(vec4<f32>(a27.w), b3_1, acc27_1);
-        }
-        if (CN > 2u) {
-            acc26_2 = fma(vec4<f32>(a26.x), b0_2, acc26_2);
-            acc27_2 = fma(vec4<f32>(a27.x), b0_2, acc27_2);
-            acc26_2 = fma(vec4<f32>(a26.y), b1_2, acc26_2);
-            acc27_2 = fma(vec4<f32>(a27.y), b1_2, acc27_2);
-            acc26_2 = fma(vec4<f32>(a26.z), b2_2, acc26_2);
-            acc27_2 = fma(vec4<f32>(a27.z), b2_2, acc27_2);
-            acc26_2 = fma(vec4<f32>(a26.w), b3_2, acc26_2);
-            acc27_2 = fma(vec4<f32>(a27.w), b3_2, acc27_2);
-        }
-        if (CN > 3u) {
-            acc26_3 = fma(vec4<f32>(a26.x), b0_3, acc26_3);
-            acc27_3 = fma(vec4<f32>(a27.x), b0_3, acc27_3);
-            acc26_3 = fma(vec4<f32>(a26.y), b1_3, acc26_3);
-            acc27_3 = fma(vec4<f32>(a27.y), b1_3, acc27_3);
-            acc26_3 = fma(vec4<f32>(a26.z), b2_3, acc26_3);
-            acc27_3 = fma(vec4<f32>(a27.z), b2_3, acc27_3);
-            acc26_3 = fma(vec4<f32>(a26.w), b3_3, acc26_3);
-            acc27_3 = fma(vec4<f32>(a27.w), b3_3, acc27_3);
-        }
-        if (CN > 4u) {
-            acc26_4 = fma(vec4<f32>(a26.x), b0_4, acc26_4);
-            acc27_4 = fma(vec4<f32>(a27.x), b0_4, acc27_4);
-            acc26_4 = fma(vec4<f32>(a26.y), b1_4, acc26_4);
-            acc27_4 = fma(vec4<f32>(a27.y), b1_4, acc27_4);
-            acc26_4 = fma(vec4<f32>(a26.z), b2_4, acc26_4);
-            acc27_4 = fma(vec4<f32>(a27.z), b2_4, acc27_4);
-            acc26_4 = fma(vec4<f32>(a26.w), b3_4, acc26_4);
-            acc27_4 = fma(vec4<f32>(a27.w), b3_4, acc27_4);
-        }
-        if (CN > 5u) {
-            acc26_5 = fma(vec4<f32>(a26.x), b0_5, acc26_5);
-            acc27_5 = fma(vec4<f32>(a27.x), b0_5, acc27_5);
-            acc26_5 = fma(vec4<f32>(a26.y), b1_5, acc26_5);
-            acc27_5 = fma(vec4<f32>(a27.y), b1_5, acc27_5);
-            acc26_5 = fma(vec4<f32>(a26.z), b2_5, acc26_5);
-            acc27_5 = fma(vec4<f32>(a27.z), b2_5, acc27_5);
-            acc26_5 = fma(vec4<f32>(a26.w), b3_5, acc26_5);
-            acc27_5 = fma(vec4<f32>(a27.w), b3_5, acc27_5);
-        }
-        if (CN > 6u) {
-            acc26_6 = fma(vec4<f32>(a26.x), b0_6, acc26_6);
-            acc27_6 = fma(vec4<f32>(a27.x), b0_6, acc27_6);
-            acc26_6 = fma(vec4<f32>(a26.y), b1_6, acc26_6);
-            acc27_6 = fma(vec4<f32>(a27.y), b1_6, acc27_6);
-            acc26_6 = fma(vec4<f32>(a26.z), b2_6, acc26_6);
-            acc27_6 = fma(vec4<f32>(a27.z), b2_6, acc27_6);
-            acc26_6 = fma(vec4<f32>(a26.w), b3_6, acc26_6);
-            acc27_6 = fma(vec4<f32>(a27.w), b3_6, acc27_6);
-        }
-        if (CN > 7u) {
-            acc26_7 = fma(vec4<f32>(a26.x), b0_7, acc26_7);
-            acc27_7 = fma(vec4<f32>(a27.x), b0_7, acc27_7);
-            acc26_7 = fma(vec4<f32>(a26.y), b1_7, acc26_7);
-            acc27_7 = fma(vec4<f32>(a27.y), b1_7, acc27_7);
-            acc26_7 = fma(vec4<f32>(a26.z), b2_7, acc26_7);
-            acc27_7 = fma(vec4<f32>(a27.z), b2_7, acc27_7);
-            acc26_7 = fma(vec4<f32>(a26.w), b3_7, acc26_7);
-            acc27_7 = fma(vec4<f32>(a27.w), b3_7, acc27_7);
+            {
+                acc12_0 = fma(vec4<f32>(a12.x), b0_0, acc12_0);
+                acc13_0 = fma(vec4<f32>(a13.x), b0_0, acc13_0);
+                acc12_0 = fma(vec4<f32>(a12.y), b1_0, acc12_0);
+                acc13_0 = fma(vec4<f32>(a13.y), b1_0, acc13_0);
+                acc12_0 = fma(vec4<f32>(a12.z), b2_0, acc12_0);
+                acc13_0 = fma(vec4<f32>(a13.z), b2_0, acc13_0);
+                acc12_0 = fma(vec4<f32>(a12.w), b3_0, acc12_0);
+                acc13_0 = fma(vec4<f32>(a13.w), b3_0, acc13_0);
+            }
+            if (CN > 1u) {
+                acc12_1 = fma(vec4<f32>(a12.x), b0_1, acc12_1);
+                acc13_1 = fma(vec4<f32>(a13.x), b0_1, acc13_1);
+                acc12_1 = fma(vec4<f32>(a12.y), b1_1, acc12_1);
+                acc13_1 = fma(vec4<f32>(a13.y), b1_1, acc13_1);
+                acc12_1 = fma(vec4<f32>(a12.z), b2_1, acc12_1);
+                acc13_1 = fma(vec4<f32>(a13.z), b2_1, acc13_1);
+                acc12_1 = fma(vec4<f32>(a12.w), b3_1, acc12_1);
+                acc13_1 = fma(vec4<f32>(a13.w), b3_1, acc13_1);
+            }
+            if (CN > 2u) {
+                acc12_2 = fma(vec4<f32>(a12.x), b0_2, acc12_2);
+                acc13_2 = fma(vec4<f32>(a13.x), b0_2, acc13_2);
+                acc12_2 = fma(vec4<f32>(a12.y), b1_2, acc12_2);
+                acc13_2 = fma(vec4<f32>(a13.y), b1_2, acc13_2);
+                acc12_2 = fma(vec4<f32>(a12.z), b2_2, acc12_2);
+                acc13_2 = fma(vec4<f32>(a13.z), b2_2, acc13_2);
+                acc12_2 = fma(vec4<f32>(a12.w), b3_2, acc12_2);
+                acc13_2 = fma(vec4<f32>(a13.w), b3_2, acc13_2);
+            }
+            if (CN > 3u) {
+                acc12_3 = fma(vec4<f32>(a12.x), b0_3, acc12_3);
+                acc13_3 = fma(vec4<f32>(a13.x), b0_3, acc13_3);
+                acc12_3 = fma(vec4<f32>(a12.y), b1_3, acc12_3);
+                acc13_3 = fma(vec4<f32>(a13.y), b1_3, acc13_3);
+                acc12_3 = fma(vec4<f32>(a12.z), b2_3, acc12_3);
+                acc13_3 = fma(vec4<f32>(a13.z), b2_3, acc13_3);
+                acc12_3 = fma(vec4<f32>(a12.w), b3_3, acc12_3);
+                acc13_3 = fma(vec4<f32>(a13.w), b3_3, acc13_3);
+            }
+            if (CN > 4u) {
+                acc12_4 = fma(vec4<f32>(a12.x), b0_4, acc12_4);
+                acc13_4 = fma(vec4<f32>(a13.x), b0_4, acc13_4);
+                acc12_4 = fma(vec4<f32>(a12.y), b1_4, acc12_4);
+                acc13_4 = fma(vec4<f32>(a13.y), b1_4, acc13_4);
+                acc12_4 = fma(vec4<f32>(a12.z), b2_4, acc12_4);
+                acc13_4 = fma(vec4<f32>(a13.z), b2_4, acc13_4);
+                acc12_4 = fma(vec4<f32>(a12.w), b3_4, acc12_4);
+                acc13_4 = fma(vec4<f32>(a13.w), b3_4, acc13_4);
+            }
+            if (CN > 5u) {
+                acc12_5 = fma(vec4<f32>(a12.x), b0_5, acc12_5);
+                acc13_5 = fma(vec4<f32>(a13.x), b0_5, acc13_5);
+                acc12_5 = fma(vec4<f32>(a12.y), b1_5, acc12_5);
+                acc13_5 = fma(vec4<f32>(a13.y), b1_5, acc13_5);
+                acc12_5 = fma(vec4<f32>(a12.z), b2_5, acc12_5);
+                acc13_5 = fma(vec4<f32>(a13.z), b2_5, acc13_5);
+                acc12_5 = fma(vec4<f32>(a12.w), b3_5, acc12_5);
+                acc13_5 = fma(vec4<f32>(a13.w), b3_5, acc13_5);
+            }
+            if (CN > 6u) {
+                acc12_6 = fma(vec4<f32>(a12.x), b0_6, acc12_6);
+                acc13_6 = fma(vec4<f32>(a13.x), b0_6, acc13_6);
+                acc12_6 = fma(vec4<f32>(a12.y), b1_6, acc12_6);
+                acc13_6 = fma(vec4<f32>(a13.y), b1_6, acc13_6);
+                acc12_6 = fma(vec4<f32>(a12.z), b2_6, acc12_6);
+                acc13_6 = fma(vec4<f32>(a13.z), b2_6, acc13_6);
+                acc12_6 = fma(vec4<f32>(a12.w), b3_6, acc12_6);
+                acc13_6 = fma(vec4<f32>(a13.w), b3_6, acc13_6);
+            }
+            if (CN > 7u) {
+                acc12_7 = fma(vec4<f32>(a12.x), b0_7, acc12_7);
+                acc13_7 = fma(vec4<f32>(a13.x), b0_7, acc13_7);
+                acc12_7 = fma(vec4<f32>(a12.y), b1_7, acc12_7);
+                acc13_7 = fma(vec4<f32>(a13.y), b1_7, acc13_7);
+                acc12_7 = fma(vec4<f32>(a12.z), b2_7, acc12_7);
+                acc13_7 = fma(vec4<f32>(a13.z), b2_7, acc13_7);
+                acc12_7 = fma(vec4<f32>(a12.w), b3_7, acc12_7);
+                acc13_7 = fma(vec4<f32>(a13.w), b3_7, acc13_7);
+            }
         }
         {
-            acc28_0 = fma(vec4<f32>(a28.x), b0_0, acc28_0);
-            acc29_0 = fma(vec4<f32>(a29.x), b0_0, acc29_0);
-            acc28_0 = fma(vec4<f32>(a28.y), b1_0, acc28_0);
-            acc29_0 = fma(vec4<f32>(a29.y), b1_0, acc29_0);
-            acc28_0 = fma(vec4<f32>(a28.z), b2_0, acc28_0);
-            acc29_0 = fma(vec4<f32>(a29.z), b2_0, acc29_0);
-            acc28_0 = fma(vec4<f32>(a28.w), b3_0, acc28_0);
-            acc29_0 = fma(vec4<f32>(a29.w), b3_0, acc29_0);
-        }
-        if (CN > 1u) {
-            acc28_1 = fma(vec4<f32>(a28.x), b0_1, acc28_1);
-            acc29_1 = fma(vec4<f32>(a29.x), b0_1, acc29_1);
-            acc28_1 = fma(vec4<f32>(a28.y), b1_1, acc28_1);
-            acc29_1 = fma(vec4<f32>(a29.y), b1_1, acc29_1);
-            acc28_1 = fma(vec4<f32>(a28.z), b2_1, acc28_1);
-            acc29_1 = fma(vec4<f32>(a29.z), b2_1, acc29_1);
-            acc28_1 = fma(vec4<f32>(a28.w), b3_1, acc28_1);
-            acc29_1 = fma(vec4<f32>(a29.w), b3_1, acc29_1);
-        }
-        if (CN > 2u) {
-            acc28_2 = fma(vec4<f32>(a28.x), b0_2, acc28_2);
-            acc29_2 = fma(vec4<f32>(a29.x), b0_2, acc29_2);
-            acc28_2 = fma(vec4<f32>(a28.y), b1_2, acc28_2);
-            acc29_2 = fma(vec4<f32>(a29.y), b1_2, acc29_2);
-            acc28_2 = fma(vec4<f32>(a28.z), b2_2, acc28_2);
-            acc29_2 = fma(vec4<f32>(a29.z), b2_2, acc29_2);
-            acc28_2 = fma(vec4<f32>(a28.w), b3_2, acc28_2);
-            acc29_2 = fma(vec4<f32>(a29.w), b3_2, acc29_2);
-        }
-        if (CN > 3u) {
-            acc28_3 = fma(vec4<f32>(a28.x), b0_3, acc28_3);
-            acc29_3 = fma(vec4<f32>(a29.x), b0_3, acc29_3);
-            acc28_3 = fma(vec4<f32>(a28.y), b1_3, acc28_3);
-            acc29_3 = fma(vec4<f32>(a29.y), b1_3, acc29_3);
-            acc28_3 = fma(vec4<f32>(a28.z), b2_3, acc28_3);
-            acc29_3 = fma(vec4<f32>(a29.z), b2_3, acc29_3);
-            acc28_3 = fma(vec4<f32>(a28.w), b3_3, acc28_3);
-            acc29_3 = fma(vec4<f32>(a29.w), b3_3, acc29_3);
-        }
-        if (CN > 4u) {
-            acc28_4 = fma(vec4<f32>(a28.x), b0_4, acc28_4);
-            acc29_4 = fma(vec4<f32>(a29.x), b0_4, acc29_4);
-            acc28_4 = fma(vec4<f32>(a28.y), b1_4, acc28_4);
-            acc29_4 = fma(vec4<f32>(a29.y), b1_4, acc29_4);
-            acc28_4 = fma(vec4<f32>(a28.z), b2_4, acc28_4);
-            acc29_4 = fma(vec4<f32>(a29.z), b2_4, acc29_4);
-            acc28_4 = fma(vec4<f32>(a28.w), b3_4, acc28_4);
-            acc29_4 = fma(vec4<f32>(a29.w), b3_4, acc29_4);
-        }
-        if (CN > 5u) {
-            acc28_5 = fma(vec4<f32>(a28.x), b0_5, acc28_5);
-            acc29_5 = fma(vec4<f32>(a29.x), b0_5, acc29_5);
-            acc28_5 = fma(vec4<f32>(a28.y), b1_5, acc28_5);
-            acc29_5 = fma(vec4<f32>(a29.y), b1_5, acc29_5);
-            acc28_5 = fma(vec4<f32>(a28.z), b2_5, acc28_5);
-            acc29_5 = fma(vec4<f32>(a29.z), b2_5, acc29_5);
-            acc28_5 = fma(vec4<f32>(a28.w), b3_5, acc28_5);
-            acc29_5 = fma(vec4<f32>(a29.w), b3_5, acc29_5);
-        }
-        if (CN > 6u) {
-            acc28_6 = fma(vec4<f32>(a28.x), b0_6, acc28_6);
-            acc29_6 = fma(vec4<f32>(a29.x), b0_6, acc29_6);
-            acc28_6 = fma(vec4<f32>(a28.y), b1_6, acc28_6);
-            acc29_6 = fma(vec4<f32>(a29.y), b1_6, acc29_6);
-            acc28_6 = fma(vec4<f32>(a28.z), b2_6, acc28_6);
-            acc29_6 = fma(vec4<f32>(a29.z), b2_6, acc29_6);
-            acc28_6 = fma(vec4<f32>(a28.w), b3_6, acc28_6);
-            acc29_6 = fma(vec4<f32>(a29.w), b3_6, acc29_6);
-        }
-        if (CN > 7u) {
-            acc28_7 = fma(vec4<f32>(a28.x), b0_7, acc28_7);
-            acc29_7 = fma(vec4<f32>(a29.x), b0_7, acc29_7);
-            acc28_7 = fma(vec4<f32>(a28.y), b1_7, acc28_7);
-            acc29_7 = fma(vec4<f32>(a29.y), b1_7, acc29_7);
-            acc28_7 = fma(vec4<f32>(a28.z), b2_7, acc28_7);
-            acc29_7 = fma(vec4<f32>(a29.z), b2_7, acc29_7);
-            acc28_7 = fma(vec4<f32>(a28.w), b3_7, acc28_7);
-            acc29_7 = fma(vec4<f32>(a29.w), b3_7, acc29_7);
+            {
+                acc14_0 = fma(vec4<f32>(a14.x), b0_0, acc14_0);
+                acc15_0 = fma(vec4<f32>(a15.x), b0_0, acc15_0);
+                acc14_0 = fma(vec4<f32>(a14.y), b1_0, acc14_0);
+                acc15_0 = fma(vec4<f32>(a15.y), b1_0, acc15_0);
+                acc14_0 = fma(vec4<f32>(a14.z), b2_0, acc14_0);
+                acc15_0 = fma(vec4<f32>(a15.z), b2_0, acc15_0);
+                acc14_0 = fma(vec4<f32>(a14.w), b3_0, acc14_0);
+                acc15_0 = fma(vec4<f32>(a15.w), b3_0, acc15_0);
+            }
+            if (CN > 1u) {
+                acc14_1 = fma(vec4<f32>(a14.x), b0_1, acc14_1);
+                acc15_1 = fma(vec4<f32>(a15.x), b0_1, acc15_1);
+                acc14_1 = fma(vec4<f32>(a14.y), b1_1, acc14_1);
+                acc15_1 = fma(vec4<f32>(a15.y), b1_1, acc15_1);
+                acc14_1 = fma(vec4<f32>(a14.z), b2_1, acc14_1);
+                acc15_1 = fma(vec4<f32>(a15.z), b2_1, acc15_1);
+                acc14_1 = fma(vec4<f32>(a14.w), b3_1, acc14_1);
+                acc15_1 = fma(vec4<f32>(a15.w), b3_1, acc15_1);
+            }
+            if (CN > 2u) {
+                acc14_2 = fma(vec4<f32>(a14.x), b0_2, acc14_2);
+                acc15_2 = fma(vec4<f32>(a15.x), b0_2, acc15_2);
+                acc14_2 = fma(vec4<f32>(a14.y), b1_2, acc14_2);
+                acc15_2 = fma(vec4<f32>(a15.y), b1_2, acc15_2);
+                acc14_2 = fma(vec4<f32>(a14.z), b2_2, acc14_2);
+                acc15_2 = fma(vec4<f32>(a15.z), b2_2, acc15_2);
+                acc14_2 = fma(vec4<f32>(a14.w), b3_2, acc14_2);
+                acc15_2 = fma(vec4<f32>(a15.w), b3_2, acc15_2);
+            }
+            if (CN > 3u) {
+                acc14_3 = fma(vec4<f32>(a14.x), b0_3, acc14_3);
+                acc15_3 = fma(vec4<f32>(a15.x), b0_3, acc15_3);
+                acc14_3 = fma(vec4<f32>(a14.y), b1_3, acc14_3);
+                acc15_3 = fma(vec4<f32>(a15.y), b1_3, acc15_3);
+                acc14_3 = fma(vec4<f32>(a14.z), b2_3, acc14_3);
+                acc15_3 = fma(vec4<f32>(a15.z), b2_3, acc15_3);
+                acc14_3 = fma(vec4<f32>(a14.w), b3_3, acc14_3);
+                acc15_3 = fma(vec4<f32>(a15.w), b3_3, acc15_3);
+            }
+            if (CN > 4u) {
+                acc14_4 = fma(vec4<f32>(a14.x), b0_4, acc14_4);
+                acc15_4 = fma(vec4<f32>(a15.x), b0_4, acc15_4);
+                acc14_4 = fma(vec4<f32>(a14.y), b1_4, acc14_4);
+                acc15_4 = fma(vec4<f32>(a15.y), b1_4, acc15_4);
+                acc14_4 = fma(vec4<f32>(a14.z), b2_4, acc14_4);
+                acc15_4 = fma(vec4<f32>(a15.z), b2_4, acc15_4);
+                acc14_4 = fma(vec4<f32>(a14.w), b3_4, acc14_4);
+                acc15_4 = fma(vec4<f32>(a15.w), b3_4, acc15_4);
+            }
+            if (CN > 5u) {
+                acc14_5 = fma(vec4<f32>(a14.x), b0_5, acc14_5);
+                acc15_5 = fma(vec4<f32>(a15.x), b0_5, acc15_5);
+                acc14_5 = fma(vec4<f32>(a14.y), b1_5, acc14_5);
+                acc15_5 = fma(vec4<f32>(a15.y), b1_5, acc15_5);
+                acc14_5 = fma(vec4<f32>(a14.z), b2_5, acc14_5);
+                acc15_5 = fma(vec4<f32>(a15.z), b2_5, acc15_5);
+                acc14_5 = fma(vec4<f32>(a14.w), b3_5, acc14_5);
+                acc15_5 = fma(vec4<f32>(a15.w), b3_5, acc15_5);
+            }
+            if (CN > 6u) {
+                acc14_6 = fma(vec4<f32>(a14.x), b0_6, acc14_6);
+                acc15_6 = fma(vec4<f32>(a15.x), b0_6, acc15_6);
+                acc14_6 = fma(vec4<f32>(a14.y), b1_6, acc14_6);
+                acc15_6 = fma(vec4<f32>(a15.y), b1_6, acc15_6);
+                acc14_6 = fma(vec4<f32>(a14.z), b2_6, acc14_6);
+                acc15_6 = fma(vec4<f32>(a15.z), b2_6, acc15_6);
+                acc14_6 = fma(vec4<f32>(a14.w), b3_6, acc14_6);
+                acc15_6 = fma(vec4<f32>(a15.w), b3_6, acc15_6);
+            }
+            if (CN > 7u) {
+                acc14_7 = fma(vec4<f32>(a14.x), b0_7, acc14_7);
+                acc15_7 = fma(vec4<f32>(a15.x), b0_7, acc15_7);
+                acc14_7 = fma(vec4<f32>(a14.y), b1_7, acc14_7);
+                acc15_7 = fma(vec4<f32>(a15.y), b1_7, acc15_7);
+                acc14_7 = fma(vec4<f32>(a14.z), b2_7, acc14_7);
+                acc15_7 = fma(vec4<f32>(a15.z), b2_7, acc15_7);
+                acc14_7 = fma(vec4<f32>(a14.w), b3_7, acc14_7);
+                acc15_7 = fma(vec4<f32>(a15.w), b3_7, acc15_7);
+            }
         }
         {
-            acc30_0 = fma(vec4<f32>(a30.x), b0_0, acc30_0);
-            acc31_0 = fma(vec4<f32>(a31.x), b0_0, acc31_0);
-            acc30_0 = fma(vec4<f32>(a30.y), b1_0, acc30_0);
-            acc31_0 = fma(vec4<f32>(a31.y), b1_0, acc31_0);
-            acc30_0 = fma(vec4<f32>(a30.z), b2_0, acc30_0);
-            acc31_0 = fma(vec4<f32>(a31.z), b2_0, acc31_0);
-            acc30_0 = fma(vec4<f32>(a30.w), b3_0, acc30_0);
-            acc31_0 = fma(vec4<f32>(a31.w), b3_0, acc31_0);
+            {
+                acc16_0 = fma(vec4<f32>(a16.x), b0_0, acc16_0);
+                acc17_0 = fma(vec4<f32>(a17.x), b0_0, acc17_0);
+                acc16_0 = fma(vec4<f32>(a16.y), b1_0, acc16_0);
+                acc17_0 = fma(vec4<f32>(a17.y), b1_0, acc17_0);
+                acc16_0 = fma(vec4<f32>(a16.z), b2_0, acc16_0);
+                acc17_0 = fma(vec4<f32>(a17.z), b2_0, acc17_0);
+                acc16_0 = fma(vec4<f32>(a16.w), b3_0, acc16_0);
+                acc17_0 = fma(vec4<f32>(a17.w), b3_0, acc17_0);
+            }
+            if (CN > 1u) {
+                acc16_1 = fma(vec4<f32>(a16.x), b0_1, acc16_1);
+                acc17_1 = fma(vec4<f32>(a17.x), b0_1, acc17_1);
+                acc16_1 = fma(vec4<f32>(a16.y), b1_1, acc16_1);
+                acc17_1 = fma(vec4<f32>(a17.y), b1_1, acc17_1);
+                acc16_1 = fma(vec4<f32>(a16.z), b2_1, acc16_1);
+                acc17_1 = fma(vec4<f32>(a17.z), b2_1, acc17_1);
+                acc16_1 = fma(vec4<f32>(a16.w), b3_1, acc16_1);
+                acc17_1 = fma(vec4<f32>(a17.w), b3_1, acc17_1);
+            }
+            if (CN > 2u) {
+                acc16_2 = fma(vec4<f32>(a16.x), b0_2, acc16_2);
+                acc17_2 = fma(vec4<f32>(a17.x), b0_2, acc17_2);
+                acc16_2 = fma(vec4<f32>(a16.y), b1_2, acc16_2);
+                acc17_2 = fma(vec4<f32>(a17.y), b1_2, acc17_2);
+                acc16_2 = fma(vec4<f32>(a16.z), b2_2, acc16_2);
+                acc17_2 = fma(vec4<f32>(a17.z), b2_2, acc17_2);
+                acc16_2 = fma(vec4<f32>(a16.w), b3_2, acc16_2);
+                acc17_2 = fma(vec4<f32>(a17.w), b3_2, acc17_2);
+            }
+            if (CN > 3u) {
+                acc16_3 = fma(vec4<f32>(a16.x), b0_3, acc16_3);
+                acc17_3 = fma(vec4<f32>(a17.x), b0_3, acc17_3);
+                acc16_3 = fma(vec4<f32>(a16.y), b1_3, acc16_3);
+                acc17_3 = fma(vec4<f32>(a17.y), b1_3, acc17_3);
+                acc16_3 = fma(vec4<f32>(a16.z), b2_3, acc16_3);
+                acc17_3 = fma(vec4<f32>(a17.z), b2_3, acc17_3);
+                acc16_3 = fma(vec4<f32>(a16.w), b3_3, acc16_3);
+                acc17_3 = fma(vec4<f32>(a17.w), b3_3, acc17_3);
+            }
+            if (CN > 4u) {
+                acc16_4 = fma(vec4<f32>(a16.x), b0_4, acc16_4);
+                acc17_4 = fma(vec4<f32>(a17.x), b0_4, acc17_4);
+                acc16_4 = fma(vec4<f32>(a16.y), b1_4, acc16_4);
+                acc17_4 = fma(vec4<f32>(a17.y), b1_4, acc17_4);
+                acc16_4 = fma(vec4<f32>(a16.z), b2_4, acc16_4);
+                acc17_4 = fma(vec4<f32>(a17.z), b2_4, acc17_4);
+                acc16_4 = fma(vec4<f32>(a16.w), b3_4, acc16_4);
+                acc17_4 = fma(vec4<f32>(a17.w), b3_4, acc17_4);
+            }
+            if (CN > 5u) {
+                acc16_5 = fma(vec4<f32>(a16.x), b0_5, acc16_5);
+                acc17_5 = fma(vec4<f32>(a17.x), b0_5, acc17_5);
+                acc16_5 = fma(vec4<f32>(a16.y), b1_5, acc16_5);
+                acc17_5 = fma(vec4<f32>(a17.y), b1_5, acc17_5);
+                acc16_5 = fma(vec4<f32>(a16.z), b2_5, acc16_5);
+                acc17_5 = fma(vec4<f32>(a17.z), b2_5, acc17_5);
+                acc16_5 = fma(vec4<f32>(a16.w), b3_5, acc16_5);
+                acc17_5 = fma(vec4<f32>(a17.w), b3_5, acc17_5);
+            }
+            if (CN > 6u) {
+                acc16_6 = fma(vec4<f32>(a16.x), b0_6, acc16_6);
+                acc17_6 = fma(vec4<f32>(a17.x), b0_6, acc17_6);
+                acc16_6 = fma(vec4<f32>(a16.y), b1_6, acc16_6);
+                acc17_6 = fma(vec4<f32>(a17.y), b1_6, acc17_6);
+                acc16_6 = fma(vec4<f32>(a16.z), b2_6, acc16_6);
+                acc17_6 = fma(vec4<f32>(a17.z), b2_6, acc17_6);
+                acc16_6 = fma(vec4<f32>(a16.w), b3_6, acc16_6);
+                acc17_6 = fma(vec4<f32>(a17.w), b3_6, acc17_6);
+            }
+            if (CN > 7u) {
+                acc16_7 = fma(vec4<f32>(a16.x), b0_7, acc16_7);
+                acc17_7 = fma(vec4<f32>(a17.x), b0_7, acc17_7);
+                acc16_7 = fma(vec4<f32>(a16.y), b1_7, acc16_7);
+                acc17_7 = fma(vec4<f32>(a17.y), b1_7, acc17_7);
+                acc16_7 = fma(vec4<f32>(a16.z), b2_7, acc16_7);
+                acc17_7 = fma(vec4<f32>(a17.z), b2_7, acc17_7);
+                acc16_7 = fma(vec4<f32>(a16.w), b3_7, acc16_7);
+                acc17_7 = fma(vec4<f32>(a17.w), b3_7, acc17_7);
+            }
         }
-        if (CN > 1u) {
-            acc30_1 = fma(vec4<f32>(a30.x), b0_1, acc30_1);
-            acc31_1 = fma(vec4<f32>(a31.x), b0_1, acc31_1);
-            acc30_1 = fma(vec4<f32>(a30.y), b1_1, acc30_1);
-            acc31_1 = fma(vec4<f32>(a31.y), b1_1, acc31_1);
-            acc30_1 = fma(vec4<f32>(a30.z), b2_1, acc30_1);
-            acc31_1 = fma(vec4<f32>(a31.z), b2_1, acc31_1);
-            acc30_1 = fma(vec4<f32>(a30.w), b3_1, acc30_1);
-            acc31_1 = fma(vec4<f32>(a31.w), b3_1, acc31_1);
+        {
+            {
+                acc18_0 = fma(vec4<f32>(a18.x), b0_0, acc18_0);
+                acc19_0 = fma(vec4<f32>(a19.x), b0_0, acc19_0);
+                acc18_0 = fma(vec4<f32>(a18.y), b1_0, acc18_0);
+                acc19_0 = fma(vec4<f32>(a19.y), b1_0, acc19_0);
+                acc18_0 = fma(vec4<f32>(a18.z), b2_0, acc18_0);
+                acc19_0 = fma(vec4<f32>(a19.z), b2_0, acc19_0);
+                acc18_0 = fma(vec4<f32>(a18.w), b3_0, acc18_0);
+                acc19_0 = fma(vec4<f32>(a19.w), b3_0, acc19_0);
+            }
+            if (CN > 1u) {
+                acc18_1 = fma(vec4<f32>(a18.x), b0_1, acc18_1);
+                acc19_1 = fma(vec4<f32>(a19.x), b0_1, acc19_1);
+                acc18_1 = fma(vec4<f32>(a18.y), b1_1, acc18_1);
+                acc19_1 = fma(vec4<f32>(a19.y), b1_1, acc19_1);
+                acc18_1 = fma(vec4<f32>(a18.z), b2_1, acc18_1);
+                acc19_1 = fma(vec4<f32>(a19.z), b2_1, acc19_1);
+                acc18_1 = fma(vec4<f32>(a18.w), b3_1, acc18_1);
+                acc19_1 = fma(vec4<f32>(a19.w), b3_1, acc19_1);
+            }
+            if (CN > 2u) {
+                acc18_2 = fma(vec4<f32>(a18.x), b0_2, acc18_2);
+                acc19_2 = fma(vec4<f32>(a19.x), b0_2, acc19_2);
+                acc18_2 = fma(vec4<f32>(a18.y), b1_2, acc18_2);
+                acc19_2 = fma(vec4<f32>(a19.y), b1_2, acc19_2);
+                acc18_2 = fma(vec4<f32>(a18.z), b2_2, acc18_2);
+                acc19_2 = fma(vec4<f32>(a19.z), b2_2, acc19_2);
+                acc18_2 = fma(vec4<f32>(a18.w), b3_2, acc18_2);
+                acc19_2 = fma(vec4<f32>(a19.w), b3_2, acc19_2);
+            }
+            if (CN > 3u) {
+                acc18_3 = fma(vec4<f32>(a18.x), b0_3, acc18_3);
+                acc19_3 = fma(vec4<f32>(a19.x), b0_3, acc19_3);
+                acc18_3 = fma(vec4<f32>(a18.y), b1_3, acc18_3);
+                acc19_3 = fma(vec4<f32>(a19.y), b1_3, acc19_3);
+                acc18_3 = fma(vec4<f32>(a18.z), b2_3, acc18_3);
+                acc19_3 = fma(vec4<f32>(a19.z), b2_3, acc19_3);
+                acc18_3 = fma(vec4<f32>(a18.w), b3_3, acc18_3);
+                acc19_3 = fma(vec4<f32>(a19.w), b3_3, acc19_3);
+            }
+            if (CN > 4u) {
+                acc18_4 = fma(vec4<f32>(a18.x), b0_4, acc18_4);
+                acc19_4 = fma(vec4<f32>(a19.x), b0_4, acc19_4);
+                acc18_4 = fma(vec4<f32>(a18.y), b1_4, acc18_4);
+                acc19_4 = fma(vec4<f32>(a19.y), b1_4, acc19_4);
+                acc18_4 = fma(vec4<f32>(a18.z), b2_4, acc18_4);
+                acc19_4 = fma(vec4<f32>(a19.z), b2_4, acc19_4);
+                acc18_4 = fma(vec4<f32>(a18.w), b3_4, acc18_4);
+                acc19_4 = fma(vec4<f32>(a19.w), b3_4, acc19_4);
+            }
+            if (CN > 5u) {
+                acc18_5 = fma(vec4<f32>(a18.x), b0_5, acc18_5);
+                acc19_5 = fma(vec4<f32>(a19.x), b0_5, acc19_5);
+                acc18_5 = fma(vec4<f32>(a18.y), b1_5, acc18_5);
+                acc19_5 = fma(vec4<f32>(a19.y), b1_5, acc19_5);
+                acc18_5 = fma(vec4<f32>(a18.z), b2_5, acc18_5);
+                acc19_5 = fma(vec4<f32>(a19.z), b2_5, acc19_5);
+                acc18_5 = fma(vec4<f32>(a18.w), b3_5, acc18_5);
+                acc19_5 = fma(vec4<f32>(a19.w), b3_5, acc19_5);
+            }
+            if (CN > 6u) {
+                acc18_6 = fma(vec4<f32>(a18.x), b0_6, acc18_6);
+                acc19_6 = fma(vec4<f32>(a19.x), b0_6, acc19_6);
+                acc18_6 = fma(vec4<f32>(a18.y), b1_6, acc18_6);
+                acc19_6 = fma(vec4<f32>(a19.y), b1_6, acc19_6);
+                acc18_6 = fma(vec4<f32>(a18.z), b2_6, acc18_6);
+                acc19_6 = fma(vec4<f32>(a19.z), b2_6, acc19_6);
+                acc18_6 = fma(vec4<f32>(a18.w), b3_6, acc18_6);
+                acc19_6 = fma(vec4<f32>(a19.w), b3_6, acc19_6);
+            }
+            if (CN > 7u) {
+                acc18_7 = fma(vec4<f32>(a18.x), b0_7, acc18_7);
+                acc19_7 = fma(vec4<f32>(a19.x), b0_7, acc19_7);
+                acc18_7 = fma(vec4<f32>(a18.y), b1_7, acc18_7);
+                acc19_7 = fma(vec4<f32>(a19.y), b1_7, acc19_7);
+                acc18_7 = fma(vec4<f32>(a18.z), b2_7, acc18_7);
+                acc19_7 = fma(vec4<f32>(a19.z), b2_7, acc19_7);
+                acc18_7 = fma(vec4<f32>(a18.w), b3_7, acc18_7);
+                acc19_7 = fma(vec4<f32>(a19.w), b3_7, acc19_7);
+            }
         }
-        if (CN > 2u) {
-            acc30_2 = fma(vec4<f32>(a30.x), b0_2, acc30_2);
-            acc31_2 = fma(vec4<f32>(a31.x), b0_2, acc31_2);
-            acc30_2 = fma(vec4<f32>(a30.y), b1_2, acc30_2);
-            acc31_2 = fma(vec4<f32>(a31.y), b1_2, acc31_2);
-            acc30_2 = fma(vec4<f32>(a30.z), b2_2, acc30_2);
-            acc31_2 = fma(vec4<f32>(a31.z), b2_2, acc31_2);
-            acc30_2 = fma(vec4<f32>(a30.w), b3_2, acc30_2);
-            acc31_2 = fma(vec4<f32>(a31.w), b3_2, acc31_2);
+        {
+            {
+                acc20_0 = fma(vec4<f32>(a20.x), b0_0, acc20_0);
+                acc21_0 = fma(vec4<f32>(a21.x), b0_0, acc21_0);
+                acc20_0 = fma(vec4<f32>(a20.y), b1_0, acc20_0);
+                acc21_0 = fma(vec4<f32>(a21.y), b1_0, acc21_0);
+                acc20_0 = fma(vec4<f32>(a20.z), b2_0, acc20_0);
+                acc21_0 = fma(vec4<f32>(a21.z), b2_0, acc21_0);
+                acc20_0 = fma(vec4<f32>(a20.w), b3_0, acc20_0);
+                acc21_0 = fma(vec4<f32>(a21.w), b3_0, acc21_0);
+            }
+            if (CN > 1u) {
+                acc20_1 = fma(vec4<f32>(a20.x), b0_1, acc20_1);
+                acc21_1 = fma(vec4<f32>(a21.x), b0_1, acc21_1);
+                acc20_1 = fma(vec4<f32>(a20.y), b1_1, acc20_1);
+                acc21_1 = fma(vec4<f32>(a21.y), b1_1, acc21_1);
+                acc20_1 = fma(vec4<f32>(a20.z), b2_1, acc20_1);
+                acc21_1 = fma(vec4<f32>(a21.z), b2_1, acc21_1);
+                acc20_1 = fma(vec4<f32>(a20.w), b3_1, acc20_1);
+                acc21_1 = fma(vec4<f32>(a21.w), b3_1, acc21_1);
+            }
+            if (CN > 2u) {
+                acc20_2 = fma(vec4<f32>(a20.x), b0_2, acc20_2);
+                acc21_2 = fma(vec4<f32>(a21.x), b0_2, acc21_2);
+                acc20_2 = fma(vec4<f32>(a20.y), b1_2, acc20_2);
+                acc21_2 = fma(vec4<f32>(a21.y), b1_2, acc21_2);
+                acc20_2 = fma(vec4<f32>(a20.z), b2_2, acc20_2);
+                acc21_2 = fma(vec4<f32>(a21.z), b2_2, acc21_2);
+                acc20_2 = fma(vec4<f32>(a20.w), b3_2, acc20_2);
+                acc21_2 = fma(vec4<f32>(a21.w), b3_2, acc21_2);
+            }
+            if (CN > 3u) {
+                acc20_3 = fma(vec4<f32>(a20.x), b0_3, acc20_3);
+                acc21_3 = fma(vec4<f32>(a21.x), b0_3, acc21_3);
+                acc20_3 = fma(vec4<f32>(a20.y), b1_3, acc20_3);
+                acc21_3 = fma(vec4<f32>(a21.y), b1_3, acc21_3);
+                acc20_3 = fma(vec4<f32>(a20.z), b2_3, acc20_3);
+                acc21_3 = fma(vec4<f32>(a21.z), b2_3, acc21_3);
+                acc20_3 = fma(vec4<f32>(a20.w), b3_3, acc20_3);
+                acc21_3 = fma(vec4<f32>(a21.w), b3_3, acc21_3);
+            }
+            if (CN > 4u) {
+                acc20_4 = fma(vec4<f32>(a20.x), b0_4, acc20_4);
+                acc21_4 = fma(vec4<f32>(a21.x), b0_4, acc21_4);
+                acc20_4 = fma(vec4<f32>(a20.y), b1_4, acc20_4);
+                acc21_4 = fma(vec4<f32>(a21.y), b1_4, acc21_4);
+                acc20_4 = fma(vec4<f32>(a20.z), b2_4, acc20_4);
+                acc21_4 = fma(vec4<f32>(a21.z), b2_4, acc21_4);
+                acc20_4 = fma(vec4<f32>(a20.w), b3_4, acc20_4);
+                acc21_4 = fma(vec4<f32>(a21.w), b3_4, acc21_4);
+            }
+            if (CN > 5u) {
+                acc20_5 = fma(vec4<f32>(a20.x), b0_5, acc20_5);
+                acc21_5 = fma(vec4<f32>(a21.x), b0_5, acc21_5);
+                acc20_5 = fma(vec4<f32>(a20.y), b1_5, acc20_5);
+                acc21_5 = fma(vec4<f32>(a21.y), b1_5, acc21_5);
+                acc20_5 = fma(vec4<f32>(a20.z), b2_5, acc20_5);
+                acc21_5 = fma(vec4<f32>(a21.z), b2_5, acc21_5);
+                acc20_5 = fma(vec4<f32>(a20.w), b3_5, acc20_5);
+                acc21_5 = fma(vec4<f32>(a21.w), b3_5, acc21_5);
+            }
+            if (CN > 6u) {
+                acc20_6 = fma(vec4<f32>(a20.x), b0_6, acc20_6);
+                acc21_6 = fma(vec4<f32>(a21.x), b0_6, acc21_6);
+                acc20_6 = fma(vec4<f32>(a20.y), b1_6, acc20_6);
+                acc21_6 = fma(vec4<f32>(a21.y), b1_6, acc21_6);
+                acc20_6 = fma(vec4<f32>(a20.z), b2_6, acc20_6);
+                acc21_6 = fma(vec4<f32>(a21.z), b2_6, acc21_6);
+                acc20_6 = fma(vec4<f32>(a20.w), b3_6, acc20_6);
+                acc21_6 = fma(vec4<f32>(a21.w), b3_6, acc21_6);
+            }
+            if (CN > 7u) {
+                acc20_7 = fma(vec4<f32>(a20.x), b0_7, acc20_7);
+                acc21_7 = fma(vec4<f32>(a21.x), b0_7, acc21_7);
+                acc20_7 = fma(vec4<f32>(a20.y), b1_7, acc20_7);
+                acc21_7 = fma(vec4<f32>(a21.y), b1_7, acc21_7);
+                acc20_7 = fma(vec4<f32>(a20.z), b2_7, acc20_7);
+                acc21_7 = fma(vec4<f32>(a21.z), b2_7, acc21_7);
+                acc20_7 = fma(vec4<f32>(a20.w), b3_7, acc20_7);
+                acc21_7 = fma(vec4<f32>(a21.w), b3_7, acc21_7);
+            }
         }
-        if (CN > 3u) {
-            acc30_3 = fma(vec4<f32>(a30.x), b0_3, acc30_3);
-            acc31_3 = fma(vec4<f32>(a31.x), b0_3, acc31_3);
-            acc30_3 = fma(vec4<f32>(a30.y), b1_3, acc30_3);
-            acc31_3 = fma(vec4<f32>(a31.y), b1_3, acc31_3);
-            acc30_3 = fma(vec4<f32>(a30.z), b2_3, acc30_3);
-            acc31_3 = fma(vec4<f32>(a31.z), b2_3, acc31_3);
-            acc30_3 = fma(vec4<f32>(a30.w), b3_3, acc30_3);
-            acc31_3 = fma(vec4<f32>(a31.w), b3_3, acc31_3);
+        {
+            {
+                acc22_0 = fma(vec4<f32>(a22.x), b0_0, acc22_0);
+                acc23_0 = fma(vec4<f32>(a23.x), b0_0, acc23_0);
+                acc22_0 = fma(vec4<f32>(a22.y), b1_0, acc22_0);
+                acc23_0 = fma(vec4<f32>(a23.y), b1_0, acc23_0);
+                acc22_0 = fma(vec4<f32>(a22.z), b2_0, acc22_0);
+                acc23_0 = fma(vec4<f32>(a23.z), b2_0, acc23_0);
+                acc22_0 = fma(vec4<f32>(a22.w), b3_0, acc22_0);
+                acc23_0 = fma(vec4<f32>(a23.w), b3_0, acc23_0);
+            }
+            if (CN > 1u) {
+                acc22_1 = fma(vec4<f32>(a22.x), b0_1, acc22_1);
+                acc23_1 = fma(vec4<f32>(a23.x), b0_1, acc23_1);
+                acc22_1 = fma(vec4<f32>(a22.y), b1_1, acc22_1);
+                acc23_1 = fma(vec4<f32>(a23.y), b1_1, acc23_1);
+                acc22_1 = fma(vec4<f32>(a22.z), b2_1, acc22_1);
+                acc23_1 = fma(vec4<f32>(a23.z), b2_1, acc23_1);
+                acc22_1 = fma(vec4<f32>(a22.w), b3_1, acc22_1);
+                acc23_1 = fma(vec4<f32>(a23.w), b3_1, acc23_1);
+            }
+            if (CN > 2u) {
+                acc22_2 = fma(vec4<f32>(a22.x), b0_2, acc22_2);
+                acc23_2 = fma(vec4<f32>(a23.x), b0_2, acc23_2);
+                acc22_2 = fma(vec4<f32>(a22.y), b1_2, acc22_2);
+                acc23_2 = fma(vec4<f32>(a23.y), b1_2, acc23_2);
+                acc22_2 = fma(vec4<f32>(a22.z), b2_2, acc22_2);
+                acc23_2 = fma(vec4<f32>(a23.z), b2_2, acc23_2);
+                acc22_2 = fma(vec4<f32>(a22.w), b3_2, acc22_2);
+                acc23_2 = fma(vec4<f32>(a23.w), b3_2, acc23_2);
+            }
+            if (CN > 3u) {
+                acc22_3 = fma(vec4<f32>(a22.x), b0_3, acc22_3);
+                acc23_3 = fma(vec4<f32>(a23.x), b0_3, acc23_3);
+                acc22_3 = fma(vec4<f32>(a22.y), b1_3, acc22_3);
+                acc23_3 = fma(vec4<f32>(a23.y), b1_3, acc23_3);
+                acc22_3 = fma(vec4<f32>(a22.z), b2_3, acc22_3);
+                acc23_3 = fma(vec4<f32>(a23.z), b2_3, acc23_3);
+                acc22_3 = fma(vec4<f32>(a22.w), b3_3, acc22_3);
+                acc23_3 = fma(vec4<f32>(a23.w), b3_3, acc23_3);
+            }
+            if (CN > 4u) {
+                acc22_4 = fma(vec4<f32>(a22.x), b0_4, acc22_4);
+                acc23_4 = fma(vec4<f32>(a23.x), b0_4, acc23_4);
+                acc22_4 = fma(vec4<f32>(a22.y), b1_4, acc22_4);
+                acc23_4 = fma(vec4<f32>(a23.y), b1_4, acc23_4);
+                acc22_4 = fma(vec4<f32>(a22.z), b2_4, acc22_4);
+                acc23_4 = fma(vec4<f32>(a23.z), b2_4, acc23_4);
+                acc22_4 = fma(vec4<f32>(a22.w), b3_4, acc22_4);
+                acc23_4 = fma(vec4<f32>(a23.w), b3_4, acc23_4);
+            }
+            if (CN > 5u) {
+                acc22_5 = fma(vec4<f32>(a22.x), b0_5, acc22_5);
+                acc23_5 = fma(vec4<f32>(a23.x), b0_5, acc23_5);
+                acc22_5 = fma(vec4<f32>(a22.y), b1_5, acc22_5);
+                acc23_5 = fma(vec4<f32>(a23.y), b1_5, acc23_5);
+                acc22_5 = fma(vec4<f32>(a22.z), b2_5, acc22_5);
+                acc23_5 = fma(vec4<f32>(a23.z), b2_5, acc23_5);
+                acc22_5 = fma(vec4<f32>(a22.w), b3_5, acc22_5);
+                acc23_5 = fma(vec4<f32>(a23.w), b3_5, acc23_5);
+            }
+            if (CN > 6u) {
+                acc22_6 = fma(vec4<f32>(a22.x), b0_6, acc22_6);
+                acc23_6 = fma(vec4<f32>(a23.x), b0_6, acc23_6);
+                acc22_6 = fma(vec4<f32>(a22.y), b1_6, acc22_6);
+                acc23_6 = fma(vec4<f32>(a23.y), b1_6, acc23_6);
+                acc22_6 = fma(vec4<f32>(a22.z), b2_6, acc22_6);
+                acc23_6 = fma(vec4<f32>(a23.z), b2_6, acc23_6);
+                acc22_6 = fma(vec4<f32>(a22.w), b3_6, acc22_6);
+                acc23_6 = fma(vec4<f32>(a23.w), b3_6, acc23_6);
+            }
+            if (CN > 7u) {
+                acc22_7 = fma(vec4<f32>(a22.x), b0_7, acc22_7);
+                acc23_7 = fma(vec4<f32>(a23.x), b0_7, acc23_7);
+                acc22_7 = fma(vec4<f32>(a22.y), b1_7, acc22_7);
+                acc23_7 = fma(vec4<f32>(a23.y), b1_7, acc23_7);
+                acc22_7 = fma(vec4<f32>(a22.z), b2_7, acc22_7);
+                acc23_7 = fma(vec4<f32>(a23.z), b2_7, acc23_7);
+                acc22_7 = fma(vec4<f32>(a22.w), b3_7, acc22_7);
+                acc23_7 = fma(vec4<f32>(a23.w), b3_7, acc23_7);
+            }
         }
-        if (CN > 4u) {
-            acc30_4 = fma(vec4<f32>(a30.x), b0_4, acc30_4);
-            acc31_4 = fma(vec4<f32>(a31.x), b0_4, acc31_4);
-            acc30_4 = fma(vec4<f32>(a30.y), b1_4, acc30_4);
-            acc31_4 = fma(vec4<f32>(a31.y), b1_4, acc31_4);
-            acc30_4 = fma(vec4<f32>(a30.z), b2_4, acc30_4);
-            acc31_4 = fma(vec4<f32>(a31.z), b2_4, acc31_4);
-            acc30_4 = fma(vec4<f32>(a30.w), b3_4, acc30_4);
-            acc31_4 = fma(vec4<f32>(a31.w), b3_4, acc31_4);
+        {
+            {
+                acc24_0 = fma(vec4<f32>(a24.x), b0_0, acc24_0);
+                acc25_0 = fma(vec4<f32>(a25.x), b0_0, acc25_0);
+                acc24_0 = fma(vec4<f32>(a24.y), b1_0, acc24_0);
+                acc25_0 = fma(vec4<f32>(a25.y), b1_0, acc25_0);
+                acc24_0 = fma(vec4<f32>(a24.z), b2_0, acc24_0);
+                acc25_0 = fma(vec4<f32>(a25.z), b2_0, acc25_0);
+                acc24_0 = fma(vec4<f32>(a24.w), b3_0, acc24_0);
+                acc25_0 = fma(vec4<f32>(a25.w), b3_0, acc25_0);
+            }
+            if (CN > 1u) {
+                acc24_1 = fma(vec4<f32>(a24.x), b0_1, acc24_1);
+                acc25_1 = fma(vec4<f32>(a25.x), b0_1, acc25_1);
+                acc24_1 = fma(vec4<f32>(a24.y), b1_1, acc24_1);
+                acc25_1 = fma(vec4<f32>(a25.y), b1_1, acc25_1);
+                acc24_1 = fma(vec4<f32>(a24.z), b2_1, acc24_1);
+                acc25_1 = fma(vec4<f32>(a25.z), b2_1, acc25_1);
+                acc24_1 = fma(vec4<f32>(a24.w), b3_1, acc24_1);
+                acc25_1 = fma(vec4<f32>(a25.w), b3_1, acc25_1);
+            }
+            if (CN > 2u) {
+                acc24_2 = fma(vec4<f32>(a24.x), b0_2, acc24_2);
+                acc25_2 = fma(vec4<f32>(a25.x), b0_2, acc25_2);
+                acc24_2 = fma(vec4<f32>(a24.y), b1_2, acc24_2);
+                acc25_2 = fma(vec4<f32>(a25.y), b1_2, acc25_2);
+                acc24_2 = fma(vec4<f32>(a24.z), b2_2, acc24_2);
+                acc25_2 = fma(vec4<f32>(a25.z), b2_2, acc25_2);
+                acc24_2 = fma(vec4<f32>(a24.w), b3_2, acc24_2);
+                acc25_2 = fma(vec4<f32>(a25.w), b3_2, acc25_2);
+            }
+            if (CN > 3u) {
+                acc24_3 = fma(vec4<f32>(a24.x), b0_3, acc24_3);
+                acc25_3 = fma(vec4<f32>(a25.x), b0_3, acc25_3);
+                acc24_3 = fma(vec4<f32>(a24.y), b1_3, acc24_3);
+                acc25_3 = fma(vec4<f32>(a25.y), b1_3, acc25_3);
+                acc24_3 = fma(vec4<f32>(a24.z), b2_3, acc24_3);
+                acc25_3 = fma(vec4<f32>(a25.z), b2_3, acc25_3);
+                acc24_3 = fma(vec4<f32>(a24.w), b3_3, acc24_3);
+                acc25_3 = fma(vec4<f32>(a25.w), b3_3, acc25_3);
+            }
+            if (CN > 4u) {
+                acc24_4 = fma(vec4<f32>(a24.x), b0_4, acc24_4);
+                acc25_4 = fma(vec4<f32>(a25.x), b0_4, acc25_4);
+                acc24_4 = fma(vec4<f32>(a24.y), b1_4, acc24_4);
+                acc25_4 = fma(vec4<f32>(a25.y), b1_4, acc25_4);
+                acc24_4 = fma(vec4<f32>(a24.z), b2_4, acc24_4);
+                acc25_4 = fma(vec4<f32>(a25.z), b2_4, acc25_4);
+                acc24_4 = fma(vec4<f32>(a24.w), b3_4, acc24_4);
+                acc25_4 = fma(vec4<f32>(a25.w), b3_4, acc25_4);
+            }
+            if (CN > 5u) {
+                acc24_5 = fma(vec4<f32>(a24.x), b0_5, acc24_5);
+                acc25_5 = fma(vec4<f32>(a25.x), b0_5, acc25_5);
+                acc24_5 = fma(vec4<f32>(a24.y), b1_5, acc24_5);
+                acc25_5 = fma(vec4<f32>(a25.y), b1_5, acc25_5);
+                acc24_5 = fma(vec4<f32>(a24.z), b2_5, acc24_5);
+                acc25_5 = fma(vec4<f32>(a25.z), b2_5, acc25_5);
+                acc24_5 = fma(vec4<f32>(a24.w), b3_5, acc24_5);
+                acc25_5 = fma(vec4<f32>(a25.w), b3_5, acc25_5);
+            }
+            if (CN > 6u) {
+                acc24_6 = fma(vec4<f32>(a24.x), b0_6, acc24_6);
+                acc25_6 = fma(vec4<f32>(a25.x), b0_6, acc25_6);
+                acc24_6 = fma(vec4<f32>(a24.y), b1_6, acc24_6);
+                acc25_6 = fma(vec4<f32>(a25.y), b1_6, acc25_6);
+                acc24_6 = fma(vec4<f32>(a24.z), b2_6, acc24_6);
+                acc25_6 = fma(vec4<f32>(a25.z), b2_6, acc25_6);
+                acc24_6 = fma(vec4<f32>(a24.w), b3_6, acc24_6);
+                acc25_6 = fma(vec4<f32>(a25.w), b3_6, acc25_6);
+            }
+            if (CN > 7u) {
+                acc24_7 = fma(vec4<f32>(a24.x), b0_7, acc24_7);
+                acc25_7 = fma(vec4<f32>(a25.x), b0_7, acc25_7);
+                acc24_7 = fma(vec4<f32>(a24.y), b1_7, acc24_7);
+                acc25_7 = fma(vec4<f32>(a25.y), b1_7, acc25_7);
+                acc24_7 = fma(vec4<f32>(a24.z), b2_7, acc24_7);
+                acc25_7 = fma(vec4<f32>(a25.z), b2_7, acc25_7);
+                acc24_7 = fma(vec4<f32>(a24.w), b3_7, acc24_7);
+                acc25_7 = fma(vec4<f32>(a25.w), b3_7, acc25_7);
+            }
         }
-        if (CN > 5u) {
-            acc30_5 = fma(vec4<f32>(a30.x), b0_5, acc30_5);
-            acc31_5 = fma(vec4<f32>(a31.x), b0_5, acc31_5);
-            acc30_5 = fma(vec4<f32>(a30.y), b1_5, acc30_5);
-            acc31_5 = fma(vec4<f32>(a31.y), b1_5, acc31_5);
-            acc30_5 = fma(vec4<f32>(a30.z), b2_5, acc30_5);
-            acc31_5 = fma(vec4<f32>(a31.z), b2_5, acc31_5);
-            acc30_5 = fma(vec4<f32>(a30.w), b3_5, acc30_5);
-            acc31_5 = fma(vec4<f32>(a31.w), b3_5, acc31_5);
+        {
+            {
+                acc26_0 = fma(vec4<f32>(a26.x), b0_0, acc26_0);
+                acc27_0 = fma(vec4<f32>(a27.x), b0_0, acc27_0);
+                acc26_0 = fma(vec4<f32>(a26.y), b1_0, acc26_0);
+                acc27_0 = fma(vec4<f32>(a27.y), b1_0, acc27_0);
+                acc26_0 = fma(vec4<f32>(a26.z), b2_0, acc26_0);
+                acc27_0 = fma(vec4<f32>(a27.z), b2_0, acc27_0);
+                acc26_0 = fma(vec4<f32>(a26.w), b3_0, acc26_0);
+                acc27_0 = fma(vec4<f32>(a27.w), b3_0, acc27_0);
+            }
+            if (CN > 1u) {
+                acc26_1 = fma(vec4<f32>(a26.x), b0_1, acc26_1);
+                acc27_1 = fma(vec4<f32>(a27.x), b0_1, acc27_1);
+                acc26_1 = fma(vec4<f32>(a26.y), b1_1, acc26_1);
+                acc27_1 = fma(vec4<f32>(a27.y), b1_1, acc27_1);
+                acc26_1 = fma(vec4<f32>(a26.z), b2_1, acc26_1);
+                acc27_1 = fma(vec4<f32>(a27.z), b2_1, acc27_1);
+                acc26_1 = fma(vec4<f32>(a26.w), b3_1, acc26_1);
+                acc27_1 = fma(vec4<f32>(a27.w), b3_1, acc27_1);
+            }
+            if (CN > 2u) {
+                acc26_2 = fma(vec4<f32>(a26.x), b0_2, acc26_2);
+                acc27_2 = fma(vec4<f32>(a27.x), b0_2, acc27_2);
+                acc26_2 = fma(vec4<f32>(a26.y), b1_2, acc26_2);
+                acc27_2 = fma(vec4<f32>(a27.y), b1_2, acc27_2);
+                acc26_2 = fma(vec4<f32>(a26.z), b2_2, acc26_2);
+                acc27_2 = fma(vec4<f32>(a27.z), b2_2, acc27_2);
+                acc26_2 = fma(vec4<f32>(a26.w), b3_2, acc26_2);
+                acc27_2 = fma(vec4<f32>(a27.w), b3_2, acc27_2);
+            }
+            if (CN > 3u) {
+                acc26_3 = fma(vec4<f32>(a26.x), b0_3, acc26_3);
+                acc27_3 = fma(vec4<f32>(a27.x), b0_3, acc27_3);
+                acc26_3 = fma(vec4<f32>(a26.y), b1_3, acc26_3);
+                acc27_3 = fma(vec4<f32>(a27.y), b1_3, acc27_3);
+                acc26_3 = fma(vec4<f32>(a26.z), b2_3, acc26_3);
+                acc27_3 = fma(vec4<f32>(a27.z), b2_3, acc27_3);
+                acc26_3 = fma(vec4<f32>(a26.w), b3_3, acc26_3);
+                acc27_3 = fma(vec4<f32>(a27.w), b3_3, acc27_3);
+            }
+            if (CN > 4u) {
+                acc26_4 = fma(vec4<f32>(a26.x), b0_4, acc26_4);
+                acc27_4 = fma(vec4<f32>(a27.x), b0_4, acc27_4);
+                acc26_4 = fma(vec4<f32>(a26.y), b1_4, acc26_4);
+                acc27_4 = fma(vec4<f32>(a27.y), b1_4, acc27_4);
+                acc26_4 = fma(vec4<f32>(a26.z), b2_4, acc26_4);
+                acc27_4 = fma(vec4<f32>(a27.z), b2_4, acc27_4);
+                acc26_4 = fma(vec4<f32>(a26.w), b3_4, acc26_4);
+                acc27_4 = fma(vec4<f32>(a27.w), b3_4, acc27_4);
+            }
+            if (CN > 5u) {
+                acc26_5 = fma(vec4<f32>(a26.x), b0_5, acc26_5);
+                acc27_5 = fma(vec4<f32>(a27.x), b0_5, acc27_5);
+                acc26_5 = fma(vec4<f32>(a26.y), b1_5, acc26_5);
+                acc27_5 = fma(vec4<f32>(a27.y), b1_5, acc27_5);
+                acc26_5 = fma(vec4<f32>(a26.z), b2_5, acc26_5);
+                acc27_5 = fma(vec4<f32>(a27.z), b2_5, acc27_5);
+                acc26_5 = fma(vec4<f32>(a26.w), b3_5, acc26_5);
+                acc27_5 = fma(vec4<f32>(a27.w), b3_5, acc27_5);
+            }
+            if (CN > 6u) {
+                acc26_6 = fma(vec4<f32>(a26.x), b0_6, acc26_6);
+                acc27_6 = fma(vec4<f32>(a27.x), b0_6, acc27_6);
+                acc26_6 = fma(vec4<f32>(a26.y), b1_6, acc26_6);
+                acc27_6 = fma(vec4<f32>(a27.y), b1_6, acc27_6);
+                acc26_6 = fma(vec4<f32>(a26.z), b2_6, acc26_6);
+                acc27_6 = fma(vec4<f32>(a27.z), b2_6, acc27_6);
+                acc26_6 = fma(vec4<f32>(a26.w), b3_6, acc26_6);
+                acc27_6 = fma(vec4<f32>(a27.w), b3_6, acc27_6);
+            }
+            if (CN > 7u) {
+                acc26_7 = fma(vec4<f32>(a26.x), b0_7, acc26_7);
+                acc27_7 = fma(vec4<f32>(a27.x), b0_7, acc27_7);
+                acc26_7 = fma(vec4<f32>(a26.y), b1_7, acc26_7);
+                acc27_7 = fma(vec4<f32>(a27.y), b1_7, acc27_7);
+                acc26_7 = fma(vec4<f32>(a26.z), b2_7, acc26_7);
+                acc27_7 = fma(vec4<f32>(a27.z), b2_7, acc27_7);
+                acc26_7 = fma(vec4<f32>(a26.w), b3_7, acc26_7);
+                acc27_7 = fma(vec4<f32>(a27.w), b3_7, acc27_7);
+            }
         }
-        if (CN > 6u) {
-            acc30_6 = fma(vec4<f32>(a30.x), b0_6, acc30_6);
-            acc31_6 = fma(vec4<f32>(a31.x), b0_6, acc31_6);
-            acc30_6 = fma(vec4<f32>(a30.y), b1_6, acc30_6);
-            acc31_6 = fma(vec4<f32>(a31.y), b1_6, acc31_6);
-            acc30_6 = fma(vec4<f32>(a30.z), b2_6, acc30_6);
-            acc31_6 = fma(vec4<f32>(a31.z), b2_6, acc31_6);
-            acc30_6 = fma(vec4<f32>(a30.w), b3_6, acc30_6);
-            acc31_6 = fma(vec4<f32>(a31.w), b3_6, acc31_6);
+        {
+            {
+                acc28_0 = fma(vec4<f32>(a28.x), b0_0, acc28_0);
+                acc29_0 = fma(vec4<f32>(a29.x), b0_0, acc29_0);
+                acc28_0 = fma(vec4<f32>(a28.y), b1_0, acc28_0);
+                acc29_0 = fma(vec4<f32>(a29.y), b1_0, acc29_0);
+                acc28_0 = fma(vec4<f32>(a28.z), b2_0, acc28_0);
+                acc29_0 = fma(vec4<f32>(a29.z), b2_0, acc29_0);
+                acc28_0 = fma(vec4<f32>(a28.w), b3_0, acc28_0);
+                acc29_0 = fma(vec4<f32>(a29.w), b3_0, acc29_0);
+            }
+            if (CN > 1u) {
+                acc28_1 = fma(vec4<f32>(a28.x), b0_1, acc28_1);
+                acc29_1 = fma(vec4<f32>(a29.x), b0_1, acc29_1);
+                acc28_1 = fma(vec4<f32>(a28.y), b1_1, acc28_1);
+                acc29_1 = fma(vec4<f32>(a29.y), b1_1, acc29_1);
+                acc28_1 = fma(vec4<f32>(a28.z), b2_1, acc28_1);
+                acc29_1 = fma(vec4<f32>(a29.z), b2_1, acc29_1);
+                acc28_1 = fma(vec4<f32>(a28.w), b3_1, acc28_1);
+                acc29_1 = fma(vec4<f32>(a29.w), b3_1, acc29_1);
+            }
+            if (CN > 2u) {
+                acc28_2 = fma(vec4<f32>(a28.x), b0_2, acc28_2);
+                acc29_2 = fma(vec4<f32>(a29.x), b0_2, acc29_2);
+                acc28_2 = fma(vec4<f32>(a28.y), b1_2, acc28_2);
+                acc29_2 = fma(vec4<f32>(a29.y), b1_2, acc29_2);
+                acc28_2 = fma(vec4<f32>(a28.z), b2_2, acc28_2);
+                acc29_2 = fma(vec4<f32>(a29.z), b2_2, acc29_2);
+                acc28_2 = fma(vec4<f32>(a28.w), b3_2, acc28_2);
+                acc29_2 = fma(vec4<f32>(a29.w), b3_2, acc29_2);
+            }
+            if (CN > 3u) {
+                acc28_3 = fma(vec4<f32>(a28.x), b0_3, acc28_3);
+                acc29_3 = fma(vec4<f32>(a29.x), b0_3, acc29_3);
+                acc28_3 = fma(vec4<f32>(a28.y), b1_3, acc28_3);
+                acc29_3 = fma(vec4<f32>(a29.y), b1_3, acc29_3);
+                acc28_3 = fma(vec4<f32>(a28.z), b2_3, acc28_3);
+                acc29_3 = fma(vec4<f32>(a29.z), b2_3, acc29_3);
+                acc28_3 = fma(vec4<f32>(a28.w), b3_3, acc28_3);
+                acc29_3 = fma(vec4<f32>(a29.w), b3_3, acc29_3);
+            }
+            if (CN > 4u) {
+                acc28_4 = fma(vec4<f32>(a28.x), b0_4, acc28_4);
+                acc29_4 = fma(vec4<f32>(a29.x), b0_4, acc29_4);
+                acc28_4 = fma(vec4<f32>(a28.y), b1_4, acc28_4);
+                acc29_4 = fma(vec4<f32>(a29.y), b1_4, acc29_4);
+                acc28_4 = fma(vec4<f32>(a28.z), b2_4, acc28_4);
+                acc29_4 = fma(vec4<f32>(a29.z), b2_4, acc29_4);
+                acc28_4 = fma(vec4<f32>(a28.w), b3_4, acc28_4);
+                acc29_4 = fma(vec4<f32>(a29.w), b3_4, acc29_4);
+            }
+            if (CN > 5u) {
+                acc28_5 = fma(vec4<f32>(a28.x), b0_5, acc28_5);
+                acc29_5 = fma(vec4<f32>(a29.x), b0_5, acc29_5);
+                acc28_5 = fma(vec4<f32>(a28.y), b1_5, acc28_5);
+                acc29_5 = fma(vec4<f32>(a29.y), b1_5, acc29_5);
+                acc28_5 = fma(vec4<f32>(a28.z), b2_5, acc28_5);
+                acc29_5 = fma(vec4<f32>(a29.z), b2_5, acc29_5);
+                acc28_5 = fma(vec4<f32>(a28.w), b3_5, acc28_5);
+                acc29_5 = fma(vec4<f32>(a29.w), b3_5, acc29_5);
+            }
+            if (CN > 6u) {
+                acc28_6 = fma(vec4<f32>(a28.x), b0_6, acc28_6);
+                acc29_6 = fma(vec4<f32>(a29.x), b0_6, acc29_6);
+                acc28_6 = fma(vec4<f32>(a28.y), b1_6, acc28_6);
+                acc29_6 = fma(vec4<f32>(a29.y), b1_6, acc29_6);
+                acc28_6 = fma(vec4<f32>(a28.z), b2_6, acc28_6);
+                acc29_6 = fma(vec4<f32>(a29.z), b2_6, acc29_6);
+                acc28_6 = fma(vec4<f32>(a28.w), b3_6, acc28_6);
+                acc29_6 = fma(vec4<f32>(a29.w), b3_6, acc29_6);
+            }
+            if (CN > 7u) {
+                acc28_7 = fma(vec4<f32>(a28.x), b0_7, acc28_7);
+                acc29_7 = fma(vec4<f32>(a29.x), b0_7, acc29_7);
+                acc28_7 = fma(vec4<f32>(a28.y), b1_7, acc28_7);
+                acc29_7 = fma(vec4<f32>(a29.y), b1_7, acc29_7);
+                acc28_7 = fma(vec4<f32>(a28.z), b2_7, acc28_7);
+                acc29_7 = fma(vec4<f32>(a29.z), b2_7, acc29_7);
+                acc28_7 = fma(vec4<f32>(a28.w), b3_7, acc28_7);
+                acc29_7 = fma(vec4<f32>(a29.w), b3_7, acc29_7);
+            }
         }
-        if (CN > 7u) {
-            acc30_7 = fma(vec4<f32>(a30.x), b0_7, acc30_7);
-            acc31_7 = fma(vec4<f32>(a31.x), b0_7, acc31_7);
-            acc30_7 = fma(vec4<f32>(a30.y), b1_7, acc30_7);
-            acc31_7 = fma(vec4<f32>(a31.y), b1_7, acc31_7);
-            acc30_7 = fma(vec4<f32>(a30.z), b2_7, acc30_7);
-            acc31_7 = fma(vec4<f32>(a31.z), b2_7, acc31_7);
-            acc30_7 = fma(vec4<f32>(a30.w), b3_7, acc30_7);
-            acc31_7 = fma(vec4<f32>(a31.w), b3_7, acc31_7);
+        {
+            {
+                acc30_0 = fma(vec4<f32>(a30.x), b0_0, acc30_0);
+                acc31_0 = fma(vec4<f32>(a31.x), b0_0, acc31_0);
+                acc30_0 = fma(vec4<f32>(a30.y), b1_0, acc30_0);
+                acc31_0 = fma(vec4<f32>(a31.y), b1_0, acc31_0);
+                acc30_0 = fma(vec4<f32>(a30.z), b2_0, acc30_0);
+                acc31_0 = fma(vec4<f32>(a31.z), b2_0, acc31_0);
+                acc30_0 = fma(vec4<f32>(a30.w), b3_0, acc30_0);
+                acc31_0 = fma(vec4<f32>(a31.w), b3_0, acc31_0);
+            }
+            if (CN > 1u) {
+                acc30_1 = fma(vec4<f32>(a30.x), b0_1, acc30_1);
+                acc31_1 = fma(vec4<f32>(a31.x), b0_1, acc31_1);
+                acc30_1 = fma(vec4<f32>(a30.y), b1_1, acc30_1);
+                acc31_1 = fma(vec4<f32>(a31.y), b1_1, acc31_1);
+                acc30_1 = fma(vec4<f32>(a30.z), b2_1, acc30_1);
+                acc31_1 = fma(vec4<f32>(a31.z), b2_1, acc31_1);
+                acc30_1 = fma(vec4<f32>(a30.w), b3_1, acc30_1);
+                acc31_1 = fma(vec4<f32>(a31.w), b3_1, acc31_1);
+            }
+            if (CN > 2u) {
+                acc30_2 = fma(vec4<f32>(a30.x), b0_2, acc30_2);
+                acc31_2 = fma(vec4<f32>(a31.x), b0_2, acc31_2);
+                acc30_2 = fma(vec4<f32>(a30.y), b1_2, acc30_2);
+                acc31_2 = fma(vec4<f32>(a31.y), b1_2, acc31_2);
+                acc30_2 = fma(vec4<f32>(a30.z), b2_2, acc30_2);
+                acc31_2 = fma(vec4<f32>(a31.z), b2_2, acc31_2);
+                acc30_2 = fma(vec4<f32>(a30.w), b3_2, acc30_2);
+                acc31_2 = fma(vec4<f32>(a31.w), b3_2, acc31_2);
+            }
+            if (CN > 3u) {
+                acc30_3 = fma(vec4<f32>(a30.x), b0_3, acc30_3);
+                acc31_3 = fma(vec4<f32>(a31.x), b0_3, acc31_3);
+                acc30_3 = fma(vec4<f32>(a30.y), b1_3, acc30_3);
+                acc31_3 = fma(vec4<f32>(a31.y), b1_3, acc31_3);
+                acc30_3 = fma(vec4<f32>(a30.z), b2_3, acc30_3);
+                acc31_3 = fma(vec4<f32>(a31.z), b2_3, acc31_3);
+                acc30_3 = fma(vec4<f32>(a30.w), b3_3, acc30_3);
+                acc31_3 = fma(vec4<f32>(a31.w), b3_3, acc31_3);
+            }
+            if (CN > 4u) {
+                acc30_4 = fma(vec4<f32>(a30.x), b0_4, acc30_4);
+                acc31_4 = fma(vec4<f32>(a31.x), b0_4, acc31_4);
+                acc30_4 = fma(vec4<f32>(a30.y), b1_4, acc30_4);
+                acc31_4 = fma(vec4<f32>(a31.y), b1_4, acc31_4);
+                acc30_4 = fma(vec4<f32>(a30.z), b2_4, acc30_4);
+                acc31_4 = fma(vec4<f32>(a31.z), b2_4, acc31_4);
+                acc30_4 = fma(vec4<f32>(a30.w), b3_4, acc30_4);
+                acc31_4 = fma(vec4<f32>(a31.w), b3_4, acc31_4);
+            }
+            if (CN > 5u) {
+                acc30_5 = fma(vec4<f32>(a30.x), b0_5, acc30_5);
+                acc31_5 = fma(vec4<f32>(a31.x), b0_5, acc31_5);
+                acc30_5 = fma(vec4<f32>(a30.y), b1_5, acc30_5);
+                acc31_5 = fma(vec4<f32>(a31.y), b1_5, acc31_5);
+                acc30_5 = fma(vec4<f32>(a30.z), b2_5, acc30_5);
+                acc31_5 = fma(vec4<f32>(a31.z), b2_5, acc31_5);
+                acc30_5 = fma(vec4<f32>(a30.w), b3_5, acc30_5);
+                acc31_5 = fma(vec4<f32>(a31.w), b3_5, acc31_5);
+            }
+            if (CN > 6u) {
+                acc30_6 = fma(vec4<f32>(a30.x), b0_6, acc30_6);
+                acc31_6 = fma(vec4<f32>(a31.x), b0_6, acc31_6);
+                acc30_6 = fma(vec4<f32>(a30.y), b1_6, acc30_6);
+                acc31_6 = fma(vec4<f32>(a31.y), b1_6, acc31_6);
+                acc30_6 = fma(vec4<f32>(a30.z), b2_6, acc30_6);
+                acc31_6 = fma(vec4<f32>(a31.z), b2_6, acc31_6);
+                acc30_6 = fma(vec4<f32>(a30.w), b3_6, acc30_6);
+                acc31_6 = fma(vec4<f32>(a31.w), b3_6, acc31_6);
+            }
+            if (CN > 7u) {
+                acc30_7 = fma(vec4<f32>(a30.x), b0_7, acc30_7);
+                acc31_7 = fma(vec4<f32>(a31.x), b0_7, acc31_7);
+                acc30_7 = fma(vec4<f32>(a30.y), b1_7, acc30_7);
+                acc31_7 = fma(vec4<f32>(a31.y), b1_7, acc31_7);
+                acc30_7 = fma(vec4<f32>(a30.z), b2_7, acc30_7);
+                acc31_7 = fma(vec4<f32>(a31.z), b2_7, acc31_7);
+                acc30_7 = fma(vec4<f32>(a30.w), b3_7, acc30_7);
+                acc31_7 = fma(vec4<f32>(a31.w), b3_7, acc31_7);
+            }
         }
     }
     let bb0 = bp[min(n0 + 0u, N4 - 1u)];

@@ -439,6 +439,13 @@ impl<'a> Builder<'a> {
         y
     }
 
+    /// An MBConv block's expand conv (`block.0`, 1x1 to `cexp` channels, BN folded, act).
+    fn expand(&mut self, prefix: &str, x: Fm, cexp: u32) -> Result<Fm> {
+        let p = format!("{prefix}.block.0");
+        let wb = self.conv_bn(&p, cexp, x.c, 1)?;
+        Ok(self.pointwise(&p, Stage::Backbone, x, FrameSet::Identity, wb, cexp, self.arch.act, None, None))
+    }
+
     /// Whether an MBConv block runs its depthwise and projection convs as one launch
     /// ([`DepthwiseProject`]): the subgroup family with fusion on, no SE, a 3x3 stride-1
     /// depthwise conv keeping the map's size (padding 1), a projection of at most `MAX_N4`
@@ -455,13 +462,7 @@ impl<'a> Builder<'a> {
     /// An MBConv block (expand conv, if any, as its own launch) whose depthwise and projection
     /// convs run as one launch named `block.{d}+{d+1}`, writing the projection's map.
     fn depthwise_project(&mut self, prefix: &str, x: Fm, expand: u32, cexp: u32, cout: u32) -> Result<Fm> {
-        let (din, d) = if expand != 1 {
-            let p = format!("{prefix}.block.0");
-            let wb = self.conv_bn(&p, cexp, x.c, 1)?;
-            (self.pointwise(&p, Stage::Backbone, x, FrameSet::Identity, wb, cexp, self.arch.act, None, None), 1)
-        } else {
-            (x, 0)
-        };
+        let (din, d) = if expand != 1 { (self.expand(prefix, x, cexp)?, 1) } else { (x, 0) };
         let (dname, pname) = (format!("{prefix}.block.{d}"), format!("{prefix}.block.{}", d + 1));
         let (wdb, bdb) = self.depthwise_weights(&dname, din.c, 3)?;
         let (w, b) = self.conv_bn(&pname, cout, din.c, 1)?;
@@ -493,7 +494,6 @@ impl<'a> Builder<'a> {
     }
 
     fn mbconv(&mut self, prefix: &str, x: Fm, expand: u32, k: u32, s: u32, cout: u32) -> Result<Fm> {
-        let act = self.arch.act;
         let cexp = x.c * expand;
         let fused = if expand != 1 && ExpandDepthwise::enabled(self.profile) {
             self.expand_depthwise(prefix, x, cexp, k, s)?
@@ -507,9 +507,7 @@ impl<'a> Builder<'a> {
         let (h, mut idx) = match fused {
             Some(y) => (y, 2),
             None if expand != 1 => {
-                let p = format!("{prefix}.block.0");
-                let wb = self.conv_bn(&p, cexp, x.c, 1)?;
-                let e = self.pointwise(&p, Stage::Backbone, x, FrameSet::Identity, wb, cexp, act, None, None);
+                let e = self.expand(prefix, x, cexp)?;
                 (self.depthwise(&format!("{prefix}.block.1"), e, k, s)?, 2)
             }
             None => (self.depthwise(&format!("{prefix}.block.0"), x, k, s)?, 1),

@@ -415,7 +415,7 @@ impl KernelProfile {
                 // fewest blocks of at most 8, split evenly (at least 4), so that a 10-wide map
                 // takes 2 x 5 pixels instead of 2 x 8 and a 19-wide one 3 x 7 instead of 3 x 8:
                 // on lavapipe the pixels past the edge cost their loads and FMAs like real ones.
-                let rm = knob.unwrap_or_else(|| ceil_div(wo.max(1), ceil_div(wo.max(1), 8)).max(4));
+                let rm = knob.unwrap_or_else(|| even_blocks(wo, 8).max(4));
                 Variant::SubgroupBlocked { rm, cn: env_choice("GATED_SSD_DW_RY", &[1, 2, 4]).unwrap_or(4) }
             }
             KernelProfile::RegisterBlocked | KernelProfile::RegisterBlockedSubgroup => {
@@ -431,8 +431,14 @@ impl KernelProfile {
 /// fewer blocks save loads; even splits keep the FMAs on columns that exist
 /// (docs/PERFORMANCE.md, "16-column 1x1 blocks" and "16-column dense blocks").
 pub fn subgroup_columns(n4: u32) -> u32 {
-    let n4 = n4.max(1);
-    ceil_div(n4, ceil_div(n4, 16))
+    even_blocks(n4, 16)
+}
+
+/// The size of each of the fewest blocks of at most `most` that cover `n` (at least 1), split
+/// as evenly as they can be.
+fn even_blocks(n: u32, most: u32) -> u32 {
+    let n = n.max(1);
+    ceil_div(n, ceil_div(n, most))
 }
 
 /// Tuning knob `GATED_SSD_RB=rm,cn` (rm 4|8, cn 1|2|4|8): one block for every 1x1 and dense

@@ -123,19 +123,20 @@ def fma_block(a, bname, acc_r, cn_guard=True, max_cn=MAX_CN):
 ROW_GROUP = 2
 
 
-def fma_rows(load, acc_prefix, mc):
+def fma_rows(load, acc_prefix, mc, nrows=MAX_RM, row_guard=guard_r):
     """The k step of a register-blocked GEMM, rows in groups of ROW_GROUP: `load(r)` is row r's
-    `let a{r} = ...;` line; acc{r}_c += a{r}.x*b0_c + ... + a{r}.w*b3_c, the rows of a group
-    taking each weight vector in turn. Rows past 4 are behind `RM > r` (RM is 4 or 8)."""
+    `let a{r} = ...;` line (None: the a{r} are there already); acc{r}_c += a{r}.x*b0_c + ... +
+    a{r}.w*b3_c, the rows of a group taking each weight vector in turn. `row_guard(r0)` is a
+    group's condition (default: rows past 4 behind `RM > r`, RM is 4 or 8; None: always)."""
     out = []
-    for r0 in range(0, MAX_RM, ROW_GROUP):
-        rows = range(r0, r0 + ROW_GROUP)
-        body = [load(r) for r in rows]
+    for r0 in range(0, nrows, ROW_GROUP):
+        rows = range(r0, min(r0 + ROW_GROUP, nrows))
+        body = [load(r) for r in rows] if load else []
         for c in range(mc):
             lines = [f"{acc_prefix}{r}_{c} = fma(vec4<f32>(a{r}.{comp}), b{j}_{c}, {acc_prefix}{r}_{c});"
                      for j, comp in enumerate("xyzw") for r in rows]
             body += wrap(guard_c(c), lines, 0)
-        out += wrap(guard_r(r0), body, 0)
+        out += wrap(row_guard(r0), body, 0)
     return out
 
 
@@ -1014,7 +1015,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         L.append("        " + " ".join(f"let a{j * rx + p} = act(d{j}_{p});" for p in range(rx)))
     L.append("        let wr = c4 * 4u * N4;")
     L += [l.replace("= w[", "= wp[") for l in sg_weights("N4", 8, max_cn)]
-    L += ["        " + l for l in fma_row_pairs(len(rows), max_cn)]
+    L += ["        " + l for l in fma_rows(None, "acc", max_cn, nrows=len(rows), row_guard=lambda r0: None)]
     L.append("    }")
     for c in range(max_cn):
         L.append(f"    let bb{c} = bp[min(n0 + {c}u, N4 - 1u)];")
@@ -1030,16 +1031,6 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         L.append("    }")
     L.append("}")
     return "\n".join(L) + "\n"
-
-def fma_row_pairs(nrows, mc):
-    """fma_rows for `nrows` rows held as a{r} (any count, in pairs)."""
-    out = []
-    for r0 in range(0, nrows, 2):
-        rws = range(r0, r0 + 2)
-        for c in range(mc):
-            lines = [f"acc{r}_{c} = fma(vec4<f32>(a{r}.{comp}), b{j}_{c}, acc{r}_{c});" for j, comp in enumerate("xyzw") for r in rws]
-            out += wrap(guard_c(c), lines, 0)
-    return out
 
 
 def dw_row():
