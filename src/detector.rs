@@ -218,7 +218,7 @@ impl Detector {
             None => f16_from_env()?,
         };
         let maps = if f16_requested && ctx.report().f16 { Dtype::F16 } else { Dtype::F32 };
-        let graph = model::build_stored(wf, profile, maps)?;
+        let graph = model::build_for(wf, profile, maps, ctx.report().subgroups)?;
         let threshold = opts.gate_threshold.or(graph.info.gate_threshold).unwrap_or(0.5);
         check_unit("gate_threshold", threshold)?;
         check_unit("score_threshold", opts.postprocess.score_threshold)?;

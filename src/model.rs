@@ -150,6 +150,8 @@ struct Builder<'a> {
     profile: KernelProfile,
     /// Storage of feature maps (f16 storage: [`Dtype::F16`]).
     maps: Dtype,
+    /// The device has subgroup operations (reductions use them).
+    subgroups: bool,
     tensors: Vec<TensorDesc>,
     ops: Vec<Op>,
     weights: Vec<f32>,
@@ -414,7 +416,7 @@ impl<'a> Builder<'a> {
     /// Mean over pixels: NHWC map -> one vector per slot.
     fn pool(&mut self, name: &str, stage: Stage, x: Fm) -> usize {
         let y = self.tensor(name, pad4(x.c) as usize, false);
-        let kernel = Kernel::PoolMean(PoolMean { hw: x.h * x.w, c: x.c });
+        let kernel = Kernel::PoolMean(PoolMean::new(x.h * x.w, x.c, self.subgroups));
         self.op(name, stage, kernel, vec![Bind::Tensor(x.t), Bind::Frames(FrameSet::Identity), Bind::Tensor(y)]);
         y
     }
@@ -675,8 +677,16 @@ pub fn build_with(wf: &WeightFile, profile: KernelProfile) -> Result<Graph> {
 }
 
 /// [`build_with`], with feature maps stored as `maps` (f16 storage: [`Dtype::F16`]; gate
-/// logits, head outputs and pooled vectors stay f32).
+/// logits, head outputs and pooled vectors stay f32). Pools reduce with subgroup operations
+/// in the subgroup family, through workgroup memory otherwise ([`build_for`] decides that from
+/// the device).
 pub fn build_stored(wf: &WeightFile, profile: KernelProfile, maps: Dtype) -> Result<Graph> {
+    build_for(wf, profile, maps, profile == KernelProfile::RegisterBlockedSubgroup)
+}
+
+/// [`build_stored`] for a device that has subgroup operations (`subgroups`) or not: with them,
+/// pools reduce in subgroups ([`PoolMean::subgroups`]), in any kernel family.
+pub fn build_for(wf: &WeightFile, profile: KernelProfile, maps: Dtype, subgroups: bool) -> Result<Graph> {
     // Widths read from shapes: classes from the first classification head, gate width from
     // the gate's conv.
     let cls0 = wf.shape("head.classification_head.module_list.0.weight")?;
@@ -703,7 +713,8 @@ pub fn build_stored(wf: &WeightFile, profile: KernelProfile, maps: Dtype) -> Res
     let gate_width = gshape[0] as u32;
     let info = model_info(wf, num_classes, gate_width)?;
     let arch = arch::arch_by_name(info.arch).expect("model_info returns a known arch");
-    let mut b = Builder { wf, arch, profile, maps, tensors: Vec::new(), ops: Vec::new(), weights: Vec::new() };
+    let mut b =
+        Builder { wf, arch, profile, maps, subgroups, tensors: Vec::new(), ops: Vec::new(), weights: Vec::new() };
 
     // Preprocess: host-gathered pixels -> normalised 300x300 NHWC.
     let s = INPUT_SIZE;

@@ -483,6 +483,29 @@ fn subgroups_of_8() -> bool {
     r.subgroups && r.subgroup_sizes == (8, 8)
 }
 
+/// The pool's reductions: through workgroup memory, and by subgroup operations where the
+/// adapter has them.
+fn pool_variants() -> Vec<bool> {
+    if ctx().report().subgroups {
+        vec![false, true]
+    } else {
+        vec![false]
+    }
+}
+
+/// The real pools (gate: 10x10 x 1280; B0's squeeze-excitation: 150x150 x 32 down to 10x10 x
+/// 1152) and the edges of the subgroup reduction's 64-thread stride, in both reductions.
+#[test]
+fn pool_shapes() {
+    let mut shapes = vec![(100, 1280), (22500, 32), (5625, 144), (1444, 240), (361, 672), (100, 1152)];
+    shapes.extend([(1, 1), (1, 5), (63, 8), (64, 4), (65, 12), (127, 3), (128, 64), (129, 257)]);
+    for (i, &(hw, c)) in shapes.iter().enumerate() {
+        for subgroups in pool_variants() {
+            check_pool(&PoolMean { hw, c, subgroups }, Storage::F32, 3, 2, 1500 + i as u64);
+        }
+    }
+}
+
 /// Every GEMM-like kernel variant: the tiled one and register blocks covering rows 4 and 8
 /// and columns 1, 2, 4 and 8.
 const GEMM_VARIANTS: [Variant; 6] = [
@@ -972,7 +995,10 @@ fn conv2d_random_shapes() {
 fn pool_and_linear_random_shapes() {
     let mut rng = Rng::new(4);
     for i in 0..8u64 {
-        check_pool(&PoolMean { hw: 1 + rng.below(900), c: 1 + rng.below(300) }, Storage::F32, 3, 2, 400 + i);
+        let (hw, c) = (1 + rng.below(900), 1 + rng.below(300));
+        for subgroups in pool_variants() {
+            check_pool(&PoolMean { hw, c, subgroups }, Storage::F32, 3, 2, 400 + i);
+        }
         check_linear(
             &Linear { i: 1 + rng.below(300), o: 1 + rng.below(40), act: ACTS[rng.below(5) as usize] },
             3,
@@ -1132,7 +1158,10 @@ fn f16_storage_random_shapes() {
         for variant in gemm_variants() {
             check_conv(&Conv2d { variant, ..c.clone() }, st, 3, 2, 900 + i);
         }
-        check_pool(&PoolMean { hw: 1 + rng.below(900), c: 1 + rng.below(300) }, io[1], 3, 2, 1000 + i);
+        let (hw, c) = (1 + rng.below(900), 1 + rng.below(300));
+        for subgroups in pool_variants() {
+            check_pool(&PoolMean { hw, c, subgroups }, io[1], 3, 2, 1000 + i);
+        }
     }
     check_preprocess(
         &Preprocess { oh: 17, ow: 9, mean: [0.5, 0.25, 0.0], std: [0.5, 1.0, 2.0] },

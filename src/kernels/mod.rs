@@ -146,6 +146,12 @@ pub static CONV2D: Shader = Shader {
 };
 pub static POOL_MEAN: Shader =
     Shader { name: "pool_mean", source: include_str!("../../shaders/pool_mean.wgsl"), writable: &[false, false, true] };
+/// The same pool reduced with subgroup operations ([`PoolMean::subgroups`]).
+pub static POOL_MEAN_SG: Shader = Shader {
+    name: "pool_mean_sg",
+    source: include_str!("../../shaders/pool_mean_sg.wgsl"),
+    writable: &[false, false, true],
+};
 pub static LINEAR: Shader = Shader {
     name: "linear",
     source: include_str!("../../shaders/linear.wgsl"),
@@ -264,6 +270,7 @@ pub static ALL_SHADERS: &[&Shader] = &[
     &DEPTHWISE,
     &CONV2D,
     &POOL_MEAN,
+    &POOL_MEAN_SG,
     &LINEAR,
     &POINTWISE_RB,
     &DEPTHWISE_RB,
@@ -488,6 +495,7 @@ impl Kernel {
             Kernel::Conv2d(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) => &CONV2D_SG,
             Kernel::Conv2d(k) if k.variant != Variant::Tiled => &CONV2D_RB,
             Kernel::Conv2d(_) => &CONV2D,
+            Kernel::PoolMean(k) if k.subgroups => &POOL_MEAN_SG,
             Kernel::PoolMean(_) => &POOL_MEAN,
             Kernel::Linear(_) => &LINEAR,
             Kernel::GateCompact(_) => &GATE_COMPACT,

@@ -1,4 +1,5 @@
-//! Global average pool per frame (`shaders/pool_mean.wgsl`). Bindings: x, frames, y [slot][C4].
+//! Global average pool per frame (`shaders/pool_mean.wgsl`, or `shaders/pool_mean_sg.wgsl`
+//! where the device has subgroups). Bindings: x, frames, y [slot][C4].
 
 use super::{ceil_div, pad4};
 
@@ -8,21 +9,44 @@ pub struct PoolMean {
     pub hw: u32,
     /// Channels (padded to 4 in the buffers).
     pub c: u32,
+    /// Reduce with subgroup operations (`pool_mean_sg.wgsl`: a subgroup per channel vec4, its
+    /// lanes over the pixels, `subgroupAdd`); otherwise the workgroup-memory tree of
+    /// `pool_mean.wgsl`. Needs the `subgroups` device feature.
+    pub subgroups: bool,
 }
 
 impl PoolMean {
-    /// vec4 channels per workgroup: as many as there are, up to 64; the rest of the 256
-    /// threads split the pixels.
+    /// Environment override: `GATED_SSD_POOL_SG=0` keeps the workgroup reduction where
+    /// subgroups exist (for A/B runs).
+    pub const ENV: &'static str = "GATED_SSD_POOL_SG";
+
+    /// The pool for `hw` pixels of `c` channels on a device that has subgroups or not.
+    pub fn new(hw: u32, c: u32, device_subgroups: bool) -> Self {
+        let subgroups = device_subgroups && std::env::var(Self::ENV).as_deref() != Ok("0");
+        PoolMean { hw, c, subgroups }
+    }
+
+    /// vec4 channels per workgroup of the workgroup reduction: as many as there are, up to
+    /// 64; the rest of the 256 threads split the pixels.
     fn tc(&self) -> u32 {
         (pad4(self.c) / 4).next_power_of_two().clamp(1, 64)
     }
 
     pub fn constants(&self) -> Vec<(&'static str, f64)> {
+        let c4 = (pad4(self.c) / 4) as f64;
+        if self.subgroups {
+            return vec![("HW", self.hw as f64), ("C4", c4)];
+        }
         let tc = self.tc();
-        vec![("HW", self.hw as f64), ("C4", (pad4(self.c) / 4) as f64), ("TC", tc as f64), ("TR", (256 / tc) as f64)]
+        vec![("HW", self.hw as f64), ("C4", c4), ("TC", tc as f64), ("TR", (256 / tc) as f64)]
     }
 
     pub fn workgroups(&self) -> (u32, u32) {
+        if self.subgroups {
+            // Up to 32 channel vec4s per workgroup: 4 per subgroup of 8 lanes (lavapipe), more
+            // on wider subgroups, in the shader's grid-stride loop (so the tests run it).
+            return (ceil_div(pad4(self.c) / 4, 32), 1);
+        }
         (ceil_div(pad4(self.c) / 4, self.tc()), 1)
     }
 }
