@@ -419,11 +419,23 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
         .and_then(|r| Stats::of(if r.1.gpu.is_empty() { &r.1.wall } else { &r.1.gpu }))
         .map(|s| s.median);
     let whole_gflops = whole.map(|t| 6.0 * 2.0 * total_macs as f64 / (t * 1e-3) / 1e9);
+    // Every default batch does the same work whatever k, so the median over all of them is the
+    // steadier figure when the host has a slow spell during one case.
+    let all_default: Vec<f64> =
+        results.iter().flat_map(|r| if r.1.gpu.is_empty() { r.1.wall.clone() } else { r.1.gpu.clone() }).collect();
+    let all_gflops = Stats::of(&all_default).map(|s| 6.0 * 2.0 * total_macs as f64 / (s.median * 1e-3) / 1e9);
     if let (Some(g), Some(p)) = (whole_gflops, peak) {
         md += &format!(
             "\nWhole default network: {g:.1} GFLOP/s = {:.0} % of the measured FMA peak ({p:.1} GFLOP/s).\n",
             100.0 * g / p
         );
+        if let (Some(a), true) = (all_gflops, results.len() > 1) {
+            md += &format!(
+                "Over all {} default batches of every case: {a:.1} GFLOP/s = {:.0} % of that peak.\n",
+                all_default.len(),
+                100.0 * a / p
+            );
+        }
     }
     md += &op_table;
     // The paper's Fig. 7: gain of the gated SSD over the default, against k.
@@ -491,6 +503,7 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
             "fma_peak_gflops": peak,
             "macs_per_frame": macs,
             "whole_network_gflops": whole_gflops,
+            "whole_network_gflops_all_cases": all_gflops,
             "stages": stage_json,
             "cases": cases_json,
         });
