@@ -131,9 +131,18 @@ impl Series {
         })
     }
 
-    /// The series the table reports: GPU time when measured, else wall time.
+    /// The batch times the table reports: GPU time when measured, else wall time.
+    fn reported(&self) -> &[f64] {
+        if self.gpu.is_empty() {
+            &self.wall
+        } else {
+            &self.gpu
+        }
+    }
+
+    /// Statistics of [`Series::reported`].
     fn main(&self) -> Option<Stats> {
-        Stats::of(if self.gpu.is_empty() { &self.wall } else { &self.gpu })
+        Stats::of(self.reported())
     }
 }
 
@@ -414,16 +423,12 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
             .insert(key.to_string(), json!({"default_ms": d, "gated_k0_ms": g0, "gated_k6_ms": g6, "gflops": gflops}));
     }
     let total_macs: u64 = ["backbone", "extras+heads"].iter().filter_map(|k| macs.get(k)).sum();
-    let whole = pick(6)
-        .or(results.first())
-        .and_then(|r| Stats::of(if r.1.gpu.is_empty() { &r.1.wall } else { &r.1.gpu }))
-        .map(|s| s.median);
-    let whole_gflops = whole.map(|t| 6.0 * 2.0 * total_macs as f64 / (t * 1e-3) / 1e9);
+    let gflops_at = |ms: f64| 6.0 * 2.0 * total_macs as f64 / (ms * 1e-3) / 1e9;
+    let whole_gflops = pick(6).or(results.first()).and_then(|r| r.1.main()).map(|s| gflops_at(s.median));
     // Every default batch does the same work whatever k, so the median over all of them is the
     // steadier figure when the host has a slow spell during one case.
-    let all_default: Vec<f64> =
-        results.iter().flat_map(|r| if r.1.gpu.is_empty() { r.1.wall.clone() } else { r.1.gpu.clone() }).collect();
-    let all_gflops = Stats::of(&all_default).map(|s| 6.0 * 2.0 * total_macs as f64 / (s.median * 1e-3) / 1e9);
+    let all_default: Vec<f64> = results.iter().flat_map(|r| r.1.reported().iter().copied()).collect();
+    let all_gflops = Stats::of(&all_default).map(|s| gflops_at(s.median));
     if let (Some(g), Some(p)) = (whole_gflops, peak) {
         md += &format!(
             "\nWhole default network: {g:.1} GFLOP/s = {:.0} % of the measured FMA peak ({p:.1} GFLOP/s).\n",

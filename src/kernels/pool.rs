@@ -26,14 +26,19 @@ impl PoolMean {
         PoolMean { hw, c, subgroups }
     }
 
+    /// Channel vec4s per pixel.
+    fn c4(&self) -> u32 {
+        pad4(self.c) / 4
+    }
+
     /// vec4 channels per workgroup of the workgroup reduction: as many as there are, up to
     /// 64; the rest of the 256 threads split the pixels.
     fn tc(&self) -> u32 {
-        (pad4(self.c) / 4).next_power_of_two().clamp(1, 64)
+        self.c4().next_power_of_two().clamp(1, 64)
     }
 
     pub fn constants(&self) -> Vec<(&'static str, f64)> {
-        let c4 = (pad4(self.c) / 4) as f64;
+        let c4 = self.c4() as f64;
         if self.subgroups {
             return vec![("HW", self.hw as f64), ("C4", c4)];
         }
@@ -45,8 +50,8 @@ impl PoolMean {
         if self.subgroups {
             // Up to 32 channel vec4s per workgroup: 4 per subgroup of 8 lanes (lavapipe), more
             // on wider subgroups, in the shader's grid-stride loop (so the tests run it).
-            return (ceil_div(pad4(self.c) / 4, 32), 1);
+            return (ceil_div(self.c4(), 32), 1);
         }
-        (ceil_div(pad4(self.c) / 4, self.tc()), 1)
+        (ceil_div(self.c4(), self.tc()), 1)
     }
 }

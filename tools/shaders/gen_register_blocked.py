@@ -591,9 +591,10 @@ MAX_KS = 5
 MAX_SEG = (MAX_RX - 1) * 2 + MAX_KS  # input pixels a row segment needs at stride 2
 
 
-def dw_decls(block_overrides, ks=None, st=None):
-    """Overrides, bindings and activation of both depthwise kernels (the block sizes differ);
-    KS and STRIDE are constants where the kernel is unrolled for one pair."""
+def dw_shape(ks=None, st=None):
+    """The depthwise conv's shape overrides (maps, padding, activation), shared by the depthwise
+    kernels and the fused depthwise + projection; KS and STRIDE are constants where the kernel
+    is unrolled for one pair."""
     fixed = (f"const KS: u32 = {ks}u;\nconst STRIDE: u32 = {st}u;\n" if ks
              else "override KS: u32;\noverride STRIDE: u32;\n")
     return """override H: u32;
@@ -604,7 +605,12 @@ override WO: u32;
 """ + fixed + """override PAD_T: u32;
 override PAD_L: u32;
 override ACT: u32 = 0u;
-""" + block_overrides + """
+"""
+
+
+def dw_decls(block_overrides, ks=None, st=None):
+    """Overrides, bindings and activation of both depthwise kernels (the block sizes differ)."""
+    return dw_shape(ks, st) + block_overrides + """
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
@@ -918,8 +924,6 @@ DWP_MAX_CN = 8
 
 
 def depthwise_project_sg(ks, st, max_cn=DWP_MAX_CN):
-    rx, ry = 8, 4
-    seg = (rx - 1) * st + ks
     """dw_project_k{ks}s{st}.wgsl: the depthwise conv of an MBConv block without squeeze-excitation
     and its projection 1x1 conv in one launch, so that the depthwise map is never stored and
     read back. The 8 lanes of a subgroup take 8 blocks of RY x RX output pixels (as in
@@ -927,6 +931,8 @@ def depthwise_project_sg(ks, st, max_cn=DWP_MAX_CN):
     over the depthwise channel vec4s: per step the lanes share that vec4's taps and the
     projection weights by subgroupBroadcast, compute the depthwise values of their 32 pixels in
     registers and feed them to the GEMM (32 rows x CN columns per lane, FMAs in row pairs)."""
+    rx, ry = 8, 4
+    seg = (rx - 1) * st + ks
     L = [HEADER, f"""// Fused MBConv depthwise {ks}x{ks} (stride {st}) + projection 1x1 for blocks without squeeze-excitation,
 // for adapters whose subgroups are exactly 8 consecutive invocations (lavapipe on AVX2). The 8
 // lanes of a subgroup take 8 blocks of 4 x 8 output pixels and one block of CN output vec4s;
@@ -936,17 +942,7 @@ def depthwise_project_sg(ks, st, max_cn=DWP_MAX_CN):
 // The depthwise map is never stored. Output: the projection (no activation), + residual.
 //   d[p][c] = act(b[c] + sum_{{ky,kx}} x[f][oy*S-PT+ky][ox*S-PL+kx][c] * w[ky][kx][c])
 //   y[k][p][n] = bp[n] + sum_c d[p][c] * wp[c][n] (+ res[f][p][n]),  f = frames[k]
-override H: u32;
-override W: u32;
-override C4: u32;
-override HO: u32;
-override WO: u32;
-const KS: u32 = {ks}u;
-const STRIDE: u32 = {st}u;
-override PAD_T: u32;
-override PAD_L: u32;
-override ACT: u32 = 0u;
-override N4: u32;
+""" + dw_shape(ks, st) + """override N4: u32;
 override HAS_RES: bool = false;
 override CN: u32 = 4u;
 
