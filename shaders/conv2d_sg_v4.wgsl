@@ -41,7 +41,7 @@ override OUT_PIX: u32;
 override SPLIT: u32 = 4294967295u;  // co >= SPLIT: y[k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + co - SPLIT]
 override OUT2_OFFSET: u32 = 0u;
 override OUT2_PIX: u32 = 0u;
-override RM: u32 = 8u;      // output pixels per thread: 4 or 8
+override RM: u32 = 8u;      // output pixels per thread: 2, 4 or 8
 override CN: u32 = 2u;      // vec4 output channels per thread: 1 to 16
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
@@ -142,7 +142,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         }
         var xr2 = 0u;
         var z2 = 0.0;
-        {
+        if (RM > 2u) {
             let iy = oy2 + ky;
             let ix = ox2 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
@@ -151,7 +151,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         }
         var xr3 = 0u;
         var z3 = 0.0;
-        {
+        if (RM > 3u) {
             let iy = oy3 + ky;
             let ix = ox3 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
@@ -466,7 +466,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc1_15 = fma(vec4<f32>(a1.w), b3_15, acc1_15);
                 }
             }
-            {
+            if (RM > 2u) {
                 let a2 = vec4<f32>(x[xr2 + ci]) * z2;
                 let a3 = vec4<f32>(x[xr3 + ci]) * z3;
                 {
@@ -1149,7 +1149,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
     }
-    {
+    if (RM > 2u) {
         if (p0 + 2u < npix) {
             {
                 if (n0 + 0u < co4n) {
@@ -1233,7 +1233,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
     }
-    {
+    if (RM > 3u) {
         if (p0 + 3u < npix) {
             {
                 if (n0 + 0u < co4n) {

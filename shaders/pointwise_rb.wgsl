@@ -18,7 +18,7 @@ override N4: u32;
 override ACT: u32 = 0u;
 override HAS_SCALE: bool = false;
 override HAS_RES: bool = false;
-override RM: u32 = 8u;      // rows per thread: 4 or 8
+override RM: u32 = 8u;      // rows per thread: 2, 4 or 8
 override CN: u32 = 2u;      // vec4 columns per thread: 1, 2, 4 or 8
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
@@ -198,7 +198,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 acc1_7 = fma(vec4<f32>(a1.w), b3_7, acc1_7);
             }
         }
-        {
+        if (RM > 2u) {
             let a2 = vec4<f32>(x[xr2 + k4]) * s;
             let a3 = vec4<f32>(x[xr3 + k4]) * s;
             {
@@ -653,7 +653,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
     }
-    {
+    if (RM > 2u) {
         let m = m0 + 2u;
         if (m < M) {
             {
@@ -738,7 +738,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
     }
-    {
+    if (RM > 3u) {
         let m = m0 + 3u;
         if (m < M) {
             {

@@ -23,7 +23,7 @@ override N4: u32;
 override ACT: u32 = 0u;
 override HAS_SCALE: bool = false;
 override HAS_RES: bool = false;
-override RM: u32 = 8u;      // rows per thread: 4 or 8
+override RM: u32 = 8u;      // rows per thread: 2, 4 or 8
 override CN: u32 = 2u;      // vec4 columns per thread: 1 to 16
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
@@ -351,7 +351,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 acc1_15 = fma(vec4<f32>(a1.w), b3_15, acc1_15);
             }
         }
-        {
+        if (RM > 2u) {
             let a2 = vec4<f32>(x[xr2 + k4]) * s;
             let a3 = vec4<f32>(x[xr3 + k4]) * s;
             {
@@ -1195,7 +1195,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
     }
-    {
+    if (RM > 2u) {
         let m = m0 + 2u;
         if (m < M) {
             {
@@ -1360,7 +1360,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
     }
-    {
+    if (RM > 3u) {
         let m = m0 + 3u;
         if (m < M) {
             {

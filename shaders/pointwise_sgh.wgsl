@@ -19,7 +19,7 @@ override N8: u32;           // output channels / 8
 override ACT: u32 = 0u;
 override HAS_SCALE: bool = false;
 override HAS_RES: bool = false;
-override RM: u32 = 8u;      // rows per thread: 4 or 8
+override RM: u32 = 8u;      // rows per thread: 2, 4 or 8
 override CN: u32 = 8u;      // vec4 columns per thread: 2, 4 or 8 (pairs of them per word)
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<u32>>;
@@ -273,7 +273,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc1_7 = fma(vec4<f32>(a1.w), b3_7, acc1_7);
                 }
             }
-            {
+            if (RM > 2u) {
                 let a2 = lo(xa2) * s_lo;
                 {
                     acc2_0 = fma(vec4<f32>(a2.x), b0_0, acc2_0);
@@ -324,7 +324,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc2_7 = fma(vec4<f32>(a2.w), b3_7, acc2_7);
                 }
             }
-            {
+            if (RM > 3u) {
                 let a3 = lo(xa3) * s_lo;
                 {
                     acc3_0 = fma(vec4<f32>(a3.x), b0_0, acc3_0);
@@ -715,7 +715,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc1_7 = fma(vec4<f32>(a1.w), b3_7, acc1_7);
                 }
             }
-            {
+            if (RM > 2u) {
                 let a2 = hi(xa2) * s_hi;
                 {
                     acc2_0 = fma(vec4<f32>(a2.x), b0_0, acc2_0);
@@ -766,7 +766,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     acc2_7 = fma(vec4<f32>(a2.w), b3_7, acc2_7);
                 }
             }
-            {
+            if (RM > 3u) {
                 let a3 = hi(xa3) * s_hi;
                 {
                     acc3_0 = fma(vec4<f32>(a3.x), b0_0, acc3_0);
@@ -1146,7 +1146,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
     }
-    {
+    if (RM > 2u) {
         let m = m0 + 2u;
         if (m < M) {
             {
@@ -1203,7 +1203,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             }
         }
     }
-    {
+    if (RM > 3u) {
         let m = m0 + 3u;
         if (m < M) {
             {

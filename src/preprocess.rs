@@ -1,8 +1,8 @@
 //! Host side of preprocessing: for each output row and column of the 300x300 network input,
 //! the two source rows/columns bilinear interpolation reads and the weight of the second,
 //! exactly as `torch.nn.functional.interpolate(mode="bilinear", align_corners=False)`
-//! computes them (float32 arithmetic). The host gathers those pixels (at most 600x600 of
-//! them, whatever the image size); `shaders/preprocess.wgsl` normalises and interpolates.
+//! computes them (float32 arithmetic). The host gathers those pixels (four per output pixel,
+//! whatever the image size); `shaders/preprocess.wgsl` normalises and interpolates.
 
 use image::{DynamicImage, GenericImageView, ImageBuffer, Pixel};
 
@@ -82,19 +82,23 @@ impl<T: FrameSource + ?Sized> FrameSource for &T {
     }
 }
 
-/// Fill one frame slot: `pixels` `[2*out][2*out]` and `lambdas` (out rows, then out columns).
+/// Fill one frame slot: `pixels` `[out][out][4]` (the four source pixels of each output pixel,
+/// rows then columns: (r0, c0), (r0, c1), (r1, c0), (r1, c1)) and `lambdas` (out rows, then out
+/// columns).
 pub fn gather(img: &dyn FrameSource, out: u32, pixels: &mut [u32], lambdas: &mut [f32]) {
     let (w, h) = img.dimensions();
     let rows = axis_taps(h, out);
     let cols = axis_taps(w, out);
-    let stride = 2 * out as usize;
+    let line = 4 * out as usize;
     for (oy, r) in rows.iter().enumerate() {
-        for (a, sy) in [r.i0, r.i1].into_iter().enumerate() {
-            let line = &mut pixels[(2 * oy + a) * stride..(2 * oy + a + 1) * stride];
-            for (ox, c) in cols.iter().enumerate() {
-                line[2 * ox] = img.rgb(c.i0, sy);
-                line[2 * ox + 1] = img.rgb(c.i1, sy);
-            }
+        let dst = &mut pixels[oy * line..(oy + 1) * line];
+        for (ox, c) in cols.iter().enumerate() {
+            dst[4 * ox..4 * ox + 4].copy_from_slice(&[
+                img.rgb(c.i0, r.i0),
+                img.rgb(c.i1, r.i0),
+                img.rgb(c.i0, r.i1),
+                img.rgb(c.i1, r.i1),
+            ]);
         }
     }
     for (i, t) in rows.iter().chain(cols.iter()).enumerate() {
@@ -120,6 +124,36 @@ mod tests {
         assert!((t[0].lambda1 - 0.566_666_7).abs() < 1e-6);
         let last = t[299];
         assert_eq!((last.i0, last.i1), (638, 639));
+    }
+
+    /// An image whose "RGB" is its coordinates, to see which source pixel lands where.
+    struct Coords(u32, u32);
+    impl FrameSource for Coords {
+        fn dimensions(&self) -> (u32, u32) {
+            (self.0, self.1)
+        }
+        fn rgb(&self, x: u32, y: u32) -> u32 {
+            y << 12 | x
+        }
+    }
+
+    #[test]
+    fn gather_puts_each_output_pixels_four_sources_side_by_side() {
+        let (out, img) = (5u32, Coords(11, 7));
+        let (rows, cols) = (axis_taps(7, out), axis_taps(11, out));
+        let mut px = vec![0; 4 * (out * out) as usize];
+        let mut lam = vec![0.0; 2 * out as usize];
+        gather(&img, out, &mut px, &mut lam);
+        for oy in 0..out as usize {
+            for ox in 0..out as usize {
+                let (r, c) = (rows[oy], cols[ox]);
+                let want = [(c.i0, r.i0), (c.i1, r.i0), (c.i0, r.i1), (c.i1, r.i1)].map(|(x, y)| y << 12 | x);
+                let at = 4 * (oy * out as usize + ox);
+                assert_eq!(px[at..at + 4], want, "output pixel ({oy}, {ox})");
+            }
+        }
+        let want_lam: Vec<f32> = rows.iter().chain(cols.iter()).map(|t| t.lambda1).collect();
+        assert_eq!(lam, want_lam);
     }
 
     #[test]

@@ -451,7 +451,9 @@ fn check_preprocess(p: &Preprocess, st: Storage, slots: u32, seed: u64) {
                 let w1 = lam[k * (oh + ow) + oh + x] as f64;
                 for c in 0..3 {
                     let v = |r: usize, col: usize| {
-                        let u = px[(k * 2 * oh + r) * 2 * ow + col];
+                        // px[k][y][x][2a + b] = source pixel (row a, column b) of output (y, x).
+                        let (a, b) = (r - 2 * y, col - 2 * x);
+                        let u = px[((k * oh + y) * ow + x) * 4 + 2 * a + b];
                         ((u >> (8 * c)) & 255) as f64 / 255.0
                     };
                     let n = |v: f64| (v - p.mean[c] as f64) / p.std[c] as f64;
@@ -468,9 +470,10 @@ fn check_preprocess(p: &Preprocess, st: Storage, slots: u32, seed: u64) {
 const ACTS: [Act; 5] = [Act::None, Act::Relu, Act::Relu6, Act::Silu, Act::Sigmoid];
 
 /// Subgroup-broadcast kernels (1x1 and dense), run only where the adapter's subgroups are
-/// exactly 8 wide: blocks of 4|8 rows x 1|2|4|8 columns (the packed 1x1 kernel's) are
+/// exactly 8 wide: blocks of 2|4|8 rows x 1|2|4|8 columns (the packed 1x1 kernel's) are
 /// covered by one with the same code paths; the wider blocks of the plan are in `SG_WIDE`.
-const SUBGROUP_VARIANTS: [Variant; 5] = [
+const SUBGROUP_VARIANTS: [Variant; 6] = [
+    Variant::SubgroupBlocked { rm: 2, cn: 4 },
     Variant::SubgroupBlocked { rm: 4, cn: 1 },
     Variant::SubgroupBlocked { rm: 4, cn: 4 },
     Variant::SubgroupBlocked { rm: 8, cn: 2 },
@@ -506,10 +509,11 @@ fn pool_shapes() {
     }
 }
 
-/// Every GEMM-like kernel variant: the tiled one and register blocks covering rows 4 and 8
+/// Every GEMM-like kernel variant: the tiled one and register blocks covering rows 2, 4 and 8
 /// and columns 1, 2, 4 and 8.
-const GEMM_VARIANTS: [Variant; 6] = [
+const GEMM_VARIANTS: [Variant; 7] = [
     Variant::Tiled,
+    Variant::RegisterBlocked { rm: 2, cn: 2 },
     Variant::RegisterBlocked { rm: 4, cn: 1 },
     Variant::RegisterBlocked { rm: 4, cn: 8 },
     Variant::RegisterBlocked { rm: 8, cn: 1 },
@@ -641,8 +645,9 @@ fn pointwise_random_shapes() {
 /// Column blocks only the subgroup 1x1 and dense kernels take (up to 16 vec4 columns, any
 /// count, odd ones included: the even split of `subgroup_columns` gives e.g. 3, 5, 6, 10, 14
 /// or 15), in f32 and with f16 maps in and f32 out (the mixed storage the kernels accept).
-const SG_WIDE: [Variant; 10] = [
+const SG_WIDE: [Variant; 11] = [
     Variant::SubgroupBlocked { rm: 8, cn: 16 },
+    Variant::SubgroupBlocked { rm: 2, cn: 16 },
     Variant::SubgroupBlocked { rm: 4, cn: 16 },
     Variant::SubgroupBlocked { rm: 8, cn: 15 },
     Variant::SubgroupBlocked { rm: 4, cn: 12 },
@@ -820,6 +825,12 @@ fn subgroup_column_rule() {
         // 10x10 level in one block of 9.
         assert_eq!(sg.dense_variant(25, 512), Variant::SubgroupBlocked { rm: 4, cn: 16 });
         assert_eq!(sg.dense_variant(100, 36), Variant::SubgroupBlocked { rm: 8, cn: 9 });
+        // Maps of at most 16 pixels (extra.1.2 on 3x3, extra.2.2 on 1x1, the 1x1 before it on
+        // 3x3, the last two heads) take 2 pixels per lane.
+        assert_eq!(sg.dense_variant(9, 256), Variant::SubgroupBlocked { rm: 2, cn: 16 });
+        assert_eq!(sg.dense_variant(1, 24), Variant::SubgroupBlocked { rm: 2, cn: 6 });
+        assert_eq!(sg.pointwise_variant(9, 128), Variant::SubgroupBlocked { rm: 2, cn: 16 });
+        assert_eq!(sg.pointwise_variant(17, 128), Variant::SubgroupBlocked { rm: 4, cn: 16 });
         for p in [KernelProfile::Tiled, KernelProfile::RegisterBlocked] {
             assert_eq!(p.pointwise_variant(361, 160), p.conv_variant(361, 160), "{p:?}");
             assert_eq!(p.depthwise_variant(10), p.depthwise_variant(150), "{p:?}");
@@ -1188,7 +1199,7 @@ fn f16_packed_pointwise_random_shapes() {
             residual: i % 4 >= 2,
             ..random_pointwise(&mut rng)
         };
-        for (rm, cn) in [(4, 2), (8, 4), (8, 8), (4, 8)] {
+        for (rm, cn) in [(4, 2), (8, 4), (8, 8), (4, 8), (2, 4)] {
             let q = Pointwise { variant: Variant::SubgroupBlocked { rm, cn }, packed: true, ..p.clone() };
             assert!(q.packable(Storage::F16), "{q:?} is packable");
             check_pointwise(&q, Storage::F16, 3, 2, 1200 + i);

@@ -391,7 +391,16 @@ impl KernelProfile {
                     return Variant::RegisterBlocked { rm, cn };
                 }
                 let n4 = pad4(n) / 4;
-                let rm = if m >= 64 { 8 } else { 4 };
+                // Pixels per lane: 8, or 4 below 64 pixels, or 2 on maps of at most 16 pixels
+                // (the 3x3 and 1x1 extras and heads), where a subgroup's 32 would be mostly past
+                // the map: on lavapipe those rows still cost their loads and FMAs.
+                let rm = if m >= 64 {
+                    8
+                } else if m > 16 {
+                    4
+                } else {
+                    2
+                };
                 // Subgroup kernels load a weight block once per 8 lanes, so wider column blocks
                 // pay: each activation load then feeds 4*cn FMAs. Measured per layer on lavapipe
                 // (docs/PERFORMANCE.md, `examples/block_scan.rs`): 8 columns win from 24 channels

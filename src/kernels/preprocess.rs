@@ -1,6 +1,6 @@
 //! Normalise + bilinear resize (`shaders/preprocess.wgsl`). The host side
 //! ([`crate::preprocess`]) gathers the source pixels each output pixel reads.
-//! Bindings: px [slot][2*OH][2*OW] (RGBA8 u32), lam [slot][OH+OW] (f32), y [slot][OH][OW] (vec4).
+//! Bindings: px [slot][OH][OW][4] (RGBA8 u32: the four source pixels of an output pixel), lam [slot][OH+OW] (f32), y [slot][OH][OW] (vec4).
 
 use super::ceil_div;
 

@@ -90,7 +90,9 @@ def typed_storage(text):
 
 
 def guard_r(r):
-    return f"RM > {r}u" if r >= 4 else None
+    # Rows 0 and 1 always run (RM is 2, 4 or 8, or 4..8 for depthwise-like callers); the rest
+    # behind `RM > r`.
+    return f"RM > {r}u" if r >= 2 else None
 
 
 def guard_c(c):
@@ -127,7 +129,7 @@ def fma_rows(load, acc_prefix, mc, nrows=MAX_RM, row_guard=guard_r):
     """The k step of a register-blocked GEMM, rows in groups of ROW_GROUP: `load(r)` is row r's
     `let a{r} = ...;` line (None: the a{r} are there already); acc{r}_c += a{r}.x*b0_c + ... +
     a{r}.w*b3_c, the rows of a group taking each weight vector in turn. `row_guard(r0)` is a
-    group's condition (default: rows past 4 behind `RM > r`, RM is 4 or 8; None: always)."""
+    group's condition (default: rows past 2 behind `RM > r`, RM is 2, 4 or 8; None: always)."""
     out = []
     for r0 in range(0, nrows, ROW_GROUP):
         rows = range(r0, min(r0 + ROW_GROUP, nrows))
@@ -155,7 +157,7 @@ override N4: u32;
 override ACT: u32 = 0u;
 override HAS_SCALE: bool = false;
 override HAS_RES: bool = false;
-override RM: u32 = 8u;      // rows per thread: 4 or 8
+override RM: u32 = 8u;      // rows per thread: 2, 4 or 8
 override CN: u32 = 2u;      // vec4 columns per thread: """ + ("1 to 16" if subgroup else "1, 2, 4 or 8") + """
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
@@ -252,7 +254,7 @@ override N8: u32;           // output channels / 8
 override ACT: u32 = 0u;
 override HAS_SCALE: bool = false;
 override HAS_RES: bool = false;
-override RM: u32 = 8u;      // rows per thread: 4 or 8
+override RM: u32 = 8u;      // rows per thread: 2, 4 or 8
 override CN: u32 = 8u;      // vec4 columns per thread: 2, 4 or 8 (pairs of them per word)
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<u32>>;
@@ -523,7 +525,7 @@ override OUT_PIX: u32;
 override SPLIT: u32 = 4294967295u;  // co >= SPLIT: y[k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + co - SPLIT]
 override OUT2_OFFSET: u32 = 0u;
 override OUT2_PIX: u32 = 0u;
-override RM: u32 = 8u;      // output pixels per thread: 4 or 8
+override RM: u32 = 8u;      // output pixels per thread: 2, 4 or 8
 override CN: u32 = 2u;      // vec4 output channels per thread: """ + ("1 to 16" if subgroup else "1, 2, 4 or 8") + """
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
