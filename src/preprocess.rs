@@ -38,10 +38,29 @@ pub trait FrameSource {
     fn dimensions(&self) -> (u32, u32);
     /// RGB packed as `r | g << 8 | b << 16`.
     fn rgb(&self, x: u32, y: u32) -> u32;
+    /// `out[i] = self.rgb(xs[i], y)`. The gather reads four source pixels per network input
+    /// pixel (2.16 M for a batch of six), so sources backed by an interleaved RGB8 / RGBA8
+    /// buffer read the row directly instead of a call per pixel.
+    fn rgb_row(&self, y: u32, xs: &[u32], out: &mut [u32]) {
+        for (o, &x) in out.iter_mut().zip(xs) {
+            *o = self.rgb(x, y);
+        }
+    }
 }
 
 fn pack(p: [u8; 3]) -> u32 {
     p[0] as u32 | (p[1] as u32) << 8 | (p[2] as u32) << 16
+}
+
+/// [`FrameSource::rgb_row`] of an interleaved 8-bit buffer, `stride` bytes per pixel with R, G
+/// and B first.
+fn interleaved_row(raw: &[u8], width: u32, stride: usize, y: u32, xs: &[u32], out: &mut [u32]) {
+    let line = width as usize * stride;
+    let row = &raw[y as usize * line..][..line];
+    for (o, &x) in out.iter_mut().zip(xs) {
+        let p = &row[x as usize * stride..][..3];
+        *o = pack([p[0], p[1], p[2]]);
+    }
 }
 
 impl FrameSource for DynamicImage {
@@ -58,6 +77,17 @@ impl FrameSource for DynamicImage {
             }
         }
     }
+    fn rgb_row(&self, y: u32, xs: &[u32], out: &mut [u32]) {
+        match self {
+            DynamicImage::ImageRgb8(b) => interleaved_row(b.as_raw(), b.width(), 3, y, xs, out),
+            DynamicImage::ImageRgba8(b) => interleaved_row(b.as_raw(), b.width(), 4, y, xs, out),
+            _ => {
+                for (o, &x) in out.iter_mut().zip(xs) {
+                    *o = self.rgb(x, y);
+                }
+            }
+        }
+    }
 }
 
 impl<P, C> FrameSource for ImageBuffer<P, C>
@@ -71,6 +101,17 @@ where
     fn rgb(&self, x: u32, y: u32) -> u32 {
         pack(self.get_pixel(x, y).to_rgb().0)
     }
+    fn rgb_row(&self, y: u32, xs: &[u32], out: &mut [u32]) {
+        match (P::COLOR_MODEL, P::CHANNEL_COUNT) {
+            ("RGB", 3) => interleaved_row(self.as_raw(), self.width(), 3, y, xs, out),
+            ("RGBA", 4) => interleaved_row(self.as_raw(), self.width(), 4, y, xs, out),
+            _ => {
+                for (o, &x) in out.iter_mut().zip(xs) {
+                    *o = self.rgb(x, y);
+                }
+            }
+        }
+    }
 }
 
 impl<T: FrameSource + ?Sized> FrameSource for &T {
@@ -79,6 +120,9 @@ impl<T: FrameSource + ?Sized> FrameSource for &T {
     }
     fn rgb(&self, x: u32, y: u32) -> u32 {
         (**self).rgb(x, y)
+    }
+    fn rgb_row(&self, y: u32, xs: &[u32], out: &mut [u32]) {
+        (**self).rgb_row(y, xs, out)
     }
 }
 
@@ -89,16 +133,16 @@ pub fn gather(img: &dyn FrameSource, out: u32, pixels: &mut [u32], lambdas: &mut
     let (w, h) = img.dimensions();
     let rows = axis_taps(h, out);
     let cols = axis_taps(w, out);
+    // Each output row reads two source rows at the same 2 * out columns.
+    let xs: Vec<u32> = cols.iter().flat_map(|c| [c.i0, c.i1]).collect();
+    let (mut top, mut bottom) = (vec![0; xs.len()], vec![0; xs.len()]);
     let line = 4 * out as usize;
     for (oy, r) in rows.iter().enumerate() {
+        img.rgb_row(r.i0, &xs, &mut top);
+        img.rgb_row(r.i1, &xs, &mut bottom);
         let dst = &mut pixels[oy * line..(oy + 1) * line];
-        for (ox, c) in cols.iter().enumerate() {
-            dst[4 * ox..4 * ox + 4].copy_from_slice(&[
-                img.rgb(c.i0, r.i0),
-                img.rgb(c.i1, r.i0),
-                img.rgb(c.i0, r.i1),
-                img.rgb(c.i1, r.i1),
-            ]);
+        for (ox, d) in dst.chunks_exact_mut(4).enumerate() {
+            d.copy_from_slice(&[top[2 * ox], top[2 * ox + 1], bottom[2 * ox], bottom[2 * ox + 1]]);
         }
     }
     for (i, t) in rows.iter().chain(cols.iter()).enumerate() {
@@ -144,9 +188,8 @@ mod tests {
         let mut px = vec![0; 4 * (out * out) as usize];
         let mut lam = vec![0.0; 2 * out as usize];
         gather(&img, out, &mut px, &mut lam);
-        for oy in 0..out as usize {
-            for ox in 0..out as usize {
-                let (r, c) = (rows[oy], cols[ox]);
+        for (oy, r) in rows.iter().enumerate() {
+            for (ox, c) in cols.iter().enumerate() {
                 let want = [(c.i0, r.i0), (c.i1, r.i0), (c.i0, r.i1), (c.i1, r.i1)].map(|(x, y)| y << 12 | x);
                 let at = 4 * (oy * out as usize + ox);
                 assert_eq!(px[at..at + 4], want, "output pixel ({oy}, {ox})");
@@ -154,6 +197,31 @@ mod tests {
         }
         let want_lam: Vec<f32> = rows.iter().chain(cols.iter()).map(|t| t.lambda1).collect();
         assert_eq!(lam, want_lam);
+    }
+
+    /// The row reads of every source type give what the per-pixel `rgb` gives (which goes
+    /// through `image`'s own pixel access).
+    #[test]
+    fn row_reads_match_per_pixel_reads() {
+        let rgb = image::RgbImage::from_fn(13, 5, |x, y| image::Rgb([x as u8 * 7, y as u8 * 31, (x + y) as u8]));
+        let rgba = image::RgbaImage::from_fn(13, 5, |x, y| image::Rgba([x as u8, y as u8 * 3, 200, (x * y) as u8]));
+        let luma = image::GrayImage::from_fn(13, 5, |x, y| image::Luma([(x * 11 + y) as u8]));
+        let sources: Vec<Box<dyn FrameSource>> = vec![
+            Box::new(rgb.clone()),
+            Box::new(rgba.clone()),
+            Box::new(luma.clone()),
+            Box::new(DynamicImage::ImageRgb8(rgb)),
+            Box::new(DynamicImage::ImageRgba8(rgba)),
+            Box::new(DynamicImage::ImageLuma8(luma)),
+        ];
+        let xs = [0, 12, 3, 3, 7];
+        for (i, src) in sources.iter().enumerate() {
+            for y in 0..5 {
+                let mut out = [0; 5];
+                src.rgb_row(y, &xs, &mut out);
+                assert_eq!(out, xs.map(|x| src.rgb(x, y)), "source {i}, row {y}");
+            }
+        }
     }
 
     #[test]
