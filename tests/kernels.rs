@@ -338,8 +338,8 @@ fn check_conv(p: &Conv2d, st: Storage, frames: u32, slots: u32, seed: u64) {
     )
     .expect("conv2d runs");
     let mut e = Expect::zeros(out_len);
-    for k in 0..slots as usize {
-        let f = fl[k] as usize;
+    for (k, &f) in fl.iter().enumerate().take(slots as usize) {
+        let f = f as usize;
         for oy in 0..ho {
             for ox in 0..wo {
                 for co in 0..p.co as usize {

@@ -85,3 +85,31 @@ fn f16_storage_variants_validate() {
     let linear = ALL_SHADERS.iter().find(|s| s.name == "linear").expect("linear shader");
     assert!(linear.source_for(Storage::F16).is_err());
 }
+
+/// Accumulator blocks `acc{row}_{column}` a generated shader declares: (rows, columns).
+fn accumulator_block(shader: &str) -> (u32, u32) {
+    let src = ALL_SHADERS.iter().find(|s| s.name == shader).unwrap_or_else(|| panic!("no shader {shader}")).source;
+    let (mut rows, mut cols) = (0, 0);
+    for decl in src.split("var acc").skip(1) {
+        let name: String = decl.chars().take_while(|c| c.is_ascii_digit() || *c == '_').collect();
+        if let Some((r, c)) = name.split_once('_') {
+            rows = rows.max(r.parse::<u32>().unwrap() + 1);
+            cols = cols.max(c.parse::<u32>().unwrap() + 1);
+        }
+    }
+    (rows, cols)
+}
+
+/// The block limits the host plans with are the ones `tools/shaders/gen_register_blocked.py`
+/// wrote into the shaders (they are kept equal by hand on both sides): the fused depthwise +
+/// projection kernel's column block, the subgroup 1x1 and dense kernels' 16 columns
+/// (`subgroup_columns`) and their 8 rows.
+#[test]
+fn host_block_limits_match_the_generated_shaders() {
+    use gated_ssd::kernels::{subgroup_columns, DepthwiseProject};
+    assert_eq!(accumulator_block("dw_project_k3s1"), (32, DepthwiseProject::MAX_N4));
+    let widest = (1..=512).map(subgroup_columns).max().unwrap();
+    for shader in ["pointwise_sg", "conv2d_sg", "conv2d_sg_v4"] {
+        assert_eq!(accumulator_block(shader), (8, widest), "{shader}");
+    }
+}

@@ -344,12 +344,12 @@ fn bad_frames_are_named_and_fail() {
 
     // A sequence whose cameras have different frame counts.
     let seq = dir.join("seq");
-    for c in 0..6 {
+    for (c, frame) in frames.iter().enumerate().take(6) {
         let d = seq.join(format!("cam{c}"));
         std::fs::create_dir_all(&d).unwrap();
-        std::fs::copy(&frames[c], d.join("0.jpg")).unwrap();
+        std::fs::copy(frame, d.join("0.jpg")).unwrap();
         if c != 4 {
-            std::fs::copy(&frames[c], d.join("1.jpg")).unwrap();
+            std::fs::copy(frame, d.join("1.jpg")).unwrap();
         }
     }
     let mut a = w.clone();

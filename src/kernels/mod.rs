@@ -463,7 +463,7 @@ fn rb_override() -> Option<(u32, u32)> {
     let v = std::env::var("GATED_SSD_RB").ok()?;
     let (a, b) = v.split_once(',')?;
     let (rm, cn) = (a.trim().parse().ok()?, b.trim().parse().ok()?);
-    (matches!(rm, 4 | 8) && matches!(cn, 1 | 2 | 4 | 8)).then_some((rm, cn))
+    (matches!(rm, 2 | 4 | 8) && matches!(cn, 1 | 2 | 4 | 8)).then_some((rm, cn))
 }
 
 /// A tuning knob: the value of environment variable `name` when it is one of `allowed`.
