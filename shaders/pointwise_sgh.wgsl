@@ -120,8 +120,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         }
         let xa0 = x[xr0 + k8];
         let xa1 = x[xr1 + k8];
-        let xa2 = x[xr2 + k8];
-        let xa3 = x[xr3 + k8];
+        var xa2 = vec4<u32>(0u);
+        if (RM > 2u) {
+            xa2 = x[xr2 + k8];
+        }
+        var xa3 = vec4<u32>(0u);
+        if (RM > 3u) {
+            xa3 = x[xr3 + k8];
+        }
         var xa4 = vec4<u32>(0u);
         if (RM > 4u) {
             xa4 = x[xr4 + k8];

@@ -92,7 +92,7 @@ impl FrameSource for DynamicImage {
 
 impl<P, C> FrameSource for ImageBuffer<P, C>
 where
-    P: Pixel<Subpixel = u8>,
+    P: Pixel<Subpixel = u8> + 'static,
     C: std::ops::Deref<Target = [u8]>,
 {
     fn dimensions(&self) -> (u32, u32) {
@@ -102,13 +102,17 @@ where
         pack(self.get_pixel(x, y).to_rgb().0)
     }
     fn rgb_row(&self, y: u32, xs: &[u32], out: &mut [u32]) {
-        match (P::COLOR_MODEL, P::CHANNEL_COUNT) {
-            ("RGB", 3) => interleaved_row(self.as_raw(), self.width(), 3, y, xs, out),
-            ("RGBA", 4) => interleaved_row(self.as_raw(), self.width(), 4, y, xs, out),
-            _ => {
-                for (o, &x) in out.iter_mut().zip(xs) {
-                    *o = self.rgb(x, y);
-                }
+        // The image crate's own RGB8 / RGBA8 pixels only: `Pixel` is open to other types,
+        // whose layout or `to_rgb` may differ.
+        use std::any::TypeId;
+        let p = TypeId::of::<P>();
+        if p == TypeId::of::<image::Rgb<u8>>() {
+            interleaved_row(self.as_raw(), self.width(), 3, y, xs, out)
+        } else if p == TypeId::of::<image::Rgba<u8>>() {
+            interleaved_row(self.as_raw(), self.width(), 4, y, xs, out)
+        } else {
+            for (o, &x) in out.iter_mut().zip(xs) {
+                *o = self.rgb(x, y);
             }
         }
     }
@@ -206,7 +210,12 @@ mod tests {
         let rgb = image::RgbImage::from_fn(13, 5, |x, y| image::Rgb([x as u8 * 7, y as u8 * 31, (x + y) as u8]));
         let rgba = image::RgbaImage::from_fn(13, 5, |x, y| image::Rgba([x as u8, y as u8 * 3, 200, (x * y) as u8]));
         let luma = image::GrayImage::from_fn(13, 5, |x, y| image::Luma([(x * 11 + y) as u8]));
+        // A buffer over a container longer than its pixels (allowed by `from_raw`).
+        let mut raw = rgb.as_raw().clone();
+        raw.extend([1, 2, 3, 4, 5]);
+        let longer = image::RgbImage::from_raw(13, 5, raw).unwrap();
         let sources: Vec<Box<dyn FrameSource>> = vec![
+            Box::new(longer),
             Box::new(rgb.clone()),
             Box::new(rgba.clone()),
             Box::new(luma.clone()),

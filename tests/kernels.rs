@@ -831,6 +831,8 @@ fn subgroup_column_rule() {
         assert_eq!(sg.dense_variant(1, 24), Variant::SubgroupBlocked { rm: 2, cn: 6 });
         assert_eq!(sg.pointwise_variant(9, 128), Variant::SubgroupBlocked { rm: 2, cn: 16 });
         assert_eq!(sg.pointwise_variant(17, 128), Variant::SubgroupBlocked { rm: 4, cn: 16 });
+        // The plain family loads its weights per thread: it keeps 4 pixels there.
+        assert_eq!(KernelProfile::RegisterBlocked.conv_variant(9, 256), Variant::RegisterBlocked { rm: 4, cn: 2 });
         for p in [KernelProfile::Tiled, KernelProfile::RegisterBlocked] {
             assert_eq!(p.pointwise_variant(361, 160), p.conv_variant(361, 160), "{p:?}");
             assert_eq!(p.depthwise_variant(10), p.depthwise_variant(150), "{p:?}");

@@ -103,7 +103,7 @@ fn accumulator_block(shader: &str) -> (u32, u32) {
 /// The block limits the host plans with are the ones `tools/shaders/gen_register_blocked.py`
 /// wrote into the shaders (they are kept equal by hand on both sides): the fused depthwise +
 /// projection kernel's column block, the subgroup 1x1 and dense kernels' 16 columns
-/// (`subgroup_columns`) and their 8 rows.
+/// (`subgroup_columns`) and their 8 rows, and the 8 x 8 of the other blocked kernels.
 #[test]
 fn host_block_limits_match_the_generated_shaders() {
     use gated_ssd::kernels::{subgroup_columns, DepthwiseProject};
@@ -111,5 +111,23 @@ fn host_block_limits_match_the_generated_shaders() {
     let widest = (1..=512).map(subgroup_columns).max().unwrap();
     for shader in ["pointwise_sg", "conv2d_sg", "conv2d_sg_v4"] {
         assert_eq!(accumulator_block(shader), (8, widest), "{shader}");
+    }
+    // The plain blocked kernels and the packed 1x1 kernel: 8 x 8 (`blocked`, `packable`).
+    for shader in ["pointwise_rb", "conv2d_rb", "pointwise_sgh"] {
+        assert_eq!(accumulator_block(shader), (8, 8), "{shader}");
+    }
+}
+
+/// The generated 1x1 and dense kernels run rows 0 and 1 always and every later row behind
+/// `RM > r` (RM is 2, 4 or 8). The kernel tests could not see a missing guard: a row past RM
+/// recomputes and rewrites the next thread's pixel with the same value.
+#[test]
+fn gemm_rows_past_rm_are_guarded() {
+    for shader in ["pointwise_rb", "pointwise_sg", "pointwise_sgh", "conv2d_rb", "conv2d_sg", "conv2d_sg_v4"] {
+        let src = ALL_SHADERS.iter().find(|s| s.name == shader).unwrap().source;
+        assert!(!src.contains("RM > 1u") && !src.contains("RM > 0u"), "{shader}: rows 0 and 1 are guarded");
+        for r in 2..8 {
+            assert!(src.contains(&format!("if (RM > {r}u)")), "{shader}: no guard for row {r}");
+        }
     }
 }

@@ -391,12 +391,14 @@ impl KernelProfile {
                     return Variant::RegisterBlocked { rm, cn };
                 }
                 let n4 = pad4(n) / 4;
-                // Pixels per lane: 8, or 4 below 64 pixels, or 2 on maps of at most 16 pixels
-                // (the 3x3 and 1x1 extras and heads), where a subgroup's 32 would be mostly past
-                // the map: on lavapipe those rows still cost their loads and FMAs.
+                // Pixels per lane: 8, or 4 below 64 pixels; in the subgroup family 2 on maps of
+                // at most 16 pixels (the 3x3 and 1x1 extras and heads), where a subgroup's 32
+                // would be mostly past the map: on lavapipe those rows still cost their loads
+                // and FMAs, while the weight loads, shared by the subgroup, stay the same. (The
+                // plain family loads its own weights per thread, so fewer rows would cost it.)
                 let rm = if m >= 64 {
                     8
-                } else if m > 16 {
+                } else if m > 16 || self != KernelProfile::RegisterBlockedSubgroup {
                     4
                 } else {
                     2
@@ -457,7 +459,7 @@ fn even_blocks(n: u32, most: u32) -> u32 {
     ceil_div(n, ceil_div(n, most))
 }
 
-/// Tuning knob `GATED_SSD_RB=rm,cn` (rm 4|8, cn 1|2|4|8): one block for every 1x1 and dense
+/// Tuning knob `GATED_SSD_RB=rm,cn` (rm 2|4|8, cn 1|2|4|8): one block for every 1x1 and dense
 /// layer; any other value is ignored.
 fn rb_override() -> Option<(u32, u32)> {
     let v = std::env::var("GATED_SSD_RB").ok()?;

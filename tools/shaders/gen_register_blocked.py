@@ -90,8 +90,7 @@ def typed_storage(text):
 
 
 def guard_r(r):
-    # Rows 0 and 1 always run (RM is 2, 4 or 8, or 4..8 for depthwise-like callers); the rest
-    # behind `RM > r`.
+    # Rows 0 and 1 always run (RM is 2, 4 or 8); the rest behind `RM > r`.
     return f"RM > {r}u" if r >= 2 else None
 
 
@@ -306,7 +305,7 @@ def pointwise_sg_packed():
     L.append("            s_hi = scale[k * 2u * K8 + 2u * k8 + 1u];")
     L.append("        }")
     for r in range(MAX_RM):
-        if r < 4:
+        if guard_r(r) is None:
             L.append(f"        let xa{r} = x[xr{r} + k8];")
         else:
             L.append(f"        var xa{r} = vec4<u32>(0u);")
