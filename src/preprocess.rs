@@ -42,9 +42,15 @@ pub trait FrameSource {
     /// pixel (2.16 M for a batch of six), so sources backed by an interleaved RGB8 / RGBA8
     /// buffer read the row directly instead of a call per pixel.
     fn rgb_row(&self, y: u32, xs: &[u32], out: &mut [u32]) {
-        for (o, &x) in out.iter_mut().zip(xs) {
-            *o = self.rgb(x, y);
-        }
+        per_pixel_row(self, y, xs, out)
+    }
+}
+
+/// [`FrameSource::rgb_row`] by one `rgb` call per pixel: the default, and what the sources
+/// with a fast path fall back to for other pixel formats.
+fn per_pixel_row<S: FrameSource + ?Sized>(src: &S, y: u32, xs: &[u32], out: &mut [u32]) {
+    for (o, &x) in out.iter_mut().zip(xs) {
+        *o = src.rgb(x, y);
     }
 }
 
@@ -81,11 +87,7 @@ impl FrameSource for DynamicImage {
         match self {
             DynamicImage::ImageRgb8(b) => interleaved_row(b.as_raw(), b.width(), 3, y, xs, out),
             DynamicImage::ImageRgba8(b) => interleaved_row(b.as_raw(), b.width(), 4, y, xs, out),
-            _ => {
-                for (o, &x) in out.iter_mut().zip(xs) {
-                    *o = self.rgb(x, y);
-                }
-            }
+            _ => per_pixel_row(self, y, xs, out),
         }
     }
 }
@@ -111,9 +113,7 @@ where
         } else if p == TypeId::of::<image::Rgba<u8>>() {
             interleaved_row(self.as_raw(), self.width(), 4, y, xs, out)
         } else {
-            for (o, &x) in out.iter_mut().zip(xs) {
-                *o = self.rgb(x, y);
-            }
+            per_pixel_row(self, y, xs, out)
         }
     }
 }

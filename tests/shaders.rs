@@ -82,13 +82,18 @@ fn f16_storage_variants_validate() {
         }
     }
     // A shader without the aliases refuses f16 storage instead of silently staying f32.
-    let linear = ALL_SHADERS.iter().find(|s| s.name == "linear").expect("linear shader");
+    let linear = shader_named("linear");
     assert!(linear.source_for(Storage::F16).is_err());
+}
+
+/// The library's shader called `name`.
+fn shader_named(name: &str) -> &'static Shader {
+    ALL_SHADERS.iter().copied().find(|s| s.name == name).unwrap_or_else(|| panic!("no shader {name}"))
 }
 
 /// Accumulator blocks `acc{row}_{column}` a generated shader declares: (rows, columns).
 fn accumulator_block(shader: &str) -> (u32, u32) {
-    let src = ALL_SHADERS.iter().find(|s| s.name == shader).unwrap_or_else(|| panic!("no shader {shader}")).source;
+    let src = shader_named(shader).source;
     let (mut rows, mut cols) = (0, 0);
     for decl in src.split("var acc").skip(1) {
         let name: String = decl.chars().take_while(|c| c.is_ascii_digit() || *c == '_').collect();
@@ -124,7 +129,7 @@ fn host_block_limits_match_the_generated_shaders() {
 #[test]
 fn gemm_rows_past_rm_are_guarded() {
     for shader in ["pointwise_rb", "pointwise_sg", "pointwise_sgh", "conv2d_rb", "conv2d_sg", "conv2d_sg_v4"] {
-        let src = ALL_SHADERS.iter().find(|s| s.name == shader).unwrap().source;
+        let src = shader_named(shader).source;
         assert!(!src.contains("RM > 1u") && !src.contains("RM > 0u"), "{shader}: rows 0 and 1 are guarded");
         for r in 2..8 {
             assert!(src.contains(&format!("if (RM > {r}u)")), "{shader}: no guard for row {r}");
