@@ -76,33 +76,55 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let n0 = nb * CN;
-    let k = gid.z;
-    let fbase = frames[k] * H * W;
 
-    let pix0 = min(p0 + 0u, npix - 1u);
-    let oy0 = i32((pix0 / WO) * STRIDE) - i32(PAD_T);
-    let ox0 = i32((pix0 % WO) * STRIDE) - i32(PAD_L);
-    let pix1 = min(p0 + 1u, npix - 1u);
-    let oy1 = i32((pix1 / WO) * STRIDE) - i32(PAD_T);
-    let ox1 = i32((pix1 % WO) * STRIDE) - i32(PAD_L);
-    let pix2 = min(p0 + 2u, npix - 1u);
-    let oy2 = i32((pix2 / WO) * STRIDE) - i32(PAD_T);
-    let ox2 = i32((pix2 % WO) * STRIDE) - i32(PAD_L);
-    let pix3 = min(p0 + 3u, npix - 1u);
-    let oy3 = i32((pix3 / WO) * STRIDE) - i32(PAD_T);
-    let ox3 = i32((pix3 % WO) * STRIDE) - i32(PAD_L);
-    let pix4 = min(p0 + 4u, npix - 1u);
-    let oy4 = i32((pix4 / WO) * STRIDE) - i32(PAD_T);
-    let ox4 = i32((pix4 % WO) * STRIDE) - i32(PAD_L);
-    let pix5 = min(p0 + 5u, npix - 1u);
-    let oy5 = i32((pix5 / WO) * STRIDE) - i32(PAD_T);
-    let ox5 = i32((pix5 % WO) * STRIDE) - i32(PAD_L);
-    let pix6 = min(p0 + 6u, npix - 1u);
-    let oy6 = i32((pix6 / WO) * STRIDE) - i32(PAD_T);
-    let ox6 = i32((pix6 % WO) * STRIDE) - i32(PAD_L);
-    let pix7 = min(p0 + 7u, npix - 1u);
-    let oy7 = i32((pix7 / WO) * STRIDE) - i32(PAD_T);
-    let ox7 = i32((pix7 % WO) * STRIDE) - i32(PAD_L);
+    let kr0 = gid.z;
+    let pr0 = min(p0 + 0u, npix - 1u);
+    let ok0 = p0 + 0u < npix;
+    let kr1 = gid.z;
+    let pr1 = min(p0 + 1u, npix - 1u);
+    let ok1 = p0 + 1u < npix;
+    let kr2 = gid.z;
+    let pr2 = min(p0 + 2u, npix - 1u);
+    let ok2 = p0 + 2u < npix;
+    let kr3 = gid.z;
+    let pr3 = min(p0 + 3u, npix - 1u);
+    let ok3 = p0 + 3u < npix;
+    let kr4 = gid.z;
+    let pr4 = min(p0 + 4u, npix - 1u);
+    let ok4 = p0 + 4u < npix;
+    let kr5 = gid.z;
+    let pr5 = min(p0 + 5u, npix - 1u);
+    let ok5 = p0 + 5u < npix;
+    let kr6 = gid.z;
+    let pr6 = min(p0 + 6u, npix - 1u);
+    let ok6 = p0 + 6u < npix;
+    let kr7 = gid.z;
+    let pr7 = min(p0 + 7u, npix - 1u);
+    let ok7 = p0 + 7u < npix;
+    let fb0 = frames[kr0] * H * W;
+    let oy0 = i32((pr0 / WO) * STRIDE) - i32(PAD_T);
+    let ox0 = i32((pr0 % WO) * STRIDE) - i32(PAD_L);
+    let fb1 = frames[kr1] * H * W;
+    let oy1 = i32((pr1 / WO) * STRIDE) - i32(PAD_T);
+    let ox1 = i32((pr1 % WO) * STRIDE) - i32(PAD_L);
+    let fb2 = frames[kr2] * H * W;
+    let oy2 = i32((pr2 / WO) * STRIDE) - i32(PAD_T);
+    let ox2 = i32((pr2 % WO) * STRIDE) - i32(PAD_L);
+    let fb3 = frames[kr3] * H * W;
+    let oy3 = i32((pr3 / WO) * STRIDE) - i32(PAD_T);
+    let ox3 = i32((pr3 % WO) * STRIDE) - i32(PAD_L);
+    let fb4 = frames[kr4] * H * W;
+    let oy4 = i32((pr4 / WO) * STRIDE) - i32(PAD_T);
+    let ox4 = i32((pr4 % WO) * STRIDE) - i32(PAD_L);
+    let fb5 = frames[kr5] * H * W;
+    let oy5 = i32((pr5 / WO) * STRIDE) - i32(PAD_T);
+    let ox5 = i32((pr5 % WO) * STRIDE) - i32(PAD_L);
+    let fb6 = frames[kr6] * H * W;
+    let oy6 = i32((pr6 / WO) * STRIDE) - i32(PAD_T);
+    let ox6 = i32((pr6 % WO) * STRIDE) - i32(PAD_L);
+    let fb7 = frames[kr7] * H * W;
+    let oy7 = i32((pr7 / WO) * STRIDE) - i32(PAD_T);
+    let ox7 = i32((pr7 % WO) * STRIDE) - i32(PAD_L);
     let nc0 = min(n0 + 0u, co4n - 1u);
     let nc1 = min(n0 + 1u, co4n - 1u);
     let nc2 = min(n0 + 2u, co4n - 1u);
@@ -128,7 +150,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let iy = oy0 + ky;
             let ix = ox0 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr0 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr0 = select(0u, (fb0 + u32(iy) * W + u32(ix)) * C4, ok);
             z0 = select(0.0, 1.0, ok);
         }
         var xr1 = 0u;
@@ -137,7 +159,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let iy = oy1 + ky;
             let ix = ox1 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr1 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr1 = select(0u, (fb1 + u32(iy) * W + u32(ix)) * C4, ok);
             z1 = select(0.0, 1.0, ok);
         }
         var xr2 = 0u;
@@ -146,7 +168,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let iy = oy2 + ky;
             let ix = ox2 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr2 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr2 = select(0u, (fb2 + u32(iy) * W + u32(ix)) * C4, ok);
             z2 = select(0.0, 1.0, ok);
         }
         var xr3 = 0u;
@@ -155,7 +177,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let iy = oy3 + ky;
             let ix = ox3 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr3 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr3 = select(0u, (fb3 + u32(iy) * W + u32(ix)) * C4, ok);
             z3 = select(0.0, 1.0, ok);
         }
         var xr4 = 0u;
@@ -164,7 +186,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let iy = oy4 + ky;
             let ix = ox4 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr4 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr4 = select(0u, (fb4 + u32(iy) * W + u32(ix)) * C4, ok);
             z4 = select(0.0, 1.0, ok);
         }
         var xr5 = 0u;
@@ -173,7 +195,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let iy = oy5 + ky;
             let ix = ox5 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr5 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr5 = select(0u, (fb5 + u32(iy) * W + u32(ix)) * C4, ok);
             z5 = select(0.0, 1.0, ok);
         }
         var xr6 = 0u;
@@ -182,7 +204,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let iy = oy6 + ky;
             let ix = ox6 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr6 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr6 = select(0u, (fb6 + u32(iy) * W + u32(ix)) * C4, ok);
             z6 = select(0.0, 1.0, ok);
         }
         var xr7 = 0u;
@@ -191,7 +213,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let iy = oy7 + ky;
             let ix = ox7 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr7 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr7 = select(0u, (fb7 + u32(iy) * W + u32(ix)) * C4, ok);
             z7 = select(0.0, 1.0, ok);
         }
         let wt = t * C4 * 4u;
@@ -600,353 +622,353 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         bb7 = bias[nc7];
     }
     {
-        if (p0 + 0u < npix) {
+        if (ok0) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 0u, n0 + 0u, act(acc0_0 + bb0));
+                    store(kr0, pr0, n0 + 0u, act(acc0_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 0u, n0 + 1u, act(acc0_1 + bb1));
+                    store(kr0, pr0, n0 + 1u, act(acc0_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 0u, n0 + 2u, act(acc0_2 + bb2));
+                    store(kr0, pr0, n0 + 2u, act(acc0_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 0u, n0 + 3u, act(acc0_3 + bb3));
+                    store(kr0, pr0, n0 + 3u, act(acc0_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 0u, n0 + 4u, act(acc0_4 + bb4));
+                    store(kr0, pr0, n0 + 4u, act(acc0_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 0u, n0 + 5u, act(acc0_5 + bb5));
+                    store(kr0, pr0, n0 + 5u, act(acc0_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 0u, n0 + 6u, act(acc0_6 + bb6));
+                    store(kr0, pr0, n0 + 6u, act(acc0_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 0u, n0 + 7u, act(acc0_7 + bb7));
+                    store(kr0, pr0, n0 + 7u, act(acc0_7 + bb7));
                 }
             }
         }
     }
     {
-        if (p0 + 1u < npix) {
+        if (ok1) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 1u, n0 + 0u, act(acc1_0 + bb0));
+                    store(kr1, pr1, n0 + 0u, act(acc1_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 1u, n0 + 1u, act(acc1_1 + bb1));
+                    store(kr1, pr1, n0 + 1u, act(acc1_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 1u, n0 + 2u, act(acc1_2 + bb2));
+                    store(kr1, pr1, n0 + 2u, act(acc1_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 1u, n0 + 3u, act(acc1_3 + bb3));
+                    store(kr1, pr1, n0 + 3u, act(acc1_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 1u, n0 + 4u, act(acc1_4 + bb4));
+                    store(kr1, pr1, n0 + 4u, act(acc1_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 1u, n0 + 5u, act(acc1_5 + bb5));
+                    store(kr1, pr1, n0 + 5u, act(acc1_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 1u, n0 + 6u, act(acc1_6 + bb6));
+                    store(kr1, pr1, n0 + 6u, act(acc1_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 1u, n0 + 7u, act(acc1_7 + bb7));
+                    store(kr1, pr1, n0 + 7u, act(acc1_7 + bb7));
                 }
             }
         }
     }
     if (RM > 2u) {
-        if (p0 + 2u < npix) {
+        if (ok2) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 2u, n0 + 0u, act(acc2_0 + bb0));
+                    store(kr2, pr2, n0 + 0u, act(acc2_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 2u, n0 + 1u, act(acc2_1 + bb1));
+                    store(kr2, pr2, n0 + 1u, act(acc2_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 2u, n0 + 2u, act(acc2_2 + bb2));
+                    store(kr2, pr2, n0 + 2u, act(acc2_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 2u, n0 + 3u, act(acc2_3 + bb3));
+                    store(kr2, pr2, n0 + 3u, act(acc2_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 2u, n0 + 4u, act(acc2_4 + bb4));
+                    store(kr2, pr2, n0 + 4u, act(acc2_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 2u, n0 + 5u, act(acc2_5 + bb5));
+                    store(kr2, pr2, n0 + 5u, act(acc2_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 2u, n0 + 6u, act(acc2_6 + bb6));
+                    store(kr2, pr2, n0 + 6u, act(acc2_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 2u, n0 + 7u, act(acc2_7 + bb7));
+                    store(kr2, pr2, n0 + 7u, act(acc2_7 + bb7));
                 }
             }
         }
     }
     if (RM > 3u) {
-        if (p0 + 3u < npix) {
+        if (ok3) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 3u, n0 + 0u, act(acc3_0 + bb0));
+                    store(kr3, pr3, n0 + 0u, act(acc3_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 3u, n0 + 1u, act(acc3_1 + bb1));
+                    store(kr3, pr3, n0 + 1u, act(acc3_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 3u, n0 + 2u, act(acc3_2 + bb2));
+                    store(kr3, pr3, n0 + 2u, act(acc3_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 3u, n0 + 3u, act(acc3_3 + bb3));
+                    store(kr3, pr3, n0 + 3u, act(acc3_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 3u, n0 + 4u, act(acc3_4 + bb4));
+                    store(kr3, pr3, n0 + 4u, act(acc3_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 3u, n0 + 5u, act(acc3_5 + bb5));
+                    store(kr3, pr3, n0 + 5u, act(acc3_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 3u, n0 + 6u, act(acc3_6 + bb6));
+                    store(kr3, pr3, n0 + 6u, act(acc3_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 3u, n0 + 7u, act(acc3_7 + bb7));
+                    store(kr3, pr3, n0 + 7u, act(acc3_7 + bb7));
                 }
             }
         }
     }
     if (RM > 4u) {
-        if (p0 + 4u < npix) {
+        if (ok4) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 4u, n0 + 0u, act(acc4_0 + bb0));
+                    store(kr4, pr4, n0 + 0u, act(acc4_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 4u, n0 + 1u, act(acc4_1 + bb1));
+                    store(kr4, pr4, n0 + 1u, act(acc4_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 4u, n0 + 2u, act(acc4_2 + bb2));
+                    store(kr4, pr4, n0 + 2u, act(acc4_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 4u, n0 + 3u, act(acc4_3 + bb3));
+                    store(kr4, pr4, n0 + 3u, act(acc4_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 4u, n0 + 4u, act(acc4_4 + bb4));
+                    store(kr4, pr4, n0 + 4u, act(acc4_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 4u, n0 + 5u, act(acc4_5 + bb5));
+                    store(kr4, pr4, n0 + 5u, act(acc4_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 4u, n0 + 6u, act(acc4_6 + bb6));
+                    store(kr4, pr4, n0 + 6u, act(acc4_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 4u, n0 + 7u, act(acc4_7 + bb7));
+                    store(kr4, pr4, n0 + 7u, act(acc4_7 + bb7));
                 }
             }
         }
     }
     if (RM > 5u) {
-        if (p0 + 5u < npix) {
+        if (ok5) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 5u, n0 + 0u, act(acc5_0 + bb0));
+                    store(kr5, pr5, n0 + 0u, act(acc5_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 5u, n0 + 1u, act(acc5_1 + bb1));
+                    store(kr5, pr5, n0 + 1u, act(acc5_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 5u, n0 + 2u, act(acc5_2 + bb2));
+                    store(kr5, pr5, n0 + 2u, act(acc5_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 5u, n0 + 3u, act(acc5_3 + bb3));
+                    store(kr5, pr5, n0 + 3u, act(acc5_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 5u, n0 + 4u, act(acc5_4 + bb4));
+                    store(kr5, pr5, n0 + 4u, act(acc5_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 5u, n0 + 5u, act(acc5_5 + bb5));
+                    store(kr5, pr5, n0 + 5u, act(acc5_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 5u, n0 + 6u, act(acc5_6 + bb6));
+                    store(kr5, pr5, n0 + 6u, act(acc5_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 5u, n0 + 7u, act(acc5_7 + bb7));
+                    store(kr5, pr5, n0 + 7u, act(acc5_7 + bb7));
                 }
             }
         }
     }
     if (RM > 6u) {
-        if (p0 + 6u < npix) {
+        if (ok6) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 6u, n0 + 0u, act(acc6_0 + bb0));
+                    store(kr6, pr6, n0 + 0u, act(acc6_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 6u, n0 + 1u, act(acc6_1 + bb1));
+                    store(kr6, pr6, n0 + 1u, act(acc6_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 6u, n0 + 2u, act(acc6_2 + bb2));
+                    store(kr6, pr6, n0 + 2u, act(acc6_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 6u, n0 + 3u, act(acc6_3 + bb3));
+                    store(kr6, pr6, n0 + 3u, act(acc6_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 6u, n0 + 4u, act(acc6_4 + bb4));
+                    store(kr6, pr6, n0 + 4u, act(acc6_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 6u, n0 + 5u, act(acc6_5 + bb5));
+                    store(kr6, pr6, n0 + 5u, act(acc6_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 6u, n0 + 6u, act(acc6_6 + bb6));
+                    store(kr6, pr6, n0 + 6u, act(acc6_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 6u, n0 + 7u, act(acc6_7 + bb7));
+                    store(kr6, pr6, n0 + 7u, act(acc6_7 + bb7));
                 }
             }
         }
     }
     if (RM > 7u) {
-        if (p0 + 7u < npix) {
+        if (ok7) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 7u, n0 + 0u, act(acc7_0 + bb0));
+                    store(kr7, pr7, n0 + 0u, act(acc7_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 7u, n0 + 1u, act(acc7_1 + bb1));
+                    store(kr7, pr7, n0 + 1u, act(acc7_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 7u, n0 + 2u, act(acc7_2 + bb2));
+                    store(kr7, pr7, n0 + 2u, act(acc7_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 7u, n0 + 3u, act(acc7_3 + bb3));
+                    store(kr7, pr7, n0 + 3u, act(acc7_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 7u, n0 + 4u, act(acc7_4 + bb4));
+                    store(kr7, pr7, n0 + 4u, act(acc7_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 7u, n0 + 5u, act(acc7_5 + bb5));
+                    store(kr7, pr7, n0 + 5u, act(acc7_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 7u, n0 + 6u, act(acc7_6 + bb6));
+                    store(kr7, pr7, n0 + 6u, act(acc7_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 7u, n0 + 7u, act(acc7_7 + bb7));
+                    store(kr7, pr7, n0 + 7u, act(acc7_7 + bb7));
                 }
             }
         }

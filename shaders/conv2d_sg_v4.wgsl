@@ -71,46 +71,90 @@ fn store(k: u32, p: u32, co4: u32, v: vec4<f32>) {
 }
 
 @compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32,
+        @builtin(num_workgroups) nwg: vec3<u32>) {
     let co4n = (CO + 3u) / 4u;
     let ncb = (co4n + CN - 1u) / CN;
     let sg = gid.x / 8u;
     let nb = sg % ncb;
-    let pg = sg / ncb;
+    let mg = sg / ncb;
     let npix = HO * WO;
-    // Leave only when the whole subgroup is past the end: the broadcasts need every lane.
-    if (pg * 8u * RM >= npix) {
+    // The rows of all nwg.z frame slots form one row space, cut into groups of 8 * RM rows
+    // (a subgroup's); a group may span two slots, so that only the last group of the space is
+    // partly past its end instead of the last of every slot (on lavapipe the rows past the end
+    // cost their loads and FMAs like real ones). The groups are spread evenly over the grid's
+    // rg places per slot plane: lavapipe gives each of its threads one contiguous share of a
+    // launch's workgroups, and groups packed at the front would leave the last threads idle.
+    let rg = (npix + 8u * RM - 1u) / (8u * RM);
+    let mp = npix;
+    let nq = nwg.z * mp;
+    let ns = nwg.z * rg;
+    let ng = (nq + 8u * RM - 1u) / (8u * RM);
+    let gs = gid.z * rg + mg;
+    let g = (gs * ng + ns - 1u) / ns;
+    // Leave only when the whole subgroup has no group: the broadcasts need every lane.
+    if (mg >= rg || g >= ng || (g * ns) / ng != gs) {
         return;
     }
-    let p0 = (pg * 8u + lane) * RM;
+    let q0 = (g * 8u + lane) * RM;
     let n0 = nb * CN;
-    let k = gid.z;
-    let fbase = frames[k] * H * W;
 
-    let pix0 = min(p0 + 0u, npix - 1u);
-    let oy0 = i32((pix0 / WO) * STRIDE) - i32(PAD_T);
-    let ox0 = i32((pix0 % WO) * STRIDE) - i32(PAD_L);
-    let pix1 = min(p0 + 1u, npix - 1u);
-    let oy1 = i32((pix1 / WO) * STRIDE) - i32(PAD_T);
-    let ox1 = i32((pix1 % WO) * STRIDE) - i32(PAD_L);
-    let pix2 = min(p0 + 2u, npix - 1u);
-    let oy2 = i32((pix2 / WO) * STRIDE) - i32(PAD_T);
-    let ox2 = i32((pix2 % WO) * STRIDE) - i32(PAD_L);
-    let pix3 = min(p0 + 3u, npix - 1u);
-    let oy3 = i32((pix3 / WO) * STRIDE) - i32(PAD_T);
-    let ox3 = i32((pix3 % WO) * STRIDE) - i32(PAD_L);
-    let pix4 = min(p0 + 4u, npix - 1u);
-    let oy4 = i32((pix4 / WO) * STRIDE) - i32(PAD_T);
-    let ox4 = i32((pix4 % WO) * STRIDE) - i32(PAD_L);
-    let pix5 = min(p0 + 5u, npix - 1u);
-    let oy5 = i32((pix5 / WO) * STRIDE) - i32(PAD_T);
-    let ox5 = i32((pix5 % WO) * STRIDE) - i32(PAD_L);
-    let pix6 = min(p0 + 6u, npix - 1u);
-    let oy6 = i32((pix6 / WO) * STRIDE) - i32(PAD_T);
-    let ox6 = i32((pix6 % WO) * STRIDE) - i32(PAD_L);
-    let pix7 = min(p0 + 7u, npix - 1u);
-    let oy7 = i32((pix7 / WO) * STRIDE) - i32(PAD_T);
-    let ox7 = i32((pix7 % WO) * STRIDE) - i32(PAD_L);
+    let qr0 = min(q0 + 0u, nq - 1u);
+    let kr0 = qr0 / mp;
+    let pr0 = min(qr0 - kr0 * mp, npix - 1u);
+    let ok0 = q0 + 0u < nq && qr0 - kr0 * mp < npix;
+    let qr1 = min(q0 + 1u, nq - 1u);
+    let kr1 = qr1 / mp;
+    let pr1 = min(qr1 - kr1 * mp, npix - 1u);
+    let ok1 = q0 + 1u < nq && qr1 - kr1 * mp < npix;
+    let qr2 = min(q0 + 2u, nq - 1u);
+    let kr2 = qr2 / mp;
+    let pr2 = min(qr2 - kr2 * mp, npix - 1u);
+    let ok2 = q0 + 2u < nq && qr2 - kr2 * mp < npix;
+    let qr3 = min(q0 + 3u, nq - 1u);
+    let kr3 = qr3 / mp;
+    let pr3 = min(qr3 - kr3 * mp, npix - 1u);
+    let ok3 = q0 + 3u < nq && qr3 - kr3 * mp < npix;
+    let qr4 = min(q0 + 4u, nq - 1u);
+    let kr4 = qr4 / mp;
+    let pr4 = min(qr4 - kr4 * mp, npix - 1u);
+    let ok4 = q0 + 4u < nq && qr4 - kr4 * mp < npix;
+    let qr5 = min(q0 + 5u, nq - 1u);
+    let kr5 = qr5 / mp;
+    let pr5 = min(qr5 - kr5 * mp, npix - 1u);
+    let ok5 = q0 + 5u < nq && qr5 - kr5 * mp < npix;
+    let qr6 = min(q0 + 6u, nq - 1u);
+    let kr6 = qr6 / mp;
+    let pr6 = min(qr6 - kr6 * mp, npix - 1u);
+    let ok6 = q0 + 6u < nq && qr6 - kr6 * mp < npix;
+    let qr7 = min(q0 + 7u, nq - 1u);
+    let kr7 = qr7 / mp;
+    let pr7 = min(qr7 - kr7 * mp, npix - 1u);
+    let ok7 = q0 + 7u < nq && qr7 - kr7 * mp < npix;
+    let fb0 = frames[kr0] * H * W;
+    let oy0 = i32((pr0 / WO) * STRIDE) - i32(PAD_T);
+    let ox0 = i32((pr0 % WO) * STRIDE) - i32(PAD_L);
+    let fb1 = frames[kr1] * H * W;
+    let oy1 = i32((pr1 / WO) * STRIDE) - i32(PAD_T);
+    let ox1 = i32((pr1 % WO) * STRIDE) - i32(PAD_L);
+    let fb2 = frames[kr2] * H * W;
+    let oy2 = i32((pr2 / WO) * STRIDE) - i32(PAD_T);
+    let ox2 = i32((pr2 % WO) * STRIDE) - i32(PAD_L);
+    let fb3 = frames[kr3] * H * W;
+    let oy3 = i32((pr3 / WO) * STRIDE) - i32(PAD_T);
+    let ox3 = i32((pr3 % WO) * STRIDE) - i32(PAD_L);
+    let fb4 = frames[kr4] * H * W;
+    let oy4 = i32((pr4 / WO) * STRIDE) - i32(PAD_T);
+    let ox4 = i32((pr4 % WO) * STRIDE) - i32(PAD_L);
+    let fb5 = frames[kr5] * H * W;
+    let oy5 = i32((pr5 / WO) * STRIDE) - i32(PAD_T);
+    let ox5 = i32((pr5 % WO) * STRIDE) - i32(PAD_L);
+    let fb6 = frames[kr6] * H * W;
+    let oy6 = i32((pr6 / WO) * STRIDE) - i32(PAD_T);
+    let ox6 = i32((pr6 % WO) * STRIDE) - i32(PAD_L);
+    let fb7 = frames[kr7] * H * W;
+    let oy7 = i32((pr7 / WO) * STRIDE) - i32(PAD_T);
+    let ox7 = i32((pr7 % WO) * STRIDE) - i32(PAD_L);
     var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0); var acc0_4 = vec4<f32>(0.0); var acc0_5 = vec4<f32>(0.0); var acc0_6 = vec4<f32>(0.0); var acc0_7 = vec4<f32>(0.0); var acc0_8 = vec4<f32>(0.0); var acc0_9 = vec4<f32>(0.0); var acc0_10 = vec4<f32>(0.0); var acc0_11 = vec4<f32>(0.0); var acc0_12 = vec4<f32>(0.0); var acc0_13 = vec4<f32>(0.0); var acc0_14 = vec4<f32>(0.0); var acc0_15 = vec4<f32>(0.0);
     var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0); var acc1_4 = vec4<f32>(0.0); var acc1_5 = vec4<f32>(0.0); var acc1_6 = vec4<f32>(0.0); var acc1_7 = vec4<f32>(0.0); var acc1_8 = vec4<f32>(0.0); var acc1_9 = vec4<f32>(0.0); var acc1_10 = vec4<f32>(0.0); var acc1_11 = vec4<f32>(0.0); var acc1_12 = vec4<f32>(0.0); var acc1_13 = vec4<f32>(0.0); var acc1_14 = vec4<f32>(0.0); var acc1_15 = vec4<f32>(0.0);
     var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0); var acc2_4 = vec4<f32>(0.0); var acc2_5 = vec4<f32>(0.0); var acc2_6 = vec4<f32>(0.0); var acc2_7 = vec4<f32>(0.0); var acc2_8 = vec4<f32>(0.0); var acc2_9 = vec4<f32>(0.0); var acc2_10 = vec4<f32>(0.0); var acc2_11 = vec4<f32>(0.0); var acc2_12 = vec4<f32>(0.0); var acc2_13 = vec4<f32>(0.0); var acc2_14 = vec4<f32>(0.0); var acc2_15 = vec4<f32>(0.0);
@@ -128,7 +172,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             let iy = oy0 + ky;
             let ix = ox0 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr0 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr0 = select(0u, (fb0 + u32(iy) * W + u32(ix)) * C4, ok);
             z0 = select(0.0, 1.0, ok);
         }
         var xr1 = 0u;
@@ -137,7 +181,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             let iy = oy1 + ky;
             let ix = ox1 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr1 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr1 = select(0u, (fb1 + u32(iy) * W + u32(ix)) * C4, ok);
             z1 = select(0.0, 1.0, ok);
         }
         var xr2 = 0u;
@@ -146,7 +190,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             let iy = oy2 + ky;
             let ix = ox2 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr2 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr2 = select(0u, (fb2 + u32(iy) * W + u32(ix)) * C4, ok);
             z2 = select(0.0, 1.0, ok);
         }
         var xr3 = 0u;
@@ -155,7 +199,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             let iy = oy3 + ky;
             let ix = ox3 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr3 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr3 = select(0u, (fb3 + u32(iy) * W + u32(ix)) * C4, ok);
             z3 = select(0.0, 1.0, ok);
         }
         var xr4 = 0u;
@@ -164,7 +208,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             let iy = oy4 + ky;
             let ix = ox4 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr4 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr4 = select(0u, (fb4 + u32(iy) * W + u32(ix)) * C4, ok);
             z4 = select(0.0, 1.0, ok);
         }
         var xr5 = 0u;
@@ -173,7 +217,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             let iy = oy5 + ky;
             let ix = ox5 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr5 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr5 = select(0u, (fb5 + u32(iy) * W + u32(ix)) * C4, ok);
             z5 = select(0.0, 1.0, ok);
         }
         var xr6 = 0u;
@@ -182,7 +226,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             let iy = oy6 + ky;
             let ix = ox6 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr6 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr6 = select(0u, (fb6 + u32(iy) * W + u32(ix)) * C4, ok);
             z6 = select(0.0, 1.0, ok);
         }
         var xr7 = 0u;
@@ -191,7 +235,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
             let iy = oy7 + ky;
             let ix = ox7 + kx;
             let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);
-            xr7 = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);
+            xr7 = select(0u, (fb7 + u32(iy) * W + u32(ix)) * C4, ok);
             z7 = select(0.0, 1.0, ok);
         }
         // Lane l loads B values (j, c) = (l % 4, 2q + l / 4), q < ceil(CN / 2), of the 4 x CN
@@ -982,673 +1026,673 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     let bb14 = subgroupBroadcast(bm1, 6u);
     let bb15 = subgroupBroadcast(bm1, 7u);
     {
-        if (p0 + 0u < npix) {
+        if (ok0) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 0u, n0 + 0u, act(acc0_0 + bb0));
+                    store(kr0, pr0, n0 + 0u, act(acc0_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 0u, n0 + 1u, act(acc0_1 + bb1));
+                    store(kr0, pr0, n0 + 1u, act(acc0_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 0u, n0 + 2u, act(acc0_2 + bb2));
+                    store(kr0, pr0, n0 + 2u, act(acc0_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 0u, n0 + 3u, act(acc0_3 + bb3));
+                    store(kr0, pr0, n0 + 3u, act(acc0_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 0u, n0 + 4u, act(acc0_4 + bb4));
+                    store(kr0, pr0, n0 + 4u, act(acc0_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 0u, n0 + 5u, act(acc0_5 + bb5));
+                    store(kr0, pr0, n0 + 5u, act(acc0_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 0u, n0 + 6u, act(acc0_6 + bb6));
+                    store(kr0, pr0, n0 + 6u, act(acc0_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 0u, n0 + 7u, act(acc0_7 + bb7));
+                    store(kr0, pr0, n0 + 7u, act(acc0_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 0u, n0 + 8u, act(acc0_8 + bb8));
+                    store(kr0, pr0, n0 + 8u, act(acc0_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 0u, n0 + 9u, act(acc0_9 + bb9));
+                    store(kr0, pr0, n0 + 9u, act(acc0_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 0u, n0 + 10u, act(acc0_10 + bb10));
+                    store(kr0, pr0, n0 + 10u, act(acc0_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 0u, n0 + 11u, act(acc0_11 + bb11));
+                    store(kr0, pr0, n0 + 11u, act(acc0_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 0u, n0 + 12u, act(acc0_12 + bb12));
+                    store(kr0, pr0, n0 + 12u, act(acc0_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 0u, n0 + 13u, act(acc0_13 + bb13));
+                    store(kr0, pr0, n0 + 13u, act(acc0_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 0u, n0 + 14u, act(acc0_14 + bb14));
+                    store(kr0, pr0, n0 + 14u, act(acc0_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 0u, n0 + 15u, act(acc0_15 + bb15));
+                    store(kr0, pr0, n0 + 15u, act(acc0_15 + bb15));
                 }
             }
         }
     }
     {
-        if (p0 + 1u < npix) {
+        if (ok1) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 1u, n0 + 0u, act(acc1_0 + bb0));
+                    store(kr1, pr1, n0 + 0u, act(acc1_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 1u, n0 + 1u, act(acc1_1 + bb1));
+                    store(kr1, pr1, n0 + 1u, act(acc1_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 1u, n0 + 2u, act(acc1_2 + bb2));
+                    store(kr1, pr1, n0 + 2u, act(acc1_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 1u, n0 + 3u, act(acc1_3 + bb3));
+                    store(kr1, pr1, n0 + 3u, act(acc1_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 1u, n0 + 4u, act(acc1_4 + bb4));
+                    store(kr1, pr1, n0 + 4u, act(acc1_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 1u, n0 + 5u, act(acc1_5 + bb5));
+                    store(kr1, pr1, n0 + 5u, act(acc1_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 1u, n0 + 6u, act(acc1_6 + bb6));
+                    store(kr1, pr1, n0 + 6u, act(acc1_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 1u, n0 + 7u, act(acc1_7 + bb7));
+                    store(kr1, pr1, n0 + 7u, act(acc1_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 1u, n0 + 8u, act(acc1_8 + bb8));
+                    store(kr1, pr1, n0 + 8u, act(acc1_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 1u, n0 + 9u, act(acc1_9 + bb9));
+                    store(kr1, pr1, n0 + 9u, act(acc1_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 1u, n0 + 10u, act(acc1_10 + bb10));
+                    store(kr1, pr1, n0 + 10u, act(acc1_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 1u, n0 + 11u, act(acc1_11 + bb11));
+                    store(kr1, pr1, n0 + 11u, act(acc1_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 1u, n0 + 12u, act(acc1_12 + bb12));
+                    store(kr1, pr1, n0 + 12u, act(acc1_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 1u, n0 + 13u, act(acc1_13 + bb13));
+                    store(kr1, pr1, n0 + 13u, act(acc1_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 1u, n0 + 14u, act(acc1_14 + bb14));
+                    store(kr1, pr1, n0 + 14u, act(acc1_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 1u, n0 + 15u, act(acc1_15 + bb15));
+                    store(kr1, pr1, n0 + 15u, act(acc1_15 + bb15));
                 }
             }
         }
     }
     if (RM > 2u) {
-        if (p0 + 2u < npix) {
+        if (ok2) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 2u, n0 + 0u, act(acc2_0 + bb0));
+                    store(kr2, pr2, n0 + 0u, act(acc2_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 2u, n0 + 1u, act(acc2_1 + bb1));
+                    store(kr2, pr2, n0 + 1u, act(acc2_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 2u, n0 + 2u, act(acc2_2 + bb2));
+                    store(kr2, pr2, n0 + 2u, act(acc2_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 2u, n0 + 3u, act(acc2_3 + bb3));
+                    store(kr2, pr2, n0 + 3u, act(acc2_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 2u, n0 + 4u, act(acc2_4 + bb4));
+                    store(kr2, pr2, n0 + 4u, act(acc2_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 2u, n0 + 5u, act(acc2_5 + bb5));
+                    store(kr2, pr2, n0 + 5u, act(acc2_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 2u, n0 + 6u, act(acc2_6 + bb6));
+                    store(kr2, pr2, n0 + 6u, act(acc2_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 2u, n0 + 7u, act(acc2_7 + bb7));
+                    store(kr2, pr2, n0 + 7u, act(acc2_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 2u, n0 + 8u, act(acc2_8 + bb8));
+                    store(kr2, pr2, n0 + 8u, act(acc2_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 2u, n0 + 9u, act(acc2_9 + bb9));
+                    store(kr2, pr2, n0 + 9u, act(acc2_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 2u, n0 + 10u, act(acc2_10 + bb10));
+                    store(kr2, pr2, n0 + 10u, act(acc2_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 2u, n0 + 11u, act(acc2_11 + bb11));
+                    store(kr2, pr2, n0 + 11u, act(acc2_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 2u, n0 + 12u, act(acc2_12 + bb12));
+                    store(kr2, pr2, n0 + 12u, act(acc2_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 2u, n0 + 13u, act(acc2_13 + bb13));
+                    store(kr2, pr2, n0 + 13u, act(acc2_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 2u, n0 + 14u, act(acc2_14 + bb14));
+                    store(kr2, pr2, n0 + 14u, act(acc2_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 2u, n0 + 15u, act(acc2_15 + bb15));
+                    store(kr2, pr2, n0 + 15u, act(acc2_15 + bb15));
                 }
             }
         }
     }
     if (RM > 3u) {
-        if (p0 + 3u < npix) {
+        if (ok3) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 3u, n0 + 0u, act(acc3_0 + bb0));
+                    store(kr3, pr3, n0 + 0u, act(acc3_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 3u, n0 + 1u, act(acc3_1 + bb1));
+                    store(kr3, pr3, n0 + 1u, act(acc3_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 3u, n0 + 2u, act(acc3_2 + bb2));
+                    store(kr3, pr3, n0 + 2u, act(acc3_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 3u, n0 + 3u, act(acc3_3 + bb3));
+                    store(kr3, pr3, n0 + 3u, act(acc3_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 3u, n0 + 4u, act(acc3_4 + bb4));
+                    store(kr3, pr3, n0 + 4u, act(acc3_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 3u, n0 + 5u, act(acc3_5 + bb5));
+                    store(kr3, pr3, n0 + 5u, act(acc3_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 3u, n0 + 6u, act(acc3_6 + bb6));
+                    store(kr3, pr3, n0 + 6u, act(acc3_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 3u, n0 + 7u, act(acc3_7 + bb7));
+                    store(kr3, pr3, n0 + 7u, act(acc3_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 3u, n0 + 8u, act(acc3_8 + bb8));
+                    store(kr3, pr3, n0 + 8u, act(acc3_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 3u, n0 + 9u, act(acc3_9 + bb9));
+                    store(kr3, pr3, n0 + 9u, act(acc3_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 3u, n0 + 10u, act(acc3_10 + bb10));
+                    store(kr3, pr3, n0 + 10u, act(acc3_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 3u, n0 + 11u, act(acc3_11 + bb11));
+                    store(kr3, pr3, n0 + 11u, act(acc3_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 3u, n0 + 12u, act(acc3_12 + bb12));
+                    store(kr3, pr3, n0 + 12u, act(acc3_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 3u, n0 + 13u, act(acc3_13 + bb13));
+                    store(kr3, pr3, n0 + 13u, act(acc3_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 3u, n0 + 14u, act(acc3_14 + bb14));
+                    store(kr3, pr3, n0 + 14u, act(acc3_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 3u, n0 + 15u, act(acc3_15 + bb15));
+                    store(kr3, pr3, n0 + 15u, act(acc3_15 + bb15));
                 }
             }
         }
     }
     if (RM > 4u) {
-        if (p0 + 4u < npix) {
+        if (ok4) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 4u, n0 + 0u, act(acc4_0 + bb0));
+                    store(kr4, pr4, n0 + 0u, act(acc4_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 4u, n0 + 1u, act(acc4_1 + bb1));
+                    store(kr4, pr4, n0 + 1u, act(acc4_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 4u, n0 + 2u, act(acc4_2 + bb2));
+                    store(kr4, pr4, n0 + 2u, act(acc4_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 4u, n0 + 3u, act(acc4_3 + bb3));
+                    store(kr4, pr4, n0 + 3u, act(acc4_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 4u, n0 + 4u, act(acc4_4 + bb4));
+                    store(kr4, pr4, n0 + 4u, act(acc4_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 4u, n0 + 5u, act(acc4_5 + bb5));
+                    store(kr4, pr4, n0 + 5u, act(acc4_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 4u, n0 + 6u, act(acc4_6 + bb6));
+                    store(kr4, pr4, n0 + 6u, act(acc4_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 4u, n0 + 7u, act(acc4_7 + bb7));
+                    store(kr4, pr4, n0 + 7u, act(acc4_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 4u, n0 + 8u, act(acc4_8 + bb8));
+                    store(kr4, pr4, n0 + 8u, act(acc4_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 4u, n0 + 9u, act(acc4_9 + bb9));
+                    store(kr4, pr4, n0 + 9u, act(acc4_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 4u, n0 + 10u, act(acc4_10 + bb10));
+                    store(kr4, pr4, n0 + 10u, act(acc4_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 4u, n0 + 11u, act(acc4_11 + bb11));
+                    store(kr4, pr4, n0 + 11u, act(acc4_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 4u, n0 + 12u, act(acc4_12 + bb12));
+                    store(kr4, pr4, n0 + 12u, act(acc4_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 4u, n0 + 13u, act(acc4_13 + bb13));
+                    store(kr4, pr4, n0 + 13u, act(acc4_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 4u, n0 + 14u, act(acc4_14 + bb14));
+                    store(kr4, pr4, n0 + 14u, act(acc4_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 4u, n0 + 15u, act(acc4_15 + bb15));
+                    store(kr4, pr4, n0 + 15u, act(acc4_15 + bb15));
                 }
             }
         }
     }
     if (RM > 5u) {
-        if (p0 + 5u < npix) {
+        if (ok5) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 5u, n0 + 0u, act(acc5_0 + bb0));
+                    store(kr5, pr5, n0 + 0u, act(acc5_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 5u, n0 + 1u, act(acc5_1 + bb1));
+                    store(kr5, pr5, n0 + 1u, act(acc5_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 5u, n0 + 2u, act(acc5_2 + bb2));
+                    store(kr5, pr5, n0 + 2u, act(acc5_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 5u, n0 + 3u, act(acc5_3 + bb3));
+                    store(kr5, pr5, n0 + 3u, act(acc5_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 5u, n0 + 4u, act(acc5_4 + bb4));
+                    store(kr5, pr5, n0 + 4u, act(acc5_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 5u, n0 + 5u, act(acc5_5 + bb5));
+                    store(kr5, pr5, n0 + 5u, act(acc5_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 5u, n0 + 6u, act(acc5_6 + bb6));
+                    store(kr5, pr5, n0 + 6u, act(acc5_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 5u, n0 + 7u, act(acc5_7 + bb7));
+                    store(kr5, pr5, n0 + 7u, act(acc5_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 5u, n0 + 8u, act(acc5_8 + bb8));
+                    store(kr5, pr5, n0 + 8u, act(acc5_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 5u, n0 + 9u, act(acc5_9 + bb9));
+                    store(kr5, pr5, n0 + 9u, act(acc5_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 5u, n0 + 10u, act(acc5_10 + bb10));
+                    store(kr5, pr5, n0 + 10u, act(acc5_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 5u, n0 + 11u, act(acc5_11 + bb11));
+                    store(kr5, pr5, n0 + 11u, act(acc5_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 5u, n0 + 12u, act(acc5_12 + bb12));
+                    store(kr5, pr5, n0 + 12u, act(acc5_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 5u, n0 + 13u, act(acc5_13 + bb13));
+                    store(kr5, pr5, n0 + 13u, act(acc5_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 5u, n0 + 14u, act(acc5_14 + bb14));
+                    store(kr5, pr5, n0 + 14u, act(acc5_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 5u, n0 + 15u, act(acc5_15 + bb15));
+                    store(kr5, pr5, n0 + 15u, act(acc5_15 + bb15));
                 }
             }
         }
     }
     if (RM > 6u) {
-        if (p0 + 6u < npix) {
+        if (ok6) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 6u, n0 + 0u, act(acc6_0 + bb0));
+                    store(kr6, pr6, n0 + 0u, act(acc6_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 6u, n0 + 1u, act(acc6_1 + bb1));
+                    store(kr6, pr6, n0 + 1u, act(acc6_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 6u, n0 + 2u, act(acc6_2 + bb2));
+                    store(kr6, pr6, n0 + 2u, act(acc6_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 6u, n0 + 3u, act(acc6_3 + bb3));
+                    store(kr6, pr6, n0 + 3u, act(acc6_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 6u, n0 + 4u, act(acc6_4 + bb4));
+                    store(kr6, pr6, n0 + 4u, act(acc6_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 6u, n0 + 5u, act(acc6_5 + bb5));
+                    store(kr6, pr6, n0 + 5u, act(acc6_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 6u, n0 + 6u, act(acc6_6 + bb6));
+                    store(kr6, pr6, n0 + 6u, act(acc6_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 6u, n0 + 7u, act(acc6_7 + bb7));
+                    store(kr6, pr6, n0 + 7u, act(acc6_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 6u, n0 + 8u, act(acc6_8 + bb8));
+                    store(kr6, pr6, n0 + 8u, act(acc6_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 6u, n0 + 9u, act(acc6_9 + bb9));
+                    store(kr6, pr6, n0 + 9u, act(acc6_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 6u, n0 + 10u, act(acc6_10 + bb10));
+                    store(kr6, pr6, n0 + 10u, act(acc6_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 6u, n0 + 11u, act(acc6_11 + bb11));
+                    store(kr6, pr6, n0 + 11u, act(acc6_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 6u, n0 + 12u, act(acc6_12 + bb12));
+                    store(kr6, pr6, n0 + 12u, act(acc6_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 6u, n0 + 13u, act(acc6_13 + bb13));
+                    store(kr6, pr6, n0 + 13u, act(acc6_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 6u, n0 + 14u, act(acc6_14 + bb14));
+                    store(kr6, pr6, n0 + 14u, act(acc6_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 6u, n0 + 15u, act(acc6_15 + bb15));
+                    store(kr6, pr6, n0 + 15u, act(acc6_15 + bb15));
                 }
             }
         }
     }
     if (RM > 7u) {
-        if (p0 + 7u < npix) {
+        if (ok7) {
             {
                 if (n0 + 0u < co4n) {
-                    store(k, p0 + 7u, n0 + 0u, act(acc7_0 + bb0));
+                    store(kr7, pr7, n0 + 0u, act(acc7_0 + bb0));
                 }
             }
             if (CN > 1u) {
                 if (n0 + 1u < co4n) {
-                    store(k, p0 + 7u, n0 + 1u, act(acc7_1 + bb1));
+                    store(kr7, pr7, n0 + 1u, act(acc7_1 + bb1));
                 }
             }
             if (CN > 2u) {
                 if (n0 + 2u < co4n) {
-                    store(k, p0 + 7u, n0 + 2u, act(acc7_2 + bb2));
+                    store(kr7, pr7, n0 + 2u, act(acc7_2 + bb2));
                 }
             }
             if (CN > 3u) {
                 if (n0 + 3u < co4n) {
-                    store(k, p0 + 7u, n0 + 3u, act(acc7_3 + bb3));
+                    store(kr7, pr7, n0 + 3u, act(acc7_3 + bb3));
                 }
             }
             if (CN > 4u) {
                 if (n0 + 4u < co4n) {
-                    store(k, p0 + 7u, n0 + 4u, act(acc7_4 + bb4));
+                    store(kr7, pr7, n0 + 4u, act(acc7_4 + bb4));
                 }
             }
             if (CN > 5u) {
                 if (n0 + 5u < co4n) {
-                    store(k, p0 + 7u, n0 + 5u, act(acc7_5 + bb5));
+                    store(kr7, pr7, n0 + 5u, act(acc7_5 + bb5));
                 }
             }
             if (CN > 6u) {
                 if (n0 + 6u < co4n) {
-                    store(k, p0 + 7u, n0 + 6u, act(acc7_6 + bb6));
+                    store(kr7, pr7, n0 + 6u, act(acc7_6 + bb6));
                 }
             }
             if (CN > 7u) {
                 if (n0 + 7u < co4n) {
-                    store(k, p0 + 7u, n0 + 7u, act(acc7_7 + bb7));
+                    store(kr7, pr7, n0 + 7u, act(acc7_7 + bb7));
                 }
             }
             if (CN > 8u) {
                 if (n0 + 8u < co4n) {
-                    store(k, p0 + 7u, n0 + 8u, act(acc7_8 + bb8));
+                    store(kr7, pr7, n0 + 8u, act(acc7_8 + bb8));
                 }
             }
             if (CN > 9u) {
                 if (n0 + 9u < co4n) {
-                    store(k, p0 + 7u, n0 + 9u, act(acc7_9 + bb9));
+                    store(kr7, pr7, n0 + 9u, act(acc7_9 + bb9));
                 }
             }
             if (CN > 10u) {
                 if (n0 + 10u < co4n) {
-                    store(k, p0 + 7u, n0 + 10u, act(acc7_10 + bb10));
+                    store(kr7, pr7, n0 + 10u, act(acc7_10 + bb10));
                 }
             }
             if (CN > 11u) {
                 if (n0 + 11u < co4n) {
-                    store(k, p0 + 7u, n0 + 11u, act(acc7_11 + bb11));
+                    store(kr7, pr7, n0 + 11u, act(acc7_11 + bb11));
                 }
             }
             if (CN > 12u) {
                 if (n0 + 12u < co4n) {
-                    store(k, p0 + 7u, n0 + 12u, act(acc7_12 + bb12));
+                    store(kr7, pr7, n0 + 12u, act(acc7_12 + bb12));
                 }
             }
             if (CN > 13u) {
                 if (n0 + 13u < co4n) {
-                    store(k, p0 + 7u, n0 + 13u, act(acc7_13 + bb13));
+                    store(kr7, pr7, n0 + 13u, act(acc7_13 + bb13));
                 }
             }
             if (CN > 14u) {
                 if (n0 + 14u < co4n) {
-                    store(k, p0 + 7u, n0 + 14u, act(acc7_14 + bb14));
+                    store(kr7, pr7, n0 + 14u, act(acc7_14 + bb14));
                 }
             }
             if (CN > 15u) {
                 if (n0 + 15u < co4n) {
-                    store(k, p0 + 7u, n0 + 15u, act(acc7_15 + bb15));
+                    store(kr7, pr7, n0 + 15u, act(acc7_15 + bb15));
                 }
             }
         }

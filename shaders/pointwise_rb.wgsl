@@ -48,18 +48,40 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let n0 = nb * CN;
-    let k = gid.z;
-    let f = frames[k];
     // Rows and columns past the edge read the last valid one (in bounds) and are not stored.
 
-    let xr0 = (f * M + min(m0 + 0u, M - 1u)) * K4;
-    let xr1 = (f * M + min(m0 + 1u, M - 1u)) * K4;
-    let xr2 = (f * M + min(m0 + 2u, M - 1u)) * K4;
-    let xr3 = (f * M + min(m0 + 3u, M - 1u)) * K4;
-    let xr4 = (f * M + min(m0 + 4u, M - 1u)) * K4;
-    let xr5 = (f * M + min(m0 + 5u, M - 1u)) * K4;
-    let xr6 = (f * M + min(m0 + 6u, M - 1u)) * K4;
-    let xr7 = (f * M + min(m0 + 7u, M - 1u)) * K4;
+    let kr0 = gid.z;
+    let pr0 = min(m0 + 0u, M - 1u);
+    let ok0 = m0 + 0u < M;
+    let kr1 = gid.z;
+    let pr1 = min(m0 + 1u, M - 1u);
+    let ok1 = m0 + 1u < M;
+    let kr2 = gid.z;
+    let pr2 = min(m0 + 2u, M - 1u);
+    let ok2 = m0 + 2u < M;
+    let kr3 = gid.z;
+    let pr3 = min(m0 + 3u, M - 1u);
+    let ok3 = m0 + 3u < M;
+    let kr4 = gid.z;
+    let pr4 = min(m0 + 4u, M - 1u);
+    let ok4 = m0 + 4u < M;
+    let kr5 = gid.z;
+    let pr5 = min(m0 + 5u, M - 1u);
+    let ok5 = m0 + 5u < M;
+    let kr6 = gid.z;
+    let pr6 = min(m0 + 6u, M - 1u);
+    let ok6 = m0 + 6u < M;
+    let kr7 = gid.z;
+    let pr7 = min(m0 + 7u, M - 1u);
+    let ok7 = m0 + 7u < M;
+    let xr0 = (frames[kr0] * M + pr0) * K4;
+    let xr1 = (frames[kr1] * M + pr1) * K4;
+    let xr2 = (frames[kr2] * M + pr2) * K4;
+    let xr3 = (frames[kr3] * M + pr3) * K4;
+    let xr4 = (frames[kr4] * M + pr4) * K4;
+    let xr5 = (frames[kr5] * M + pr5) * K4;
+    let xr6 = (frames[kr6] * M + pr6) * K4;
+    let xr7 = (frames[kr7] * M + pr7) * K4;
     let nc0 = min(n0 + 0u, N4 - 1u);
     let nc1 = min(n0 + 1u, N4 - 1u);
     let nc2 = min(n0 + 2u, N4 - 1u);
@@ -112,7 +134,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let b3_7 = w[wr + 3u * N4 + nc7];
         var s = vec4<f32>(1.0);
         if (HAS_SCALE) {
-            s = scale[k * K4 + k4];
+            // All rows of a lane are in slot kr0 (FLAT is off with the scale).
+            s = scale[kr0 * K4 + k4];
         }
         {
             let a0 = vec4<f32>(x[xr0 + k4]) * s;
@@ -484,16 +507,15 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         bb7 = bias[nc7];
     }
     {
-        let m = m0 + 0u;
-        if (m < M) {
+        if (ok0) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc0_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -501,9 +523,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc0_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -511,9 +533,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc0_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -521,9 +543,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc0_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -531,9 +553,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc0_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -541,9 +563,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc0_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -551,9 +573,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc0_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -561,24 +583,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc0_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
     }
     {
-        let m = m0 + 1u;
-        if (m < M) {
+        if (ok1) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc1_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -586,9 +607,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc1_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -596,9 +617,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc1_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -606,9 +627,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc1_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -616,9 +637,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc1_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -626,9 +647,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc1_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -636,9 +657,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc1_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -646,24 +667,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc1_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
     }
     if (RM > 2u) {
-        let m = m0 + 2u;
-        if (m < M) {
+        if (ok2) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc2_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -671,9 +691,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc2_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -681,9 +701,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc2_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -691,9 +711,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc2_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -701,9 +721,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc2_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -711,9 +731,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc2_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -721,9 +741,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc2_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -731,24 +751,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc2_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
     }
     if (RM > 3u) {
-        let m = m0 + 3u;
-        if (m < M) {
+        if (ok3) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc3_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -756,9 +775,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc3_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -766,9 +785,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc3_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -776,9 +795,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc3_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -786,9 +805,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc3_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -796,9 +815,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc3_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -806,9 +825,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc3_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -816,24 +835,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc3_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
     }
     if (RM > 4u) {
-        let m = m0 + 4u;
-        if (m < M) {
+        if (ok4) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc4_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -841,9 +859,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc4_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -851,9 +869,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc4_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -861,9 +879,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc4_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -871,9 +889,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc4_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -881,9 +899,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc4_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -891,9 +909,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc4_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -901,24 +919,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc4_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
     }
     if (RM > 5u) {
-        let m = m0 + 5u;
-        if (m < M) {
+        if (ok5) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc5_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -926,9 +943,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc5_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -936,9 +953,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc5_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -946,9 +963,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc5_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -956,9 +973,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc5_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -966,9 +983,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc5_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -976,9 +993,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc5_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -986,24 +1003,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc5_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
     }
     if (RM > 6u) {
-        let m = m0 + 6u;
-        if (m < M) {
+        if (ok6) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc6_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -1011,9 +1027,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc6_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -1021,9 +1037,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc6_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -1031,9 +1047,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc6_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -1041,9 +1057,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc6_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -1051,9 +1067,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc6_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -1061,9 +1077,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc6_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -1071,24 +1087,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc6_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
     }
     if (RM > 7u) {
-        let m = m0 + 7u;
-        if (m < M) {
+        if (ok7) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc7_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -1096,9 +1111,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc7_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -1106,9 +1121,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc7_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -1116,9 +1131,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc7_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -1126,9 +1141,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc7_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -1136,9 +1151,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc7_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -1146,9 +1161,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc7_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -1156,9 +1171,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N4) {
                     var v = act(acc7_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
         }

@@ -23,6 +23,7 @@ override N4: u32;
 override ACT: u32 = 0u;
 override HAS_SCALE: bool = false;
 override HAS_RES: bool = false;
+override FLAT: bool = false;  // groups of rows may span two frame slots (not with HAS_SCALE)
 override RM: u32 = 8u;      // rows per thread: 2, 4 or 8
 override CN: u32 = 2u;      // vec4 columns per thread: 1 to 16
 
@@ -45,29 +46,78 @@ fn act(v: vec4<f32>) -> vec4<f32> {
 }
 
 @compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32,
+        @builtin(num_workgroups) nwg: vec3<u32>) {
     let ncb = (N4 + CN - 1u) / CN;
     let sg = gid.x / 8u;
     let nb = sg % ncb;
     let mg = sg / ncb;
-    // Leave only when the whole subgroup is past the end: the broadcasts need every lane.
-    if (mg * 8u * RM >= M) {
+    // The rows of all nwg.z frame slots form one row space, cut into groups of 8 * RM rows
+    // (a subgroup's); a group may span two slots, so that only the last group of the space is
+    // partly past its end instead of the last of every slot (on lavapipe the rows past the end
+    // cost their loads and FMAs like real ones). The groups are spread evenly over the grid's
+    // rg places per slot plane: lavapipe gives each of its threads one contiguous share of a
+    // launch's workgroups, and groups packed at the front would leave the last threads idle.
+    let rg = (M + 8u * RM - 1u) / (8u * RM);
+    // Without FLAT (the SE scale is per slot, loaded once per k step) each slot's rows
+    // are padded to whole groups, so that a lane's rows stay in one slot.
+    var mp = rg * 8u * RM;
+    if (FLAT) {
+        mp = M;
+    }
+    let nq = nwg.z * mp;
+    let ns = nwg.z * rg;
+    let ng = (nq + 8u * RM - 1u) / (8u * RM);
+    let gs = gid.z * rg + mg;
+    let g = (gs * ng + ns - 1u) / ns;
+    // Leave only when the whole subgroup has no group: the broadcasts need every lane.
+    if (mg >= rg || g >= ng || (g * ns) / ng != gs) {
         return;
     }
-    let m0 = (mg * 8u + lane) * RM;
+    let q0 = (g * 8u + lane) * RM;
     let n0 = nb * CN;
-    let k = gid.z;
-    let f = frames[k];
     // Rows and columns past the edge read the last valid one (in bounds) and are not stored.
 
-    let xr0 = (f * M + min(m0 + 0u, M - 1u)) * K4;
-    let xr1 = (f * M + min(m0 + 1u, M - 1u)) * K4;
-    let xr2 = (f * M + min(m0 + 2u, M - 1u)) * K4;
-    let xr3 = (f * M + min(m0 + 3u, M - 1u)) * K4;
-    let xr4 = (f * M + min(m0 + 4u, M - 1u)) * K4;
-    let xr5 = (f * M + min(m0 + 5u, M - 1u)) * K4;
-    let xr6 = (f * M + min(m0 + 6u, M - 1u)) * K4;
-    let xr7 = (f * M + min(m0 + 7u, M - 1u)) * K4;
+    let qr0 = min(q0 + 0u, nq - 1u);
+    let kr0 = qr0 / mp;
+    let pr0 = min(qr0 - kr0 * mp, M - 1u);
+    let ok0 = q0 + 0u < nq && qr0 - kr0 * mp < M;
+    let qr1 = min(q0 + 1u, nq - 1u);
+    let kr1 = qr1 / mp;
+    let pr1 = min(qr1 - kr1 * mp, M - 1u);
+    let ok1 = q0 + 1u < nq && qr1 - kr1 * mp < M;
+    let qr2 = min(q0 + 2u, nq - 1u);
+    let kr2 = qr2 / mp;
+    let pr2 = min(qr2 - kr2 * mp, M - 1u);
+    let ok2 = q0 + 2u < nq && qr2 - kr2 * mp < M;
+    let qr3 = min(q0 + 3u, nq - 1u);
+    let kr3 = qr3 / mp;
+    let pr3 = min(qr3 - kr3 * mp, M - 1u);
+    let ok3 = q0 + 3u < nq && qr3 - kr3 * mp < M;
+    let qr4 = min(q0 + 4u, nq - 1u);
+    let kr4 = qr4 / mp;
+    let pr4 = min(qr4 - kr4 * mp, M - 1u);
+    let ok4 = q0 + 4u < nq && qr4 - kr4 * mp < M;
+    let qr5 = min(q0 + 5u, nq - 1u);
+    let kr5 = qr5 / mp;
+    let pr5 = min(qr5 - kr5 * mp, M - 1u);
+    let ok5 = q0 + 5u < nq && qr5 - kr5 * mp < M;
+    let qr6 = min(q0 + 6u, nq - 1u);
+    let kr6 = qr6 / mp;
+    let pr6 = min(qr6 - kr6 * mp, M - 1u);
+    let ok6 = q0 + 6u < nq && qr6 - kr6 * mp < M;
+    let qr7 = min(q0 + 7u, nq - 1u);
+    let kr7 = qr7 / mp;
+    let pr7 = min(qr7 - kr7 * mp, M - 1u);
+    let ok7 = q0 + 7u < nq && qr7 - kr7 * mp < M;
+    let xr0 = (frames[kr0] * M + pr0) * K4;
+    let xr1 = (frames[kr1] * M + pr1) * K4;
+    let xr2 = (frames[kr2] * M + pr2) * K4;
+    let xr3 = (frames[kr3] * M + pr3) * K4;
+    let xr4 = (frames[kr4] * M + pr4) * K4;
+    let xr5 = (frames[kr5] * M + pr5) * K4;
+    let xr6 = (frames[kr6] * M + pr6) * K4;
+    let xr7 = (frames[kr7] * M + pr7) * K4;
     var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0); var acc0_4 = vec4<f32>(0.0); var acc0_5 = vec4<f32>(0.0); var acc0_6 = vec4<f32>(0.0); var acc0_7 = vec4<f32>(0.0); var acc0_8 = vec4<f32>(0.0); var acc0_9 = vec4<f32>(0.0); var acc0_10 = vec4<f32>(0.0); var acc0_11 = vec4<f32>(0.0); var acc0_12 = vec4<f32>(0.0); var acc0_13 = vec4<f32>(0.0); var acc0_14 = vec4<f32>(0.0); var acc0_15 = vec4<f32>(0.0);
     var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0); var acc1_4 = vec4<f32>(0.0); var acc1_5 = vec4<f32>(0.0); var acc1_6 = vec4<f32>(0.0); var acc1_7 = vec4<f32>(0.0); var acc1_8 = vec4<f32>(0.0); var acc1_9 = vec4<f32>(0.0); var acc1_10 = vec4<f32>(0.0); var acc1_11 = vec4<f32>(0.0); var acc1_12 = vec4<f32>(0.0); var acc1_13 = vec4<f32>(0.0); var acc1_14 = vec4<f32>(0.0); var acc1_15 = vec4<f32>(0.0);
     var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0); var acc2_4 = vec4<f32>(0.0); var acc2_5 = vec4<f32>(0.0); var acc2_6 = vec4<f32>(0.0); var acc2_7 = vec4<f32>(0.0); var acc2_8 = vec4<f32>(0.0); var acc2_9 = vec4<f32>(0.0); var acc2_10 = vec4<f32>(0.0); var acc2_11 = vec4<f32>(0.0); var acc2_12 = vec4<f32>(0.0); var acc2_13 = vec4<f32>(0.0); var acc2_14 = vec4<f32>(0.0); var acc2_15 = vec4<f32>(0.0);
@@ -185,7 +235,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         let b3_15 = subgroupBroadcast(mine7, 7u);
         var s = vec4<f32>(1.0);
         if (HAS_SCALE) {
-            s = scale[k * K4 + k4];
+            // All rows of a lane are in slot kr0 (FLAT is off with the scale).
+            s = scale[kr0 * K4 + k4];
         }
         {
             let a0 = vec4<f32>(x[xr0 + k4]) * s;
@@ -866,16 +917,15 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     let bb14 = subgroupBroadcast(bm1, 6u);
     let bb15 = subgroupBroadcast(bm1, 7u);
     {
-        let m = m0 + 0u;
-        if (m < M) {
+        if (ok0) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc0_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -883,9 +933,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -893,9 +943,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -903,9 +953,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -913,9 +963,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -923,9 +973,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -933,9 +983,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -943,9 +993,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 8u) {
@@ -953,9 +1003,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_8 + bb8);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 9u) {
@@ -963,9 +1013,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_9 + bb9);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 10u) {
@@ -973,9 +1023,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_10 + bb10);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 11u) {
@@ -983,9 +1033,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_11 + bb11);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 12u) {
@@ -993,9 +1043,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_12 + bb12);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 13u) {
@@ -1003,9 +1053,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_13 + bb13);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 14u) {
@@ -1013,9 +1063,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_14 + bb14);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 15u) {
@@ -1023,24 +1073,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc0_15 + bb15);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr0] * M + pr0) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr0 * M + pr0) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
     }
     {
-        let m = m0 + 1u;
-        if (m < M) {
+        if (ok1) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc1_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -1048,9 +1097,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -1058,9 +1107,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -1068,9 +1117,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -1078,9 +1127,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -1088,9 +1137,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -1098,9 +1147,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -1108,9 +1157,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 8u) {
@@ -1118,9 +1167,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_8 + bb8);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 9u) {
@@ -1128,9 +1177,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_9 + bb9);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 10u) {
@@ -1138,9 +1187,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_10 + bb10);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 11u) {
@@ -1148,9 +1197,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_11 + bb11);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 12u) {
@@ -1158,9 +1207,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_12 + bb12);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 13u) {
@@ -1168,9 +1217,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_13 + bb13);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 14u) {
@@ -1178,9 +1227,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_14 + bb14);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 15u) {
@@ -1188,24 +1237,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc1_15 + bb15);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr1] * M + pr1) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr1 * M + pr1) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
     }
     if (RM > 2u) {
-        let m = m0 + 2u;
-        if (m < M) {
+        if (ok2) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc2_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -1213,9 +1261,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -1223,9 +1271,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -1233,9 +1281,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -1243,9 +1291,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -1253,9 +1301,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -1263,9 +1311,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -1273,9 +1321,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 8u) {
@@ -1283,9 +1331,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_8 + bb8);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 9u) {
@@ -1293,9 +1341,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_9 + bb9);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 10u) {
@@ -1303,9 +1351,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_10 + bb10);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 11u) {
@@ -1313,9 +1361,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_11 + bb11);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 12u) {
@@ -1323,9 +1371,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_12 + bb12);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 13u) {
@@ -1333,9 +1381,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_13 + bb13);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 14u) {
@@ -1343,9 +1391,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_14 + bb14);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 15u) {
@@ -1353,24 +1401,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc2_15 + bb15);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr2] * M + pr2) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr2 * M + pr2) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
     }
     if (RM > 3u) {
-        let m = m0 + 3u;
-        if (m < M) {
+        if (ok3) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc3_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -1378,9 +1425,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -1388,9 +1435,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -1398,9 +1445,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -1408,9 +1455,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -1418,9 +1465,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -1428,9 +1475,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -1438,9 +1485,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 8u) {
@@ -1448,9 +1495,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_8 + bb8);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 9u) {
@@ -1458,9 +1505,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_9 + bb9);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 10u) {
@@ -1468,9 +1515,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_10 + bb10);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 11u) {
@@ -1478,9 +1525,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_11 + bb11);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 12u) {
@@ -1488,9 +1535,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_12 + bb12);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 13u) {
@@ -1498,9 +1545,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_13 + bb13);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 14u) {
@@ -1508,9 +1555,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_14 + bb14);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 15u) {
@@ -1518,24 +1565,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc3_15 + bb15);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr3] * M + pr3) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr3 * M + pr3) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
     }
     if (RM > 4u) {
-        let m = m0 + 4u;
-        if (m < M) {
+        if (ok4) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc4_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -1543,9 +1589,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -1553,9 +1599,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -1563,9 +1609,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -1573,9 +1619,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -1583,9 +1629,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -1593,9 +1639,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -1603,9 +1649,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 8u) {
@@ -1613,9 +1659,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_8 + bb8);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 9u) {
@@ -1623,9 +1669,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_9 + bb9);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 10u) {
@@ -1633,9 +1679,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_10 + bb10);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 11u) {
@@ -1643,9 +1689,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_11 + bb11);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 12u) {
@@ -1653,9 +1699,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_12 + bb12);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 13u) {
@@ -1663,9 +1709,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_13 + bb13);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 14u) {
@@ -1673,9 +1719,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_14 + bb14);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 15u) {
@@ -1683,24 +1729,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc4_15 + bb15);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr4] * M + pr4) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr4 * M + pr4) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
     }
     if (RM > 5u) {
-        let m = m0 + 5u;
-        if (m < M) {
+        if (ok5) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc5_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -1708,9 +1753,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -1718,9 +1763,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -1728,9 +1773,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -1738,9 +1783,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -1748,9 +1793,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -1758,9 +1803,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -1768,9 +1813,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 8u) {
@@ -1778,9 +1823,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_8 + bb8);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 9u) {
@@ -1788,9 +1833,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_9 + bb9);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 10u) {
@@ -1798,9 +1843,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_10 + bb10);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 11u) {
@@ -1808,9 +1853,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_11 + bb11);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 12u) {
@@ -1818,9 +1863,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_12 + bb12);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 13u) {
@@ -1828,9 +1873,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_13 + bb13);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 14u) {
@@ -1838,9 +1883,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_14 + bb14);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 15u) {
@@ -1848,24 +1893,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc5_15 + bb15);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr5] * M + pr5) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr5 * M + pr5) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
     }
     if (RM > 6u) {
-        let m = m0 + 6u;
-        if (m < M) {
+        if (ok6) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc6_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -1873,9 +1917,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -1883,9 +1927,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -1893,9 +1937,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -1903,9 +1947,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -1913,9 +1957,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -1923,9 +1967,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -1933,9 +1977,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 8u) {
@@ -1943,9 +1987,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_8 + bb8);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 9u) {
@@ -1953,9 +1997,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_9 + bb9);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 10u) {
@@ -1963,9 +2007,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_10 + bb10);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 11u) {
@@ -1973,9 +2017,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_11 + bb11);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 12u) {
@@ -1983,9 +2027,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_12 + bb12);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 13u) {
@@ -1993,9 +2037,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_13 + bb13);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 14u) {
@@ -2003,9 +2047,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_14 + bb14);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 15u) {
@@ -2013,24 +2057,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc6_15 + bb15);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr6] * M + pr6) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr6 * M + pr6) * N4 + n] = vec4<YS>(v);
                 }
             }
         }
     }
     if (RM > 7u) {
-        let m = m0 + 7u;
-        if (m < M) {
+        if (ok7) {
             {
                 let n = n0 + 0u;
                 if (n < N4) {
                     var v = act(acc7_0 + bb0);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 1u) {
@@ -2038,9 +2081,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_1 + bb1);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 2u) {
@@ -2048,9 +2091,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_2 + bb2);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 3u) {
@@ -2058,9 +2101,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_3 + bb3);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 4u) {
@@ -2068,9 +2111,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_4 + bb4);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 5u) {
@@ -2078,9 +2121,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_5 + bb5);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 6u) {
@@ -2088,9 +2131,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_6 + bb6);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 7u) {
@@ -2098,9 +2141,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_7 + bb7);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 8u) {
@@ -2108,9 +2151,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_8 + bb8);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 9u) {
@@ -2118,9 +2161,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_9 + bb9);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 10u) {
@@ -2128,9 +2171,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_10 + bb10);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 11u) {
@@ -2138,9 +2181,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_11 + bb11);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 12u) {
@@ -2148,9 +2191,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_12 + bb12);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 13u) {
@@ -2158,9 +2201,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_13 + bb13);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 14u) {
@@ -2168,9 +2211,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_14 + bb14);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
             if (CN > 15u) {
@@ -2178,9 +2221,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                 if (n < N4) {
                     var v = act(acc7_15 + bb15);
                     if (HAS_RES) {
-                        v = v + vec4<f32>(res[(f * M + m) * N4 + n]);
+                        v = v + vec4<f32>(res[(frames[kr7] * M + pr7) * N4 + n]);
                     }
-                    y[(k * M + m) * N4 + n] = vec4<YS>(v);
+                    y[(kr7 * M + pr7) * N4 + n] = vec4<YS>(v);
                 }
             }
         }

@@ -19,6 +19,7 @@ override N8: u32;           // output channels / 8
 override ACT: u32 = 0u;
 override HAS_SCALE: bool = false;
 override HAS_RES: bool = false;
+override FLAT: bool = false;  // groups of rows may span two frame slots (not with HAS_SCALE)
 override RM: u32 = 8u;      // rows per thread: 2, 4 or 8
 override CN: u32 = 8u;      // vec4 columns per thread: 2, 4 or 8 (pairs of them per word)
 
@@ -54,29 +55,78 @@ fn pack8(a: vec4<f32>, b: vec4<f32>) -> vec4<u32> {
 }
 
 @compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32,
+        @builtin(num_workgroups) nwg: vec3<u32>) {
     let ncb = (2u * N8 + CN - 1u) / CN;
     let sg = gid.x / 8u;
     let nb = sg % ncb;
     let mg = sg / ncb;
-    // Leave only when the whole subgroup is past the end: the broadcasts need every lane.
-    if (mg * 8u * RM >= M) {
+    // The rows of all nwg.z frame slots form one row space, cut into groups of 8 * RM rows
+    // (a subgroup's); a group may span two slots, so that only the last group of the space is
+    // partly past its end instead of the last of every slot (on lavapipe the rows past the end
+    // cost their loads and FMAs like real ones). The groups are spread evenly over the grid's
+    // rg places per slot plane: lavapipe gives each of its threads one contiguous share of a
+    // launch's workgroups, and groups packed at the front would leave the last threads idle.
+    let rg = (M + 8u * RM - 1u) / (8u * RM);
+    // Without FLAT (the SE scale is per slot, loaded once per k step) each slot's rows
+    // are padded to whole groups, so that a lane's rows stay in one slot.
+    var mp = rg * 8u * RM;
+    if (FLAT) {
+        mp = M;
+    }
+    let nq = nwg.z * mp;
+    let ns = nwg.z * rg;
+    let ng = (nq + 8u * RM - 1u) / (8u * RM);
+    let gs = gid.z * rg + mg;
+    let g = (gs * ng + ns - 1u) / ns;
+    // Leave only when the whole subgroup has no group: the broadcasts need every lane.
+    if (mg >= rg || g >= ng || (g * ns) / ng != gs) {
         return;
     }
-    let m0 = (mg * 8u + lane) * RM;
+    let q0 = (g * 8u + lane) * RM;
     let p0 = nb * CN / 2u;      // first word column
-    let k = gid.z;
-    let f = frames[k];
     // Rows and columns past the edge read the last valid one (in bounds) and are not stored.
 
-    let xr0 = (f * M + min(m0 + 0u, M - 1u)) * K8;
-    let xr1 = (f * M + min(m0 + 1u, M - 1u)) * K8;
-    let xr2 = (f * M + min(m0 + 2u, M - 1u)) * K8;
-    let xr3 = (f * M + min(m0 + 3u, M - 1u)) * K8;
-    let xr4 = (f * M + min(m0 + 4u, M - 1u)) * K8;
-    let xr5 = (f * M + min(m0 + 5u, M - 1u)) * K8;
-    let xr6 = (f * M + min(m0 + 6u, M - 1u)) * K8;
-    let xr7 = (f * M + min(m0 + 7u, M - 1u)) * K8;
+    let qr0 = min(q0 + 0u, nq - 1u);
+    let kr0 = qr0 / mp;
+    let pr0 = min(qr0 - kr0 * mp, M - 1u);
+    let ok0 = q0 + 0u < nq && qr0 - kr0 * mp < M;
+    let qr1 = min(q0 + 1u, nq - 1u);
+    let kr1 = qr1 / mp;
+    let pr1 = min(qr1 - kr1 * mp, M - 1u);
+    let ok1 = q0 + 1u < nq && qr1 - kr1 * mp < M;
+    let qr2 = min(q0 + 2u, nq - 1u);
+    let kr2 = qr2 / mp;
+    let pr2 = min(qr2 - kr2 * mp, M - 1u);
+    let ok2 = q0 + 2u < nq && qr2 - kr2 * mp < M;
+    let qr3 = min(q0 + 3u, nq - 1u);
+    let kr3 = qr3 / mp;
+    let pr3 = min(qr3 - kr3 * mp, M - 1u);
+    let ok3 = q0 + 3u < nq && qr3 - kr3 * mp < M;
+    let qr4 = min(q0 + 4u, nq - 1u);
+    let kr4 = qr4 / mp;
+    let pr4 = min(qr4 - kr4 * mp, M - 1u);
+    let ok4 = q0 + 4u < nq && qr4 - kr4 * mp < M;
+    let qr5 = min(q0 + 5u, nq - 1u);
+    let kr5 = qr5 / mp;
+    let pr5 = min(qr5 - kr5 * mp, M - 1u);
+    let ok5 = q0 + 5u < nq && qr5 - kr5 * mp < M;
+    let qr6 = min(q0 + 6u, nq - 1u);
+    let kr6 = qr6 / mp;
+    let pr6 = min(qr6 - kr6 * mp, M - 1u);
+    let ok6 = q0 + 6u < nq && qr6 - kr6 * mp < M;
+    let qr7 = min(q0 + 7u, nq - 1u);
+    let kr7 = qr7 / mp;
+    let pr7 = min(qr7 - kr7 * mp, M - 1u);
+    let ok7 = q0 + 7u < nq && qr7 - kr7 * mp < M;
+    let xr0 = (frames[kr0] * M + pr0) * K8;
+    let xr1 = (frames[kr1] * M + pr1) * K8;
+    let xr2 = (frames[kr2] * M + pr2) * K8;
+    let xr3 = (frames[kr3] * M + pr3) * K8;
+    let xr4 = (frames[kr4] * M + pr4) * K8;
+    let xr5 = (frames[kr5] * M + pr5) * K8;
+    let xr6 = (frames[kr6] * M + pr6) * K8;
+    let xr7 = (frames[kr7] * M + pr7) * K8;
     let wc0 = min(p0 + 0u, N8 - 1u);
     let wc1 = min(p0 + 1u, N8 - 1u);
     let wc2 = min(p0 + 2u, N8 - 1u);
@@ -115,8 +165,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         var s_lo = vec4<f32>(1.0);
         var s_hi = vec4<f32>(1.0);
         if (HAS_SCALE) {
-            s_lo = scale[k * 2u * K8 + 2u * k8];
-            s_hi = scale[k * 2u * K8 + 2u * k8 + 1u];
+            // All rows of a lane are in slot kr0 (FLAT is off with the scale).
+            s_lo = scale[kr0 * 2u * K8 + 2u * k8];
+            s_hi = scale[kr0 * 2u * K8 + 2u * k8 + 1u];
         }
         let xa0 = x[xr0 + k8];
         let xa1 = x[xr1 + k8];
@@ -1039,19 +1090,18 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     let bb6 = subgroupBroadcast(bm0, 6u);
     let bb7 = subgroupBroadcast(bm0, 7u);
     {
-        let m = m0 + 0u;
-        if (m < M) {
+        if (ok0) {
             {
                 let p = p0 + 0u;
                 if (p < N8) {
                     var v0 = act(acc0_0 + bb0);
                     var v1 = act(acc0_1 + bb1);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr0] * M + pr0) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr0 * M + pr0) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 2u) {
@@ -1060,11 +1110,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc0_2 + bb2);
                     var v1 = act(acc0_3 + bb3);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr0] * M + pr0) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr0 * M + pr0) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 4u) {
@@ -1073,11 +1123,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc0_4 + bb4);
                     var v1 = act(acc0_5 + bb5);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr0] * M + pr0) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr0 * M + pr0) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 6u) {
@@ -1086,29 +1136,28 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc0_6 + bb6);
                     var v1 = act(acc0_7 + bb7);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr0] * M + pr0) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr0 * M + pr0) * N8 + p] = pack8(v0, v1);
                 }
             }
         }
     }
     {
-        let m = m0 + 1u;
-        if (m < M) {
+        if (ok1) {
             {
                 let p = p0 + 0u;
                 if (p < N8) {
                     var v0 = act(acc1_0 + bb0);
                     var v1 = act(acc1_1 + bb1);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr1] * M + pr1) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr1 * M + pr1) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 2u) {
@@ -1117,11 +1166,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc1_2 + bb2);
                     var v1 = act(acc1_3 + bb3);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr1] * M + pr1) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr1 * M + pr1) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 4u) {
@@ -1130,11 +1179,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc1_4 + bb4);
                     var v1 = act(acc1_5 + bb5);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr1] * M + pr1) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr1 * M + pr1) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 6u) {
@@ -1143,29 +1192,28 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc1_6 + bb6);
                     var v1 = act(acc1_7 + bb7);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr1] * M + pr1) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr1 * M + pr1) * N8 + p] = pack8(v0, v1);
                 }
             }
         }
     }
     if (RM > 2u) {
-        let m = m0 + 2u;
-        if (m < M) {
+        if (ok2) {
             {
                 let p = p0 + 0u;
                 if (p < N8) {
                     var v0 = act(acc2_0 + bb0);
                     var v1 = act(acc2_1 + bb1);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr2] * M + pr2) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr2 * M + pr2) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 2u) {
@@ -1174,11 +1222,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc2_2 + bb2);
                     var v1 = act(acc2_3 + bb3);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr2] * M + pr2) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr2 * M + pr2) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 4u) {
@@ -1187,11 +1235,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc2_4 + bb4);
                     var v1 = act(acc2_5 + bb5);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr2] * M + pr2) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr2 * M + pr2) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 6u) {
@@ -1200,29 +1248,28 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc2_6 + bb6);
                     var v1 = act(acc2_7 + bb7);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr2] * M + pr2) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr2 * M + pr2) * N8 + p] = pack8(v0, v1);
                 }
             }
         }
     }
     if (RM > 3u) {
-        let m = m0 + 3u;
-        if (m < M) {
+        if (ok3) {
             {
                 let p = p0 + 0u;
                 if (p < N8) {
                     var v0 = act(acc3_0 + bb0);
                     var v1 = act(acc3_1 + bb1);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr3] * M + pr3) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr3 * M + pr3) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 2u) {
@@ -1231,11 +1278,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc3_2 + bb2);
                     var v1 = act(acc3_3 + bb3);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr3] * M + pr3) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr3 * M + pr3) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 4u) {
@@ -1244,11 +1291,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc3_4 + bb4);
                     var v1 = act(acc3_5 + bb5);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr3] * M + pr3) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr3 * M + pr3) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 6u) {
@@ -1257,29 +1304,28 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc3_6 + bb6);
                     var v1 = act(acc3_7 + bb7);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr3] * M + pr3) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr3 * M + pr3) * N8 + p] = pack8(v0, v1);
                 }
             }
         }
     }
     if (RM > 4u) {
-        let m = m0 + 4u;
-        if (m < M) {
+        if (ok4) {
             {
                 let p = p0 + 0u;
                 if (p < N8) {
                     var v0 = act(acc4_0 + bb0);
                     var v1 = act(acc4_1 + bb1);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr4] * M + pr4) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr4 * M + pr4) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 2u) {
@@ -1288,11 +1334,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc4_2 + bb2);
                     var v1 = act(acc4_3 + bb3);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr4] * M + pr4) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr4 * M + pr4) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 4u) {
@@ -1301,11 +1347,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc4_4 + bb4);
                     var v1 = act(acc4_5 + bb5);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr4] * M + pr4) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr4 * M + pr4) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 6u) {
@@ -1314,29 +1360,28 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc4_6 + bb6);
                     var v1 = act(acc4_7 + bb7);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr4] * M + pr4) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr4 * M + pr4) * N8 + p] = pack8(v0, v1);
                 }
             }
         }
     }
     if (RM > 5u) {
-        let m = m0 + 5u;
-        if (m < M) {
+        if (ok5) {
             {
                 let p = p0 + 0u;
                 if (p < N8) {
                     var v0 = act(acc5_0 + bb0);
                     var v1 = act(acc5_1 + bb1);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr5] * M + pr5) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr5 * M + pr5) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 2u) {
@@ -1345,11 +1390,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc5_2 + bb2);
                     var v1 = act(acc5_3 + bb3);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr5] * M + pr5) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr5 * M + pr5) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 4u) {
@@ -1358,11 +1403,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc5_4 + bb4);
                     var v1 = act(acc5_5 + bb5);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr5] * M + pr5) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr5 * M + pr5) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 6u) {
@@ -1371,29 +1416,28 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc5_6 + bb6);
                     var v1 = act(acc5_7 + bb7);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr5] * M + pr5) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr5 * M + pr5) * N8 + p] = pack8(v0, v1);
                 }
             }
         }
     }
     if (RM > 6u) {
-        let m = m0 + 6u;
-        if (m < M) {
+        if (ok6) {
             {
                 let p = p0 + 0u;
                 if (p < N8) {
                     var v0 = act(acc6_0 + bb0);
                     var v1 = act(acc6_1 + bb1);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr6] * M + pr6) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr6 * M + pr6) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 2u) {
@@ -1402,11 +1446,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc6_2 + bb2);
                     var v1 = act(acc6_3 + bb3);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr6] * M + pr6) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr6 * M + pr6) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 4u) {
@@ -1415,11 +1459,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc6_4 + bb4);
                     var v1 = act(acc6_5 + bb5);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr6] * M + pr6) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr6 * M + pr6) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 6u) {
@@ -1428,29 +1472,28 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc6_6 + bb6);
                     var v1 = act(acc6_7 + bb7);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr6] * M + pr6) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr6 * M + pr6) * N8 + p] = pack8(v0, v1);
                 }
             }
         }
     }
     if (RM > 7u) {
-        let m = m0 + 7u;
-        if (m < M) {
+        if (ok7) {
             {
                 let p = p0 + 0u;
                 if (p < N8) {
                     var v0 = act(acc7_0 + bb0);
                     var v1 = act(acc7_1 + bb1);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr7] * M + pr7) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr7 * M + pr7) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 2u) {
@@ -1459,11 +1502,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc7_2 + bb2);
                     var v1 = act(acc7_3 + bb3);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr7] * M + pr7) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr7 * M + pr7) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 4u) {
@@ -1472,11 +1515,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc7_4 + bb4);
                     var v1 = act(acc7_5 + bb5);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr7] * M + pr7) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr7 * M + pr7) * N8 + p] = pack8(v0, v1);
                 }
             }
             if (CN > 6u) {
@@ -1485,11 +1528,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
                     var v0 = act(acc7_6 + bb6);
                     var v1 = act(acc7_7 + bb7);
                     if (HAS_RES) {
-                        let rv = res[(f * M + m) * N8 + p];
+                        let rv = res[(frames[kr7] * M + pr7) * N8 + p];
                         v0 = v0 + lo(rv);
                         v1 = v1 + hi(rv);
                     }
-                    y[(k * M + m) * N8 + p] = pack8(v0, v1);
+                    y[(kr7 * M + pr7) * N8 + p] = pack8(v0, v1);
                 }
             }
         }

@@ -105,8 +105,11 @@ impl Pointwise {
         ];
         match self.variant {
             Variant::Tiled => c.extend([("TX", self.tx() as f64), ("TK4", self.tk4() as f64)]),
-            Variant::RegisterBlocked { rm, cn } | Variant::SubgroupBlocked { rm, cn } => {
-                c.extend([("RM", rm as f64), ("CN", cn as f64)])
+            Variant::RegisterBlocked { rm, cn } => c.extend([("RM", rm as f64), ("CN", cn as f64)]),
+            // Groups of rows span frame slots except with the SE scale, which the kernel loads
+            // once per k step for all of a lane's rows (`sg_row_space` in the generator).
+            Variant::SubgroupBlocked { rm, cn } => {
+                c.extend([("RM", rm as f64), ("CN", cn as f64), ("FLAT", !self.scale as u32 as f64)])
             }
         }
         c

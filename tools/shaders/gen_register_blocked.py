@@ -42,6 +42,10 @@ ACT = """fn act(v: vec4<f32>) -> vec4<f32> {
 ACT_NO_SIGMOID = ACT.replace("        case 4u: { return vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-v)); }\n", "")
 
 
+# The subgroup GEMM kernels' switch for groups of rows that span two frame slots (`sg_row_space`).
+FLAT_DECL = "override FLAT: bool = false;  // groups of rows may span two frame slots (not with HAS_SCALE)\n"
+
+
 STORAGE_NOTE = """// Storage types: XS of the activations read (x, res), YS of the output (y). The host
 // rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.
 alias XS = f32;
@@ -156,7 +160,7 @@ override N4: u32;
 override ACT: u32 = 0u;
 override HAS_SCALE: bool = false;
 override HAS_RES: bool = false;
-override RM: u32 = 8u;      // rows per thread: 2, 4 or 8
+""" + (FLAT_DECL if subgroup else "") + """override RM: u32 = 8u;      // rows per thread: 2, 4 or 8
 override CN: u32 = 2u;      // vec4 columns per thread: """ + ("1 to 16" if subgroup else "1, 2, 4 or 8") + """
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
@@ -169,12 +173,11 @@ override CN: u32 = 2u;      // vec4 columns per thread: """ + ("1 to 16" if subg
 
 """ + ACT + """
 """ + (SG_MAIN if subgroup else PLAIN_MAIN) + """    let n0 = nb * CN;
-    let k = gid.z;
-    let f = frames[k];
     // Rows and columns past the edge read the last valid one (in bounds) and are not stored.
 """]
+    L += lane_rows("M", subgroup, "m0")
     for r in range(MAX_RM):
-        L.append(f"    let xr{r} = (f * M + min(m0 + {r}u, M - 1u)) * K4;")
+        L.append(f"    let xr{r} = (frames[kr{r}] * M + pr{r}) * K4;")
     if not subgroup:  # the subgroup kernel indexes its weights through sg_lane_setup's bc{q}
         for c in range(mc):
             L.append(f"    let nc{c} = min(n0 + {c}u, N4 - 1u);")
@@ -192,21 +195,22 @@ override CN: u32 = 2u;      // vec4 columns per thread: """ + ("1 to 16" if subg
                 L.append(f"        let b{j}_{c} = w[wr + {j}u * N4 + nc{c}];")
     L.append("        var s = vec4<f32>(1.0);")
     L.append("        if (HAS_SCALE) {")
-    L.append("            s = scale[k * K4 + k4];")
+    L.append("            // All rows of a lane are in slot kr0 (FLAT is off with the scale).")
+    L.append("            s = scale[kr0 * K4 + k4];")
     L.append("        }")
     L += ["        " + l for l in fma_rows(lambda r: f"let a{r} = x[xr{r} + k4] * s;", "acc", mc)]
     L.append("    }")
     L += bias_block("N4", lambda c: f"nc{c}", mc, subgroup, 4, first="n0")
     for r in range(MAX_RM):
-        body = [f"let m = m0 + {r}u;", "if (m < M) {"]
+        body = [f"if (ok{r}) {{"]
         for c in range(mc):
             inner = [f"let n = n0 + {c}u;",
                      "if (n < N4) {",
                      f"    var v = act(acc{r}_{c} + bb{c});",
                      "    if (HAS_RES) {",
-                     "        v = v + res[(f * M + m) * N4 + n];",
+                     f"        v = v + res[(frames[kr{r}] * M + pr{r}) * N4 + n];",
                      "    }",
-                     "    y[(k * M + m) * N4 + n] = v;",
+                     f"    y[(kr{r} * M + pr{r}) * N4 + n] = v;",
                      "}"]
             body += ["    " + l for l in wrap(guard_c(c), inner, 0)]
         body.append("}")
@@ -253,7 +257,7 @@ override N8: u32;           // output channels / 8
 override ACT: u32 = 0u;
 override HAS_SCALE: bool = false;
 override HAS_RES: bool = false;
-override RM: u32 = 8u;      // rows per thread: 2, 4 or 8
+""" + FLAT_DECL + """override RM: u32 = 8u;      // rows per thread: 2, 4 or 8
 override CN: u32 = 8u;      // vec4 columns per thread: 2, 4 or 8 (pairs of them per word)
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<u32>>;
@@ -270,8 +274,6 @@ override CN: u32 = 8u;      // vec4 columns per thread: 2, 4 or 8 (pairs of them
 
 
 SGH_MAIN_TAIL = """    let p0 = nb * CN / 2u;      // first word column
-    let k = gid.z;
-    let f = frames[k];
     // Rows and columns past the edge read the last valid one (in bounds) and are not stored.
 """
 
@@ -281,8 +283,9 @@ def pointwise_sg_packed():
     channel l (CN/2 of them) and every lane gets all 8 channels' words by broadcast."""
     # The subgroup kernel's grid, with N4 = 2 * N8 vec4 columns.
     L = [SGH_INTRO + SG_MAIN.replace("(N4 + CN", "(2u * N8 + CN") + SGH_MAIN_TAIL]
+    L += lane_rows("M", True, "m0")
     for r in range(MAX_RM):
-        L.append(f"    let xr{r} = (f * M + min(m0 + {r}u, M - 1u)) * K8;")
+        L.append(f"    let xr{r} = (frames[kr{r}] * M + pr{r}) * K8;")
     for q in range(MAX_CN // 2):
         L.append(f"    let wc{q} = min(p0 + {q}u, N8 - 1u);")
     for r in range(MAX_RM):
@@ -301,8 +304,9 @@ def pointwise_sg_packed():
     L.append("        var s_lo = vec4<f32>(1.0);")
     L.append("        var s_hi = vec4<f32>(1.0);")
     L.append("        if (HAS_SCALE) {")
-    L.append("            s_lo = scale[k * 2u * K8 + 2u * k8];")
-    L.append("            s_hi = scale[k * 2u * K8 + 2u * k8 + 1u];")
+    L.append("            // All rows of a lane are in slot kr0 (FLAT is off with the scale).")
+    L.append("            s_lo = scale[kr0 * 2u * K8 + 2u * k8];")
+    L.append("            s_hi = scale[kr0 * 2u * K8 + 2u * k8 + 1u];")
     L.append("        }")
     for r in range(MAX_RM):
         if guard_r(r) is None:
@@ -326,18 +330,18 @@ def pointwise_sg_packed():
     # The block's CN bias vec4s (columns 2 * p0 ..), one load per lane, shared by broadcast.
     L += bias_block("2u * N8", None, MAX_CN, True, 4, first="2u * p0")
     for r in range(MAX_RM):
-        body = [f"let m = m0 + {r}u;", "if (m < M) {"]
+        body = [f"if (ok{r}) {{"]
         for q in range(MAX_CN // 2):
             inner = [f"let p = p0 + {q}u;",
                      "if (p < N8) {",
                      f"    var v0 = act(acc{r}_{2 * q} + bb{2 * q});",
                      f"    var v1 = act(acc{r}_{2 * q + 1} + bb{2 * q + 1});",
                      "    if (HAS_RES) {",
-                     "        let rv = res[(f * M + m) * N8 + p];",
+                     f"        let rv = res[(frames[kr{r}] * M + pr{r}) * N8 + p];",
                      "        v0 = v0 + lo(rv);",
                      "        v1 = v1 + hi(rv);",
                      "    }",
-                     "    y[(k * M + m) * N8 + p] = pack8(v0, v1);",
+                     f"    y[(kr{r} * M + pr{r}) * N8 + p] = pack8(v0, v1);",
                      "}"]
             body += ["    " + l for l in wrap(f"CN > {2 * q}u" if q else None, inner, 0)]
         body.append("}")
@@ -395,6 +399,55 @@ def bias_block(n4, nc, max_cn, subgroup, indent, first=None):
     return L
 
 
+def sg_row_space(rows, flat):
+    """The subgroup GEMM kernels' rows: a lane's RM rows (pixels) in the row space of all
+    nwg.z frame slots. `rows` is the rows per slot; `flat` the override that lets a group span
+    two slots (None: always). Defines q0 (the lane's first row in the row space), nq and mp."""
+    pad = ("" if flat is None else
+           f"""    // Without {flat} (the SE scale is per slot, loaded once per k step) each slot's rows
+    // are padded to whole groups, so that a lane's rows stay in one slot.
+    var mp = rg * 8u * RM;
+    if ({flat}) {{
+        mp = {rows};
+    }}
+""")
+    return f"""    // The rows of all nwg.z frame slots form one row space, cut into groups of 8 * RM rows
+    // (a subgroup's); a group may span two slots, so that only the last group of the space is
+    // partly past its end instead of the last of every slot (on lavapipe the rows past the end
+    // cost their loads and FMAs like real ones). The groups are spread evenly over the grid's
+    // rg places per slot plane: lavapipe gives each of its threads one contiguous share of a
+    // launch's workgroups, and groups packed at the front would leave the last threads idle.
+    let rg = ({rows} + 8u * RM - 1u) / (8u * RM);
+""" + (pad or f"    let mp = {rows};\n") + f"""    let nq = nwg.z * mp;
+    let ns = nwg.z * rg;
+    let ng = (nq + 8u * RM - 1u) / (8u * RM);
+    let gs = gid.z * rg + mg;
+    let g = (gs * ng + ns - 1u) / ns;
+    // Leave only when the whole subgroup has no group: the broadcasts need every lane.
+    if (mg >= rg || g >= ng || (g * ns) / ng != gs) {{
+        return;
+    }}
+    let q0 = (g * 8u + lane) * RM;
+"""
+
+
+def lane_rows(rows, subgroup, first):
+    """Per row r of a lane: its frame slot kr{r}, its row in that slot pr{r} (clamped to the
+    last one: rows past the end load in bounds) and whether it is stored, ok{r}."""
+    L = []
+    for r in range(MAX_RM):
+        if subgroup:
+            L += [f"    let qr{r} = min(q0 + {r}u, nq - 1u);",
+                  f"    let kr{r} = qr{r} / mp;",
+                  f"    let pr{r} = min(qr{r} - kr{r} * mp, {rows} - 1u);",
+                  f"    let ok{r} = q0 + {r}u < nq && qr{r} - kr{r} * mp < {rows};"]
+        else:
+            L += [f"    let kr{r} = gid.z;",
+                  f"    let pr{r} = min({first} + {r}u, {rows} - 1u);",
+                  f"    let ok{r} = {first} + {r}u < {rows};"]
+    return L
+
+
 PLAIN_MAIN = """@compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let ncb = (N4 + CN - 1u) / CN;
@@ -413,17 +466,13 @@ SG_INTRO = """// Subgroup variant (pointwise_sg.wgsl), for adapters whose subgro
 """
 
 SG_MAIN = """@compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32,
+        @builtin(num_workgroups) nwg: vec3<u32>) {
     let ncb = (N4 + CN - 1u) / CN;
     let sg = gid.x / 8u;
     let nb = sg % ncb;
     let mg = sg / ncb;
-    // Leave only when the whole subgroup is past the end: the broadcasts need every lane.
-    if (mg * 8u * RM >= M) {
-        return;
-    }
-    let m0 = (mg * 8u + lane) * RM;
-"""
+""" + sg_row_space("M", "FLAT")
 
 
 PLAIN_CONV_MAIN = """@compute @workgroup_size(64)
@@ -445,19 +494,15 @@ SG_CONV_INTRO = """// Subgroup variant (conv2d_sg.wgsl), for adapters whose subg
 """
 
 SG_CONV_MAIN = """@compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32,
+        @builtin(num_workgroups) nwg: vec3<u32>) {
     let co4n = (CO + 3u) / 4u;
     let ncb = (co4n + CN - 1u) / CN;
     let sg = gid.x / 8u;
     let nb = sg % ncb;
-    let pg = sg / ncb;
+    let mg = sg / ncb;
     let npix = HO * WO;
-    // Leave only when the whole subgroup is past the end: the broadcasts need every lane.
-    if (pg * 8u * RM >= npix) {
-        return;
-    }
-    let p0 = (pg * 8u + lane) * RM;
-"""
+""" + sg_row_space("npix", None)
 
 
 VEC4_STORE_INTRO = """// Vec4-store variant (conv2d_sg_v4.wgsl): the same kernel, for outputs whose layout is whole
@@ -536,13 +581,12 @@ override CN: u32 = 2u;      // vec4 output channels per thread: """ + ("1 to 16"
 """ + ACT + """
 """ + (STORE_VEC4 if vec4_store else STORE_SCALAR) + """
 """ + (SG_CONV_MAIN if subgroup else PLAIN_CONV_MAIN) + """    let n0 = nb * CN;
-    let k = gid.z;
-    let fbase = frames[k] * H * W;
 """]
+    L += lane_rows("npix", subgroup, "p0")
     for r in range(MAX_RM):
-        L.append(f"    let pix{r} = min(p0 + {r}u, npix - 1u);")
-        L.append(f"    let oy{r} = i32((pix{r} / WO) * STRIDE) - i32(PAD_T);")
-        L.append(f"    let ox{r} = i32((pix{r} % WO) * STRIDE) - i32(PAD_L);")
+        L.append(f"    let fb{r} = frames[kr{r}] * H * W;")
+        L.append(f"    let oy{r} = i32((pr{r} / WO) * STRIDE) - i32(PAD_T);")
+        L.append(f"    let ox{r} = i32((pr{r} % WO) * STRIDE) - i32(PAD_L);")
     if not subgroup:
         for c in range(MAX_CN):
             L.append(f"    let nc{c} = min(n0 + {c}u, co4n - 1u);")
@@ -557,7 +601,7 @@ override CN: u32 = 2u;      // vec4 output channels per thread: """ + ("1 to 16"
         L += wrap(guard_r(r), [
             f"let iy = oy{r} + ky;", f"let ix = ox{r} + kx;",
             "let ok = iy >= 0 && iy < i32(H) && ix >= 0 && ix < i32(W);",
-            f"xr{r} = select(0u, (fbase + u32(iy) * W + u32(ix)) * C4, ok);",
+            f"xr{r} = select(0u, (fb{r} + u32(iy) * W + u32(ix)) * C4, ok);",
             f"z{r} = select(0.0, 1.0, ok);"], 8)
     if subgroup:
         L += sg_lane_setup("co4n", 8, mc)
@@ -575,10 +619,10 @@ override CN: u32 = 2u;      // vec4 output channels per thread: """ + ("1 to 16"
     L.append("    }")
     L += bias_block("co4n", lambda c: f"nc{c}", mc, subgroup, 4, first="n0")
     for r in range(MAX_RM):
-        body = [f"if (p0 + {r}u < npix) {{"]
+        body = [f"if (ok{r}) {{"]
         for c in range(mc):
             inner = [f"if (n0 + {c}u < co4n) {{",
-                     f"    store(k, p0 + {r}u, n0 + {c}u, act(acc{r}_{c} + bb{c}));",
+                     f"    store(kr{r}, pr{r}, n0 + {c}u, act(acc{r}_{c} + bb{c}));",
                      "}"]
             body += ["    " + l for l in wrap(guard_c(c), inner, 0)]
         body.append("}")
