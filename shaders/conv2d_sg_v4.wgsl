@@ -80,20 +80,25 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     let mg = sg / ncb;
     let npix = HO * WO;
     // The rows of all nwg.z frame slots form one row space, cut into groups of 8 * RM rows
-    // (a subgroup's); a group may span two slots, so that only the last group of the space is
-    // partly past its end instead of the last of every slot (on lavapipe the rows past the end
-    // cost their loads and FMAs like real ones). The groups are spread evenly over the grid's
-    // rg places per slot plane: lavapipe gives each of its threads one contiguous share of a
-    // launch's workgroups, and groups packed at the front would leave the last threads idle.
+    // (a subgroup's). A group may span slots (several, on maps under 8 * RM pixels), so only
+    // the last group of the space is partly past its end instead of the last of every slot:
+    // on lavapipe the rows past the end cost their loads and FMAs like real ones. The groups
+    // are spread evenly over the grid's rg places per slot plane, because lavapipe gives each
+    // of its threads one contiguous share of a launch's workgroups, and groups packed at the
+    // front would leave the last threads idle. Group g sits at place floor(g * ns / ng)
+    // = g + floor(g * e / ng), with e = ns - ng empty places (fewer than nwg.z); a place finds
+    // its group by the inverse. Written with e, the products stay below nwg.z^2 * rg, where
+    // g * ns would overflow u32 on large batches.
     let rg = (npix + 8u * RM - 1u) / (8u * RM);
     let mp = npix;
     let nq = nwg.z * mp;
     let ns = nwg.z * rg;
     let ng = (nq + 8u * RM - 1u) / (8u * RM);
     let gs = gid.z * rg + mg;
-    let g = (gs * ng + ns - 1u) / ns;
+    let e = ns - ng;
+    let g = gs - (gs * e) / ns;
     // Leave only when the whole subgroup has no group: the broadcasts need every lane.
-    if (mg >= rg || g >= ng || (g * ns) / ng != gs) {
+    if (mg >= rg || g >= ng || g + (g * e) / ng != gs) {
         return;
     }
     let q0 = (g * 8u + lane) * RM;

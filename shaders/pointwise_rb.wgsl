@@ -134,7 +134,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let b3_7 = w[wr + 3u * N4 + nc7];
         var s = vec4<f32>(1.0);
         if (HAS_SCALE) {
-            // All rows of a lane are in slot kr0 (FLAT is off with the scale).
+            // All rows of a lane are in slot kr0 (the plain grid has one slot per plane; the
+            // subgroup kernel runs with FLAT off where there is a scale).
             s = scale[kr0 * K4 + k4];
         }
         {

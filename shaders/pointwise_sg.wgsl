@@ -23,7 +23,7 @@ override N4: u32;
 override ACT: u32 = 0u;
 override HAS_SCALE: bool = false;
 override HAS_RES: bool = false;
-override FLAT: bool = false;  // groups of rows may span two frame slots (not with HAS_SCALE)
+override FLAT: bool = false;  // groups of rows may span frame slots (not with HAS_SCALE)
 override RM: u32 = 8u;      // rows per thread: 2, 4 or 8
 override CN: u32 = 2u;      // vec4 columns per thread: 1 to 16
 
@@ -53,11 +53,15 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     let nb = sg % ncb;
     let mg = sg / ncb;
     // The rows of all nwg.z frame slots form one row space, cut into groups of 8 * RM rows
-    // (a subgroup's); a group may span two slots, so that only the last group of the space is
-    // partly past its end instead of the last of every slot (on lavapipe the rows past the end
-    // cost their loads and FMAs like real ones). The groups are spread evenly over the grid's
-    // rg places per slot plane: lavapipe gives each of its threads one contiguous share of a
-    // launch's workgroups, and groups packed at the front would leave the last threads idle.
+    // (a subgroup's). A group may span slots (several, on maps under 8 * RM pixels), so only
+    // the last group of the space is partly past its end instead of the last of every slot:
+    // on lavapipe the rows past the end cost their loads and FMAs like real ones. The groups
+    // are spread evenly over the grid's rg places per slot plane, because lavapipe gives each
+    // of its threads one contiguous share of a launch's workgroups, and groups packed at the
+    // front would leave the last threads idle. Group g sits at place floor(g * ns / ng)
+    // = g + floor(g * e / ng), with e = ns - ng empty places (fewer than nwg.z); a place finds
+    // its group by the inverse. Written with e, the products stay below nwg.z^2 * rg, where
+    // g * ns would overflow u32 on large batches.
     let rg = (M + 8u * RM - 1u) / (8u * RM);
     // Without FLAT (the SE scale is per slot, loaded once per k step) each slot's rows
     // are padded to whole groups, so that a lane's rows stay in one slot.
@@ -69,9 +73,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     let ns = nwg.z * rg;
     let ng = (nq + 8u * RM - 1u) / (8u * RM);
     let gs = gid.z * rg + mg;
-    let g = (gs * ng + ns - 1u) / ns;
+    let e = ns - ng;
+    let g = gs - (gs * e) / ns;
     // Leave only when the whole subgroup has no group: the broadcasts need every lane.
-    if (mg >= rg || g >= ng || (g * ns) / ng != gs) {
+    if (mg >= rg || g >= ng || g + (g * e) / ng != gs) {
         return;
     }
     let q0 = (g * 8u + lane) * RM;
@@ -235,7 +240,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
         let b3_15 = subgroupBroadcast(mine7, 7u);
         var s = vec4<f32>(1.0);
         if (HAS_SCALE) {
-            // All rows of a lane are in slot kr0 (FLAT is off with the scale).
+            // All rows of a lane are in slot kr0 (the plain grid has one slot per plane; the
+            // subgroup kernel runs with FLAT off where there is a scale).
             s = scale[kr0 * K4 + k4];
         }
         {

@@ -706,6 +706,38 @@ fn conv2d_wide_subgroup_blocks_random_shapes() {
     }
 }
 
+/// The subgroup GEMM kernels put the rows of all frame slots in one row space: groups of
+/// 8 * RM rows span slots (several where a map has fewer rows than a group) and are spread
+/// over the grid's places, some of which stay empty. Small maps on 6 and 16 slots, every row
+/// block size, with and without the SE scale (which keeps each slot's rows in whole groups, so
+/// a lane's rows share one scale: a group spanning slots under it fails this test).
+#[test]
+fn gemm_row_space_spans_many_slots() {
+    if !subgroups_of_8() {
+        return;
+    }
+    let mut rng = Rng::new(21);
+    for i in 0..4u64 {
+        let p = Pointwise { m: 1 + rng.below(40), ..random_pointwise(&mut rng) };
+        for (j, slots) in [6u32, 16].into_iter().enumerate() {
+            for rm in [2, 4, 8] {
+                let variant = Variant::SubgroupBlocked { rm, cn: 4 };
+                let seed = 2100 + 10 * i + j as u64;
+                check_pointwise(&Pointwise { variant, ..p.clone() }, Storage::F32, 5, slots, seed);
+            }
+        }
+    }
+    for i in 0..3u64 {
+        let p = random_conv(&mut rng);
+        for (j, slots) in [6u32, 16].into_iter().enumerate() {
+            for rm in [2, 8] {
+                let variant = Variant::SubgroupBlocked { rm, cn: 4 };
+                check_conv(&Conv2d { variant, ..p.clone() }, Storage::F32, 5, slots, 2200 + 10 * i + j as u64);
+            }
+        }
+    }
+}
+
 /// `conv2d_sg_v4` (whole-vec4 stores) on random shapes whose output layout allows it: plain
 /// maps and both heads of a level split at a multiple of 4, at offsets that are multiples of 4;
 /// the layouts one float off take the scalar `conv2d_sg`.

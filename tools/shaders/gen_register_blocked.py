@@ -42,8 +42,8 @@ ACT = """fn act(v: vec4<f32>) -> vec4<f32> {
 ACT_NO_SIGMOID = ACT.replace("        case 4u: { return vec4<f32>(1.0) / (vec4<f32>(1.0) + exp(-v)); }\n", "")
 
 
-# The subgroup GEMM kernels' switch for groups of rows that span two frame slots (`sg_row_space`).
-FLAT_DECL = "override FLAT: bool = false;  // groups of rows may span two frame slots (not with HAS_SCALE)\n"
+# The subgroup GEMM kernels' switch for groups of rows that span frame slots (`sg_row_space`).
+FLAT_DECL = "override FLAT: bool = false;  // groups of rows may span frame slots (not with HAS_SCALE)\n"
 
 
 STORAGE_NOTE = """// Storage types: XS of the activations read (x, res), YS of the output (y). The host
@@ -195,7 +195,8 @@ override CN: u32 = 2u;      // vec4 columns per thread: """ + ("1 to 16" if subg
                 L.append(f"        let b{j}_{c} = w[wr + {j}u * N4 + nc{c}];")
     L.append("        var s = vec4<f32>(1.0);")
     L.append("        if (HAS_SCALE) {")
-    L.append("            // All rows of a lane are in slot kr0 (FLAT is off with the scale).")
+    L.append("            // All rows of a lane are in slot kr0 (the plain grid has one slot per plane; the")
+    L.append("            // subgroup kernel runs with FLAT off where there is a scale).")
     L.append("            s = scale[kr0 * K4 + k4];")
     L.append("        }")
     L += ["        " + l for l in fma_rows(lambda r: f"let a{r} = x[xr{r} + k4] * s;", "acc", mc)]
@@ -304,7 +305,7 @@ def pointwise_sg_packed():
     L.append("        var s_lo = vec4<f32>(1.0);")
     L.append("        var s_hi = vec4<f32>(1.0);")
     L.append("        if (HAS_SCALE) {")
-    L.append("            // All rows of a lane are in slot kr0 (FLAT is off with the scale).")
+    L.append("            // All rows of a lane are in slot kr0 (FLAT is off where there is a scale).")
     L.append("            s_lo = scale[kr0 * 2u * K8 + 2u * k8];")
     L.append("            s_hi = scale[kr0 * 2u * K8 + 2u * k8 + 1u];")
     L.append("        }")
@@ -402,7 +403,7 @@ def bias_block(n4, nc, max_cn, subgroup, indent, first=None):
 def sg_row_space(rows, flat):
     """The subgroup GEMM kernels' rows: a lane's RM rows (pixels) in the row space of all
     nwg.z frame slots. `rows` is the rows per slot; `flat` the override that lets a group span
-    two slots (None: always). Defines q0 (the lane's first row in the row space), nq and mp."""
+    slots (None: always). Defines q0 (the lane's first row in the row space), nq and mp."""
     pad = ("" if flat is None else
            f"""    // Without {flat} (the SE scale is per slot, loaded once per k step) each slot's rows
     // are padded to whole groups, so that a lane's rows stay in one slot.
@@ -412,19 +413,24 @@ def sg_row_space(rows, flat):
     }}
 """)
     return f"""    // The rows of all nwg.z frame slots form one row space, cut into groups of 8 * RM rows
-    // (a subgroup's); a group may span two slots, so that only the last group of the space is
-    // partly past its end instead of the last of every slot (on lavapipe the rows past the end
-    // cost their loads and FMAs like real ones). The groups are spread evenly over the grid's
-    // rg places per slot plane: lavapipe gives each of its threads one contiguous share of a
-    // launch's workgroups, and groups packed at the front would leave the last threads idle.
+    // (a subgroup's). A group may span slots (several, on maps under 8 * RM pixels), so only
+    // the last group of the space is partly past its end instead of the last of every slot:
+    // on lavapipe the rows past the end cost their loads and FMAs like real ones. The groups
+    // are spread evenly over the grid's rg places per slot plane, because lavapipe gives each
+    // of its threads one contiguous share of a launch's workgroups, and groups packed at the
+    // front would leave the last threads idle. Group g sits at place floor(g * ns / ng)
+    // = g + floor(g * e / ng), with e = ns - ng empty places (fewer than nwg.z); a place finds
+    // its group by the inverse. Written with e, the products stay below nwg.z^2 * rg, where
+    // g * ns would overflow u32 on large batches.
     let rg = ({rows} + 8u * RM - 1u) / (8u * RM);
 """ + (pad or f"    let mp = {rows};\n") + f"""    let nq = nwg.z * mp;
     let ns = nwg.z * rg;
     let ng = (nq + 8u * RM - 1u) / (8u * RM);
     let gs = gid.z * rg + mg;
-    let g = (gs * ng + ns - 1u) / ns;
+    let e = ns - ng;
+    let g = gs - (gs * e) / ns;
     // Leave only when the whole subgroup has no group: the broadcasts need every lane.
-    if (mg >= rg || g >= ng || (g * ns) / ng != gs) {{
+    if (mg >= rg || g >= ng || g + (g * e) / ng != gs) {{
         return;
     }}
     let q0 = (g * 8u + lane) * RM;
