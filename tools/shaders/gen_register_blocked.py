@@ -443,10 +443,13 @@ def lane_rows(rows, subgroup, first):
     L = []
     for r in range(MAX_RM):
         if subgroup:
+            # sr: the row within its slot's share of the space (past `rows` only in the
+            # padding of a slot without FLAT).
             L += [f"    let qr{r} = min(q0 + {r}u, nq - 1u);",
                   f"    let kr{r} = qr{r} / mp;",
-                  f"    let pr{r} = min(qr{r} - kr{r} * mp, {rows} - 1u);",
-                  f"    let ok{r} = q0 + {r}u < nq && qr{r} - kr{r} * mp < {rows};"]
+                  f"    let sr{r} = qr{r} - kr{r} * mp;",
+                  f"    let pr{r} = min(sr{r}, {rows} - 1u);",
+                  f"    let ok{r} = q0 + {r}u < nq && sr{r} < {rows};"]
         else:
             L += [f"    let kr{r} = gid.z;",
                   f"    let pr{r} = min({first} + {r}u, {rows} - 1u);",
