@@ -15,7 +15,14 @@ from pathlib import Path
 # The paper's gains (Table I, GTX 1070 and Jetson Xavier), k = 0..6: constants of the paper.
 PAPER_GTX = ["−22.7", "−18.2", "−14.4", "−10.8", "−7.2", "−3.2", "+2.0"]
 PAPER_XAVIER = ["−24.2", "−19.9", "−14.9", "−10.4", "−6.5", "−2.8", "+6.4"]
-GFLOP_PER_BATCH_MAC = 2 * 6 / 1e9  # 2 FLOP per MAC, six frames per batch
+# What each kernel is, for the per-kernel table of the page.
+KERNEL_NOTES = {
+    "pointwise_sg": "1×1 GEMM, subgroup-shared weights",
+    "conv2d_sg_v4": "stem, extras, fused heads: implicit GEMM",
+    "dw_project_k3s1": "fused depthwise + projection",
+    "expand_dw_k3s2_i16": "fused expand + depthwise",
+    "expand_dw_k5s2_i24": "fused expand + depthwise",
+}
 
 
 def load(d, name):
@@ -61,17 +68,15 @@ def stages(real):
 
 
 def per_kernel(d, peak):
-    # The real-frame table.md ends with the per-kernel summary of `bench --per-op`.
-    text = (d / "table.md").read_text()
-    rows = re.findall(r"^\| (\S+) \| (\d+) \| ([\d.]+) \| (\d+) % \| ([\d.]+) \|$", text, re.M)
-    total = re.search(r"sum ([\d.]+) ms", text).group(1)
+    rows, total = kernel_rows(d)
     print(f"Sum of the launches: {total} ms.\n")
     print("| kernel | launches | ms | share | GFLOP/s | % of the FMA probe |")
     print("|---|---|---|---|---|---|")
     for name, n, ms, share, gf in sorted(rows, key=lambda r: -float(r[2])):
         # Launches without MACs (preprocess, pools, dense layers) have no GFLOP/s.
         gf, of_peak = (gf, f"{100 * float(gf) / peak:.0f} %") if float(gf) > 0 else ("–", "–")
-        print(f"| `{name}` | {n} | {ms} | {share} % | {gf} | {of_peak} |")
+        note = f" ({KERNEL_NOTES[name]})" if name in KERNEL_NOTES else ""
+        print(f"| `{name}`{note} | {n} | {ms} | {share} % | {gf} | {of_peak} |")
 
 
 def steal(d):
@@ -85,14 +90,39 @@ def steal(d):
     print(f"Steal: {100 * delta[7] / sum(delta):.2f} % of CPU time during the run")
 
 
-def headline(real, forced, f16):
+def kernel_rows(d):
+    """(kernel, launches, ms, share %, GFLOP/s) rows of the per-kernel summary in table.md."""
+    # The real-frame table.md ends with the per-kernel summary of `bench --per-op`.
+    text = (d / "table.md").read_text()
+    rows = re.findall(r"^\| (\S+) \| (\d+) \| ([\d.]+) \| (\d+) % \| ([\d.]+) \|$", text, re.M)
+    return rows, re.search(r"sum ([\d.]+) ms", text).group(1)
+
+
+def headline(d, real, forced, ort):
     peak = real["fma_peak_gflops"]
-    print(f"FMA probe: {peak:.1f} GFLOP/s.")
-    for label, r in (("real frames", real), ("forced", forced), ("forced, f16 storage", f16)):
-        print(f"Whole default network, {label}: {r['whole_network_gflops']:.1f} GFLOP/s "
-              f"= {100 * r['whole_network_gflops'] / peak:.1f} % (k = 6 case), "
-              f"{r['whole_network_gflops_all_cases']:.1f} GFLOP/s = "
-              f"{100 * r['whole_network_gflops_all_cases'] / peak:.1f} % (all default batches)")
+    share = lambda g: f"{g:.1f} GFLOP/s = {100 * g / peak:.1f} %"
+    pw = [float(r[4]) for r in kernel_rows(d)[0] if r[0] == "pointwise_sg"]
+    rk = {c["k"]: c for c in real["cases"]}
+    fk = {c["k"]: c for c in forced["cases"]}
+    ok = {c["k"]: c for c in ort["cases"]}
+    vs_ort = [fk[k]["default"]["gpu_ms"]["mean"] / ok[k]["default"]["wall_ms"]["mean"] for k in fk]
+    print("| figure | this run | goal |")
+    print("|---|---|---|")
+    print(f"| FMA probe | {peak:.1f} GFLOP/s | – |")
+    for label, r in (("real frames", real), ("forced", forced)):
+        print(f"| whole default network, {label}: k = 6 case / all default batches "
+              f"| {share(r['whole_network_gflops'])} / "
+              f"{share(r['whole_network_gflops_all_cases'])} | ≥ 50 % |")
+    if pw:
+        print(f"| 1×1 launches (`pointwise_sg`), per-launch medians | {share(pw[0])} | ≥ 60 % |")
+    for k, goal in ((0, "≤ 0.80"), (6, "≤ 1.01")):
+        print(f"| gated / default at k = {k}, medians, real frames | {ratio(rk[k]):.3f} "
+              f"(forced {ratio(fk[k]):.3f}) | {goal} |")
+    print(f"| ours / ONNX Runtime, forced default path, per case (means) "
+          f"| {min(vs_ort):.1f}–{max(vs_ort):.1f}× | ≤ 5× |")
+
+
+def bounds(real):
     macs = real["macs_per_frame"]
     bound0 = (macs["backbone"] + macs["gate"]) / (macs["backbone"] + macs["extras+heads"])
     bound6 = (macs["backbone"] + macs["gate"] + macs["extras+heads"]) / (
@@ -142,7 +172,8 @@ def main():
     print(f"Adapter: {real['adapter']}; {real['runs']} batches per case")
     steal(d)
     print()
-    for title, show in (("Headline", lambda: headline(real, forced, f16)),
+    for title, show in (("Headline", lambda: headline(d, real, forced, ort)),
+                        ("Bounds and options", lambda: bounds(real)),
                         ("Table I (GPU time, ms per batch of six)", lambda: table_i(real, forced)),
                         ("Per stage (real frames, medians, ms)", lambda: stages(real)),
                         ("Per kernel", lambda: per_kernel(d, real["fma_peak_gflops"])),
