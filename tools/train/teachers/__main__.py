@@ -67,6 +67,12 @@ def load_weights(path):
 def cmd_label(a):
     w = load_weights(a.weights)
     items = items_of(a.manifest, "train")[:a.limit]
+    if a.cached_only:  # the longest prefix of the split that every teacher has cached, both views
+        have = [cache.load(n) for n in w]
+        k = next((i for i, it in enumerate(items) if any(it["path"] not in c or it["path"] + cache.FLIP not in c
+                                                          for c in have)), len(items))
+        print(f"{k} of {len(items)} TRAIN items cached by every teacher: labelling those")
+        items = items[:k]
     t0 = time.time()
     caches, rates = fill_all(list(w), items)
     labels = {}
@@ -100,6 +106,7 @@ def main():
     lb.add_argument("--out", default=os.path.join(SCRATCH, "labels_r7.json"))
     lb.add_argument("--limit", type=int, help="only the first N items (a measured subset)")
     lb.add_argument("--min_score", type=float, default=0.05)
+    lb.add_argument("--cached_only", action="store_true", help="only the items every teacher has cached (no inference)")
     rp = sub.add_parser("report", parents=[common], help="every teacher, the ensemble and the shipped model on the held-out split")
     rp.add_argument("--weights", default=WEIGHTS)
     rp.add_argument("--bin", default=os.path.join(os.path.dirname(__file__), "../../../target/release/gated-ssd"))

@@ -60,10 +60,13 @@ def held_out_report(a, items, weights, fill_all):
             m[s] = dict(ap50=ap50(d, g), recall=rec, mean_tp_score=mtp, tp=tp, boxes=npos)
         res[name] = m
     ci = idx["coco128"]
-    best = max(caches, key=lambda n: res[n]["coco128"]["ap50"])
-    boot = {f"{other} - {best}": paired_bootstrap([rows[best][i] for i in ci], [rows[other][i] for i in ci],
-                                                  [gts[i] for i in ci])
-            for other in ("ensemble (WBF + flip)", f"{best} + flip", "shipped (gated-ssd detect)")}
+    singles = [n for n in rows if n.split(" + ")[0] in caches]  # each teacher, alone and with its flip
+    best = max(singles, key=lambda n: res[n]["coco128"]["ap50"])
+    plain = max(caches, key=lambda n: res[n]["coco128"]["ap50"])
+    pairs = [(best, "ensemble (WBF + flip)"), (plain, "ensemble (WBF + flip)"), ("voc_ssdlite", "ensemble (WBF + flip)"),
+             ("ensemble (WBF + flip)", "shipped (gated-ssd detect)")]
+    boot = {f"{b} - {a}": paired_bootstrap([rows[a][i] for i in ci], [rows[b][i] for i in ci], [gts[i] for i in ci])
+            for a, b in pairs}
     rep = dict(display_score=disp, weights=weights, n_images=len(items), metrics=res, bootstrap_coco128=boot,
                best_single=best, counts={s: len(ix) for s, ix in idx.items()})
     with open(os.path.join(a.out, "report.json"), "w") as f:
@@ -86,8 +89,8 @@ def table(rep):
                      f"{c['mean_tp_score']:.2f} | {v['ap50']:.3f} | {v['recall']:.3f} ({v['tp']}/{v['boxes']}) | "
                      f"{v['mean_tp_score']:.2f} |")
     lines.append("")
-    lines.append("Paired bootstrap of the COCO AP50 difference (2000 resamples of the photos): "
-                 "5th / 50th / 95th percentile, share of resamples where the first is better:")
+    lines.append(f"Paired bootstrap of the COCO AP50 difference (2000 resamples of the {rep['counts']['coco128']} "
+                 "photos): 5th / 50th /\n95th percentile, share of resamples where the first is better:")
     lines.append("")
     for k, b in rep["bootstrap_coco128"].items():
         lines.append(f"- {k}: {b['p5']:+.3f} / {b['p50']:+.3f} / {b['p95']:+.3f}, {100 * b['b_better']:.0f} %")
