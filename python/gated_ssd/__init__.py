@@ -122,10 +122,22 @@ class Frame:
 
 
 def _frame(item) -> Frame:
+    """A Frame from the extension's tuple (arrays as bytes) or ImageError instance."""
     if isinstance(item, BaseException):
         empty = np.zeros((0,), np.float32)
         return Frame(0, 0, None, None, False, np.zeros((0, 4), np.float32), empty, np.zeros((0,), np.int64), [], item)
-    return Frame(*item)
+    width, height, logits, prob, dispatched, boxes, scores, ids, names = item
+    return Frame(
+        width,
+        height,
+        logits,
+        prob,
+        dispatched,
+        np.frombuffer(boxes, np.float32).reshape(-1, 4),
+        np.frombuffer(scores, np.float32),
+        np.frombuffer(ids, np.int64),
+        names,
+    )
 
 
 @dataclass
@@ -150,12 +162,21 @@ def _is_pil(x) -> bool:
     return type(x).__module__.startswith("PIL.") and hasattr(x, "convert")
 
 
+def _array(i: int, a: np.ndarray) -> np.ndarray:
+    """Check an array frame; strided views become C-contiguous (the only copy made)."""
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise ValueError(f"frames[{i}]: expected an HxWx3 array (RGB), got shape {a.shape}")
+    if a.dtype != np.uint8:
+        raise ValueError(f"frames[{i}]: expected dtype uint8, got {a.dtype} (scale to 0..255 and use .astype(numpy.uint8))")
+    return a if a.flags.c_contiguous else np.ascontiguousarray(a)
+
+
 def _prepare(frames) -> list:
-    """Paths to ``str``, PIL images to ``HxWx3`` uint8 arrays; arrays are passed as they are
-    (the engine reads them in place and checks their shape and dtype)."""
+    """Paths to ``str``, PIL images to ``HxWx3`` uint8 arrays, arrays checked (the engine reads
+    them in place)."""
     if isinstance(frames, np.ndarray):
         if frames.ndim == 4:
-            return list(frames)
+            return [_array(i, a) for i, a in enumerate(frames)]
         raise ValueError(f"frames: expected a list of HxWx3 arrays or an NxHxWx3 array, got an array of shape {frames.shape}")
     if isinstance(frames, (str, os.PathLike)) or _is_pil(frames):
         raise TypeError("frames: expected a list of frames; wrap a single frame in a list")
@@ -167,7 +188,9 @@ def _prepare(frames) -> list:
                 f = os.fsdecode(f)
         elif _is_pil(f):
             f = np.asarray(f.convert("RGB"))
-        elif not isinstance(f, (str, np.ndarray)):
+        elif isinstance(f, np.ndarray):
+            f = _array(i, f)
+        elif not isinstance(f, str):
             raise TypeError(f"frames[{i}]: expected an HxWx3 uint8 numpy array, a path or a PIL image, got {type(f).__name__}")
         out.append(f)
     return out
@@ -227,8 +250,9 @@ class Detector:
     def detect(self, frames: Sequence[FrameLike]) -> List[Frame]:
         """Detect in every frame: one :class:`Frame` per input, in order.
 
-        ``frames``: a list of ``HxWx3`` ``uint8`` RGB numpy arrays (read in place, not
-        copied: do not modify them from another thread during the call), image file paths, or
+        ``frames``: a list of ``HxWx3`` ``uint8`` RGB numpy arrays (C-contiguous ones are read
+        in place, not copied: do not modify them from another thread during the call; strided
+        views are copied), image file paths, or
         PIL images; or one ``NxHxWx3`` array. A wrong shape or dtype raises ``ValueError``
         naming ``frames[i]`` before any GPU work. A file that does not decode costs only its
         own result (``Frame.error``). A GPU failure raises DeviceError.
@@ -243,8 +267,14 @@ class Detector:
         reported). ``[True] * len(frames)`` gives every frame's head outputs.
         """
         flags = None if force_dispatch is None else [bool(b) for b in force_dispatch]
-        per_frame, gate, index, loc, conf = self._native.raw(_prepare(frames), flags)
-        return RawOutputs(gate, index, loc, conf, [_frame(x) for x in per_frame])
+        per_frame, anchors, classes, gate, index, loc, conf = self._native.raw(_prepare(frames), flags)
+        return RawOutputs(
+            np.frombuffer(gate, np.float32).reshape(-1, 2),
+            np.frombuffer(index, np.int64),
+            np.frombuffer(loc, np.float32).reshape(-1, anchors, 4),
+            np.frombuffer(conf, np.float32).reshape(-1, anchors, classes),
+            [_frame(x) for x in per_frame],
+        )
 
     @property
     def weights(self) -> str:

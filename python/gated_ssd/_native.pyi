@@ -26,18 +26,20 @@ class DeviceError(GatedSsdError):
 
     device_lost: bool
 
-# width, height, gate_logits, gate_prob, dispatched, boxes [N, 4], scores [N], class ids [N], names
+# width, height, gate_logits, gate_prob, dispatched, and the native-endian bytes of boxes
+# f32 [N, 4], scores f32 [N], class ids i64 [N]; names
 FrameTuple = Tuple[
     int,
     int,
     Optional[Tuple[float, float]],
     Optional[float],
     bool,
-    npt.NDArray[np.float32],
-    npt.NDArray[np.float32],
-    npt.NDArray[np.int64],
+    bytearray,
+    bytearray,
+    bytearray,
     List[str],
 ]
+# A path, or a C-contiguous HxWx3 uint8 array (any object with the buffer protocol).
 NativeFrame = Union[str, npt.NDArray[np.uint8]]
 
 def build_checkout() -> str: ...
@@ -60,11 +62,15 @@ class Detector:
         self, frames: Sequence[NativeFrame], force_dispatch: Optional[Sequence[bool]] = None
     ) -> Tuple[
         List[Union[FrameTuple, ImageError]],
-        npt.NDArray[np.float32],
-        npt.NDArray[np.int64],
-        npt.NDArray[np.float32],
-        npt.NDArray[np.float32],
-    ]: ...
+        int,
+        int,
+        bytearray,
+        bytearray,
+        bytearray,
+        bytearray,
+    ]:
+        """(frames, anchors, classes, gate_logits f32 [N, 2], frame_index i64 [K],
+        loc f32 [K, anchors, 4], conf f32 [K, anchors, classes]) as native-endian bytes."""
     @property
     def weights(self) -> str: ...
     @property

@@ -9,14 +9,12 @@ mod frames;
 use std::sync::RwLock;
 
 use gated_ssd::{Error, FrameSource, GateMode, GpuContext, GpuOptions, RawHeads, RunOptions};
-use numpy::ndarray::Array;
-use numpy::{IntoPyArray, PyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::{PyList, PyTuple};
+use pyo3::types::{PyByteArray, PyList, PyTuple};
 
 use errors::{to_py, DeviceError, GatedSsdError, ImageError, WeightsError};
-use frames::{ArrayFrame, Given};
+use frames::{BufferFrame, Given};
 
 /// Per input frame its result or why it failed, plus the raw head outputs when asked for
 /// (frame indices counted over the caller's whole list).
@@ -94,15 +92,17 @@ impl Detector {
         Ok(Detector { inner: RwLock::new(det), weights })
     }
 
-    /// Per frame a tuple (width, height, gate_logits, gate_prob, dispatched, boxes, scores,
-    /// class_ids, labels), or the ImageError instance of a frame that failed.
+    /// Per frame a tuple (width, height, gate_logits, gate_prob, dispatched, and the
+    /// native-endian bytes of boxes f32 [N, 4], scores f32 [N], class ids i64 [N]; labels), or
+    /// the ImageError instance of a frame that failed.
     fn detect<'py>(&self, py: Python<'py>, frames: &Bound<'py, PyAny>) -> PyResult<Vec<Py<PyAny>>> {
         let (results, _) = self.run(py, frames, false, None)?;
         results.into_iter().enumerate().map(|(i, r)| frame_to_py(py, i, r)).collect()
     }
 
-    /// (per frame result as in `detect`, gate_logits [N, 2], frame_index [K], loc [K, A, 4],
-    /// conf [K, A, C]); every frame is dispatched where `force_dispatch[i]` is true.
+    /// (per frame result as in `detect`, anchors, classes, and the native-endian bytes of
+    /// gate_logits f32 [N, 2], frame_index i64 [K], loc f32 [K, A, 4], conf f32 [K, A, C]);
+    /// every frame is dispatched where `force_dispatch[i]` is true.
     #[pyo3(signature = (frames, force_dispatch=None))]
     fn raw<'py>(
         &self,
@@ -115,26 +115,21 @@ impl Detector {
             let d = self.read()?;
             (d.num_anchors(), d.classes().len())
         };
-        let n = results.len();
         let logits: Vec<f32> =
             results.iter().flat_map(|r| r.as_ref().ok().and_then(|f| f.gate_logits).unwrap_or([f32::NAN; 2])).collect();
-        let k = raw.len();
-        let index: Vec<i64> = raw.iter().map(|r| r.frame as i64).collect();
+        let index: Vec<u8> = raw.iter().flat_map(|r| (r.frame as i64).to_ne_bytes()).collect();
         let loc: Vec<f32> = raw.iter().flat_map(|r| r.loc.iter().copied()).collect();
         let conf: Vec<f32> = raw.iter().flat_map(|r| r.conf.iter().copied()).collect();
-        let shaped = |v: Vec<f32>, s: (usize, usize, usize)| {
-            Array::from_shape_vec(s, v).map_err(|e| GatedSsdError::new_err(format!("internal: head outputs: {e}")))
-        };
         let per_frame: Vec<Py<PyAny>> =
             results.into_iter().enumerate().map(|(i, r)| frame_to_py(py, i, r)).collect::<PyResult<_>>()?;
-        let gate = Array::from_shape_vec((n, 2), logits)
-            .map_err(|e| GatedSsdError::new_err(format!("internal: gate logits: {e}")))?;
         let items: Vec<Py<PyAny>> = vec![
             PyList::new(py, per_frame)?.into_any().unbind(),
-            gate.into_pyarray(py).into_any().unbind(),
-            PyArray1::from_vec(py, index).into_any().unbind(),
-            shaped(loc, (k, anchors, 4))?.into_pyarray(py).into_any().unbind(),
-            shaped(conf, (k, anchors, classes))?.into_pyarray(py).into_any().unbind(),
+            anchors.into_pyobject(py)?.into_any().unbind(),
+            classes.into_pyobject(py)?.into_any().unbind(),
+            f32_bytes(py, &logits),
+            PyByteArray::new(py, &index).into_any().unbind(),
+            f32_bytes(py, &loc),
+            f32_bytes(py, &conf),
         ];
         PyTuple::new(py, items)
     }
@@ -249,8 +244,7 @@ impl Detector {
             .try_iter()
             .map_err(|_| pyo3::exceptions::PyTypeError::new_err("frames: expected a list of frames"))?
             .collect::<PyResult<_>>()?;
-        let given: Vec<Given<'py>> =
-            items.iter().enumerate().map(|(i, it)| frames::take(i, it)).collect::<PyResult<_>>()?;
+        let given: Vec<Given> = items.iter().enumerate().map(|(i, it)| frames::take(i, it)).collect::<PyResult<_>>()?;
         if let Some(f) = &force {
             if f.len() != given.len() {
                 return Err(PyValueError::new_err(format!(
@@ -263,7 +257,7 @@ impl Detector {
         let inputs: Vec<Input<'_>> = given
             .iter()
             .map(|g| match g {
-                Given::Array(a) => Input::Array(ArrayFrame(a.as_array())),
+                Given::Buffer { buf, width, height } => Input::Array(frames::buffer_frame(buf, *width, *height)),
                 Given::Path(p) => Input::Path(p.clone()),
             })
             .collect();
@@ -278,9 +272,9 @@ impl Detector {
     }
 }
 
-/// A frame ready for the GPU: borrowed from numpy, or a file to decode.
+/// A frame ready for the GPU: borrowed from an array, or a file to decode.
 enum Input<'a> {
-    Array(ArrayFrame<'a>),
+    Array(BufferFrame<'a>),
     Path(std::path::PathBuf),
 }
 
@@ -336,12 +330,9 @@ fn frame_to_py(py: Python<'_>, index: usize, r: Result<gated_ssd::Frame, Error>)
         Ok(f) => f,
         Err(e) => return Ok(to_py(py, e, Some(index)).into_value(py).into_any()),
     };
-    let n = f.detections.len();
     let boxes: Vec<f32> = f.detections.iter().flat_map(|d| d.bbox).collect();
-    let boxes =
-        Array::from_shape_vec((n, 4), boxes).map_err(|e| GatedSsdError::new_err(format!("internal: boxes: {e}")))?;
     let scores: Vec<f32> = f.detections.iter().map(|d| d.score).collect();
-    let ids: Vec<i64> = f.detections.iter().map(|d| d.class_id as i64).collect();
+    let ids: Vec<u8> = f.detections.iter().flat_map(|d| (d.class_id as i64).to_ne_bytes()).collect();
     let labels: Vec<String> = f.detections.iter().map(|d| d.label.clone()).collect();
     let items: Vec<Py<PyAny>> = vec![
         f.width.into_pyobject(py)?.into_any().unbind(),
@@ -349,12 +340,18 @@ fn frame_to_py(py: Python<'_>, index: usize, r: Result<gated_ssd::Frame, Error>)
         f.gate_logits.map(|g| (g[0], g[1])).into_pyobject(py)?.into_any().unbind(),
         f.gate_prob.into_pyobject(py)?.into_any().unbind(),
         pyo3::types::PyBool::new(py, f.dispatched).to_owned().into_any().unbind(),
-        boxes.into_pyarray(py).into_any().unbind(),
-        PyArray1::from_vec(py, scores).into_any().unbind(),
-        PyArray1::from_vec(py, ids).into_any().unbind(),
+        f32_bytes(py, &boxes),
+        f32_bytes(py, &scores),
+        PyByteArray::new(py, &ids).into_any().unbind(),
         PyList::new(py, labels)?.into_any().unbind(),
     ];
     Ok(PyTuple::new(py, items)?.into_any().unbind())
+}
+
+/// Native-endian f32 bytes, for the Python layer to view as a writable numpy array.
+fn f32_bytes(py: Python<'_>, v: &[f32]) -> Py<PyAny> {
+    let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_ne_bytes()).collect();
+    PyByteArray::new(py, &bytes).into_any().unbind()
 }
 
 /// Where this extension was built from: `weights/person.safetensors` of that checkout is the

@@ -36,7 +36,7 @@ def test_array_pil_and_path_agree(det, repo):
 
 def test_strided_array_reads_like_its_copy(det, repo):
     arr = np.asarray(Image.open(repo / "tests/fixtures/images/shipped_cam2.png").convert("RGB"))
-    flipped = arr[:, ::-1]  # negative column stride: the engine's per-pixel path
+    flipped = arr[:, ::-1]  # negative column stride: made contiguous before the engine reads it
     bgr_view = np.ascontiguousarray(arr[..., ::-1])[..., ::-1]  # channel stride -1
     a, b, c = det.detect([flipped, np.ascontiguousarray(flipped), bgr_view])
     same(a, b)
