@@ -9,13 +9,18 @@
 //! f16 storage: the reference reads the f16-rounded inputs the kernel reads, and an f16 output
 //! may differ by one more rounding: tol + 2^-11 * (|v| + tol) + 2^-25 (round to nearest f16,
 //! subnormals included). Arithmetic is f32 in both, so nothing else changes.
+//!
+//! Cost: each check compiles one pipeline (lavapipe takes each unrolled kernel through LLVM),
+//! which dominates the run. By default a random-shape sweep gives each kernel variant its
+//! share of the shapes (see [`takes`]) and a real layer shape shared by several configs is
+//! checked once; `GATED_SSD_LONG_TESTS=1` runs the long sweeps: every variant on every shape.
 
 mod common;
 
 use common::{ctx, SplitMix64};
 use gated_ssd::kernels::{
-    pad4, run_kernel, run_kernel_typed, Act, Conv2d, Depthwise, DepthwiseProject, Dtype, ExpandDepthwise, ExpandDwFile,
-    Kernel, KernelProfile, Linear, Pointwise, PoolMean, Preprocess, Storage, Variant,
+    pad4, run_kernel_typed, Act, Conv2d, Depthwise, DepthwiseProject, Dtype, ExpandDepthwise, ExpandDwFile, Kernel,
+    KernelProfile, Linear, Pointwise, PoolMean, Preprocess, Storage, Variant,
 };
 
 struct Rng(SplitMix64);
@@ -40,6 +45,53 @@ impl Rng {
             }
         }
         v
+    }
+}
+
+thread_local! {
+    /// Kernel launches of the test running on this thread, by shader: count and seconds (one
+    /// pipeline compiled each: the main cost on a CPU adapter).
+    static LAUNCHES: std::cell::RefCell<std::collections::BTreeMap<&'static str, (u32, f64)>> =
+        Default::default();
+}
+
+/// Run `kernel` through the engine's pipeline path (`run_kernel_typed`), counted for [`Cost`].
+fn launch(kernel: &Kernel, st: Storage, inputs: &[&[u8]], out_bytes: usize, slots: u32) -> gated_ssd::Result<Vec<u8>> {
+    let t = std::time::Instant::now();
+    let out = run_kernel_typed(&ctx(), kernel, st, inputs, out_bytes, slots);
+    count(kernel.shader().name, t);
+    out
+}
+
+fn count(shader: &'static str, since: std::time::Instant) {
+    LAUNCHES.with(|m| {
+        let mut m = m.borrow_mut();
+        let e = m.entry(shader).or_default();
+        *e = (e.0 + 1, e.1 + since.elapsed().as_secs_f64());
+    });
+}
+
+/// Printed when a test ends (`--nocapture` shows it): its kernel launches by shader and its
+/// time, so a change to a sweep sees its cost.
+struct Cost(std::time::Instant);
+
+impl Cost {
+    fn start() -> Self {
+        LAUNCHES.with(|m| m.borrow_mut().clear());
+        Cost(std::time::Instant::now())
+    }
+}
+
+impl Drop for Cost {
+    fn drop(&mut self) {
+        let name = std::thread::current().name().unwrap_or("test").to_string();
+        let by_shader = LAUNCHES.with(|m| {
+            let m = m.borrow();
+            let n: u32 = m.values().map(|v| v.0).sum();
+            let list: Vec<String> = m.iter().map(|(s, (c, t))| format!("{s} {c} ({t:.1} s)")).collect();
+            format!("{n} kernel launches: {}", list.join(", "))
+        });
+        eprintln!("cost: {name}: {:.1} s, {by_shader}", self.0.elapsed().as_secs_f64());
     }
 }
 
@@ -142,8 +194,7 @@ fn check_pointwise(p: &Pointwise, st: Storage, frames: u32, slots: u32, seed: u6
     };
     let (rb, r) = stored(&if p.residual { rng.padded(frames as usize, m, p.n, 1.0) } else { vec![0f32; 4] }, st.x);
     let fl = frame_list(&mut rng, frames, slots);
-    let out = run_kernel_typed(
-        &ctx(),
+    let out = launch(
         &Kernel::Pointwise(p.clone()),
         st,
         &[&xb, bytes(&wbuf), bytes(&b), bytes(&s), &rb, bytemuck::cast_slice(&fl)],
@@ -188,8 +239,7 @@ fn check_depthwise(p: &Depthwise, st: Storage, frames: u32, slots: u32, seed: u6
     let wt = rng.padded(ks * ks, 1, p.c, 1.0 / ks as f32);
     let b = rng.padded(1, 1, p.c, 0.1);
     let fl = frame_list(&mut rng, frames, slots);
-    let out = run_kernel_typed(
-        &ctx(),
+    let out = launch(
         &Kernel::Depthwise(p.clone()),
         st,
         &[&xb, bytes(&wt), bytes(&b), bytemuck::cast_slice(&fl)],
@@ -279,8 +329,7 @@ fn check_expand_dw(p: &ExpandDepthwise, st: Storage, frames: u32, slots: u32, se
     let wd = rng.padded(ks * ks, 1, p.c, 1.0 / ks as f32);
     let bd = rng.padded(1, 1, p.c, 0.1);
     let fl = frame_list(&mut rng, frames, slots);
-    let out = run_kernel_typed(
-        &ctx(),
+    let out = launch(
         &Kernel::ExpandDepthwise(p.clone()),
         st,
         &[&xb, bytes(&we), bytes(&be), bytes(&wd), bytes(&bd), bytemuck::cast_slice(&fl)],
@@ -328,8 +377,7 @@ fn check_conv(p: &Conv2d, st: Storage, frames: u32, slots: u32, seed: u64) {
     let fl = frame_list(&mut rng, frames, slots);
     let out_len = slots as usize * p.out_frame as usize;
     // f16 outputs: round the byte length up to whole 4-byte words (bindings are word-sized).
-    let out = run_kernel_typed(
-        &ctx(),
+    let out = launch(
         &Kernel::Conv2d(p.clone()),
         st,
         &[&xb, bytes(&wt), bytes(&b), bytemuck::cast_slice(&fl)],
@@ -380,8 +428,7 @@ fn check_pool(p: &PoolMean, st: Storage, frames: u32, slots: u32, seed: u64) {
     let hw = p.hw as usize;
     let (xb, x) = stored(&rng.padded(frames as usize, hw, p.c, 1.0), st.x);
     let fl = frame_list(&mut rng, frames, slots);
-    let out = run_kernel_typed(
-        &ctx(),
+    let out = launch(
         &Kernel::PoolMean(p.clone()),
         st,
         &[&xb, bytemuck::cast_slice(&fl)],
@@ -406,9 +453,9 @@ fn check_linear(p: &Linear, slots: u32, seed: u64) {
     let x = rng.padded(slots as usize, 1, p.i, 1.0);
     let w = rng.padded(p.o as usize, 1, p.i, (3.0 / p.i as f32).sqrt());
     let b: Vec<f32> = (0..p.o).map(|_| rng.f() * 0.1).collect();
-    let out = run_kernel(
-        &ctx(),
+    let out = launch(
         &Kernel::Linear(p.clone()),
+        Storage::F32,
         &[bytes(&x), bytes(&w), bytes(&b)],
         slots as usize * op * 4,
         slots,
@@ -434,8 +481,7 @@ fn check_preprocess(p: &Preprocess, st: Storage, slots: u32, seed: u64) {
     let (oh, ow) = (p.oh as usize, p.ow as usize);
     let px: Vec<u32> = (0..slots as usize * 4 * oh * ow).map(|_| (rng.0.next() & 0xFF_FFFF) as u32).collect();
     let lam: Vec<f32> = (0..slots as usize * (oh + ow)).map(|_| 0.5 + 0.5 * rng.f()).collect();
-    let out = run_kernel_typed(
-        &ctx(),
+    let out = launch(
         &Kernel::Preprocess(p.clone()),
         st,
         &[bytemuck::cast_slice(&px), bytes(&lam)],
@@ -469,6 +515,38 @@ fn check_preprocess(p: &Preprocess, st: Storage, slots: u32, seed: u64) {
 
 const ACTS: [Act; 5] = [Act::None, Act::Relu, Act::Relu6, Act::Silu, Act::Sigmoid];
 
+/// `GATED_SSD_LONG_TESTS=1` (anything but empty or `0`): the long sweeps.
+fn long_tests() -> bool {
+    std::env::var_os("GATED_SSD_LONG_TESTS").is_some_and(|v| !v.is_empty() && v != "0")
+}
+
+/// Shapes per variant in the default sweeps: variant `v` takes the shapes `i` with
+/// `(i + v) % SHARE == 0`, so neighbouring variants (rows 2, 4, 8 of one column block, say)
+/// see different shapes and every shape is checked by some variant.
+const SHARE: u64 = 3;
+
+/// The number of shapes of a sweep whose every shape is one launch of a costly kernel:
+/// `short` by default (the shapes that pin the edges come first), `long` in the long sweeps.
+fn sweep(short: u64, long: u64) -> u64 {
+    if long_tests() {
+        long
+    } else {
+        short
+    }
+}
+
+/// Whether shape `i` of a sweep is checked with the variant at index `v` of its list.
+fn takes(i: u64, v: usize) -> bool {
+    long_tests() || (i + v as u64) % SHARE == 0
+}
+
+/// The SE scale and residual of shape `i` of a default sweep: each variant's shapes
+/// (`i`, `i + SHARE`, ...) go through all four combinations of the two flags.
+fn flags_of(i: u64) -> (bool, bool) {
+    let j = i / SHARE;
+    (j % 2 == 1, (j / 2) % 2 == 1)
+}
+
 /// Subgroup-broadcast kernels (1x1 and dense), run only where the adapter's subgroups are
 /// exactly 8 wide: blocks of 2|4|8 rows x 1|2|4|8 columns (the packed 1x1 kernel's) are
 /// covered by one with the same code paths; the wider blocks of the plan are in `SG_WIDE`.
@@ -500,6 +578,7 @@ fn pool_variants() -> Vec<bool> {
 /// 1152) and the edges of the subgroup reduction's 64-thread stride, in both reductions.
 #[test]
 fn pool_shapes() {
+    let _cost = Cost::start();
     let mut shapes = vec![(100, 1280), (22500, 32), (5625, 144), (1444, 240), (361, 672), (100, 1152)];
     shapes.extend([(1, 1), (1, 5), (63, 8), (64, 4), (65, 12), (127, 3), (128, 64), (129, 257)]);
     for (i, &(hw, c)) in shapes.iter().enumerate() {
@@ -580,11 +659,17 @@ fn random_depthwise_with(rng: &mut Rng, ks: u32, stride: u32) -> Depthwise {
 
 fn random_conv(rng: &mut Rng) -> Conv2d {
     let (k, stride) = (1 + 2 * rng.below(2), 1 + rng.below(2));
+    let p = random_conv_with(rng, k, stride);
+    random_out_layout(rng, p)
+}
+
+/// A random dense conv of kernel size `k` and `stride` into a plain map.
+fn random_conv_with(rng: &mut Rng, k: u32, stride: u32) -> Conv2d {
     let (h, w, ci, co) = (1 + rng.below(12), 1 + rng.below(12), 1 + rng.below(20), 1 + rng.below(30));
     let pad = rng.below(k);
     let ho = (h + 2 * pad).saturating_sub(k) / stride + 1;
     let wo = (w + 2 * pad).saturating_sub(k) / stride + 1;
-    let p = Conv2d {
+    Conv2d {
         h,
         w,
         ci,
@@ -597,15 +682,14 @@ fn random_conv(rng: &mut Rng) -> Conv2d {
         pad_l: pad,
         co,
         act: ACTS[rng.below(4) as usize],
-        out_frame: 0,
+        out_frame: ho * wo * pad4(co),
         out_offset: 0,
-        out_pix: 0,
+        out_pix: pad4(co),
         split: co,
         out2_offset: 0,
         out2_pix: 0,
         variant: Variant::Tiled,
-    };
-    random_out_layout(rng, p)
+    }
 }
 
 /// One of the output layouts a dense conv writes: a plain map (channel stride padded to 4);
@@ -613,8 +697,14 @@ fn random_conv(rng: &mut Rng) -> Conv2d {
 /// of a level, channels from `split` on in a second region further into the slot (split
 /// anywhere, not only at a multiple of 4).
 fn random_out_layout(rng: &mut Rng, p: Conv2d) -> Conv2d {
+    let kind = rng.below(3);
+    out_layout(rng, p, kind)
+}
+
+/// Output layout `kind` (0, 1, 2: as listed at [`random_out_layout`]) with random offsets.
+fn out_layout(rng: &mut Rng, p: Conv2d, kind: u32) -> Conv2d {
     let (px, co) = (p.ho * p.wo, p.co);
-    match rng.below(3) {
+    match kind {
         0 => Conv2d { out_pix: pad4(co), out_offset: 0, split: co, out_frame: px * pad4(co) + rng.below(9), ..p },
         1 => {
             let out_offset = 3 + rng.below(20);
@@ -630,13 +720,17 @@ fn random_out_layout(rng: &mut Rng, p: Conv2d) -> Conv2d {
     }
 }
 
+/// Every 1x1 variant on random shapes (partial row and column blocks, channels not a multiple
+/// of 4), each with and without the SE scale and the residual.
 #[test]
 fn pointwise_random_shapes() {
+    let _cost = Cost::start();
     let mut rng = Rng::new(1);
     for i in 0..12u64 {
-        let p = random_pointwise(&mut rng);
+        let (scale, residual) = flags_of(i);
+        let p = Pointwise { scale, residual, ..random_pointwise(&mut rng) };
         let slots = 1 + rng.below(3);
-        for variant in gemm_variants() {
+        for (_, variant) in gemm_variants().into_iter().enumerate().filter(|&(v, _)| takes(i, v)) {
             check_pointwise(&Pointwise { variant, ..p.clone() }, Storage::F32, 3, slots, 100 + i);
         }
     }
@@ -661,15 +755,17 @@ const SG_WIDE: [Variant; 11] = [
 
 #[test]
 fn pointwise_wide_subgroup_blocks_random_shapes() {
+    let _cost = Cost::start();
     if !subgroups_of_8() {
         return;
     }
     let mut rng = Rng::new(12);
-    for i in 0..8u64 {
+    for i in 0..12u64 {
         // Up to 90 output channels (23 vec4 columns): one or two blocks, the last one partial.
-        let p = random_pointwise(&mut rng);
+        let (scale, residual) = flags_of(i);
+        let p = Pointwise { scale, residual, ..random_pointwise(&mut rng) };
         let slots = 1 + rng.below(3);
-        for variant in SG_WIDE {
+        for (_, variant) in SG_WIDE.into_iter().enumerate().filter(|&(v, _)| takes(i, v)) {
             check_pointwise(&Pointwise { variant, ..p.clone() }, Storage::F32, 3, slots, 1300 + i);
         }
         if has_f16() {
@@ -687,16 +783,18 @@ fn pointwise_wide_subgroup_blocks_random_shapes() {
 
 #[test]
 fn conv2d_wide_subgroup_blocks_random_shapes() {
+    let _cost = Cost::start();
     if !subgroups_of_8() {
         return;
     }
     let mut rng = Rng::new(13);
-    for i in 0..6u64 {
+    for i in 0..9u64 {
         // Up to 90 output channels (23 vec4 columns): one or two blocks, the last one partial,
-        // into plain maps and into head-style strided outputs.
+        // into plain maps and into head-style strided outputs (each variant's shapes in all
+        // three layouts).
         let p = Conv2d { co: 1 + rng.below(90), ..random_conv(&mut rng) };
-        let p = random_out_layout(&mut rng, p);
-        for variant in SG_WIDE {
+        let p = out_layout(&mut rng, p, ((i / SHARE) % 3) as u32);
+        for (_, variant) in SG_WIDE.into_iter().enumerate().filter(|&(v, _)| takes(i, v)) {
             check_conv(&Conv2d { variant, ..p.clone() }, Storage::F32, 3, 2, 1400 + i);
         }
         if has_f16() {
@@ -713,14 +811,20 @@ fn conv2d_wide_subgroup_blocks_random_shapes() {
 /// a lane's rows share one scale: a group spanning slots under it fails this test).
 #[test]
 fn gemm_row_space_spans_many_slots() {
+    let _cost = Cost::start();
     if !subgroups_of_8() {
         return;
     }
+    // Default: each (shape, row block) on one of the two slot counts, in turn, so each row
+    // block sees both counts, with and without the scale (the long sweep: both counts).
+    let slot_counts = |i: u64, r: usize| -> Vec<(usize, u32)> {
+        [6u32, 16].into_iter().enumerate().filter(|&(j, _)| long_tests() || (i as usize + r + j) % 2 == 0).collect()
+    };
     let mut rng = Rng::new(21);
     for i in 0..4u64 {
-        let p = Pointwise { m: 1 + rng.below(40), ..random_pointwise(&mut rng) };
-        for (j, slots) in [6u32, 16].into_iter().enumerate() {
-            for rm in [2, 4, 8] {
+        let p = Pointwise { m: 1 + rng.below(40), scale: i % 2 == 1, ..random_pointwise(&mut rng) };
+        for (r, rm) in [2, 4, 8].into_iter().enumerate() {
+            for (j, slots) in slot_counts(i / 2, r) {
                 let variant = Variant::SubgroupBlocked { rm, cn: 4 };
                 let seed = 2100 + 10 * i + j as u64;
                 check_pointwise(&Pointwise { variant, ..p.clone() }, Storage::F32, 5, slots, seed);
@@ -729,8 +833,8 @@ fn gemm_row_space_spans_many_slots() {
     }
     for i in 0..3u64 {
         let p = random_conv(&mut rng);
-        for (j, slots) in [6u32, 16].into_iter().enumerate() {
-            for rm in [2, 8] {
+        for (r, rm) in [2, 8].into_iter().enumerate() {
+            for (j, slots) in slot_counts(i, r) {
                 let variant = Variant::SubgroupBlocked { rm, cn: 4 };
                 check_conv(&Conv2d { variant, ..p.clone() }, Storage::F32, 5, slots, 2200 + 10 * i + j as u64);
             }
@@ -743,6 +847,7 @@ fn gemm_row_space_spans_many_slots() {
 /// the layouts one float off take the scalar `conv2d_sg`.
 #[test]
 fn conv2d_vec4_store_random_shapes() {
+    let _cost = Cost::start();
     if !subgroups_of_8() {
         return;
     }
@@ -759,7 +864,8 @@ fn conv2d_vec4_store_random_shapes() {
             let out_frame = out2_offset + px * (co - split) + 4 * rng.below(3);
             Conv2d { out_pix: split, out_offset, split, out2_offset, out2_pix: co - split, out_frame, ..p }
         };
-        for variant in [SG_WIDE[0], SG_WIDE[2], SG_WIDE[7], Variant::SubgroupBlocked { rm: 8, cn: 8 }] {
+        let variants = [SG_WIDE[0], SG_WIDE[2], SG_WIDE[7], Variant::SubgroupBlocked { rm: 8, cn: 8 }];
+        for (_, variant) in variants.into_iter().enumerate().filter(|&(v, _)| takes(i, v)) {
             let p = Conv2d { variant, ..p.clone() };
             assert!(p.vec4_store(), "{p:?}");
             assert_eq!(Kernel::Conv2d(p.clone()).shader().name, "conv2d_sg_v4");
@@ -805,6 +911,7 @@ fn conv2d_vec4_store_random_shapes() {
 /// at least 4 (the shipped maps: 150, 75 and 38 wide take 8, 19 wide 7, 10 wide 5); 4 output rows.
 #[test]
 fn depthwise_pixel_rule() {
+    let _cost = Cost::start();
     if ["GATED_SSD_DW_RX", "GATED_SSD_DW_RY", "GATED_SSD_DW_SG"].iter().any(|v| std::env::var(v).is_ok()) {
         return;
     }
@@ -834,6 +941,7 @@ fn depthwise_pixel_rule() {
 /// they can be, so no block computes a column that is not there but for the rounding.
 #[test]
 fn subgroup_column_rule() {
+    let _cost = Cost::start();
     for n4 in 1..=400u32 {
         let cn = gated_ssd::kernels::subgroup_columns(n4);
         let blocks = n4.div_ceil(cn);
@@ -873,12 +981,16 @@ fn subgroup_column_rule() {
     }
 }
 
+/// Every depthwise variant on random shapes, each in every kernel size and stride (a kernel
+/// file of its own for the subgroup variants).
 #[test]
 fn depthwise_random_shapes() {
+    let _cost = Cost::start();
     let mut rng = Rng::new(2);
-    for i in 0..10u64 {
-        let p = random_depthwise(&mut rng);
-        for variant in depthwise_variants() {
+    for i in 0..12u64 {
+        let j = (i / SHARE) as usize;
+        let p = random_depthwise_with(&mut rng, [3, 5][j % 2], 1 + (j as u32 / 2) % 2);
+        for (_, variant) in depthwise_variants().into_iter().enumerate().filter(|&(v, _)| takes(i, v)) {
             check_depthwise(&Depthwise { variant, ..p.clone() }, Storage::F32, 3, 2, 200 + i);
         }
     }
@@ -887,23 +999,26 @@ fn depthwise_random_shapes() {
 /// The fused expand + depthwise kernels on random shapes: every generated file, maps from 1x1
 /// to 40x40 (partial and single pixel blocks), channel counts that leave lanes without a
 /// channel vec4 and vec4s half filled, input channels below the file's (padded with zeros),
-/// every padding and activation; f32 maps and, where the adapter has f16, f16 maps.
+/// paddings 0 to 2 and every activation (the long sweep: random ones); f32 maps and, where the
+/// adapter has f16, f16 maps.
 #[test]
 fn expand_depthwise_random_shapes() {
+    let _cost = Cost::start();
     if !subgroups_of_8() {
         return;
     }
     let mut rng = Rng::new(13);
-    for file in ExpandDwFile::ALL {
+    for (fi, file) in ExpandDwFile::ALL.into_iter().enumerate() {
         let (ks, stride, k4) = file.shape();
-        for i in 0..4u64 {
+        for i in 0..sweep(3, 4) {
             let (h, w) = if i == 0 { (1, 1) } else { (1 + rng.below(40), 1 + rng.below(40)) };
             let k = 4 * k4 - rng.below(4);
             let c = if i == 1 { 4 * k4 * 6 } else { 1 + rng.below(60) };
-            let pad = rng.below(ks);
+            // Paddings 0, 1, 2 and every activation over the two files (the long sweep: random).
+            let (pad, act) = (rng.below(ks), ACTS[rng.below(4) as usize]);
+            let (pad, act) = if long_tests() { (pad, act) } else { (i as u32, ACTS[(i as usize + 2 * fi) % 4]) };
             let ho = (h + 2 * pad).saturating_sub(ks) / stride + 1;
             let wo = (w + 2 * pad).saturating_sub(ks) / stride + 1;
-            let act = ACTS[rng.below(4) as usize];
             let p = ExpandDepthwise::new(h, w, k, c, (ho, wo), ks, stride, (pad, pad), act).expect("a file for it");
             assert_eq!(p.file, file);
             check_expand_dw(&p, Storage::F32, 3, 2, 1400 + i);
@@ -959,8 +1074,7 @@ fn check_depthwise_project(p: &DepthwiseProject, st: Storage, frames: u32, slots
     let (rb, r) =
         stored(&if p.residual { rng.padded(frames as usize, ho * wo, p.n, 1.0) } else { vec![0f32; 4] }, st.x);
     let fl = frame_list(&mut rng, frames, slots);
-    let out = run_kernel_typed(
-        &ctx(),
+    let out = launch(
         &Kernel::DepthwiseProject(p.clone()),
         st,
         &[&xb, bytes(&wd), bytes(&bd), bytes(&wp), bytes(&bp), &rb, bytemuck::cast_slice(&fl)],
@@ -1003,11 +1117,12 @@ fn check_depthwise_project(p: &DepthwiseProject, st: Storage, frames: u32, slots
 /// activation, with and without residual; f32 maps and, where the adapter has f16, f16 maps.
 #[test]
 fn depthwise_project_random_shapes() {
+    let _cost = Cost::start();
     if !subgroups_of_8() {
         return;
     }
     let mut rng = Rng::new(15);
-    for i in 0..10u64 {
+    for i in 0..sweep(6, 10) {
         let (h, w) = if i == 0 { (1, 1) } else { (1 + rng.below(40), 1 + rng.below(40)) };
         let p = DepthwiseProject {
             h,
@@ -1018,6 +1133,8 @@ fn depthwise_project_random_shapes() {
             n: if i == 1 { 32 } else { 1 + rng.below(32) },
             residual: rng.below(2) == 1,
         };
+        // Every activation; residual on and off, in f32 and in f16 (odd shapes).
+        let p = DepthwiseProject { act: ACTS[i as usize % 4], residual: i % 4 < 2, ..p };
         check_depthwise_project(&p, Storage::F32, 3, 2, 1500 + i);
         if i % 2 == 1 && ctx().report().f16 {
             check_depthwise_project(&p, Storage::F16, 3, 2, 1550 + i);
@@ -1025,12 +1142,17 @@ fn depthwise_project_random_shapes() {
     }
 }
 
+/// Every dense variant on random shapes, each in both kernel sizes, both strides and all three
+/// output layouts.
 #[test]
 fn conv2d_random_shapes() {
+    let _cost = Cost::start();
     let mut rng = Rng::new(3);
-    for i in 0..10u64 {
-        let p = random_conv(&mut rng);
-        for variant in gemm_variants() {
+    for i in 0..12u64 {
+        let j = i / SHARE;
+        let p = random_conv_with(&mut rng, 1 + 2 * (j % 2) as u32, 1 + (j / 2 % 2) as u32);
+        let p = out_layout(&mut rng, p, (j % 3) as u32);
+        for (_, variant) in gemm_variants().into_iter().enumerate().filter(|&(v, _)| takes(i, v)) {
             check_conv(&Conv2d { variant, ..p.clone() }, Storage::F32, 3, 2, 300 + i);
         }
     }
@@ -1038,6 +1160,7 @@ fn conv2d_random_shapes() {
 
 #[test]
 fn pool_and_linear_random_shapes() {
+    let _cost = Cost::start();
     let mut rng = Rng::new(4);
     for i in 0..8u64 {
         let (hw, c) = (1 + rng.below(900), 1 + rng.below(300));
@@ -1054,6 +1177,7 @@ fn pool_and_linear_random_shapes() {
 
 #[test]
 fn preprocess_random_weights() {
+    let _cost = Cost::start();
     check_preprocess(
         &Preprocess { oh: 300, ow: 300, mean: [0.485, 0.456, 0.406], std: [0.229, 0.224, 0.225] },
         Storage::F32,
@@ -1061,6 +1185,15 @@ fn preprocess_random_weights() {
         600,
     );
     check_preprocess(&Preprocess { oh: 17, ow: 9, mean: [0.5, 0.25, 0.0], std: [0.5, 1.0, 2.0] }, Storage::F32, 3, 601);
+}
+
+/// The launches (kernel and storage) already checked by `every_real_layer` in this run: the
+/// configs share most of their layers (B0's backbone is the three-class config's), and a
+/// launch with the same constants and storage is the same pipeline on the same shape.
+fn first_check(key: &str) -> bool {
+    static SEEN: std::sync::Mutex<Option<std::collections::HashSet<String>>> = std::sync::Mutex::new(None);
+    let mut seen = SEEN.lock().unwrap_or_else(|e| e.into_inner());
+    long_tests() || seen.get_or_insert_with(Default::default).insert(key.to_string())
 }
 
 /// Every kernel launch of the real model with every kernel family, one slot each, random data,
@@ -1115,11 +1248,13 @@ fn every_real_layer(config: &str, maps: Dtype) {
         assert!(vec4.len() >= 4, "{config}: only {vec4:?} dense layers store vec4s in the subgroup plan");
     }
     let mut seen = std::collections::HashSet::new();
+    let mut checked = 0;
     for (i, op) in ops.iter().enumerate() {
         let key = format!("{:?} {:?}", op.kernel, op.storage);
-        if !seen.insert(key) {
+        if !seen.insert(key.clone()) || !first_check(&key) {
             continue;
         }
+        checked += 1;
         let seed = 1000 + i as u64;
         match &op.kernel {
             Kernel::Pointwise(p) => check_pointwise(p, op.storage, 2, 1, seed),
@@ -1137,24 +1272,27 @@ fn every_real_layer(config: &str, maps: Dtype) {
         }
     }
     eprintln!(
-        "{config} ({maps:?} maps): {} distinct layer shapes checked ({packed} packed 1x1, {packed_dw} packed depthwise, \
-         {fused} fused expand + depthwise)",
+        "{config} ({maps:?} maps): {} distinct launches, {checked} checked here, the rest by another config \
+         ({packed} packed 1x1, {packed_dw} packed depthwise, {fused} fused expand + depthwise)",
         seen.len()
     );
 }
 
 #[test]
 fn every_real_layer_b0() {
+    let _cost = Cost::start();
     every_real_layer("efficientnet_b0", Dtype::F32);
 }
 
 #[test]
 fn every_real_layer_lite0() {
+    let _cost = Cost::start();
     every_real_layer("efficientnet_lite0", Dtype::F32);
 }
 
 #[test]
 fn every_real_layer_three_classes() {
+    let _cost = Cost::start();
     every_real_layer("efficientnet_b0_c3w64", Dtype::F32);
 }
 
@@ -1168,6 +1306,7 @@ fn has_f16() -> bool {
 
 #[test]
 fn every_real_layer_b0_f16_storage() {
+    let _cost = Cost::start();
     if has_f16() {
         every_real_layer("efficientnet_b0", Dtype::F16);
     }
@@ -1175,6 +1314,7 @@ fn every_real_layer_b0_f16_storage() {
 
 #[test]
 fn every_real_layer_lite0_f16_storage() {
+    let _cost = Cost::start();
     if has_f16() {
         every_real_layer("efficientnet_lite0", Dtype::F16);
     }
@@ -1184,23 +1324,25 @@ fn every_real_layer_lite0_f16_storage() {
 /// with f32 out (the heads and pooling).
 #[test]
 fn f16_storage_random_shapes() {
+    let _cost = Cost::start();
     if !has_f16() {
         return;
     }
     let mut rng = Rng::new(9);
     let io = [Storage::F16, Storage { x: Dtype::F16, y: Dtype::F32 }];
+    // Each variant's shapes (every third) alternate between the two storages.
     for i in 0..6u64 {
         let st = io[i as usize % 2];
         let p = random_pointwise(&mut rng);
-        for variant in gemm_variants() {
+        for (_, variant) in gemm_variants().into_iter().enumerate().filter(|&(v, _)| takes(i, v)) {
             check_pointwise(&Pointwise { variant, ..p.clone() }, st, 3, 2, 700 + i);
         }
         let d = random_depthwise(&mut rng);
-        for variant in depthwise_variants() {
+        for (_, variant) in depthwise_variants().into_iter().enumerate().filter(|&(v, _)| takes(i, v)) {
             check_depthwise(&Depthwise { variant, ..d.clone() }, st, 3, 2, 800 + i);
         }
         let c = random_conv(&mut rng);
-        for variant in gemm_variants() {
+        for (_, variant) in gemm_variants().into_iter().enumerate().filter(|&(v, _)| takes(i, v)) {
             check_conv(&Conv2d { variant, ..c.clone() }, st, 3, 2, 900 + i);
         }
         let (hw, c) = (1 + rng.below(900), 1 + rng.below(300));
@@ -1221,19 +1363,22 @@ fn f16_storage_random_shapes() {
 /// that picks it.
 #[test]
 fn f16_packed_pointwise_random_shapes() {
+    let _cost = Cost::start();
     if !has_f16() || !subgroups_of_8() {
         return;
     }
     let mut rng = Rng::new(11);
-    for i in 0..8u64 {
+    for i in 0..12u64 {
+        let (scale, residual) = flags_of(i);
         let p = Pointwise {
             k: 8 * (1 + rng.below(12)),
             n: 8 * (1 + rng.below(12)),
-            scale: i % 2 == 1,
-            residual: i % 4 >= 2,
+            scale,
+            residual,
             ..random_pointwise(&mut rng)
         };
-        for (rm, cn) in [(4, 2), (8, 4), (8, 8), (4, 8), (2, 4)] {
+        let blocks = [(4, 2), (8, 4), (8, 8), (4, 8), (2, 4)];
+        for (_, (rm, cn)) in blocks.into_iter().enumerate().filter(|&(v, _)| takes(i, v)) {
             let q = Pointwise { variant: Variant::SubgroupBlocked { rm, cn }, packed: true, ..p.clone() };
             assert!(q.packable(Storage::F16), "{q:?} is packable");
             check_pointwise(&q, Storage::F16, 3, 2, 1200 + i);
@@ -1253,14 +1398,16 @@ fn f16_packed_pointwise_random_shapes() {
 /// multiples of 8, every kernel size, stride and block they run with; and the rule.
 #[test]
 fn f16_packed_depthwise_random_shapes() {
+    let _cost = Cost::start();
     if !has_f16() || !subgroups_of_8() {
         return;
     }
     let mut rng = Rng::new(12);
-    for i in 0..8u64 {
-        let (ks, stride) = ([3, 5][i as usize % 2], 1 + (i as u32 / 2) % 2);
+    for i in 0..12u64 {
+        let j = (i / SHARE) as usize;
+        let (ks, stride) = ([3, 5][j % 2], 1 + (j as u32 / 2) % 2);
         let d = Depthwise { c: 8 * (1 + rng.below(5)), ..random_depthwise_with(&mut rng, ks, stride) };
-        for (rm, cn) in [(8, 4), (4, 2), (8, 1)] {
+        for (_, (rm, cn)) in [(8, 4), (4, 2), (8, 1)].into_iter().enumerate().filter(|&(v, _)| takes(i, v)) {
             let q = Depthwise { variant: Variant::SubgroupBlocked { rm, cn }, packed: true, ..d.clone() };
             assert!(q.packable(Storage::F16), "{q:?} is packable");
             check_depthwise(&q, Storage::F16, 3, 2, 1300 + i);
@@ -1281,6 +1428,7 @@ fn f16_packed_depthwise_random_shapes() {
 
 #[test]
 fn gate_compaction_matches_reference() {
+    let _cost = Cost::start();
     use gated_ssd::kernels::{run_kernel_io, GateCompact};
     let mut rng = Rng::new(7);
     for case in 0..6 {
@@ -1291,6 +1439,7 @@ fn gate_compaction_matches_reference() {
         let params = [thr.to_bits(), n];
         let k = Kernel::GateCompact(GateCompact { launches: 5 });
         let zeros = vec![0u8; 64 * 4];
+        let t = std::time::Instant::now();
         let out = run_kernel_io(
             &ctx(),
             &k,
@@ -1298,6 +1447,7 @@ fn gate_compaction_matches_reference() {
             1,
         )
         .expect("runs");
+        count(k.shader().name, t);
         let as_u32 = |b: &[u8]| bytemuck::cast_slice::<u8, u32>(b).to_vec();
         let (frames, info, args) = (as_u32(&out[0]), as_u32(&out[1]), as_u32(&out[2]));
         // Reference: the host's rule, p = softmax(l)[1] > thr, in frame order.
