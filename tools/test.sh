@@ -10,6 +10,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash tools/setup-vulkan.sh
+# lavapipe keeps compiled pipelines in Mesa's shader cache, so a pipeline built again (by each
+# detector the tests build, by each CLI run) loads instead of going through LLVM. A cache in the
+# target dir works where HOME is not writable; a clean clone starts it cold.
+target_dir="${CARGO_TARGET_DIR:-target}"
+case "$target_dir" in /*) ;; *) target_dir="$PWD/$target_dir" ;; esac
+export MESA_SHADER_CACHE_DIR="${MESA_SHADER_CACHE_DIR:-$target_dir/mesa-shader-cache}"
 # Release: the f64 references of the kernel tests run ~7x faster, and the build is shared
 # with the demo and the benchmark.
 if [ "$#" -gt 0 ]; then
