@@ -52,7 +52,7 @@ thread_local! {
     /// Kernel launches of the test running on this thread, by shader: count and seconds (one
     /// pipeline compiled each: the main cost on a CPU adapter).
     static LAUNCHES: std::cell::RefCell<std::collections::BTreeMap<&'static str, (u32, f64)>> =
-        Default::default();
+        const { std::cell::RefCell::new(std::collections::BTreeMap::new()) };
 }
 
 /// Run `kernel` through the engine's pipeline path (`run_kernel_typed`), counted for [`Cost`].
