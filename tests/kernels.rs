@@ -537,7 +537,7 @@ fn sweep(short: u64, long: u64) -> u64 {
 
 /// Whether shape `i` of a sweep is checked with the variant at index `v` of its list.
 fn takes(i: u64, v: usize) -> bool {
-    long_tests() || (i + v as u64) % SHARE == 0
+    long_tests() || (i + v as u64).is_multiple_of(SHARE)
 }
 
 /// The SE scale and residual of shape `i` of a default sweep: each variant's shapes
@@ -818,7 +818,11 @@ fn gemm_row_space_spans_many_slots() {
     // Default: each (shape, row block) on one of the two slot counts, in turn, so each row
     // block sees both counts, with and without the scale (the long sweep: both counts).
     let slot_counts = |i: u64, r: usize| -> Vec<(usize, u32)> {
-        [6u32, 16].into_iter().enumerate().filter(|&(j, _)| long_tests() || (i as usize + r + j) % 2 == 0).collect()
+        [6u32, 16]
+            .into_iter()
+            .enumerate()
+            .filter(|&(j, _)| long_tests() || (i as usize + r + j).is_multiple_of(2))
+            .collect()
     };
     let mut rng = Rng::new(21);
     for i in 0..4u64 {
