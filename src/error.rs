@@ -62,12 +62,24 @@ pub enum Error {
     #[error("invalid option {option}: {reason}")]
     InvalidOption { option: &'static str, reason: String },
 
+    /// A shipped file was found in none of the places [`crate::locate`] searches.
+    #[error("no {what} found; looked in, in order: {}{}", list_places(tried), env_hint(*env))]
+    NotFound { what: &'static str, env: Option<&'static str>, tried: Vec<crate::locate::Place> },
+
     #[error("{context}: {source}")]
     Io {
         context: String,
         #[source]
         source: std::io::Error,
     },
+}
+
+fn list_places(tried: &[crate::locate::Place]) -> String {
+    tried.iter().map(|p| p.to_string()).collect::<Vec<_>>().join(", ")
+}
+
+fn env_hint(env: Option<&str>) -> String {
+    env.map_or(String::new(), |v| format!(". Give the path explicitly or set {v}"))
 }
 
 impl Error {

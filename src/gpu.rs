@@ -141,6 +141,7 @@ pub struct GpuContext {
     limits: wgpu::Limits,
     lost: Arc<Mutex<Option<String>>>,
     uncaptured: Arc<Mutex<Vec<String>>>,
+    pub(crate) pipeline_cache: crate::pipeline_cache::PersistentCache,
 }
 
 impl fmt::Debug for GpuContext {
@@ -225,6 +226,7 @@ impl GpuContext {
         want(wgpu::Features::SHADER_F16, opts.want_f16);
         want(wgpu::Features::SUBGROUP, opts.want_subgroups);
         want(wgpu::Features::TIMESTAMP_QUERY, opts.want_timestamps);
+        features |= crate::pipeline_cache::PersistentCache::feature(have);
         // WebGPU's default limits: what every conforming adapter offers, so a plan that fits
         // here fits everywhere (Jetson, desktop, lavapipe).
         let limits = wgpu::Limits::default();
@@ -277,7 +279,8 @@ impl GpuContext {
             subgroup_sizes: (info.subgroup_min_size, info.subgroup_max_size),
             others,
         };
-        Ok(GpuContext { device, queue, report, features, limits, lost, uncaptured })
+        let pipeline_cache = crate::pipeline_cache::PersistentCache::open(&device, &info, features);
+        Ok(GpuContext { device, queue, report, features, limits, lost, uncaptured, pipeline_cache })
     }
 
     /// What was chosen: adapter, backend, driver, optional features.

@@ -29,7 +29,9 @@ mod error;
 mod gpu;
 pub mod image_file;
 pub mod kernels;
+pub mod locate;
 pub mod model;
+mod pipeline_cache;
 mod pipelines;
 mod plan;
 pub mod postprocess;
@@ -41,6 +43,7 @@ pub use detector::{BatchReport, Detector, DetectorOptions, Frame, GateMode, RawH
 pub use error::{Error, Result, WeightsProblem};
 pub use gpu::{AdapterReport, GpuContext, GpuOptions, ENV_ADAPTER, ENV_BACKEND};
 pub use model::ModelInfo;
+pub use pipeline_cache::{ENV_CACHE_DIR, ENV_PIPELINE_CACHE};
 pub use plan::{OpSummary, OpTime, PlanStats};
 pub use postprocess::{Detection, PostprocessOptions};
 pub use preprocess::FrameSource;

@@ -33,7 +33,7 @@ impl PipelineCache {
             return Ok(p.clone());
         }
         let (module, bgl, layout) = self.module(device, kernel.shader(), storage)?;
-        let compiled = Arc::new(compile(device, kernel.shader().name, module, bgl, layout, &kernel.constants()));
+        let compiled = Arc::new(compile(device, kernel.shader().name, module, bgl, layout, &kernel.constants(), None));
         self.pipelines.insert(key, compiled.clone());
         Ok(compiled)
     }
@@ -64,8 +64,10 @@ impl PipelineCache {
                 let shader = kernel.shader();
                 let (module, bgl, layout) = &modules[&(shader.name, *storage)];
                 let context = format!("compiling the {} pipeline", shader.name);
-                let compiled =
-                    ctx.scoped(&context, || compile(device, shader.name, module, bgl, layout, &kernel.constants()))?;
+                let compiled = ctx.scoped(&context, || {
+                    let cache = ctx.wgpu_pipeline_cache();
+                    compile(device, shader.name, module, bgl, layout, &kernel.constants(), cache)
+                })?;
                 done.push((i, compiled));
             }
         };
@@ -95,6 +97,7 @@ impl PipelineCache {
                 }
             }
         }
+        ctx.save_pipeline_cache();
         Ok(())
     }
 
@@ -125,6 +128,7 @@ fn compile(
     bgl: &wgpu::BindGroupLayout,
     layout: &wgpu::PipelineLayout,
     constants: &[(&str, f64)],
+    cache: Option<&wgpu::PipelineCache>,
 ) -> Compiled {
     let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
         label: Some(name),
@@ -136,7 +140,7 @@ fn compile(
             // Every workgroup array is fully written before it is read.
             zero_initialize_workgroup_memory: false,
         },
-        cache: None,
+        cache,
     });
     Compiled { pipeline, layout: bgl.clone() }
 }
