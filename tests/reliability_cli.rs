@@ -2,6 +2,11 @@
 //! `gated-ssd detect --weights W --json - IMG...` beside good ones. Exit status 1 when some
 //! image failed, 2 on a weights, GPU or usage error; always a message naming the file; never
 //! "panicked"; every good image's result present, and the same as without the broken ones.
+//!
+//! It also meets new users: `-h`, `--version`, a mistyped option (a suggestion), shell
+//! completions, weights found without `--weights` (environment, beside the executable), the
+//! score threshold the weights recommend, and a corrupt pipeline cache file (ignored, results
+//! unchanged).
 
 mod common;
 
@@ -42,6 +47,8 @@ fn fixture(name: &str) -> PathBuf {
 fn run(args: &[&Path], env: &[(&str, &str)]) -> Output {
     let mut cmd = Command::new(BIN);
     cmd.args(args);
+    // The pipeline cache of these runs stays in the test's folder, not the user's.
+    cmd.env("GATED_SSD_CACHE_DIR", dir().join("cache"));
     for (k, v) in env {
         cmd.env(k, v);
     }
@@ -158,6 +165,8 @@ fn broken_images_fail_alone_and_every_good_result_is_kept() {
     let out = detect(good_weights(), &paths, &[]);
     let err = stderr(&out);
     assert_eq!(out.status.code(), Some(1), "exit status 1 when some image failed\n{err}");
+    // More images than one batch, stderr not a terminal: no progress bar drawn into the log.
+    assert!(!err.contains('\r') && !err.contains('\u{1b}'), "a progress bar in a log:\n{err:?}");
     let images = json(&out);
     assert_eq!(images.len(), cases.len(), "one entry per input, in order");
     let failed = cases.iter().filter(|c| !c.good).count();
@@ -337,4 +346,161 @@ fn usage_errors_exit_2() {
     );
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("nms_iou"), "{}", stderr(&out));
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn run_str(args: &[&str], env: &[(&str, &str)]) -> Output {
+    let paths: Vec<&Path> = args.iter().map(Path::new).collect();
+    run(&paths, env)
+}
+
+#[test]
+fn help_version_typo_suggestion_and_completions() {
+    for h in ["-h", "--help"] {
+        let out = run_str(&[h], &[]);
+        assert_eq!(out.status.code(), Some(0), "{h}: {}", stderr(&out));
+        let text = stdout(&out);
+        assert!(text.contains("Usage: gated-ssd <COMMAND>") && text.contains("detect"), "{h}:\n{text}");
+        assert!(text.contains("GATED_SSD_WEIGHTS"), "{h} documents the weights rule:\n{text}");
+    }
+    let out = run_str(&["detect", "-h"], &[]);
+    assert_eq!(out.status.code(), Some(0));
+    assert!(stdout(&out).contains("--score-threshold <S>"), "{}", stdout(&out));
+    let out = run_str(&["--version"], &[]);
+    assert_eq!(out.status.code(), Some(0));
+    assert_eq!(stdout(&out).trim(), format!("gated-ssd {}", env!("CARGO_PKG_VERSION")));
+
+    let out = run_str(&["detect", "--weigths", "x", "a.png"], &[]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.starts_with("error: ") && err.contains("'--weigths'"), "{err}");
+    assert!(err.contains("a similar argument exists: '--weights'"), "suggests --weights:\n{err}");
+    let out = run_str(&["detcet"], &[]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("'detect'"), "suggests the subcommand:\n{}", stderr(&out));
+
+    for shell in ["bash", "zsh", "fish"] {
+        let out = run_str(&["completions", shell], &[]);
+        assert_eq!(out.status.code(), Some(0), "{shell}: {}", stderr(&out));
+        let text = stdout(&out);
+        assert!(text.contains("--score-threshold") && text.contains("--gate-threshold"), "{shell}:\n{text}");
+    }
+    assert_eq!(run_str(&["completions", "tcsh"], &[]).status.code(), Some(2));
+}
+
+fn json_doc(o: &Output) -> Value {
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(o));
+    serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("not JSON ({e}): {}", stdout(o)))
+}
+
+/// Without `--weights`: `GATED_SSD_WEIGHTS` is used as given, and a copy of the binary finds
+/// `../share/gated-ssd/person.safetensors` beside itself, run from another folder.
+#[test]
+fn weights_are_found_from_the_environment_and_beside_the_executable() {
+    let img = fixture("rgb_300x300.png");
+    let explicit = json(&detect(good_weights(), std::slice::from_ref(&img), &[]));
+    let w = good_weights().to_str().unwrap();
+    let by_env = run_str(&["detect", "--json", "-", img.to_str().unwrap()], &[("GATED_SSD_WEIGHTS", w)]);
+    assert_eq!(json(&by_env), explicit, "GATED_SSD_WEIGHTS gives the same result as --weights");
+    let missing = dir().join("env-missing.safetensors");
+    let out = run_str(&["detect", img.to_str().unwrap()], &[("GATED_SSD_WEIGHTS", missing.to_str().unwrap())]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains(&format!("error: weights {}: cannot read", missing.display())), "{}", stderr(&out));
+
+    let prefix = dir().join("prefix");
+    std::fs::create_dir_all(prefix.join("bin")).unwrap();
+    std::fs::create_dir_all(prefix.join("share/gated-ssd")).unwrap();
+    let exe = prefix.join("bin/gated-ssd");
+    std::fs::copy(BIN, &exe).unwrap();
+    std::fs::copy(good_weights(), prefix.join("share/gated-ssd/person.safetensors")).unwrap();
+    let elsewhere = dir().join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    let out = Command::new(&exe)
+        .args(["detect", "--json", "-"])
+        .arg(&img)
+        .current_dir(&elsewhere)
+        .env_remove("GATED_SSD_WEIGHTS")
+        .output()
+        .unwrap();
+    assert_eq!(json(&out), explicit, "the installed copy uses the weights beside it:\n{}", stderr(&out));
+}
+
+/// `detect` uses the weights' recommended `score_threshold` unless told otherwise, says which,
+/// and keeps exactly the detections of the 0.01 run that score above it.
+#[test]
+fn score_threshold_defaults_to_the_weights_recommendation() {
+    let img = fixture("rgb_640x480.png");
+    let args = |w: &Path, extra: &[&str]| {
+        let mut a = vec!["detect", "--json", "-"];
+        a.extend(extra);
+        a.extend(["--weights", w.to_str().unwrap(), img.to_str().unwrap()]);
+        a.iter().map(|s| s.to_string()).collect::<Vec<_>>()
+    };
+    let go = |a: Vec<String>| run_str(&a.iter().map(String::as_str).collect::<Vec<_>>(), &[]);
+    // No recommendation in the file: torchvision's 0.01, said on stderr and in the JSON.
+    let plain = go(args(good_weights(), &[]));
+    assert!(stderr(&plain).contains("score threshold 0.01 (torchvision's default"), "{}", stderr(&plain));
+    let plain = json_doc(&plain);
+    assert_eq!(plain["score_threshold"].as_f64(), Some(0.01f32 as f64));
+    let (tensors, _) = common::synth_tensors("efficientnet_b0");
+    let meta = [("arch", "efficientnet_b0"), ("classes", "background,person"), ("score_threshold", "0.3")];
+    let rec = write("recommends-0.3.safetensors", &common::serialize(&tensors, &meta));
+    let low = go(args(&rec, &["--score-threshold", "0.01"]));
+    assert!(!stderr(&low).contains("score threshold"), "an explicit threshold needs no note");
+    let low = json_doc(&low);
+    assert_eq!(low["score_threshold_source"], "--score-threshold");
+    let high = go(args(&rec, &[]));
+    assert!(stderr(&high).contains("score threshold 0.3 (the weights' recommended score"), "{}", stderr(&high));
+    let high = json_doc(&high);
+    assert_eq!(high["score_threshold"].as_f64(), Some(0.3f32 as f64));
+    let dets = |v: &Value| v["images"][0]["detections"].as_array().unwrap().clone();
+    let above: Vec<Value> = dets(&low).into_iter().filter(|d| d["score"].as_f64().unwrap() > 0.3f32 as f64).collect();
+    assert!(dets(&low).len() > above.len(), "the 0.01 run has low-scoring detections to drop");
+    assert_eq!(dets(&high), above, "the default keeps exactly the detections scoring above 0.3");
+}
+
+/// The pipeline cache file: a garbage file, a damaged payload and a well-wrapped payload wgpu
+/// cannot use are all ignored, and every run gives the result of a run without the cache.
+#[test]
+fn corrupt_pipeline_cache_is_ignored_and_results_are_unchanged() {
+    let cache = dir().join("pipeline-cache");
+    let img = [fixture("rgb_300x300.png")];
+    let env = [("GATED_SSD_CACHE_DIR", cache.to_str().unwrap())];
+    let baseline = json(&detect(good_weights(), &img, &[("GATED_SSD_PIPELINE_CACHE", "0")]));
+    assert!(!cache.exists(), "GATED_SSD_PIPELINE_CACHE=0 writes nothing");
+    assert_eq!(json(&detect(good_weights(), &img, &env)), baseline, "cold cache");
+    let files: Vec<PathBuf> =
+        std::fs::read_dir(&cache).map(|d| d.map(|e| e.unwrap().path()).collect()).unwrap_or_default();
+    if !common::ctx().features().contains(wgpu::Features::PIPELINE_CACHE) {
+        assert!(files.is_empty(), "no cache file where the adapter has no pipeline cache");
+        eprintln!("note: this adapter has no PIPELINE_CACHE; only the off switch was checked");
+        return;
+    }
+    assert_eq!(files.len(), 1, "one cache file for the adapter: {files:?}");
+    let file = &files[0];
+    let good = std::fs::read(file).unwrap();
+    assert_eq!(&good[..8], b"GSSDPC01");
+    let payload = &good[24..];
+    let wrap = |p: &[u8]| {
+        let mut v = b"GSSDPC01".to_vec();
+        v.extend((p.len() as u64).to_le_bytes());
+        v.extend(common::fnv1a64(p).to_le_bytes());
+        v.extend(p);
+        v
+    };
+    assert_eq!(wrap(payload), good, "the file is header + payload");
+    let mut damaged = good.clone();
+    let last = damaged.len() - 1;
+    damaged[last] ^= 0x55;
+    let junk: Vec<u8> = (0..payload.len().max(64) as u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 7) as u8).collect();
+    for (name, bytes) in [("garbage", junk.clone()), ("damaged payload", damaged), ("foreign payload", wrap(&junk))] {
+        std::fs::write(file, &bytes).unwrap();
+        let out = detect(good_weights(), &img, &env);
+        assert_eq!(json(&out), baseline, "{name}: results unchanged\n{}", stderr(&out));
+        let now = std::fs::read(file).unwrap();
+        assert!(now.len() >= 24 && wrap(&now[24..]) == now, "{name}: the file is rewritten whole and valid");
+    }
 }

@@ -24,8 +24,8 @@ use serde_json::Value;
 
 /// Frames of the shipped default, in camera order.
 fn shipped_frames() -> Vec<PathBuf> {
-    let dir = Path::new(six_cam::DEFAULT_FRAMES);
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+    let dir = Path::new(gated_ssd::locate::CHECKOUT).join("examples/six_cam/frames");
+    let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
         .expect("examples/six_cam/frames")
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|e| e == "jpg"))

@@ -34,8 +34,6 @@ pub const CAMERAS: [(&str, f32); 6] = [
     ("rear-right", 150.0),
 ];
 
-/// Frames shipped with the demo (sources and licences in its README).
-pub const DEFAULT_FRAMES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/six_cam/frames");
 pub const DEFAULT_OUT: &str = "out/six_cam";
 pub const DEFAULT_SCORE: f32 = 0.5;
 /// Timed runs per mode: on a shared 2-vCPU host the medians of 5 interleaved runs still swung
@@ -48,13 +46,17 @@ six_cam: the six-camera demo (gated EfficientNet-B0 SSD300), writing annotated P
 cargo run --release --example six_cam -- [OPTIONS] [IMAGE x6]
 
   IMAGE x6             six frames in camera order: front-left, front-right, left, right,
-                       rear-left, rear-right (default: the frames shipped in
-                       examples/six_cam/frames/)
+                       rear-left, rear-right (default: the shipped demo frames,
+                       examples/six_cam/frames/ of this checkout, or frames/ beside
+                       the executable or in ../share/gated-ssd/)
   --frames DIR         the six image files of DIR, sorted by name
   --sequence DIR       synchronized frames DIR/cam0/ ... DIR/cam5/ (same count in each,
                        sorted by name), one batch per step: OUT/step0000/cam0.png ...
   --out DIR            output folder (default out/six_cam)
-  --weights FILE       safetensors weights (default weights/person.safetensors)
+  --weights FILE       safetensors weights (default: GATED_SSD_WEIGHTS, else
+                       person.safetensors beside the executable or in
+                       ../share/gated-ssd/, else weights/person.safetensors of this
+                       checkout)
   --gate-threshold P   dispatch frames whose person probability is above P
                        (default: the weights' recommended value, else 0.5)
   --no-gate            send every frame through extras and heads (gate still reported)
@@ -101,7 +103,8 @@ struct Options {
     frames: Option<PathBuf>,
     sequence: Option<PathBuf>,
     out: PathBuf,
-    weights: PathBuf,
+    /// Explicit `--weights`; without it, `gated_ssd::locate` finds them.
+    weights: Option<PathBuf>,
     gate_threshold: Option<f32>,
     no_gate: bool,
     score: Option<f32>,
@@ -115,7 +118,7 @@ fn parse(argv: &[String]) -> Result<Option<Options>, Failure> {
         frames: None,
         sequence: None,
         out: PathBuf::from(DEFAULT_OUT),
-        weights: default_weights(),
+        weights: None,
         gate_threshold: None,
         no_gate: false,
         score: None,
@@ -149,7 +152,7 @@ fn parse(argv: &[String]) -> Result<Option<Options>, Failure> {
             "frames" => o.frames = Some(value()?.into()),
             "sequence" => o.sequence = Some(value()?.into()),
             "out" => o.out = value()?.into(),
-            "weights" => o.weights = value()?.into(),
+            "weights" => o.weights = Some(value()?.into()),
             "gate-threshold" => o.gate_threshold = Some(unit(name, &value()?)?),
             "score-threshold" => o.score = Some(unit(name, &value()?)?),
             "runs" => o.runs = count(name, &value()?)?,
@@ -181,24 +184,29 @@ fn unit(name: &str, v: &str) -> Result<f32, Failure> {
     }
 }
 
-/// `examples/six_cam/frames` in the working directory, else the one in this source tree.
-fn default_frames() -> PathBuf {
-    let local = PathBuf::from("examples/six_cam/frames");
-    if local.is_dir() {
-        local
-    } else {
-        PathBuf::from(DEFAULT_FRAMES)
-    }
+/// The frames folder: `--frames DIR`, else the demo frames found by `gated_ssd::locate`'s rule
+/// (beside the executable, else this checkout's `examples/six_cam/frames`).
+fn frames_dir(explicit: Option<&Path>) -> Result<PathBuf, Failure> {
+    gated_ssd::locate::demo_frames(explicit, &[]).map_err(|e| frame_error(format!("{e} (or pass --frames DIR)")))
 }
 
-/// `weights/person.safetensors` in the working directory, else the one in this source tree.
-fn default_weights() -> PathBuf {
-    let local = PathBuf::from("weights/person.safetensors");
-    if local.exists() {
-        local
-    } else {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights/person.safetensors")
+/// The weights: `--weights FILE`, else found by `gated_ssd::locate`'s rule (GATED_SSD_WEIGHTS,
+/// beside the executable, this checkout's `weights/person.safetensors`).
+fn weights_path(explicit: Option<&Path>) -> Result<PathBuf, Failure> {
+    let missing = |what: String| {
+        usage(format!(
+            "{what}. weights/person.safetensors is the trained person detector \
+             (tools/train produces it, weights/README.md describes it); pass --weights FILE \
+             for another file, e.g. random test weights from \
+             `python3 tools/fixtures/make_goldens.py --write-weights /tmp/synth.safetensors` \
+             (then pick --gate-threshold near their gate probabilities, about 0.45)"
+        ))
+    };
+    let path = gated_ssd::locate::weights(explicit, &[]).map_err(|e| missing(e.to_string()))?;
+    if !path.exists() {
+        return Err(missing(format!("weights {} not found", path.display())));
     }
+    Ok(path)
 }
 
 // ---- frames ---------------------------------------------------------------------------
@@ -317,7 +325,7 @@ pub fn run(argv: &[String]) -> Result<PathBuf, Failure> {
         let paths = if !o.images.is_empty() {
             o.images.clone()
         } else {
-            let dir = o.frames.clone().unwrap_or_else(default_frames);
+            let dir = frames_dir(o.frames.as_deref())?;
             let files = image_files(&dir)?;
             check_six(&files, &format!("--frames {}", dir.display()))?;
             files
@@ -327,16 +335,7 @@ pub fn run(argv: &[String]) -> Result<PathBuf, Failure> {
     };
     let first: Vec<RgbImage> = steps[0].iter().map(|p| decode(p)).collect::<Result<_, _>>()?;
 
-    if !o.weights.exists() {
-        return Err(usage(format!(
-            "weights {} not found. weights/person.safetensors is the trained person detector \
-             (tools/train produces it, weights/README.md describes it); pass --weights FILE \
-             for another file, e.g. random test weights from \
-             `python3 tools/fixtures/make_goldens.py --write-weights /tmp/synth.safetensors` \
-             (then pick --gate-threshold near their gate probabilities, about 0.45)",
-            o.weights.display()
-        )));
-    }
+    let weights = weights_path(o.weights.as_deref())?;
     let ctx = GpuContext::new().map_err(|e| usage(e.to_string()))?;
     let adapter = ctx.report().to_string();
     let adapter_short = format!("{}, {}", ctx.report().name, ctx.report().backend);
@@ -353,8 +352,8 @@ pub fn run(argv: &[String]) -> Result<PathBuf, Failure> {
     }
     // Detections are drawn from the score asked for, else the one the weights recommend.
     let load = |opts: DetectorOptions| {
-        let fail = |e: gated_ssd::Error| usage(format!("{}: {e}", o.weights.display()));
-        let mut det = Detector::from_path(ctx.clone(), &o.weights, opts).map_err(fail)?;
+        let fail = |e: gated_ssd::Error| usage(format!("{}: {e}", weights.display()));
+        let mut det = Detector::from_path(ctx.clone(), &weights, opts).map_err(fail)?;
         let score = o.score.or(det.info().score_threshold).unwrap_or(DEFAULT_SCORE);
         det.set_score_threshold(score).map_err(fail)?;
         Ok::<_, Failure>(det)
@@ -380,7 +379,7 @@ pub fn run(argv: &[String]) -> Result<PathBuf, Failure> {
         }
     };
     for note in &det.info().notes {
-        eprintln!("note: {}: {note}", o.weights.display());
+        eprintln!("note: {}: {note}", weights.display());
     }
     if det.max_batch() < 6 {
         eprintln!(
@@ -395,7 +394,7 @@ pub fn run(argv: &[String]) -> Result<PathBuf, Failure> {
         mode,
         adapter,
         adapter_short,
-        weights: o.weights.clone(),
+        weights: weights.clone(),
         fonts: Fonts::load(),
     };
     std::fs::create_dir_all(&o.out).map_err(|e| usage(format!("--out {}: {e}", o.out.display())))?;
@@ -455,6 +454,7 @@ fn run_sequence(
     let mut dispatched = [0usize; 6];
     let mut drawn = [0usize; 6];
     let mut first = Some(first);
+    let bar = progress_bar(n as u64);
     for (k, paths) in steps.iter().enumerate() {
         let (imgs, (frames, timing)) = match first.take() {
             Some(f) => f,
@@ -473,14 +473,18 @@ fn run_sequence(
             drawn[c] += f.detections.len();
         }
         step_ms.push(timing.total_ms);
-        eprintln!(
-            "step {}/{n}: {d} of 6 dispatched, {} detections, {:.0} ms -> {}",
-            k + 1,
-            frames.iter().map(|f| f.detections.len()).sum::<usize>(),
-            timing.total_ms,
-            dir.display()
-        );
+        bar.suspend(|| {
+            eprintln!(
+                "step {}/{n}: {d} of 6 dispatched, {} detections, {:.0} ms -> {}",
+                k + 1,
+                frames.iter().map(|f| f.detections.len()).sum::<usize>(),
+                timing.total_ms,
+                dir.display()
+            )
+        });
+        bar.inc(1);
     }
+    bar.finish_and_clear();
     println!("adapter: {}", s.adapter);
     println!("{n} steps of 6 frames, {}; detections drawn at score > {:.2}", gate_words(s), s.score);
     println!("{:<18} {:>12} {:>12}", "camera", "dispatched", "detections");
@@ -494,6 +498,21 @@ fn run_sequence(
         n - 1
     );
     Ok(())
+}
+
+/// A bar over the `--sequence` steps on stderr, hidden when stderr is not a terminal (logs and
+/// CI see only the per-step lines).
+fn progress_bar(steps: u64) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let style = indicatif::ProgressStyle::with_template("{msg:>8} [{bar:32}] {pos}/{len} eta {eta}")
+        .map(|s| s.progress_chars("=> "))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+    indicatif::ProgressBar::with_draw_target(Some(steps), indicatif::ProgressDrawTarget::stderr())
+        .with_style(style)
+        .with_message("steps")
 }
 
 /// Default SSD (`GateMode::Off`) against the gated detector on the same batch: a warm-up of

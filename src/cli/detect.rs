@@ -4,153 +4,103 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use gated_ssd::{Detector, DetectorOptions, Error, Frame, GateMode, GpuContext};
+use gated_ssd::{Detector, DetectorOptions, Error, Frame, GateMode, GpuContext, PostprocessOptions};
 use safetensors::tensor::{Dtype, TensorView};
 use serde_json::json;
 
-use super::args::Args;
+use super::progress;
 
-pub const USAGE: &str = "\
-gated-ssd detect [--weights FILE] [--gate-threshold P | --no-gate] [--score-threshold S]
-                 [--iou T] [--max-detections N] [--max-batch N] [--json OUT] [--raw OUT]
-                 [--f16] [--quiet] IMAGE...
-
-  --weights FILE       safetensors weights (default: weights/person.safetensors)
-  --gate-threshold P   dispatch frames whose person probability is above P
-                       (default: the weights' recommended value, else 0.5)
-  --no-gate            send every frame through extras and heads (gate still reported)
-  --score-threshold S  minimum class score of a detection (default 0.01)
-  --iou T              NMS IoU threshold (default 0.45)
-  --max-detections N   detections kept per image (default 200)
-  --max-batch N        frames per GPU batch (default 6)
-  --json OUT           write results as JSON (`-` for stdout)
-  --raw OUT            write gate logits, dispatched frame indices and raw head outputs
-                       (loc, conf) as safetensors
-  --f16                store feature maps as f16 (where the adapter has shader-f16)
-  --quiet              no table on stdout
-
+const EXIT_STATUS: &str = "\
 Exit status: 0 when every image was processed, 1 when some image failed, 2 on a usage,
 weights or GPU error (after a GPU error, the results computed before it are still printed
 and written, and the images not reached are listed as not processed).";
+
+/// torchvision's score threshold: what `detect` uses when neither the option nor the weights
+/// give one.
+pub const FALLBACK_SCORE: f32 = 0.01;
+
+#[derive(clap::Args, Debug)]
+#[command(after_help = EXIT_STATUS)]
+pub struct DetectArgs {
+    /// Image files (PNG, JPEG, ...).
+    #[arg(value_name = "IMAGE", required = true)]
+    pub images: Vec<PathBuf>,
+    /// safetensors weights (default: found as `gated-ssd --help` describes)
+    #[arg(long, value_name = "FILE")]
+    pub weights: Option<PathBuf>,
+    /// Dispatch frames whose person probability is above P (default: the weights'
+    /// recommended value, else 0.5).
+    #[arg(long, value_name = "P", conflicts_with = "no_gate")]
+    pub gate_threshold: Option<f32>,
+    /// Send every frame through extras and heads (the gate is still reported).
+    #[arg(long)]
+    pub no_gate: bool,
+    /// Minimum class score of a detection (default: the weights' recommended
+    /// `score_threshold`, else torchvision's 0.01; evaluation passes 0.01).
+    #[arg(long, value_name = "S")]
+    pub score_threshold: Option<f32>,
+    /// NMS IoU threshold.
+    #[arg(long, value_name = "T", default_value_t = PostprocessOptions::default().nms_iou)]
+    pub iou: f32,
+    /// Detections kept per image.
+    #[arg(long, value_name = "N", default_value_t = PostprocessOptions::default().max_detections)]
+    pub max_detections: usize,
+    /// Frames per GPU batch.
+    #[arg(long, value_name = "N", default_value_t = DetectorOptions::default().max_batch)]
+    pub max_batch: u32,
+    /// Write results as JSON (`-` for stdout).
+    #[arg(long, value_name = "OUT")]
+    pub json: Option<String>,
+    /// Write gate logits, dispatched frame indices and raw head outputs (loc, conf) as
+    /// safetensors.
+    #[arg(long, value_name = "OUT")]
+    pub raw: Option<PathBuf>,
+    /// Store feature maps as f16 (where the adapter has shader-f16).
+    #[arg(long)]
+    pub f16: bool,
+    /// No table on stdout.
+    #[arg(long)]
+    pub quiet: bool,
+}
 
 struct Outcome {
     path: PathBuf,
     result: Result<Frame, Error>,
 }
 
-pub fn run(argv: &[String]) -> Result<i32, String> {
-    let a = Args::parse(
-        argv,
-        &["weights", "gate-threshold", "score-threshold", "iou", "max-detections", "max-batch", "json", "raw"],
-        &["no-gate", "f16", "quiet", "help"],
-    )?;
-    if a.flag("help") {
-        println!("{USAGE}");
-        return Ok(0);
+/// The score threshold in use and where it came from (reported on stderr and in the JSON).
+struct Score {
+    value: f32,
+    source: &'static str,
+}
+
+/// Everything one run collects, image by image.
+#[derive(Default)]
+struct Collected {
+    outcomes: Vec<Outcome>,
+    gate_logits: Vec<f32>,
+    raw: Vec<(usize, Vec<f32>, Vec<f32>)>,
+    /// The GPU error that stopped the run, if one did.
+    fatal: Option<String>,
+}
+
+pub fn run(a: &DetectArgs) -> Result<i32, String> {
+    let weights = super::weights_path(a.weights.as_deref())?;
+    let (det, score) = load(a, &weights)?;
+    let total = a.images.len();
+    let c = process(&det, &a.images, a.raw.is_some());
+    let failed = c.outcomes.iter().filter(|o| o.result.is_err()).count();
+    if !a.quiet && a.json.as_deref() != Some("-") {
+        print_table(&c.outcomes, det.gate_threshold(), det.options().gate, &score);
     }
-    if a.positional.is_empty() {
-        return Err("no images given".into());
+    if let Some(out) = &a.json {
+        write_json(out, &c.outcomes, &det, &score).map_err(|e| format!("--json {out}: {e}"))?;
     }
-    if a.flag("no-gate") && a.value("gate-threshold").is_some() {
-        return Err("--no-gate and --gate-threshold exclude each other".into());
+    if let Some(out) = &a.raw {
+        write_raw(out, &c.gate_logits, &c.raw, det.num_anchors(), det.classes().len())
+            .map_err(|e| format!("--raw {}: {e}", out.display()))?;
     }
-    let mut opts = DetectorOptions { gate_threshold: a.parsed("gate-threshold")?, ..Default::default() };
-    if a.flag("no-gate") {
-        opts.gate = GateMode::Ungated;
-    }
-    if let Some(s) = a.parsed("score-threshold")? {
-        opts.postprocess.score_threshold = s;
-    }
-    if let Some(t) = a.parsed("iou")? {
-        opts.postprocess.nms_iou = t;
-    }
-    if let Some(n) = a.parsed("max-detections")? {
-        opts.postprocess.max_detections = n;
-    }
-    if let Some(n) = a.parsed("max-batch")? {
-        opts.max_batch = n;
-    }
-    if a.flag("f16") {
-        opts.f16_storage = Some(true);
-    }
-    let weights = a.value("weights").map(PathBuf::from).unwrap_or_else(super::default_weights);
-    let ctx = GpuContext::new().map_err(|e| e.to_string())?;
-    let det = Detector::from_path(ctx.clone(), &weights, opts).map_err(|e| e.to_string())?;
-    for note in &det.info().notes {
-        eprintln!("note: {}: {note}", weights.display());
-    }
-    let want_raw = a.value("raw").is_some();
-    let paths: Vec<PathBuf> = a.positional.iter().map(PathBuf::from).collect();
-    let total = paths.len();
-    let show_progress = total > det.max_batch() as usize;
-    let mut outcomes: Vec<Outcome> = Vec::with_capacity(total);
-    let mut gate_logits: Vec<f32> = Vec::with_capacity(total * 2);
-    let mut raw: Vec<(usize, Vec<f32>, Vec<f32>)> = Vec::new();
-    // Decode one batch at a time so memory stays bounded however many files are given.
-    // A GPU failure (device lost, out of memory) stops the run, but what was computed before
-    // it is still printed and written; the images it did not reach are reported as such.
-    let mut fatal: Option<String> = None;
-    for chunk in paths.chunks(det.max_batch() as usize) {
-        let base = outcomes.len();
-        if let Some(why) = &fatal {
-            for p in chunk {
-                outcomes.push(Outcome { path: p.clone(), result: Err(not_processed(p, why)) });
-                gate_logits.extend([f32::NAN; 2]);
-            }
-            continue;
-        }
-        let decoded: Vec<(usize, Result<image::DynamicImage, Error>)> =
-            chunk.iter().enumerate().map(|(i, p)| (base + i, gated_ssd::image_file::open(p))).collect();
-        let good: Vec<&image::DynamicImage> = decoded.iter().filter_map(|(_, r)| r.as_ref().ok()).collect();
-        let (mut frames, report_raw) = match det.run(&good, want_raw) {
-            Ok(report) => (report.frames.into_iter(), report.raw),
-            Err(e) => {
-                eprintln!("error: {e}");
-                fatal = Some(e.to_string());
-                (Vec::new().into_iter(), Vec::new())
-            }
-        };
-        let mut good_index = Vec::new();
-        for (i, r) in decoded {
-            let result = match (r, &fatal) {
-                (Err(e), _) => Err(e),
-                (Ok(_), Some(why)) => Err(not_processed(&paths[i], why)),
-                (Ok(_), None) => {
-                    good_index.push(i);
-                    frames.next().unwrap_or_else(|| {
-                        let reason = "internal: the detector returned fewer frames".into();
-                        Err(Error::ImageFile { path: paths[i].clone(), reason })
-                    })
-                }
-            };
-            let logits = result.as_ref().ok().and_then(|f| f.gate_logits).unwrap_or([f32::NAN; 2]);
-            gate_logits.extend(logits);
-            if fatal.is_none() {
-                if let Err(e) = &result {
-                    eprintln!("error: {e}");
-                }
-            }
-            outcomes.push(Outcome { path: paths[i].clone(), result });
-        }
-        for r in report_raw {
-            raw.push((good_index[r.frame], r.loc, r.conf));
-        }
-        if show_progress {
-            eprintln!("processed {}/{total} images", outcomes.len());
-        }
-    }
-    let failed = outcomes.iter().filter(|o| o.result.is_err()).count();
-    if !a.flag("quiet") && a.value("json") != Some("-") {
-        print_table(&outcomes, det.gate_threshold(), det.options().gate);
-    }
-    if let Some(out) = a.value("json") {
-        write_json(out, &outcomes).map_err(|e| format!("--json {out}: {e}"))?;
-    }
-    if let Some(out) = a.value("raw") {
-        write_raw(Path::new(out), &gate_logits, &raw, det.num_anchors(), det.classes().len())
-            .map_err(|e| format!("--raw {out}: {e}"))?;
-    }
-    if let Some(why) = fatal {
+    if let Some(why) = c.fatal {
         return Err(format!("{} of {total} images processed before a GPU error: {why}", total - failed));
     }
     if failed > 0 {
@@ -160,17 +110,110 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     Ok(0)
 }
 
+/// The detector with the options asked for, and the score threshold it uses.
+fn load(a: &DetectArgs, weights: &Path) -> Result<(Detector, Score), String> {
+    let mut opts = DetectorOptions { gate_threshold: a.gate_threshold, max_batch: a.max_batch, ..Default::default() };
+    if a.no_gate {
+        opts.gate = GateMode::Ungated;
+    }
+    opts.postprocess.nms_iou = a.iou;
+    opts.postprocess.max_detections = a.max_detections;
+    if let Some(s) = a.score_threshold {
+        opts.postprocess.score_threshold = s;
+    }
+    if a.f16 {
+        opts.f16_storage = Some(true);
+    }
+    let ctx = GpuContext::new().map_err(|e| e.to_string())?;
+    let mut det = Detector::from_path(ctx, weights, opts).map_err(|e| e.to_string())?;
+    for note in &det.info().notes {
+        eprintln!("note: {}: {note}", weights.display());
+    }
+    let score = match (a.score_threshold, det.info().score_threshold) {
+        (Some(value), _) => Score { value, source: "--score-threshold" },
+        (None, Some(value)) => Score { value, source: "the weights' recommended score" },
+        (None, None) => Score { value: FALLBACK_SCORE, source: "torchvision's default; the weights recommend none" },
+    };
+    det.set_score_threshold(score.value).map_err(|e| format!("{}: {e}", weights.display()))?;
+    if a.score_threshold.is_none() {
+        eprintln!("score threshold {} ({}; --score-threshold S to change)", score.value, score.source);
+    }
+    Ok((det, score))
+}
+
+/// Run every image, one batch at a time so memory stays bounded however many files are given.
+/// A GPU failure (device lost, out of memory) stops the run, but what was computed before it
+/// is kept; the images it did not reach are reported as such.
+fn process(det: &Detector, paths: &[PathBuf], want_raw: bool) -> Collected {
+    let batch = det.max_batch().max(1) as usize;
+    let bar =
+        if paths.len() > batch { progress::bar(paths.len() as u64, "images") } else { progress::ProgressBar::hidden() };
+    let mut c = Collected::default();
+    for chunk in paths.chunks(batch) {
+        match &c.fatal {
+            Some(why) => {
+                for p in chunk {
+                    c.outcomes.push(Outcome { path: p.clone(), result: Err(not_processed(p, why)) });
+                    c.gate_logits.extend([f32::NAN; 2]);
+                }
+            }
+            None => run_batch(det, chunk, want_raw, &bar, &mut c),
+        }
+        bar.inc(chunk.len() as u64);
+    }
+    bar.finish_and_clear();
+    c
+}
+
+/// Decode and detect one batch, appending its outcomes to `c`.
+fn run_batch(det: &Detector, chunk: &[PathBuf], want_raw: bool, bar: &progress::ProgressBar, c: &mut Collected) {
+    let decoded: Vec<Result<image::DynamicImage, Error>> =
+        chunk.iter().map(|p| gated_ssd::image_file::open(p)).collect();
+    let good: Vec<&image::DynamicImage> = decoded.iter().filter_map(|r| r.as_ref().ok()).collect();
+    let (mut frames, report_raw) = match det.run(&good, want_raw) {
+        Ok(report) => (report.frames.into_iter(), report.raw),
+        Err(e) => {
+            bar.suspend(|| eprintln!("error: {e}"));
+            c.fatal = Some(e.to_string());
+            (Vec::new().into_iter(), Vec::new())
+        }
+    };
+    let mut good_index = Vec::new();
+    for (p, r) in chunk.iter().zip(decoded) {
+        let i = c.outcomes.len();
+        let result = match (r, &c.fatal) {
+            (Err(e), _) => Err(e),
+            (Ok(_), Some(why)) => Err(not_processed(p, why)),
+            (Ok(_), None) => {
+                good_index.push(i);
+                frames.next().unwrap_or_else(|| {
+                    let reason = "internal: the detector returned fewer frames".into();
+                    Err(Error::ImageFile { path: p.clone(), reason })
+                })
+            }
+        };
+        c.gate_logits.extend(result.as_ref().ok().and_then(|f| f.gate_logits).unwrap_or([f32::NAN; 2]));
+        if let (Err(e), None) = (&result, &c.fatal) {
+            bar.suspend(|| eprintln!("error: {e}"));
+        }
+        c.outcomes.push(Outcome { path: p.clone(), result });
+    }
+    for r in report_raw {
+        c.raw.push((good_index[r.frame], r.loc, r.conf));
+    }
+}
+
 /// An image the run did not reach because of an earlier GPU error `why`.
 fn not_processed(path: &Path, why: &str) -> Error {
     Error::ImageFile { path: path.to_path_buf(), reason: format!("not processed: {why}") }
 }
 
-fn print_table(outcomes: &[Outcome], threshold: f32, mode: GateMode) {
+fn print_table(outcomes: &[Outcome], threshold: f32, mode: GateMode, score: &Score) {
     let gate = match mode {
         GateMode::Gated => format!("gate threshold {threshold:.3}"),
         _ => "gate off: every frame dispatched".into(),
     };
-    println!("{gate}");
+    println!("{gate}; score threshold {} ({})", score.value, score.source);
     for o in outcomes {
         match &o.result {
             Err(e) => println!("{}: ERROR {e}", o.path.display()),
@@ -207,7 +250,9 @@ fn num(v: f32) -> serde_json::Value {
     }
 }
 
-fn write_json(out: &str, outcomes: &[Outcome]) -> std::io::Result<()> {
+/// `{"score_threshold", "score_threshold_source", "gate_threshold", "images": [...]}`; the
+/// gate threshold is null when the gate is off.
+fn write_json(out: &str, outcomes: &[Outcome], det: &Detector, score: &Score) -> std::io::Result<()> {
     let images: Vec<serde_json::Value> = outcomes
         .iter()
         .map(|o| match &o.result {
@@ -233,7 +278,14 @@ fn write_json(out: &str, outcomes: &[Outcome]) -> std::io::Result<()> {
             }),
         })
         .collect();
-    let text = serde_json::to_string_pretty(&json!({ "images": images }))?;
+    let gate = (det.options().gate == GateMode::Gated).then(|| num(det.gate_threshold()));
+    let doc = json!({
+        "score_threshold": num(score.value),
+        "score_threshold_source": score.source,
+        "gate_threshold": gate,
+        "images": images,
+    });
+    let text = serde_json::to_string_pretty(&doc)?;
     if out == "-" {
         let mut s = std::io::stdout().lock();
         s.write_all(text.as_bytes())?;

@@ -1,19 +1,69 @@
-//! The `gated-ssd` command line.
+//! The `gated-ssd` command line: its clap definition and the subcommands.
 
-pub mod args;
 pub mod bench;
+pub mod bench_report;
 pub mod detect;
+pub mod info;
+pub mod progress;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-/// `weights/person.safetensors` in the working directory, else the one in this source tree.
-pub fn default_weights() -> PathBuf {
-    let local = PathBuf::from("weights/person.safetensors");
-    if local.exists() {
-        local
-    } else {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights/person.safetensors")
+use clap::{Parser, Subcommand};
+
+/// Gated EfficientNet-B0 SSD300 pedestrian detector on the GPU (wgpu).
+#[derive(Parser, Debug)]
+#[command(name = "gated-ssd", version, arg_required_else_help = true, after_help = ENVIRONMENT)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+const ENVIRONMENT: &str = "\
+Environment:
+  GATED_SSD_WEIGHTS          weights file used when --weights is not given
+  GATED_SSD_BACKEND          vulkan | metal | dx12 | gl | all
+  GATED_SSD_ADAPTER          substring of the adapter name to use
+  GATED_SSD_F16              1: store feature maps as f16 (as --f16)
+  GATED_SSD_PIPELINE_CACHE   0: do not read or write the persistent pipeline cache
+  GATED_SSD_CACHE_DIR        folder of that cache (default $XDG_CACHE_HOME/gated-ssd or
+                             ~/.cache/gated-ssd)
+
+Without --weights the weights are found by this rule: GATED_SSD_WEIGHTS, then beside the
+executable (person.safetensors, weights/person.safetensors, ../share/gated-ssd/person.safetensors),
+then the checkout the binary was built from.";
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Detect pedestrians in image files.
+    Detect(detect::DetectArgs),
+    /// The paper's Table I (default vs gated SSD) on this adapter.
+    Bench(bench::BenchArgs),
+    /// The adapter, the model and its execution plan.
+    Info(info::InfoArgs),
+    /// Print a shell completion script (e.g. `gated-ssd completions bash > /etc/bash_completion.d/gated-ssd`).
+    Completions {
+        /// The shell to complete for.
+        shell: clap_complete::Shell,
+    },
+}
+
+/// Run the parsed command; `Ok` is the exit status, `Err` a message for `error: ...` (exit 2).
+pub fn run(cli: Cli) -> Result<i32, String> {
+    match cli.command {
+        Command::Detect(a) => detect::run(&a),
+        Command::Bench(a) => bench::run(&a),
+        Command::Info(a) => info::run(&a),
+        Command::Completions { shell } => {
+            let mut cmd = <Cli as clap::CommandFactory>::command();
+            clap_complete::generate(shell, &mut cmd, "gated-ssd", &mut std::io::stdout());
+            Ok(0)
+        }
     }
+}
+
+/// The weights file: `explicit`, else found by [`gated_ssd::locate`]'s rule.
+pub fn weights_path(explicit: Option<&Path>) -> Result<PathBuf, String> {
+    gated_ssd::locate::weights(explicit, &[]).map_err(|e| format!("{e} (or pass --weights FILE)"))
 }
 
 /// How the plan stores feature maps, in words (what was asked for and what the adapter allowed).
@@ -28,69 +78,4 @@ pub fn storage_line(s: &gated_ssd::PlanStats) -> String {
         (_, true) => "feature maps: f32 (f16 storage asked for, the adapter lacks shader-f16 or f16 packing)".into(),
         _ => "feature maps: f32".into(),
     }
-}
-
-/// `gated-ssd info [--ops] [--f16]`: what the GPU context chose, what the weights and plan look like,
-/// and with `--ops` every launch with the buffer it writes.
-pub fn info(argv: &[String]) -> Result<i32, String> {
-    let a = args::Args::parse(argv, &["weights"], &["ops", "f16"])?;
-    let ctx = gated_ssd::GpuContext::new().map_err(|e| e.to_string())?;
-    let r = ctx.report();
-    println!("adapter: {r}");
-    for o in &r.others {
-        println!("  also found: {o}");
-    }
-    let weights = a.value("weights").map(PathBuf::from).unwrap_or_else(default_weights);
-    let opts = gated_ssd::DetectorOptions { f16_storage: a.flag("f16").then_some(true), ..Default::default() };
-    let det = gated_ssd::Detector::from_path(ctx, &weights, opts).map_err(|e| e.to_string())?;
-    let i = det.info();
-    println!("weights: {}", weights.display());
-    println!(
-        "  arch {}, classes [{}], gate width {}, gate threshold {}",
-        i.arch,
-        i.classes.join(", "),
-        i.gate_width,
-        det.gate_threshold()
-    );
-    for (k, v) in &i.metadata {
-        if !matches!(k.as_str(), "arch" | "classes") {
-            println!("  {k}: {v}");
-        }
-    }
-    for n in &i.notes {
-        println!("  note: {n}");
-    }
-    let s = det.plan_stats();
-    println!(
-        "plan: {} kernels, max batch {}, {} pipelines, {} arena buffers ({:.1} MiB), weights {:.1} MiB",
-        s.kernels.map_or("?".to_string(), |k| format!("{k:?}")),
-        s.max_batch,
-        s.pipelines,
-        s.arena_buffers,
-        s.arena_bytes as f64 / 1048576.0,
-        s.weight_bytes as f64 / 1048576.0
-    );
-    println!("  {}", storage_line(s));
-    for (stage, n) in &s.dispatches {
-        println!(
-            "  {stage:<13} {n:>3} dispatches, {:>7.1} MMAC per frame",
-            s.macs.get(stage).copied().unwrap_or(0) as f64 / 1e6
-        );
-    }
-    if a.flag("ops") {
-        println!("\n| # | stage | launch | shader | writes | buffer | floats/frame | MMAC/frame |\n|---|---|---|---|---|---|---|---|");
-        for (i, o) in s.ops.iter().enumerate() {
-            let writes = if o.output == o.name { "(same)".to_string() } else { o.output.clone() };
-            println!(
-                "| {i} | {} | {} | {} | {writes} | {} | {} | {:.1} |",
-                o.stage,
-                o.name,
-                o.shader,
-                o.buffer,
-                o.floats_per_frame,
-                o.macs_per_frame as f64 / 1e6
-            );
-        }
-    }
-    Ok(0)
 }
