@@ -209,7 +209,7 @@ mod tests {
         let d = scratch("order");
         let (bin, data, checkout) = (d.join("prefix/bin"), d.join("wheel"), d.join("checkout"));
         std::fs::create_dir_all(&bin).unwrap();
-        let find = || search(Asset::Weights, None, None, Some(&bin), &[data.clone()], &checkout).unwrap();
+        let find = || search(Asset::Weights, None, None, Some(&bin), std::slice::from_ref(&data), &checkout).unwrap();
         touch(&checkout.join("weights/person.safetensors"));
         assert_eq!(find(), checkout.join("weights/person.safetensors"));
         touch(&data.join(WEIGHTS_FILE));
@@ -228,7 +228,7 @@ mod tests {
     fn not_found_names_every_place_tried() {
         let d = scratch("none");
         let (bin, data, checkout) = (d.join("bin"), d.join("data"), d.join("checkout"));
-        let err = search(Asset::Weights, None, None, Some(&bin), &[data.clone()], &checkout).unwrap_err();
+        let err = search(Asset::Weights, None, None, Some(&bin), std::slice::from_ref(&data), &checkout).unwrap_err();
         let text = err.to_string();
         let want = places(Asset::Weights, Some(&bin), &[data], &checkout);
         assert_eq!(want.len(), 5);

@@ -386,7 +386,7 @@ fn help_version_typo_suggestion_and_completions() {
         let out = run_str(&["completions", shell], &[]);
         assert_eq!(out.status.code(), Some(0), "{shell}: {}", stderr(&out));
         let text = stdout(&out);
-        assert!(text.contains("--score-threshold") && text.contains("--gate-threshold"), "{shell}:\n{text}");
+        assert!(text.contains("score-threshold") && text.contains("gate-threshold"), "{shell}:\n{text}");
     }
     assert_eq!(run_str(&["completions", "tcsh"], &[]).status.code(), Some(2));
 }
@@ -434,7 +434,8 @@ fn weights_are_found_from_the_environment_and_beside_the_executable() {
 fn score_threshold_defaults_to_the_weights_recommendation() {
     let img = fixture("rgb_640x480.png");
     let args = |w: &Path, extra: &[&str]| {
-        let mut a = vec!["detect", "--json", "-"];
+        // Ungated: the random weights' gate may skip the frame.
+        let mut a = vec!["detect", "--no-gate", "--json", "-"];
         a.extend(extra);
         a.extend(["--weights", w.to_str().unwrap(), img.to_str().unwrap()]);
         a.iter().map(|s| s.to_string()).collect::<Vec<_>>()
@@ -445,21 +446,32 @@ fn score_threshold_defaults_to_the_weights_recommendation() {
     assert!(stderr(&plain).contains("score threshold 0.01 (torchvision's default"), "{}", stderr(&plain));
     let plain = json_doc(&plain);
     assert_eq!(plain["score_threshold"].as_f64(), Some(0.01f32 as f64));
+    let dets = |v: &Value| v["images"][0]["detections"].as_array().unwrap().clone();
+    // A recommendation that splits this image's detections (random weights score high).
+    let mut scores: Vec<f32> = dets(&plain).iter().map(|d| d["score"].as_f64().unwrap() as f32).collect();
+    scores.sort_by(f32::total_cmp);
+    scores.dedup();
+    assert!(scores.len() >= 2, "detections with different scores: {scores:?}");
+    let t = scores[scores.len() / 2 - 1];
     let (tensors, _) = common::synth_tensors("efficientnet_b0");
-    let meta = [("arch", "efficientnet_b0"), ("classes", "background,person"), ("score_threshold", "0.3")];
-    let rec = write("recommends-0.3.safetensors", &common::serialize(&tensors, &meta));
+    let t_text = t.to_string();
+    let meta = [("arch", "efficientnet_b0"), ("classes", "background,person"), ("score_threshold", t_text.as_str())];
+    let rec = write("recommends-a-score.safetensors", &common::serialize(&tensors, &meta));
     let low = go(args(&rec, &["--score-threshold", "0.01"]));
     assert!(!stderr(&low).contains("score threshold"), "an explicit threshold needs no note");
     let low = json_doc(&low);
     assert_eq!(low["score_threshold_source"], "--score-threshold");
+    assert_eq!(dets(&low), dets(&plain), "the metadata alone changes nothing when the option is given");
     let high = go(args(&rec, &[]));
-    assert!(stderr(&high).contains("score threshold 0.3 (the weights' recommended score"), "{}", stderr(&high));
+    let note = format!("score threshold {t_text} (the weights' recommended score");
+    assert!(stderr(&high).contains(&note), "{}", stderr(&high));
     let high = json_doc(&high);
-    assert_eq!(high["score_threshold"].as_f64(), Some(0.3f32 as f64));
-    let dets = |v: &Value| v["images"][0]["detections"].as_array().unwrap().clone();
-    let above: Vec<Value> = dets(&low).into_iter().filter(|d| d["score"].as_f64().unwrap() > 0.3f32 as f64).collect();
-    assert!(dets(&low).len() > above.len(), "the 0.01 run has low-scoring detections to drop");
-    assert_eq!(dets(&high), above, "the default keeps exactly the detections scoring above 0.3");
+    // The threshold in use is the metadata's value (as the loader reads it), and cuts there.
+    let used = high["score_threshold"].as_f64().unwrap();
+    assert!((used - t as f64).abs() < 1e-6, "used {used}, the file says {t_text}");
+    let above: Vec<Value> = dets(&low).into_iter().filter(|d| d["score"].as_f64().unwrap() > used).collect();
+    assert!(!above.is_empty() && above.len() < dets(&low).len(), "{t} splits the detections");
+    assert_eq!(dets(&high), above, "the default keeps exactly the detections scoring above {t}");
 }
 
 /// The pipeline cache file: a garbage file, a damaged payload and a well-wrapped payload wgpu

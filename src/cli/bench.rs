@@ -254,6 +254,9 @@ pub fn run(a: &BenchArgs) -> Result<i32, String> {
     Ok(0)
 }
 
+/// Person frames, empty frames, and how many of each the gate judged.
+type Classified<'p> = (Vec<&'p DynamicImage>, Vec<&'p DynamicImage>, (usize, usize));
+
 /// Classify the pool with the real gate: (person frames, empty frames, how many of each the
 /// gate judged). Forced runs then use every frame either way, positives forced by position.
 fn classify<'p>(
@@ -261,7 +264,7 @@ fn classify<'p>(
     pool: &'p [(PathBuf, DynamicImage)],
     forced: bool,
     frames_dir: &Path,
-) -> Result<(Vec<&'p DynamicImage>, Vec<&'p DynamicImage>, (usize, usize)), String> {
+) -> Result<Classified<'p>, String> {
     det.set_gate_mode(GateMode::Gated);
     let imgs: Vec<&DynamicImage> = pool.iter().map(|p| &p.1).collect();
     let first = det.run(&imgs, false).map_err(|e| e.to_string())?;

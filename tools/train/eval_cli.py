@@ -42,7 +42,9 @@ def main():
     out_json = os.path.join(a.out, "detect.json")
     # Every frame through the heads (the ungated detector), gate probabilities reported;
     # the gate's decision is then replayed at any threshold.
-    cmd = [a.bin, "detect", "--weights", a.weights, "--no-gate", "--quiet", "--json", out_json]
+    # torchvision's score threshold, explicitly: detect's default is the weights' display score.
+    cmd = [a.bin, "detect", "--weights", a.weights, "--no-gate", "--score-threshold", "0.01", "--quiet",
+           "--json", out_json]
     if a.f16:
         cmd.append("--f16")
     r = subprocess.run(cmd + [it["path"] for it in items], capture_output=True, text=True)
