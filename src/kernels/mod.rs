@@ -14,6 +14,7 @@ mod pointwise;
 mod pool;
 mod preprocess;
 mod runner;
+pub mod wgsl;
 
 pub use conv2d::Conv2d;
 pub use depthwise::Depthwise;
