@@ -1,4 +1,5 @@
-//! Compute pipelines, created once at load: one shader module and bind-group layout per shader,
+//! Compute pipelines, created once at load: one shader module and bind-group layout per shader
+//! and storage types (an emitted shader's text is written when its module is first needed),
 //! one pipeline per distinct set of `override` constants (layers of the same shape share one).
 
 use std::collections::HashMap;
@@ -6,7 +7,7 @@ use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
-use crate::kernels::{Kernel, Shader, Storage};
+use crate::kernels::{Kernel, Shader, ShaderKey, Storage};
 
 pub(crate) struct Compiled {
     pub pipeline: wgpu::ComputePipeline,
@@ -16,11 +17,11 @@ pub(crate) struct Compiled {
 /// A shader module with its bind-group and pipeline layouts.
 type Module = (wgpu::ShaderModule, wgpu::BindGroupLayout, wgpu::PipelineLayout);
 /// Shader, storage types and the bit patterns of its override constants.
-type PipelineKey = (&'static str, Storage, Vec<(&'static str, u64)>);
+type PipelineKey = (ShaderKey, Storage, Vec<(&'static str, u64)>);
 
 #[derive(Default)]
 pub(crate) struct PipelineCache {
-    modules: HashMap<(&'static str, Storage), Module>,
+    modules: HashMap<(ShaderKey, Storage), Module>,
     pipelines: HashMap<PipelineKey, Arc<Compiled>>,
 }
 
@@ -32,8 +33,9 @@ impl PipelineCache {
         if let Some(p) = self.pipelines.get(&key) {
             return Ok(p.clone());
         }
-        let (module, bgl, layout) = self.module(device, kernel.shader(), storage)?;
-        let compiled = Arc::new(compile(device, kernel.shader().name, module, bgl, layout, &kernel.constants()));
+        let shader = kernel.shader();
+        let (module, bgl, layout) = self.module(device, &shader, storage)?;
+        let compiled = Arc::new(compile(device, &shader.name(), module, bgl, layout, &kernel.constants()));
         self.pipelines.insert(key, compiled.clone());
         Ok(compiled)
     }
@@ -49,7 +51,7 @@ impl PipelineCache {
         for &(kernel, storage) in kernels {
             let key = key_of(kernel, storage);
             if !self.pipelines.contains_key(&key) && !todo.iter().any(|(k, _, _)| *k == key) {
-                self.module(device, kernel.shader(), storage)?;
+                self.module(device, &kernel.shader(), storage)?;
                 todo.push((key, kernel, storage));
             }
         }
@@ -62,10 +64,11 @@ impl PipelineCache {
                 let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 let Some((_, kernel, storage)) = todo.get(i) else { return Ok(done) };
                 let shader = kernel.shader();
-                let (module, bgl, layout) = &modules[&(shader.name, *storage)];
-                let context = format!("compiling the {} pipeline", shader.name);
+                let (module, bgl, layout) = &modules[&(shader.key(), *storage)];
+                let name = shader.name();
+                let context = format!("compiling the {name} pipeline");
                 let compiled =
-                    ctx.scoped(&context, || compile(device, shader.name, module, bgl, layout, &kernel.constants()))?;
+                    ctx.scoped(&context, || compile(device, &name, module, bgl, layout, &kernel.constants()))?;
                 done.push((i, compiled));
             }
         };
@@ -98,8 +101,10 @@ impl PipelineCache {
         Ok(())
     }
 
-    fn module(&mut self, device: &wgpu::Device, shader: &'static Shader, storage: Storage) -> Result<&Module> {
-        Ok(match self.modules.entry((shader.name, storage)) {
+    /// The module of `shader` for `storage`, created (and an emitted shader written) on the
+    /// first request.
+    fn module(&mut self, device: &wgpu::Device, shader: &Shader, storage: Storage) -> Result<&Module> {
+        Ok(match self.modules.entry((shader.key(), storage)) {
             std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
             std::collections::hash_map::Entry::Vacant(e) => {
                 let source =
@@ -115,12 +120,12 @@ impl PipelineCache {
 }
 
 fn key_of(kernel: &Kernel, storage: Storage) -> PipelineKey {
-    (kernel.shader().name, storage, kernel.constants().iter().map(|(k, v)| (*k, v.to_bits())).collect())
+    (kernel.shader().key(), storage, kernel.constants().iter().map(|(k, v)| (*k, v.to_bits())).collect())
 }
 
 fn compile(
     device: &wgpu::Device,
-    name: &'static str,
+    name: &str,
     module: &wgpu::ShaderModule,
     bgl: &wgpu::BindGroupLayout,
     layout: &wgpu::PipelineLayout,
@@ -157,12 +162,13 @@ pub(crate) fn bind_whole_buffers(
 }
 
 fn module_for(device: &wgpu::Device, shader: &Shader, source: std::borrow::Cow<'static, str>) -> Module {
+    let name = shader.name();
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some(shader.name),
+        label: Some(&name),
         source: wgpu::ShaderSource::Wgsl(source),
     });
     let entries: Vec<wgpu::BindGroupLayoutEntry> = shader
-        .writable
+        .writable()
         .iter()
         .enumerate()
         .map(|(i, &w)| wgpu::BindGroupLayoutEntry {
@@ -176,10 +182,10 @@ fn module_for(device: &wgpu::Device, shader: &Shader, source: std::borrow::Cow<'
             count: None,
         })
         .collect();
-    let bgl = device
-        .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(shader.name), entries: &entries });
+    let bgl =
+        device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(&name), entries: &entries });
     let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some(shader.name),
+        label: Some(&name),
         bind_group_layouts: &[Some(&bgl)],
         immediate_size: 0,
     });

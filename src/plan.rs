@@ -93,7 +93,7 @@ pub struct PlanStats {
 pub struct OpSummary {
     pub stage: &'static str,
     pub name: String,
-    pub shader: &'static str,
+    pub shader: String,
     /// The tensor it writes and that tensor's arena buffer.
     pub output: String,
     pub buffer: usize,
@@ -260,7 +260,7 @@ impl Plan {
                     stats.ops.push(OpSummary {
                         stage: op.stage.name(),
                         name: op.name.clone(),
-                        shader: op.kernel.shader().name,
+                        shader: op.kernel.shader().name().into_owned(),
                         output: graph.tensors[out].name.clone(),
                         buffer: assign[out],
                         floats_per_frame: graph.tensors[out].floats,
@@ -269,7 +269,7 @@ impl Plan {
                     *stats.macs.entry(op.stage.name()).or_default() += op.kernel.macs();
                     Ok(Dispatch {
                         name: op.name.clone(),
-                        kernel: op.kernel.shader().name.to_string(),
+                        kernel: op.kernel.shader().name().into_owned(),
                         macs: op.kernel.macs(),
                         stage: op.stage,
                         compiled,

@@ -762,7 +762,7 @@ fn conv2d_vec4_store_random_shapes() {
         for variant in [SG_WIDE[0], SG_WIDE[2], SG_WIDE[7], Variant::SubgroupBlocked { rm: 8, cn: 8 }] {
             let p = Conv2d { variant, ..p.clone() };
             assert!(p.vec4_store(), "{p:?}");
-            assert_eq!(Kernel::Conv2d(p.clone()).shader().name, "conv2d_sg_v4");
+            assert_eq!(Kernel::Conv2d(p.clone()).shader().name(), "conv2d_sg_v4");
             check_conv(&p, Storage::F32, 3, 2, 1500 + i);
         }
         // Each field of the layout one float off in turn (the frame and the regions grown to
@@ -791,7 +791,7 @@ fn conv2d_vec4_store_random_shapes() {
         for (j, o) in off.into_iter().enumerate() {
             let o = Conv2d { variant: SG_WIDE[j % SG_WIDE.len()], ..o };
             assert!(!o.vec4_store(), "{o:?}");
-            assert_eq!(Kernel::Conv2d(o.clone()).shader().name, "conv2d_sg", "one float off: scalar stores");
+            assert_eq!(Kernel::Conv2d(o.clone()).shader().name(), "conv2d_sg", "one float off: scalar stores");
             check_conv(&o, Storage::F32, 3, 2, 1600 + 10 * i + j as u64);
         }
         if has_f16() {
@@ -1103,7 +1103,7 @@ fn every_real_layer(config: &str, maps: Dtype) {
     // levels have 3 x 6 class values per pixel and take the scalar stores (and so are checked
     // here too), the 4-anchor ones (12 values) the vec4 stores.
     let named = |shader: &str| -> Vec<&str> {
-        ops.iter().filter(|op| op.kernel.shader().name == shader).map(|op| op.name.as_str()).collect()
+        ops.iter().filter(|op| op.kernel.shader().name() == shader).map(|op| op.name.as_str()).collect()
     };
     let (scalar, vec4) = (named("conv2d_sg"), named("conv2d_sg_v4"));
     if !config.contains("_c3") {

@@ -1,11 +1,12 @@
-//! Dense convolution (`shaders/conv2d.wgsl`): stem, SSD extras, detection heads. Writes scalar
+//! Dense convolution (tiled `shaders/conv2d.wgsl`, or the emitted conv2d_rb, conv2d_sg and
+//! conv2d_sg_v4): stem, SSD extras, detection heads. Writes scalar
 //! output with free strides (`out_frame`, `out_offset`, `out_pix`) so a head writes directly
 //! into the `[frame, anchor, value]` layout torchvision returns; output channels from `split`
 //! on go to a second region (`out2_offset`, `out2_pix`), so that one launch computes both heads
 //! of a feature map (box regression, then class logits) from one pass over its input.
 //! Bindings: x, w [KH*KW*Cin4*4][Cout4] (vec4), bias, frames, y (f32).
 
-use super::{ceil_div, pad4, Act, Variant};
+use super::{ceil_div, pad4, Act, Emitted, Shader, Variant, CONV2D};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Conv2d {
@@ -66,11 +67,21 @@ impl Conv2d {
         c
     }
 
+    /// The shader of a layer with `variant`, storing whole vec4s where `vec4_store`
+    /// ([`Conv2d::vec4_store`]; the subgroup kernel only).
+    pub fn shader_of(variant: Variant, vec4_store: bool) -> Shader {
+        match variant {
+            Variant::SubgroupBlocked { .. } => Shader::Emitted(Emitted::Conv2dSg { v4: vec4_store }),
+            Variant::RegisterBlocked { .. } => Shader::Emitted(Emitted::Conv2dRb),
+            Variant::Tiled => (&CONV2D).into(),
+        }
+    }
+
     /// Whether every output vec4 (4 consecutive channels from a multiple of 4) lands on 4
     /// consecutive floats at a multiple of 4 in either region, so that the subgroup kernel can
-    /// store it as one vec4 (`conv2d_sg_v4.wgsl`; on lavapipe a store costs about the same
+    /// store it as one vec4 (conv2d_sg_v4; on lavapipe a store costs about the same
     /// whatever its width). True for the stem, the extras and the fused heads of the two-class
-    /// models (both backbones); other layouts take the scalar stores of `conv2d_sg.wgsl`.
+    /// models (both backbones); other layouts take the scalar stores of conv2d_sg.
     pub fn vec4_store(&self) -> bool {
         let whole = |v: u32| (v & 3) == 0; // a multiple of 4
         let second = self.split >= self.co || (whole(self.split) && whole(self.out2_offset) && whole(self.out2_pix));

@@ -1,11 +1,11 @@
-//! Depthwise KSxKS convolution (`shaders/depthwise.wgsl`) with bias and activation.
-//! Bindings: x, w [KS*KS][C4] (vec4), bias, frames, y.
-
-//! With f16 storage and channels in multiples of 8, the subgroup kernel can run packed
-//! (`shaders/depthwise_sgh_k*s*.wgsl`): x and y as words of 8 f16 values, weights f32.
+//! Depthwise KSxKS convolution with bias and activation: tiled (`shaders/depthwise.wgsl`) or
+//! register-blocked (the emitted depthwise_rb, and depthwise_sg unrolled per kernel size and
+//! stride). Bindings: x, w [KS*KS][C4] (vec4), bias, frames, y.
+//! With f16 storage and channels in multiples of 8, the subgroup kernel can run packed (the
+//! emitted depthwise_sgh): x and y as words of 8 f16 values, weights f32.
 
 use super::{
-    ceil_div, depthwise_sg_shader, pad4, Act, Dtype, Pointwise, Shader, Storage, Variant, DEPTHWISE, DEPTHWISE_RB,
+    ceil_div, depthwise_sg_shader, pad4, wgsl, Act, Dtype, Emitted, Pointwise, Shader, Storage, Variant, DEPTHWISE,
 };
 
 #[derive(Debug, Clone, PartialEq)]
@@ -21,13 +21,17 @@ pub struct Depthwise {
     pub pad_l: u32,
     pub act: Act,
     pub variant: Variant,
-    /// Packed f16 (`depthwise_sgh_*.wgsl`): activations read and written as `vec4<u32>` words
+    /// Packed f16 (depthwise_sgh): activations read and written as `vec4<u32>` words
     /// of 8 f16 values (weights stay f32). Set by the plan where [`Depthwise::prefer_packed`]
     /// says so; only valid where [`Depthwise::packable`].
     pub packed: bool,
 }
 
 impl Depthwise {
+    /// (kernel size, stride) pairs with an unrolled subgroup kernel (depthwise_sg and its
+    /// packed twin): the kernel sizes and strides of the shipped networks.
+    pub const SG_SHAPES: [(u32, u32); 4] = [(3, 1), (3, 2), (5, 1), (5, 2)];
+
     /// The variant that runs. Eligibility: depthwise_sg is unrolled for kernel size 3 or 5 at
     /// stride 1 or 2, the register-blocked depthwise_rb for kernel sizes up to 5 at stride up
     /// to 2; anything else falls back to the generic kernel.
@@ -37,7 +41,7 @@ impl Depthwise {
                 self.variant
             }
             Variant::SubgroupBlocked { rm, .. } | Variant::RegisterBlocked { rm, .. }
-                if self.ks <= 5 && self.stride <= 2 =>
+                if self.ks <= wgsl::MAX_KS && self.stride <= 2 =>
             {
                 Variant::RegisterBlocked { rm, cn: 1 }
             }
@@ -70,16 +74,18 @@ impl Depthwise {
         }
     }
 
-    pub fn shader(&self) -> &'static Shader {
+    pub fn shader(&self) -> Shader {
         if self.packed {
             if let Some(s) = depthwise_sg_shader(self.ks, self.stride, true) {
                 return s;
             }
         }
         match self.effective_variant() {
-            Variant::SubgroupBlocked { .. } => depthwise_sg_shader(self.ks, self.stride, false).unwrap_or(&DEPTHWISE),
-            Variant::RegisterBlocked { .. } => &DEPTHWISE_RB,
-            Variant::Tiled => &DEPTHWISE,
+            Variant::SubgroupBlocked { .. } => {
+                depthwise_sg_shader(self.ks, self.stride, false).unwrap_or((&DEPTHWISE).into())
+            }
+            Variant::RegisterBlocked { .. } => Shader::Emitted(Emitted::DepthwiseRb),
+            Variant::Tiled => (&DEPTHWISE).into(),
         }
     }
 

@@ -1,4 +1,4 @@
-//! Fused MBConv depthwise + projection 1x1 conv (`shaders/dw_project_k3s1.wgsl`, subgroup
+//! Fused MBConv depthwise + projection 1x1 conv (the emitted dw_project_k3s1, subgroup
 //! family, blocks without squeeze-excitation): the depthwise values are computed where the
 //! projection GEMM reads them, so the depthwise map is never stored and read back (on lavapipe
 //! every such access is a loop over the lanes).
@@ -11,7 +11,7 @@
 //! depthwise values) and maps are f32, in the subgroup family unless `GATED_SSD_FUSE=0`: in
 //! EfficientNet-Lite0 `features.1.0` and `.2.1`.
 
-use super::{ceil_div, pad4, Act, Shader};
+use super::{ceil_div, pad4, wgsl, Act, Emitted, Shader};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct DepthwiseProject {
@@ -30,15 +30,13 @@ pub struct DepthwiseProject {
     pub residual: bool,
 }
 
-pub static DW_PROJECT_K3S1: Shader = Shader {
-    name: "dw_project_k3s1",
-    source: include_str!("../../shaders/dw_project_k3s1.wgsl"),
-    writable: &[false, false, false, false, false, false, false, true],
-};
-
 impl DepthwiseProject {
     /// The widest projection the kernel takes in one column block (vec4s).
-    pub const MAX_N4: u32 = 8;
+    pub const MAX_N4: u32 = wgsl::DWP_MAX_CN;
+    /// The depthwise conv's kernel size and stride.
+    pub const KS: u32 = 3;
+    pub const STRIDE: u32 = 1;
+    pub const SHADER: Shader = Shader::Emitted(Emitted::DwProject { ks: Self::KS, stride: Self::STRIDE });
 
     fn n4(&self) -> u32 {
         pad4(self.n) / 4
@@ -46,7 +44,8 @@ impl DepthwiseProject {
 
     /// Output height and width.
     pub fn out_hw(&self) -> (u32, u32) {
-        ((self.h + 2 * self.pad).saturating_sub(3) + 1, (self.w + 2 * self.pad).saturating_sub(3) + 1)
+        let out = |n: u32| (n + 2 * self.pad).saturating_sub(Self::KS) / Self::STRIDE + 1;
+        (out(self.h), out(self.w))
     }
 
     pub fn constants(&self) -> Vec<(&'static str, f64)> {
@@ -77,6 +76,6 @@ impl DepthwiseProject {
     /// Multiply-adds per frame of the two layers it replaces.
     pub fn macs(&self) -> u64 {
         let (ho, wo) = self.out_hw();
-        (ho * wo) as u64 * self.c as u64 * (9 + self.n as u64)
+        (ho * wo) as u64 * self.c as u64 * ((Self::KS * Self::KS) as u64 + self.n as u64)
     }
 }

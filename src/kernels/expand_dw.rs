@@ -1,18 +1,19 @@
-//! Fused MBConv expand + depthwise convolution (`shaders/expand_dw_k{KS}s{S}_i{K}.wgsl`, subgroup
-//! family only): the expand 1x1 conv (+ BN, act) is computed where the depthwise conv reads it,
+//! Fused MBConv expand + depthwise convolution (the emitted expand_dw, unrolled per kernel
+//! size, stride and input channels; subgroup family only): the expand 1x1 conv (+ BN, act) is computed where the depthwise conv reads it,
 //! so the expanded map, the largest tensor of the network, is never written or read back.
 //! Bindings: x (K input channels), we [pad4(K)][C4] (vec4, the 1x1 GEMM layout), be, w
 //! [KS*KS][C4] (vec4, the depthwise layout), bias, frames, y.
 //!
-//! The plan fuses a block where a file exists for its kernel size, stride and input channels
+//! The plan fuses a block where a kernel exists for its kernel size, stride and input channels
 //! ([`ExpandDwFile::find`]: the early stride-2 blocks, where the expand conv has few input
 //! channels and each expanded value is computed by about 1.2 (3x3) or 1.6 (5x5) threads), in
 //! the subgroup family, unless `GATED_SSD_FUSE=0`. Everything else runs the two kernels. The
 //! expanded values stay f32 in registers, also under f16 storage.
 
-use super::{ceil_div, pad4, Act, KernelProfile, Shader};
+use super::{ceil_div, pad4, Act, Emitted, KernelProfile, Shader};
 
-/// The generated fused shaders, one per (kernel size, stride, input channels).
+/// The fused kernels the plan uses, one per (kernel size, stride, input channels): the blocks
+/// that measured faster fused on lavapipe (docs/PERFORMANCE.md, "Fused expand + depthwise").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ExpandDwFile {
     /// 3x3, stride 2, 16 input channels (`features.2.0` of both backbones).
@@ -24,7 +25,7 @@ pub enum ExpandDwFile {
 impl ExpandDwFile {
     pub const ALL: [ExpandDwFile; 2] = [ExpandDwFile::K3S2I16, ExpandDwFile::K5S2I24];
 
-    /// (kernel size, stride, input vec4s) the file is unrolled for.
+    /// (kernel size, stride, input vec4s) the kernel is unrolled for.
     pub fn shape(self) -> (u32, u32, u32) {
         match self {
             ExpandDwFile::K3S2I16 => (3, 2, 4),
@@ -32,16 +33,14 @@ impl ExpandDwFile {
         }
     }
 
-    /// The file for a block with `k` input channels and a `ks` x `ks` depthwise at `stride`.
+    /// The kernel for a block with `k` input channels and a `ks` x `ks` depthwise at `stride`.
     pub fn find(k: u32, ks: u32, stride: u32) -> Option<Self> {
         Self::ALL.into_iter().find(|f| f.shape() == (ks, stride, pad4(k) / 4))
     }
 
-    pub fn shader(self) -> &'static Shader {
-        match self {
-            ExpandDwFile::K3S2I16 => &EXPAND_DW_K3S2_I16,
-            ExpandDwFile::K5S2I24 => &EXPAND_DW_K5S2_I24,
-        }
+    pub fn shader(self) -> Shader {
+        let (ks, stride, k4) = self.shape();
+        Shader::Emitted(Emitted::ExpandDw { ks, stride, k4 })
     }
 }
 
@@ -51,7 +50,7 @@ pub struct ExpandDepthwise {
     pub h: u32,
     pub w: u32,
     /// Input channels of the expand conv (padded to 4 in the buffer; `pad4(k) / 4` must be the
-    /// file's input vec4s, as [`ExpandDepthwise::new`] checks).
+    /// kernel's input vec4s, as [`ExpandDepthwise::new`] checks).
     pub k: u32,
     /// Expanded channels (padded to 4 in the buffer).
     pub c: u32,
@@ -61,27 +60,16 @@ pub struct ExpandDepthwise {
     pub pad_l: u32,
     /// Activation after the expand conv and after the depthwise conv.
     pub act: Act,
-    /// Kernel size, stride and input channels are the file's.
+    /// Kernel size, stride and input channels are the kernel's.
     pub file: ExpandDwFile,
 }
 
-pub static EXPAND_DW_K3S2_I16: Shader = Shader {
-    name: "expand_dw_k3s2_i16",
-    source: include_str!("../../shaders/expand_dw_k3s2_i16.wgsl"),
-    writable: &[false, false, false, false, false, false, true],
-};
-pub static EXPAND_DW_K5S2_I24: Shader = Shader {
-    name: "expand_dw_k5s2_i24",
-    source: include_str!("../../shaders/expand_dw_k5s2_i24.wgsl"),
-    writable: &[false, false, false, false, false, false, true],
-};
-
 impl ExpandDepthwise {
     /// Environment switch: `GATED_SSD_FUSE=0` (exactly "0") runs every block as two kernels;
-    /// any other value, or none, fuses where a file exists.
+    /// any other value, or none, fuses where a kernel exists.
     pub const ENV: &'static str = "GATED_SSD_FUSE";
 
-    /// The fused layer, if a file is generated for its input channels, kernel size and stride.
+    /// The fused layer, if there is a kernel for its input channels, kernel size and stride.
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         h: u32,
@@ -112,10 +100,6 @@ impl ExpandDepthwise {
 
     pub fn stride(&self) -> u32 {
         self.file.shape().1
-    }
-
-    pub fn shader(&self) -> &'static Shader {
-        self.file.shader()
     }
 
     pub fn constants(&self) -> Vec<(&'static str, f64)> {

@@ -22,7 +22,7 @@ pub fn measure_fma_peak(ctx: &GpuContext, runs: usize) -> Result<f64> {
     let out = ctx.scoped("FMA peak probe", || {
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("fma_peak"),
-            source: wgpu::ShaderSource::Wgsl(super::FMA_PEAK.source.into()),
+            source: wgpu::ShaderSource::Wgsl(super::FMA_PEAK.text.into()),
         });
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some("fma_peak"),

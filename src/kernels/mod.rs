@@ -1,7 +1,10 @@
-//! The WGSL compute kernels: one file per kernel here, its shader in `shaders/`. Each kernel is
-//! a parameter struct (shapes, activation, options) that becomes the shader's `override`
-//! constants, a workgroup count, and a fixed list of bindings. Shapes are never baked into
-//! source: one shader serves every layer, specialised at pipeline creation.
+//! The WGSL compute kernels: one file per kernel here, its shader either hand-written in
+//! `shaders/` (the tiled GPU kernels and the small ones) or written by the emitter in
+//! [`wgsl`] (the unrolled register-blocked kernels) when its pipeline is first needed. Each
+//! kernel is a parameter struct (shapes, activation, options) that becomes the shader's
+//! `override` constants, a workgroup count, and a fixed list of bindings. Shapes are never
+//! baked into source: one shader serves every layer of its key, specialised at pipeline
+//! creation.
 
 mod conv2d;
 mod depthwise;
@@ -18,8 +21,8 @@ pub mod wgsl;
 
 pub use conv2d::Conv2d;
 pub use depthwise::Depthwise;
-pub use dw_project::{DepthwiseProject, DW_PROJECT_K3S1};
-pub use expand_dw::{ExpandDepthwise, ExpandDwFile, EXPAND_DW_K3S2_I16, EXPAND_DW_K5S2_I24};
+pub use dw_project::DepthwiseProject;
+pub use expand_dw::{ExpandDepthwise, ExpandDwFile};
 pub use fma_peak::measure_fma_peak;
 pub use gate_compact::GateCompact;
 pub use linear::Linear;
@@ -27,6 +30,9 @@ pub use pointwise::Pointwise;
 pub use pool::PoolMean;
 pub use preprocess::Preprocess;
 pub use runner::{run_kernel, run_kernel_io, run_kernel_typed};
+pub use wgsl::Emitted;
+
+use std::borrow::Cow;
 
 /// Activation fused into the producing kernel (the shader's `ACT` constant).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -90,210 +96,158 @@ impl Storage {
     pub const F16: Storage = Storage { x: Dtype::F16, y: Dtype::F16 };
 }
 
-/// A shader file and the access of its bindings, in binding order (group 0).
+/// A hand-written shader of `shaders/` and the access of its bindings, in binding order
+/// (group 0): `true` for the (single, last) read-write output binding.
 #[derive(Debug)]
-pub struct Shader {
+pub struct ShaderFile {
     pub name: &'static str,
-    pub source: &'static str,
-    /// `true` for the (single, last) read-write output binding.
+    pub text: &'static str,
     pub writable: &'static [bool],
 }
 
+/// A kernel's shader: a hand-written file, or a kernel of the emitter ([`wgsl::Emitted`]),
+/// written when its pipeline is first needed.
+#[derive(Debug, Clone, Copy)]
+pub enum Shader {
+    File(&'static ShaderFile),
+    Emitted(Emitted),
+}
+
+/// What identifies a shader's module (with the storage types): its file's name or its emitter
+/// key.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ShaderKey {
+    File(&'static str),
+    Emitted(Emitted),
+}
+
 impl Shader {
+    pub fn key(&self) -> ShaderKey {
+        match *self {
+            Shader::File(f) => ShaderKey::File(f.name),
+            Shader::Emitted(e) => ShaderKey::Emitted(e),
+        }
+    }
+
+    pub fn name(&self) -> Cow<'static, str> {
+        match self {
+            Shader::File(f) => f.name.into(),
+            Shader::Emitted(e) => e.name().into(),
+        }
+    }
+
+    /// The access of the bindings, in binding order (`true`: the read-write output).
+    pub fn writable(&self) -> &'static [bool] {
+        match self {
+            Shader::File(f) => f.writable,
+            Shader::Emitted(e) => e.writable(),
+        }
+    }
+
+    /// The WGSL text with f32 storage (an emitted kernel is written now).
+    pub fn source(&self) -> Cow<'static, str> {
+        match self {
+            Shader::File(f) => f.text.into(),
+            Shader::Emitted(e) => e.source().into(),
+        }
+    }
+
     /// The source for `storage`. Kernels that move activations declare `alias XS = f32;` and
     /// `alias YS = f32;` and convert at every load and store; f16 storage rewrites those two
     /// lines and enables f16 (types cannot be `override` constants, so this is the one textual
-    /// specialisation). Shapes stay `override` constants.
-    pub fn source_for(&self, storage: Storage) -> Result<std::borrow::Cow<'static, str>, String> {
+    /// specialisation besides the emitter's keys). Shapes stay `override` constants.
+    pub fn source_for(&self, storage: Storage) -> Result<Cow<'static, str>, String> {
+        let text = self.source();
         if storage == Storage::F32 {
-            return Ok(self.source.into());
+            return Ok(text);
         }
-        let mut src = String::with_capacity(self.source.len() + 16);
-        src.push_str("enable f16;\n");
-        let mut text = self.source.to_string();
+        let mut text = text.into_owned();
         for (alias, dtype) in [("XS", storage.x), ("YS", storage.y)] {
             let line = format!("alias {alias} = f32;");
             if dtype == Dtype::F16 {
                 if !text.contains(&line) {
-                    return Err(format!("shader {} has no {alias} storage alias for f16", self.name));
+                    return Err(format!("shader {} has no {alias} storage alias for f16", self.name()));
                 }
                 text = text.replacen(&line, &format!("alias {alias} = {};", dtype.wgsl()), 1);
             }
         }
-        src.push_str(&text);
-        Ok(src.into())
+        Ok(format!("enable f16;\n{text}").into())
+    }
+
+    /// The storage types the shader can run with: every combination of f32 and f16 where it
+    /// declares both storage aliases, f32 only elsewhere.
+    pub fn storages(&self) -> Vec<Storage> {
+        let src = self.source();
+        if !(src.contains("alias XS = f32;") && src.contains("alias YS = f32;")) {
+            return vec![Storage::F32];
+        }
+        let both = [Dtype::F32, Dtype::F16];
+        both.iter().flat_map(|&x| both.iter().map(move |&y| Storage { x, y })).collect()
     }
 }
 
-pub static PREPROCESS: Shader = Shader {
-    name: "preprocess",
-    source: include_str!("../../shaders/preprocess.wgsl"),
-    writable: &[false, false, true],
-};
-pub static POINTWISE: Shader = Shader {
-    name: "pointwise",
-    source: include_str!("../../shaders/pointwise.wgsl"),
-    writable: &[false, false, false, false, false, false, true],
-};
-pub static DEPTHWISE: Shader = Shader {
-    name: "depthwise",
-    source: include_str!("../../shaders/depthwise.wgsl"),
-    writable: &[false, false, false, false, true],
-};
-pub static CONV2D: Shader = Shader {
-    name: "conv2d",
-    source: include_str!("../../shaders/conv2d.wgsl"),
-    writable: &[false, false, false, false, true],
-};
-pub static POOL_MEAN: Shader =
-    Shader { name: "pool_mean", source: include_str!("../../shaders/pool_mean.wgsl"), writable: &[false, false, true] };
+impl From<&'static ShaderFile> for Shader {
+    fn from(f: &'static ShaderFile) -> Self {
+        Shader::File(f)
+    }
+}
+
+/// A hand-written shader of `shaders/`.
+macro_rules! shader_file {
+    ($name:literal, $writable:expr) => {
+        ShaderFile { name: $name, text: include_str!(concat!("../../shaders/", $name, ".wgsl")), writable: $writable }
+    };
+}
+
+pub static PREPROCESS: ShaderFile = shader_file!("preprocess", &[false, false, true]);
+pub static POINTWISE: ShaderFile = shader_file!("pointwise", &[false, false, false, false, false, false, true]);
+pub static DEPTHWISE: ShaderFile = shader_file!("depthwise", &[false, false, false, false, true]);
+pub static CONV2D: ShaderFile = shader_file!("conv2d", &[false, false, false, false, true]);
+pub static POOL_MEAN: ShaderFile = shader_file!("pool_mean", &[false, false, true]);
 /// The same pool reduced with subgroup operations ([`PoolMean::subgroups`]).
-pub static POOL_MEAN_SG: Shader = Shader {
-    name: "pool_mean_sg",
-    source: include_str!("../../shaders/pool_mean_sg.wgsl"),
-    writable: &[false, false, true],
-};
-pub static LINEAR: Shader = Shader {
-    name: "linear",
-    source: include_str!("../../shaders/linear.wgsl"),
-    writable: &[false, false, false, true],
-};
+pub static POOL_MEAN_SG: ShaderFile = shader_file!("pool_mean_sg", &[false, false, true]);
+pub static LINEAR: ShaderFile = shader_file!("linear", &[false, false, false, true]);
+pub static GATE_COMPACT: ShaderFile = shader_file!("gate_compact", &[false, false, false, true, true, true]);
+/// The FMA peak probe of [`measure_fma_peak`] (not a kernel of a plan).
+pub static FMA_PEAK: ShaderFile = shader_file!("fma_peak", &[false, true]);
 
-pub static GATE_COMPACT: Shader = Shader {
-    name: "gate_compact",
-    source: include_str!("../../shaders/gate_compact.wgsl"),
-    writable: &[false, false, false, true, true, true],
-};
-pub static FMA_PEAK: Shader =
-    Shader { name: "fma_peak", source: include_str!("../../shaders/fma_peak.wgsl"), writable: &[false, true] };
+/// Every hand-written shader of the crate.
+pub static HAND_WRITTEN: &[&ShaderFile] =
+    &[&PREPROCESS, &POINTWISE, &DEPTHWISE, &CONV2D, &POOL_MEAN, &POOL_MEAN_SG, &LINEAR, &GATE_COMPACT, &FMA_PEAK];
 
-pub static POINTWISE_RB: Shader = Shader {
-    name: "pointwise_rb",
-    source: include_str!("../../shaders/pointwise_rb.wgsl"),
-    writable: &[false, false, false, false, false, false, true],
-};
-pub static POINTWISE_SG: Shader = Shader {
-    name: "pointwise_sg",
-    source: include_str!("../../shaders/pointwise_sg.wgsl"),
-    writable: &[false, false, false, false, false, false, true],
-};
-/// Packed-f16 words (8 channels per access) for f16 storage: see [`Pointwise::packed`].
-pub static POINTWISE_SGH: Shader = Shader {
-    name: "pointwise_sgh",
-    source: include_str!("../../shaders/pointwise_sgh.wgsl"),
-    writable: &[false, false, false, false, false, false, true],
-};
-pub static CONV2D_SG: Shader = Shader {
-    name: "conv2d_sg",
-    source: include_str!("../../shaders/conv2d_sg.wgsl"),
-    writable: &[false, false, false, false, true],
-};
-/// `conv2d_sg` storing whole vec4s, for outputs laid out in whole vec4s ([`Conv2d::vec4_store`]).
-pub static CONV2D_SG_V4: Shader = Shader {
-    name: "conv2d_sg_v4",
-    source: include_str!("../../shaders/conv2d_sg_v4.wgsl"),
-    writable: &[false, false, false, false, true],
-};
-pub static DEPTHWISE_RB: Shader = Shader {
-    name: "depthwise_rb",
-    source: include_str!("../../shaders/depthwise_rb.wgsl"),
-    writable: &[false, false, false, false, true],
-};
-// depthwise_sg: one file per (kernel size, stride) it is unrolled for (`depthwise_sg_shader`).
-pub static DEPTHWISE_SG_K3S1: Shader = Shader {
-    name: "depthwise_sg_k3s1",
-    source: include_str!("../../shaders/depthwise_sg_k3s1.wgsl"),
-    writable: &[false, false, false, false, true],
-};
-pub static DEPTHWISE_SG_K3S2: Shader = Shader {
-    name: "depthwise_sg_k3s2",
-    source: include_str!("../../shaders/depthwise_sg_k3s2.wgsl"),
-    writable: &[false, false, false, false, true],
-};
-pub static DEPTHWISE_SG_K5S1: Shader = Shader {
-    name: "depthwise_sg_k5s1",
-    source: include_str!("../../shaders/depthwise_sg_k5s1.wgsl"),
-    writable: &[false, false, false, false, true],
-};
-pub static DEPTHWISE_SG_K5S2: Shader = Shader {
-    name: "depthwise_sg_k5s2",
-    source: include_str!("../../shaders/depthwise_sg_k5s2.wgsl"),
-    writable: &[false, false, false, false, true],
-};
-
-// depthwise_sgh: the packed-f16 depthwise_sg, one file per (kernel size, stride) too.
-pub static DEPTHWISE_SGH_K3S1: Shader = Shader {
-    name: "depthwise_sgh_k3s1",
-    source: include_str!("../../shaders/depthwise_sgh_k3s1.wgsl"),
-    writable: &[false, false, false, false, true],
-};
-pub static DEPTHWISE_SGH_K3S2: Shader = Shader {
-    name: "depthwise_sgh_k3s2",
-    source: include_str!("../../shaders/depthwise_sgh_k3s2.wgsl"),
-    writable: &[false, false, false, false, true],
-};
-pub static DEPTHWISE_SGH_K5S1: Shader = Shader {
-    name: "depthwise_sgh_k5s1",
-    source: include_str!("../../shaders/depthwise_sgh_k5s1.wgsl"),
-    writable: &[false, false, false, false, true],
-};
-pub static DEPTHWISE_SGH_K5S2: Shader = Shader {
-    name: "depthwise_sgh_k5s2",
-    source: include_str!("../../shaders/depthwise_sgh_k5s2.wgsl"),
-    writable: &[false, false, false, false, true],
-};
-
-/// The depthwise_sg shader unrolled for kernel size `ks` and `stride` (its packed-f16
-/// depthwise_sgh twin when `packed`), if there is one.
-pub fn depthwise_sg_shader(ks: u32, stride: u32, packed: bool) -> Option<&'static Shader> {
-    match (ks, stride, packed) {
-        (3, 1, false) => Some(&DEPTHWISE_SG_K3S1),
-        (3, 2, false) => Some(&DEPTHWISE_SG_K3S2),
-        (5, 1, false) => Some(&DEPTHWISE_SG_K5S1),
-        (5, 2, false) => Some(&DEPTHWISE_SG_K5S2),
-        (3, 1, true) => Some(&DEPTHWISE_SGH_K3S1),
-        (3, 2, true) => Some(&DEPTHWISE_SGH_K3S2),
-        (5, 1, true) => Some(&DEPTHWISE_SGH_K5S1),
-        (5, 2, true) => Some(&DEPTHWISE_SGH_K5S2),
-        _ => None,
-    }
+/// The depthwise_sg kernel unrolled for kernel size `ks` and `stride` (its packed-f16
+/// depthwise_sgh twin when `packed`), where the plan has one ([`Depthwise::SG_SHAPES`]).
+pub fn depthwise_sg_shader(ks: u32, stride: u32, packed: bool) -> Option<Shader> {
+    Depthwise::SG_SHAPES.contains(&(ks, stride)).then_some(Shader::Emitted(Emitted::DepthwiseSg { ks, stride, packed }))
 }
-pub static CONV2D_RB: Shader = Shader {
-    name: "conv2d_rb",
-    source: include_str!("../../shaders/conv2d_rb.wgsl"),
-    writable: &[false, false, false, false, true],
-};
 
-/// Every shader of the crate (validated by naga in `cargo test`).
-pub static ALL_SHADERS: &[&Shader] = &[
-    &PREPROCESS,
-    &POINTWISE,
-    &DEPTHWISE,
-    &CONV2D,
-    &POOL_MEAN,
-    &POOL_MEAN_SG,
-    &LINEAR,
-    &POINTWISE_RB,
-    &DEPTHWISE_RB,
-    &CONV2D_RB,
-    &POINTWISE_SG,
-    &POINTWISE_SGH,
-    &CONV2D_SG,
-    &CONV2D_SG_V4,
-    &DEPTHWISE_SG_K3S1,
-    &DEPTHWISE_SG_K3S2,
-    &DEPTHWISE_SG_K5S1,
-    &DEPTHWISE_SG_K5S2,
-    &DEPTHWISE_SGH_K3S1,
-    &DEPTHWISE_SGH_K3S2,
-    &DEPTHWISE_SGH_K5S1,
-    &DEPTHWISE_SGH_K5S2,
-    &DW_PROJECT_K3S1,
-    &EXPAND_DW_K3S2_I16,
-    &EXPAND_DW_K5S2_I24,
-    &GATE_COMPACT,
-    &FMA_PEAK,
-];
+/// Every shader a plan can launch (and the FMA probe): the hand-written ones and each emitter
+/// key the kernels' selection produces, found by asking that selection for every variant,
+/// packing, store width, kernel size and stride it distinguishes (naga validates them all in
+/// `cargo test`).
+pub fn all_shaders() -> Vec<Shader> {
+    let mut all: Vec<Shader> = HAND_WRITTEN.iter().map(|&f| Shader::File(f)).collect();
+    let variants =
+        [Variant::Tiled, Variant::RegisterBlocked { rm: 8, cn: 2 }, Variant::SubgroupBlocked { rm: 8, cn: 8 }];
+    for variant in variants {
+        for flag in [false, true] {
+            all.push(Pointwise::shader_of(variant, flag));
+            all.push(Conv2d::shader_of(variant, flag));
+            for ks in 1..=wgsl::MAX_KS + 2 {
+                for stride in 1..=3 {
+                    let (h, w, c, act, packed) = (9, 9, 8, Act::Relu, flag);
+                    let dw = Depthwise { h, w, c, ho: h, wo: w, ks, stride, pad_t: 0, pad_l: 0, act, variant, packed };
+                    all.push(dw.shader());
+                }
+            }
+        }
+    }
+    all.extend(ExpandDwFile::ALL.map(ExpandDwFile::shader));
+    all.push(DepthwiseProject::SHADER);
+    let mut seen = std::collections::HashSet::new();
+    all.retain(|s| seen.insert(s.key()));
+    all
+}
 
 /// Which family of kernels a plan uses. GPUs get workgroup-tiled kernels; CPU adapters
 /// (lavapipe), where every storage load is a per-lane scalar loop, get register-blocked ones
@@ -450,7 +404,7 @@ impl KernelProfile {
 /// fewer blocks save loads; even splits keep the FMAs on columns that exist
 /// (docs/PERFORMANCE.md, "16-column 1x1 blocks" and "16-column dense blocks").
 pub fn subgroup_columns(n4: u32) -> u32 {
-    even_blocks(n4, 16)
+    even_blocks(n4, wgsl::MAX_CN_SG)
 }
 
 /// The size of each of the fewest blocks of at most `most` that cover `n` (at least 1), split
@@ -491,26 +445,18 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    pub fn shader(&self) -> &'static Shader {
+    pub fn shader(&self) -> Shader {
         match self {
-            Kernel::Preprocess(_) => &PREPROCESS,
-            Kernel::Pointwise(k) if k.packed => &POINTWISE_SGH,
-            Kernel::Pointwise(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) => &POINTWISE_SG,
-            Kernel::Pointwise(k) if k.variant != Variant::Tiled => &POINTWISE_RB,
-            Kernel::Pointwise(_) => &POINTWISE,
+            Kernel::Preprocess(_) => (&PREPROCESS).into(),
+            Kernel::Pointwise(k) => Pointwise::shader_of(k.variant, k.packed),
             Kernel::Depthwise(k) => k.shader(),
-            Kernel::ExpandDepthwise(k) => k.shader(),
-            Kernel::DepthwiseProject(_) => &DW_PROJECT_K3S1,
-            Kernel::Conv2d(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) && k.vec4_store() => {
-                &CONV2D_SG_V4
-            }
-            Kernel::Conv2d(k) if matches!(k.variant, Variant::SubgroupBlocked { .. }) => &CONV2D_SG,
-            Kernel::Conv2d(k) if k.variant != Variant::Tiled => &CONV2D_RB,
-            Kernel::Conv2d(_) => &CONV2D,
-            Kernel::PoolMean(k) if k.subgroups => &POOL_MEAN_SG,
-            Kernel::PoolMean(_) => &POOL_MEAN,
-            Kernel::Linear(_) => &LINEAR,
-            Kernel::GateCompact(_) => &GATE_COMPACT,
+            Kernel::ExpandDepthwise(k) => k.file.shader(),
+            Kernel::DepthwiseProject(_) => DepthwiseProject::SHADER,
+            Kernel::Conv2d(k) => Conv2d::shader_of(k.variant, k.vec4_store()),
+            Kernel::PoolMean(k) if k.subgroups => (&POOL_MEAN_SG).into(),
+            Kernel::PoolMean(_) => (&POOL_MEAN).into(),
+            Kernel::Linear(_) => (&LINEAR).into(),
+            Kernel::GateCompact(_) => (&GATE_COMPACT).into(),
         }
     }
 

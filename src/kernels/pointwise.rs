@@ -1,10 +1,11 @@
-//! 1x1 convolution as a tiled GEMM (`shaders/pointwise.wgsl`), with bias, activation, an
-//! optional per-(frame, input channel) scale (fused squeeze-excitation) and an optional
-//! residual add. Bindings: x, w [Cin4*4][Cout4] (vec4), bias, scale, residual, frames, y.
-//! With f16 storage and channels in multiples of 8, the subgroup kernel can run packed
-//! (`shaders/pointwise_sgh.wgsl`): x, w, residual and y as words of 8 f16 values.
+//! 1x1 convolution as a GEMM, with bias, activation, an optional per-(frame, input channel)
+//! scale (fused squeeze-excitation) and an optional residual add: tiled (`shaders/pointwise.wgsl`)
+//! or register-blocked (the emitted pointwise_rb and pointwise_sg). Bindings: x, w
+//! [Cin4*4][Cout4] (vec4), bias, scale, residual, frames, y. With f16 storage and channels in
+//! multiples of 8, the subgroup kernel can run packed (the emitted pointwise_sgh): x, w,
+//! residual and y as words of 8 f16 values.
 
-use super::{ceil_div, pad4, Act, Dtype, Storage, Variant};
+use super::{ceil_div, pad4, Act, Dtype, Emitted, Shader, Storage, Variant, POINTWISE};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pointwise {
@@ -18,7 +19,7 @@ pub struct Pointwise {
     pub scale: bool,
     pub residual: bool,
     pub variant: Variant,
-    /// Packed f16 (`pointwise_sgh.wgsl`): activations, residual, output and weights are read
+    /// Packed f16 (pointwise_sgh): activations, residual, output and weights are read
     /// and written as `vec4<u32>` words of 8 f16 values; weights f16-rounded
     /// ([`Pointwise::weight_buffer`]). Set by the plan where [`Pointwise::prefer_packed`]
     /// says so; only valid where [`Pointwise::packable`].
@@ -71,6 +72,16 @@ impl Pointwise {
             .collect()
     }
 
+    /// The shader of a layer with `variant`, run `packed` or not.
+    pub fn shader_of(variant: Variant, packed: bool) -> Shader {
+        match variant {
+            _ if packed => Shader::Emitted(Emitted::PointwiseSgh),
+            Variant::SubgroupBlocked { .. } => Shader::Emitted(Emitted::PointwiseSg),
+            Variant::RegisterBlocked { .. } => Shader::Emitted(Emitted::PointwiseRb),
+            Variant::Tiled => (&POINTWISE).into(),
+        }
+    }
+
     /// Workgroup tile width in vec4 columns, chosen so narrow layers do not idle threads.
     fn tx(&self) -> u32 {
         match pad4(self.n) / 4 {
@@ -107,7 +118,7 @@ impl Pointwise {
             Variant::Tiled => c.extend([("TX", self.tx() as f64), ("TK4", self.tk4() as f64)]),
             Variant::RegisterBlocked { rm, cn } => c.extend([("RM", rm as f64), ("CN", cn as f64)]),
             // Groups of rows span frame slots except with the SE scale, which the kernel loads
-            // once per k step for all of a lane's rows (`sg_row_space` in the generator).
+            // once per k step for all of a lane's rows (`sg_row_space` in the emitter).
             Variant::SubgroupBlocked { rm, cn } => {
                 c.extend([("RM", rm as f64), ("CN", cn as f64), ("FLAT", !self.scale as u32 as f64)])
             }

@@ -46,10 +46,10 @@ pub fn run_kernel_io(ctx: &GpuContext, kernel: &Kernel, data: &[&[u8]], slots: u
 
 fn run_io(ctx: &GpuContext, kernel: &Kernel, storage: Storage, data: &[&[u8]], slots: u32) -> Result<Vec<Vec<u8>>> {
     let shader = kernel.shader();
-    if data.len() != shader.writable.len() {
+    if data.len() != shader.writable().len() {
         return Err(Error::InvalidOption {
             option: "inputs",
-            reason: format!("{} has {} bindings, got {}", shader.name, shader.writable.len(), data.len()),
+            reason: format!("{} has {} bindings, got {}", shader.name(), shader.writable().len(), data.len()),
         });
     }
     let device = &ctx.device;
@@ -77,7 +77,7 @@ fn run_io(ctx: &GpuContext, kernel: &Kernel, storage: Storage, data: &[&[u8]], s
             pass.dispatch_workgroups(x, y, slots);
         }
         let mut reads = Vec::new();
-        for (i, b) in bufs.iter().enumerate().filter(|(i, _)| shader.writable[*i]) {
+        for (i, b) in bufs.iter().enumerate().filter(|(i, _)| shader.writable()[*i]) {
             let size = padded(data[i].len());
             let read = device.create_buffer(&wgpu::BufferDescriptor {
                 label: None,
