@@ -884,9 +884,9 @@ fn depthwise_random_shapes() {
     }
 }
 
-/// The fused expand + depthwise kernels on random shapes: every generated file, maps from 1x1
+/// The fused expand + depthwise kernels on random shapes: every fused kernel, maps from 1x1
 /// to 40x40 (partial and single pixel blocks), channel counts that leave lanes without a
-/// channel vec4 and vec4s half filled, input channels below the file's (padded with zeros),
+/// channel vec4 and vec4s half filled, input channels below the kernel's (padded with zeros),
 /// every padding and activation; f32 maps and, where the adapter has f16, f16 maps.
 #[test]
 fn expand_depthwise_random_shapes() {

@@ -105,7 +105,7 @@ impl Depthwise {
             Variant::RegisterBlocked { rm, .. } => {
                 c.extend([("KS", self.ks as f64), ("STRIDE", self.stride as f64), ("RX", rm as f64)])
             }
-            // depthwise_sg (KS and STRIDE are constants of its file): `rm` pixels along x and
+            // depthwise_sg (KS and STRIDE are constants of its kernel): `rm` pixels along x and
             // `cn` output rows per thread.
             Variant::SubgroupBlocked { rm, cn } => c.extend([("RX", rm as f64), ("RY", cn as f64)]),
         }

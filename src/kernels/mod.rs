@@ -321,7 +321,7 @@ impl KernelProfile {
 
     /// The kernel for a dense KxK convolution (stem, extras, heads) of `m` output pixels and
     /// `n` output channels: the same wide, even column blocks as the 1x1 kernel in the subgroup
-    /// family (`conv2d_sg.wgsl` takes up to 16 too); `GATED_SSD_CONV_CN=8` keeps `conv_variant`.
+    /// family (conv2d_sg takes up to `wgsl::MAX_CN_SG` too); `GATED_SSD_CONV_CN=8` keeps `conv_variant`.
     pub fn dense_variant(self, m: u32, n: u32) -> Variant {
         self.wide_columns(m, n, "GATED_SSD_CONV_CN")
     }

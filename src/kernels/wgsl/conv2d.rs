@@ -17,8 +17,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 ";
 
-const SG_CONV_INTRO: &str =
-    "// Subgroup variant (conv2d_sg.wgsl), for adapters whose subgroups are exactly 8 consecutive
+const SG_CONV_INTRO: &str = "// Subgroup variant (conv2d_sg), for adapters whose subgroups are exactly 8 consecutive
 // invocations: the 8 lanes share one output-channel block and take 8 consecutive pixel
 // blocks; of the 4 x CN weight vectors of a (tap, input vec4) step each lane loads ceil(CN/2)
 // and gets the others by subgroupBroadcast.
@@ -36,7 +35,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
 ";
 
 const VEC4_STORE_INTRO: &str =
-    "// Vec4-store variant (conv2d_sg_v4.wgsl): the same kernel, for outputs whose layout is whole
+    "// Vec4-store variant (conv2d_sg_v4): the same kernel, for outputs whose layout is whole
 // vec4s (CO, OUT_FRAME, OUT_OFFSET, OUT_PIX and, where SPLIT < CO, SPLIT, OUT2_OFFSET and
 // OUT2_PIX multiples of 4: every dense layer of the two-class models; `Conv2d::vec4_store`).
 // Each result is one vec4 store instead of four scalar ones: on lavapipe each store is a loop
@@ -89,7 +88,7 @@ fn store(k: u32, p: u32, co4: u32, v: vec4<f32>) {{
 fn decls(subgroup: bool, vec4_store: bool) -> String {
     let cn = if subgroup { format!("1 to {MAX_CN_SG}") } else { "1, 2, 4 or 8".to_string() };
     format!(
-        "{}{}// Dense KHxKW convolution for CPU adapters, register-blocked like pointwise_rb.wgsl: each
+        "{}{}// Dense KHxKW convolution for CPU adapters, register-blocked like pointwise_rb: each
 // thread computes RM output pixels x CN vec4 output channels, looping over taps and input
 // channels; per tap the pixels' input offsets and validity (zero padding) are computed once.
 // Same contract and bindings as conv2d.wgsl (scalar output with free strides for the heads,

@@ -5,7 +5,7 @@ use super::gemm::{accumulators, bias_block, fma_block, fma_rows, lane_rows, sg_l
 use super::text::{act, guard_c, guard_r, indent, wrap, HEADER, PACK_FNS, UNUSED_ALIASES};
 use super::{MAX_CN, MAX_CN_SG, MAX_RM};
 
-const SG_INTRO: &str = "// Subgroup variant (pointwise_sg.wgsl), for adapters whose subgroups are exactly 8
+const SG_INTRO: &str = "// Subgroup variant (pointwise_sg), for adapters whose subgroups are exactly 8
 // consecutive invocations (lavapipe on AVX2): the 8 lanes of a subgroup share one column block
 // and take 8 consecutive row blocks; of the 4 x CN weight vectors of a k step each lane loads
 // ceil(CN/2) and the others arrive by subgroupBroadcast, so weights cost an eighth of the
@@ -138,7 +138,7 @@ pub(super) fn pointwise(subgroup: bool) -> String {
 fn sgh_intro() -> String {
     format!(
         "{HEADER}
-// Packed-f16 subgroup variant of pointwise_sg.wgsl (f16 storage, channels a multiple of 8).
+// Packed-f16 subgroup variant of pointwise_sg (f16 storage, channels a multiple of 8).
 // Feature maps and weights are read and written as vec4<u32> words holding 8 f16 values
 // (pack2x16float pairs: byte for byte the layout of vec4<f16> arrays, so the other kernels
 // read and write the same tensors as vec4<f16>). On lavapipe every divergent access is a loop
