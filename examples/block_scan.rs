@@ -14,7 +14,8 @@
 use std::collections::HashMap;
 use std::time::Instant;
 
-use gated_ssd::kernels::{Dtype, ExpandDepthwise, Kernel, KernelProfile};
+use gated_ssd::kernels::{Dtype, Kernel, KernelProfile, Selector, Tuning};
+use gated_ssd::{Detector, DetectorOptions};
 
 const WEIGHTS: &str = "weights/person.safetensors";
 
@@ -23,22 +24,58 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if settings.is_empty() {
         return Err("give one or more settings, e.g. GATED_SSD_RB=8,2 GATED_SSD_RB=8,8".into());
     }
+    // Each setting is parsed as the environment would be, over the environment the scan was
+    // started with (a variable one setting assigns does not leak into the next).
+    let tunings: Vec<Tuning> = settings.iter().map(|s| tuning(s)).collect::<Result<_, _>>()?;
     let ctx = gated_ssd::GpuContext::new()?;
     let wf = gated_ssd::weights::WeightFile::open(WEIGHTS.as_ref())?;
-    let graph = gated_ssd::model::build_stored(&wf, KernelProfile::RegisterBlockedSubgroup, Dtype::F32)?;
-    // Shapes of every launch that any setting can have: the fused blocks run as two launches
-    // when GATED_SSD_FUSE=0.
-    let unfused = {
-        let before = std::env::var(ExpandDepthwise::ENV).ok();
-        std::env::set_var(ExpandDepthwise::ENV, "0");
-        let g = gated_ssd::model::build_stored(&wf, KernelProfile::RegisterBlockedSubgroup, Dtype::F32);
-        match before {
-            Some(v) => std::env::set_var(ExpandDepthwise::ENV, v),
-            None => std::env::remove_var(ExpandDepthwise::ENV),
+    let shapes = launch_shapes(&wf)?;
+    let frames: Vec<image::DynamicImage> =
+        (0..6).map(|i| image::open(format!("examples/six_cam/frames/cam{i}.jpg"))).collect::<Result<_, _>>()?;
+    let mut best: HashMap<(String, usize), f64> = HashMap::new();
+    let mut order = Vec::new();
+    for rep in 0..3 {
+        for (si, setting) in settings.iter().enumerate() {
+            let t = Instant::now();
+            let opts = DetectorOptions { tuning: Some(tunings[si].clone()), ..Default::default() };
+            let det = Detector::from_path(ctx.clone(), WEIGHTS, opts)?;
+            let load_s = t.elapsed().as_secs_f64();
+            let (a, b) = (det.profile_ops(&frames)?, det.profile_ops(&frames)?);
+            let mut sum = 0.0;
+            for (x, y) in a.iter().zip(&b) {
+                let ms = x.ms.min(y.ms);
+                sum += ms;
+                if rep == 0 && !order.contains(&x.name) {
+                    order.push(x.name.clone());
+                }
+                let e = best.entry((x.name.clone(), si)).or_insert(f64::MAX);
+                *e = e.min(ms);
+            }
+            eprintln!("rep {rep} {setting}: load {load_s:.1} s, all launches {sum:.1} ms");
         }
-        g?
-    };
-    let shapes: HashMap<String, String> = graph
+    }
+    report(&settings, &order, &shapes, &best);
+    Ok(())
+}
+
+/// A setting's tuning: its `NAME=VALUE` assignments joined by `+`, over the environment.
+fn tuning(setting: &str) -> Result<Tuning, Box<dyn std::error::Error>> {
+    let mut assigned = HashMap::new();
+    for kv in setting.split('+') {
+        let (k, v) = kv.split_once('=').ok_or_else(|| format!("{kv}: expected NAME=VALUE"))?;
+        assigned.insert(k.to_string(), v.to_string());
+    }
+    Ok(Tuning::from_vars(|name| assigned.get(name).cloned().or_else(|| std::env::var(name).ok()))?)
+}
+
+/// The shape of every launch any setting can have, by name: the fused blocks run as two
+/// launches with fusion off.
+fn launch_shapes(wf: &gated_ssd::weights::WeightFile) -> Result<HashMap<String, String>, Box<dyn std::error::Error>> {
+    let sg = KernelProfile::RegisterBlockedSubgroup;
+    let graph = gated_ssd::model::build_stored(wf, sg, Dtype::F32)?;
+    let unfused = Selector::new(sg, Tuning { fuse: false, ..Tuning::default() }, true);
+    let unfused = gated_ssd::model::build_for(wf, &unfused, Dtype::F32)?;
+    Ok(graph
         .ops
         .iter()
         .chain(&unfused.ops)
@@ -55,61 +92,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             };
             Some((op.name.clone(), s))
         })
-        .collect();
-    let frames: Vec<image::DynamicImage> =
-        (0..6).map(|i| image::open(format!("examples/six_cam/frames/cam{i}.jpg"))).collect::<Result<_, _>>()?;
+        .collect())
+}
 
-    // Every setting starts from the environment the scan was started with: a variable that one
-    // setting assigns is removed again before the next one (it would otherwise leak into it).
-    let assignments: Vec<Vec<(String, String)>> = settings
-        .iter()
-        .map(|setting| {
-            setting
-                .split('+')
-                .map(|kv| {
-                    let (k, v) = kv.split_once('=').ok_or_else(|| format!("{kv}: expected NAME=VALUE"))?;
-                    Ok((k.to_string(), v.to_string()))
-                })
-                .collect::<Result<Vec<_>, String>>()
-        })
-        .collect::<Result<_, _>>()?;
-    let inherited: HashMap<String, Option<String>> =
-        assignments.iter().flatten().map(|(k, _)| (k.clone(), std::env::var(k).ok())).collect();
-    let mut best: HashMap<(String, usize), f64> = HashMap::new();
-    let mut order = Vec::new();
-    for rep in 0..3 {
-        for (si, setting) in settings.iter().enumerate() {
-            for (k, v) in &inherited {
-                match v {
-                    Some(v) => std::env::set_var(k, v),
-                    None => std::env::remove_var(k),
-                }
-            }
-            for (k, v) in &assignments[si] {
-                std::env::set_var(k, v);
-            }
-            let t = Instant::now();
-            let det = gated_ssd::Detector::from_path(ctx.clone(), WEIGHTS, Default::default())?;
-            let load_s = t.elapsed().as_secs_f64();
-            let (a, b) = (det.profile_ops(&frames)?, det.profile_ops(&frames)?);
-            let mut sum = 0.0;
-            for (x, y) in a.iter().zip(&b) {
-                let ms = x.ms.min(y.ms);
-                sum += ms;
-                if rep == 0 && !order.contains(&x.name) {
-                    order.push(x.name.clone());
-                }
-                let e = best.entry((x.name.clone(), si)).or_insert(f64::MAX);
-                *e = e.min(ms);
-            }
-            eprintln!("rep {rep} {setting}: load {load_s:.1} s, all launches {sum:.1} ms");
-        }
-    }
-
+/// One row per convolution launch: its best time under each setting and the fastest, then
+/// the sums.
+fn report(
+    settings: &[String],
+    order: &[String],
+    shapes: &HashMap<String, String>,
+    best: &HashMap<(String, usize), f64>,
+) {
     // A launch that a setting does not have (a fused block's two launches, or the fused one)
     // shows "-" there and counts nothing in that setting's sum.
     let mut sums = vec![0.0; settings.len()];
-    for name in &order {
+    for name in order {
         let Some(shape) = shapes.get(name) else { continue };
         let row: Vec<Option<f64>> = (0..settings.len()).map(|si| best.get(&(name.clone(), si)).copied()).collect();
         for (s, r) in sums.iter_mut().zip(&row) {
@@ -129,5 +126,4 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (setting, s) in settings.iter().zip(&sums) {
         println!("sum over convolutions, {setting}: {s:.1} ms");
     }
-    Ok(())
 }

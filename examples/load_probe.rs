@@ -15,6 +15,10 @@ use std::time::Instant;
 
 use wgpu::util::DeviceExt;
 
+// The bench's FMA probe (a tool of the command line, not of the library).
+#[path = "../src/cli/fma_peak.rs"]
+mod fma_peak;
+
 const KINDS: [(u32, &str); 5] = [
     (0, "vec4<f32> load"),
     (1, "f32 load"),
@@ -27,7 +31,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let ctx = gated_ssd::GpuContext::new()?;
     let (device, queue) = (ctx.device(), ctx.queue());
     eprintln!("adapter: {}", ctx.report());
-    let peak = gated_ssd::kernels::measure_fma_peak(&ctx, 5)?;
+    let peak = fma_peak::measure_fma_peak(&ctx, 5)?;
     // One vec4 FMA per lane = 8 flops.
     let fma_ns = 8.0 / peak;
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {

@@ -10,9 +10,9 @@ use crate::anchors;
 use crate::arch::INPUT_SIZE;
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
-use crate::kernels::{Dtype, KernelProfile};
-use crate::model::{self, Graph, ModelInfo, Stage, GATE_STRIDE};
-use crate::plan::{Launch, Launch::Direct, Plan, PlanStats};
+use crate::kernels::{self, Dtype, KernelChoice, KernelProfile, Selector, Tuning};
+use crate::model::{self, Graph, ModelInfo};
+use crate::plan::{Dispatch, Outputs, Plan, PlanStats, Schedule};
 use crate::postprocess::{self, Detection, PostprocessOptions, Scratch};
 use crate::preprocess::{self, FrameSource};
 use crate::weights::WeightFile;
@@ -44,33 +44,26 @@ pub struct DetectorOptions {
     /// With [`GateMode::Gated`]: let the GPU compact the dispatched frames and launch extras
     /// and heads indirectly, in one submission (no host round trip between gate and heads).
     pub gpu_gate: bool,
-    /// Kernel family; `None` picks by adapter (register-blocked on CPU adapters, tiled on GPUs;
-    /// `GATED_SSD_KERNELS=tiled|blocked` overrides).
+    /// Kernel family; `None` takes [`Tuning::kernels`], else picks by adapter
+    /// (register-blocked on CPU adapters, tiled on GPUs).
     pub kernels: Option<KernelProfile>,
     /// Keep every intermediate tensor in its own buffer so [`Detector::debug_tensor`] can read
     /// it after a batch (debugging; costs memory).
     pub keep_intermediates: bool,
     /// Store feature maps as f16 (arithmetic stays f32; gate logits and head outputs stay f32,
     /// and weights too except in the packed 1x1 kernel, which holds them as f16) where the
-    /// adapter has `shader-f16` and f16 <-> f32 packing (`SHADER_F16_IN_F32`), f32 elsewhere. `None`: the environment
-    /// variable `GATED_SSD_F16` (`1`/`0`), else off. Off by default: see docs/PERFORMANCE.md
-    /// for its measured accuracy. [`PlanStats::maps`] says what was used.
+    /// adapter has `shader-f16` and f16 <-> f32 packing (`SHADER_F16_IN_F32`), f32 elsewhere.
+    /// `None`: [`Tuning::f16`] (off unless `GATED_SSD_F16=1`). Off by default: see
+    /// docs/PERFORMANCE.md for its measured accuracy. [`PlanStats::maps`] says what was used.
     pub f16_storage: Option<bool>,
+    /// The kernel selection's tuning knobs; `None` reads them from the environment
+    /// ([`Tuning::from_env`]) when the detector is created, so a malformed variable is an
+    /// error there. `Some(Tuning::default())` is the built-in rules whatever the environment.
+    pub tuning: Option<Tuning>,
 }
 
-/// Environment override for [`DetectorOptions::f16_storage`].
-pub const F16_ENV: &str = "GATED_SSD_F16";
-
-fn f16_from_env() -> Result<bool> {
-    match std::env::var(F16_ENV) {
-        Err(_) => Ok(false),
-        Ok(v) => match v.trim().to_ascii_lowercase().as_str() {
-            "" | "0" | "off" | "false" | "no" => Ok(false),
-            "1" | "on" | "true" | "yes" => Ok(true),
-            other => Err(Error::InvalidOption { option: F16_ENV, reason: format!("{other:?} is not 1 or 0") }),
-        },
-    }
-}
+/// Environment override for [`DetectorOptions::f16_storage`] ([`Tuning::f16`]).
+pub const F16_ENV: &str = crate::env::F16;
 
 impl Default for DetectorOptions {
     fn default() -> Self {
@@ -84,6 +77,7 @@ impl Default for DetectorOptions {
             kernels: None,
             keep_intermediates: false,
             f16_storage: None,
+            tuning: None,
         }
     }
 }
@@ -161,11 +155,20 @@ struct Runtime {
     plan: Plan,
     pixels: Vec<u32>,
     lambdas: Vec<f32>,
-    gate: Vec<f32>,
-    loc: Vec<f32>,
-    conf: Vec<f32>,
+    out: Outputs,
     scratch: Scratch,
 }
+
+/// What [`Detector::graph`] chose besides the graph.
+struct Chosen {
+    profile: KernelProfile,
+    family_rule: &'static str,
+    maps: Dtype,
+    f16_requested: bool,
+}
+
+/// A frame's result and, when asked for, its raw head outputs (loc, conf).
+type FrameOut = (Frame, Option<(Vec<f32>, Vec<f32>)>);
 
 /// A loaded model with its static GPU plan. `detect` may be called from several threads;
 /// calls on one detector run one at a time.
@@ -178,6 +181,8 @@ pub struct Detector {
     stats: PlanStats,
     num_anchors: usize,
     graph: Option<Graph>,
+    choices: Vec<KernelChoice>,
+    family: (KernelProfile, &'static str),
     rt: Mutex<Runtime>,
 }
 
@@ -212,13 +217,7 @@ impl Detector {
     }
 
     pub fn from_weights(ctx: Arc<GpuContext>, wf: &WeightFile, opts: DetectorOptions) -> Result<Self> {
-        let profile = opts.kernels.unwrap_or_else(|| KernelProfile::for_adapter(ctx.report()));
-        let f16_requested = match opts.f16_storage {
-            Some(on) => on,
-            None => f16_from_env()?,
-        };
-        let maps = if f16_requested && ctx.report().f16 { Dtype::F16 } else { Dtype::F32 };
-        let graph = model::build_for(wf, profile, maps, ctx.report().subgroups)?;
+        let (graph, chosen) = Self::graph(&ctx, wf, &opts)?;
         let threshold = opts.gate_threshold.or(graph.info.gate_threshold).unwrap_or(0.5);
         check_unit("gate_threshold", threshold)?;
         check_unit("score_threshold", opts.postprocess.score_threshold)?;
@@ -229,36 +228,64 @@ impl Detector {
         let max_batch = opts.max_batch.min(Plan::batch_limit(&graph, ctx.limits()));
         let plan = Plan::new(&ctx, &graph, max_batch, opts.keep_intermediates)?;
         let mut stats = plan.stats.clone();
-        stats.kernels = Some(profile);
-        stats.maps = maps;
-        stats.f16_requested = f16_requested;
-        let mb = max_batch as usize;
+        stats.kernels = Some(chosen.profile);
+        stats.maps = chosen.maps;
+        stats.f16_requested = chosen.f16_requested;
         let side = INPUT_SIZE as usize;
+        let mb = max_batch as usize;
         let rt = Runtime {
             pixels: vec![0; mb * 4 * side * side],
             lambdas: vec![0.0; mb * 2 * side],
-            gate: vec![0.0; mb * GATE_STRIDE],
-            loc: vec![0.0; mb * plan.head_floats().0],
-            conf: vec![0.0; mb * plan.head_floats().1],
+            out: plan.outputs(),
             scratch: Scratch::default(),
             plan,
         };
-        let num_anchors = graph.num_anchors;
         let anchors = anchors::default_boxes(&anchors::GRID);
-        debug_assert_eq!(anchors.len(), num_anchors);
-        let info = graph.info.clone();
-        let keep = opts.keep_intermediates.then_some(graph);
+        debug_assert_eq!(anchors.len(), graph.num_anchors);
+        let choices = graph.ops.iter().map(|op| KernelChoice::new(op.stage.name(), &op.name, &op.kernel, op.rule));
         Ok(Detector {
             ctx,
-            graph_info: info,
+            graph_info: graph.info.clone(),
             anchors,
-            opts,
             threshold,
             stats,
-            num_anchors,
-            graph: keep,
+            num_anchors: graph.num_anchors,
+            choices: choices.collect(),
+            family: (chosen.profile, chosen.family_rule),
+            graph: opts.keep_intermediates.then_some(graph),
+            opts,
             rt: Mutex::new(rt),
         })
+    }
+
+    /// The graph for `opts` on this adapter: the tuning (from the environment unless given),
+    /// the kernel family and why, the feature maps' storage.
+    fn graph(ctx: &GpuContext, wf: &WeightFile, opts: &DetectorOptions) -> Result<(Graph, Chosen)> {
+        let tuning = match &opts.tuning {
+            Some(t) => t.clone(),
+            None => Tuning::from_env()?,
+        };
+        tuning.validate()?;
+        let (profile, why) = match opts.kernels {
+            Some(k) => (k, "DetectorOptions::kernels"),
+            None => kernels::family(ctx.report(), tuning.kernels),
+        };
+        let f16_requested = opts.f16_storage.unwrap_or(tuning.f16);
+        let maps = if f16_requested && ctx.report().f16 { Dtype::F16 } else { Dtype::F32 };
+        let sel = Selector::new(profile, tuning, ctx.report().subgroups);
+        let chosen = Chosen { profile, family_rule: why, maps, f16_requested };
+        Ok((model::build_for(wf, &sel, maps)?, chosen))
+    }
+
+    /// Every launch of the plan with its kernel, block and the selection rule that chose them,
+    /// in launch order (`gated-ssd info --ops`).
+    pub fn kernel_choices(&self) -> &[KernelChoice] {
+        &self.choices
+    }
+
+    /// The kernel family of the plan and why it was chosen.
+    pub fn kernel_family(&self) -> (KernelProfile, &'static str) {
+        self.family
     }
 
     pub fn info(&self) -> &ModelInfo {
@@ -374,7 +401,8 @@ impl Detector {
         Ok(BatchReport { frames, raw, timing })
     }
 
-    #[allow(clippy::type_complexity)]
+    /// One batch of at most `max_batch` frames: gather and upload, hand the plan the
+    /// schedule the gate mode asks for, and post-process what it brings back.
     fn run_chunk(
         &self,
         rt: &mut Runtime,
@@ -382,168 +410,85 @@ impl Detector {
         keep_raw: bool,
         force: Option<&[bool]>,
         timing: &mut Timing,
-    ) -> Result<Vec<(Frame, Option<(Vec<f32>, Vec<f32>)>)>> {
-        let ctx = &*self.ctx;
+    ) -> Result<Vec<FrameOut>> {
+        let t = Instant::now();
         let n = imgs.len() as u32;
         let side = INPUT_SIZE as usize;
         let (px_stride, lam_stride) = (4 * side * side, 2 * side);
-        let t = Instant::now();
         for (slot, img) in imgs.iter().enumerate() {
-            let (px, lam) = (
-                &mut rt.pixels[slot * px_stride..(slot + 1) * px_stride],
-                &mut rt.lambdas[slot * lam_stride..(slot + 1) * lam_stride],
-            );
-            preprocess::gather(*img, INPUT_SIZE, px, lam);
+            let px = &mut rt.pixels[slot * px_stride..(slot + 1) * px_stride];
+            preprocess::gather(*img, INPUT_SIZE, px, &mut rt.lambdas[slot * lam_stride..(slot + 1) * lam_stride]);
         }
-        rt.plan.write_inputs(ctx, &rt.pixels[..n as usize * px_stride], &rt.lambdas[..n as usize * lam_stride]);
+        rt.plan.write_inputs(&self.ctx, &rt.pixels[..n as usize * px_stride], &rt.lambdas[..n as usize * lam_stride]);
         timing.prepare_ms += ms(t);
         timing.batches += 1;
-
-        let mode = self.opts.gate;
-        let profile = self.opts.profile && rt.plan.has_timestamps();
-        let mut stages_run = vec![Stage::Preprocess, Stage::Backbone];
-        let dispatched: Vec<u32>;
-        let t = Instant::now();
-        if mode == GateMode::Gated && self.opts.gpu_gate && force.is_none() {
-            // The GPU decides and compacts; extras and heads launch indirectly over the K
-            // dispatched frames in the same submission: no round trip in the middle.
-            stages_run.extend([Stage::Gate, Stage::Heads]);
-            let mut enc = ctx.device.create_command_encoder(&Default::default());
-            ctx.scoped("running the GPU-gated network", || {
-                rt.plan.encode(
-                    &mut enc,
-                    &[(Stage::Preprocess, Direct(n)), (Stage::Backbone, Direct(n)), (Stage::Gate, Direct(n))],
-                    profile,
-                );
-                rt.plan.encode_gate_compaction(ctx, &mut enc, n, self.threshold);
-                rt.plan.encode(&mut enc, &[(Stage::Heads, Launch::Indirect)], profile);
-                rt.plan.copy_gate(&mut enc, n);
-                rt.plan.copy_heads(&mut enc, n);
-                ctx.queue.submit([enc.finish()]);
-            })?;
-            rt.plan.read_gate(ctx, &mut rt.gate[..n as usize * GATE_STRIDE])?;
-            let mut list = Vec::with_capacity(n as usize);
-            rt.plan.read_compaction(ctx, n, &mut list)?;
-            dispatched = list;
-            let k = dispatched.len();
-            let (lf, cf) = rt.plan.head_floats();
-            rt.plan.read_heads(ctx, &mut rt.loc[..k * lf], &mut rt.conf[..k * cf])?;
-            timing.heads_ms += ms(t);
-        } else if mode == GateMode::Gated {
-            stages_run.push(Stage::Gate);
-            let mut enc = ctx.device.create_command_encoder(&Default::default());
-            ctx.scoped("running backbone and gate", || {
-                rt.plan.encode(
-                    &mut enc,
-                    &[(Stage::Preprocess, Direct(n)), (Stage::Backbone, Direct(n)), (Stage::Gate, Direct(n))],
-                    profile,
-                );
-                rt.plan.copy_gate(&mut enc, n);
-                ctx.queue.submit([enc.finish()]);
-            })?;
-            rt.plan.read_gate(ctx, &mut rt.gate[..n as usize * GATE_STRIDE])?;
-            timing.backbone_gate_ms += ms(t);
-            let t = Instant::now();
-            dispatched = match force {
-                Some(f) => (0..n).filter(|&i| f[i as usize]).collect(),
-                None => (0..n).filter(|&i| gate_prob(&rt.gate, i as usize) > self.threshold).collect(),
-            };
-            rt.plan.write_dispatched(ctx, &dispatched);
-            timing.decide_ms += ms(t);
-            let k = dispatched.len() as u32;
-            let t = Instant::now();
-            if k > 0 {
-                stages_run.push(Stage::Heads);
-                let mut enc = ctx.device.create_command_encoder(&Default::default());
-                ctx.scoped("running extras and heads", || {
-                    rt.plan.encode(&mut enc, &[(Stage::Heads, Direct(k))], profile);
-                    rt.plan.copy_heads(&mut enc, k);
-                    ctx.queue.submit([enc.finish()]);
-                })?;
-                let (lf, cf) = rt.plan.head_floats();
-                rt.plan.read_heads(ctx, &mut rt.loc[..k as usize * lf], &mut rt.conf[..k as usize * cf])?;
-            }
-            timing.heads_ms += ms(t);
-        } else {
-            // Every frame dispatched: one submission, no round trip in the middle.
-            dispatched = (0..n).collect();
-            rt.plan.write_dispatched(ctx, &dispatched);
-            let mut stages = vec![(Stage::Preprocess, Direct(n)), (Stage::Backbone, Direct(n))];
-            if mode == GateMode::Ungated {
-                stages.push((Stage::Gate, Direct(n)));
-                stages_run.push(Stage::Gate);
-            }
-            stages.push((Stage::Heads, Direct(n)));
-            stages_run.push(Stage::Heads);
-            let mut enc = ctx.device.create_command_encoder(&Default::default());
-            ctx.scoped("running the network", || {
-                rt.plan.encode(&mut enc, &stages, profile);
-                if mode == GateMode::Ungated {
-                    rt.plan.copy_gate(&mut enc, n);
-                }
-                rt.plan.copy_heads(&mut enc, n);
-                ctx.queue.submit([enc.finish()]);
-            })?;
-            if mode == GateMode::Ungated {
-                rt.plan.read_gate(ctx, &mut rt.gate[..n as usize * GATE_STRIDE])?;
-            }
-            let (lf, cf) = rt.plan.head_floats();
-            rt.plan.read_heads(ctx, &mut rt.loc[..n as usize * lf], &mut rt.conf[..n as usize * cf])?;
-            timing.heads_ms += ms(t);
+        let forced: Option<Vec<u32>> = force.map(|f| (0..n).filter(|&i| f[i as usize]).collect());
+        let dispatch = match (self.opts.gate, forced.as_deref()) {
+            (GateMode::Gated, Some(frames)) => Dispatch::Listed(frames),
+            (GateMode::Gated, None) if self.opts.gpu_gate => Dispatch::GpuGate(self.threshold),
+            (GateMode::Gated, None) => Dispatch::HostGate(self.threshold),
+            (GateMode::Ungated | GateMode::Off, _) => Dispatch::All,
+        };
+        let schedule =
+            Schedule { frames: n, gate: self.opts.gate != GateMode::Off, dispatch, profile: self.opts.profile };
+        rt.plan.run(&self.ctx, &schedule, &mut rt.out)?;
+        let out = &rt.out;
+        timing.backbone_gate_ms += out.phases.backbone_gate_ms;
+        timing.decide_ms += out.phases.decide_ms;
+        timing.heads_ms += out.phases.heads_ms;
+        for (s, v) in &out.gpu_ms {
+            *timing.gpu_ms.entry(s.name()).or_default() += v;
         }
-        if profile {
-            for (s, v) in rt.plan.read_timestamps(ctx, &stages_run)? {
-                *timing.gpu_ms.entry(s.name()).or_default() += v;
-            }
-        }
-        timing.dispatched += dispatched.len();
-
+        timing.dispatched += out.dispatched.len();
         let t = Instant::now();
+        let frames = self.frames(rt, imgs, keep_raw);
+        timing.postprocess_ms += ms(t);
+        Ok(frames)
+    }
+
+    /// Each frame's result from the plan's outputs: its gate, and the decoded detections (and
+    /// raw outputs when `keep_raw`) of the dispatched ones.
+    fn frames(&self, rt: &mut Runtime, imgs: &[&dyn FrameSource], keep_raw: bool) -> Vec<FrameOut> {
         let (lf, cf) = rt.plan.head_floats();
-        let mut out = Vec::with_capacity(imgs.len());
+        let out = &rt.out;
         let mut slot_of = vec![None; imgs.len()];
-        for (k, &f) in dispatched.iter().enumerate() {
+        for (k, &f) in out.dispatched.iter().enumerate() {
             slot_of[f as usize] = Some(k);
         }
+        let gated = self.opts.gate != GateMode::Off;
+        let mut frames = Vec::with_capacity(imgs.len());
         for (i, img) in imgs.iter().enumerate() {
-            let (w, h) = img.dimensions();
-            let (gate_logits, gate_p) = if mode == GateMode::Off {
-                (None, None)
-            } else {
-                let g = &rt.gate[i * GATE_STRIDE..];
-                (Some([g[0], g[1]]), Some(gate_prob(&rt.gate, i)))
-            };
+            let (width, height) = img.dimensions();
             let (detections, raw) = match slot_of[i] {
                 Some(k) => {
-                    let loc = &rt.loc[k * lf..(k + 1) * lf];
-                    let conf = &rt.conf[k * cf..(k + 1) * cf];
+                    let loc = &out.loc[k * lf..(k + 1) * lf];
+                    let conf = &out.conf[k * cf..(k + 1) * cf];
+                    let classes = &self.graph_info.classes;
+                    let opts = &self.opts.postprocess;
                     let d = postprocess::detections(
                         loc,
                         conf,
                         &self.anchors,
-                        &self.graph_info.classes,
-                        (w, h),
-                        &self.opts.postprocess,
+                        classes,
+                        (width, height),
+                        opts,
                         &mut rt.scratch,
                     );
                     (d, keep_raw.then(|| (loc.to_vec(), conf.to_vec())))
                 }
                 None => (Vec::new(), None),
             };
-            out.push((
-                Frame {
-                    width: w,
-                    height: h,
-                    gate_logits,
-                    gate_prob: gate_p,
-                    dispatched: slot_of[i].is_some(),
-                    detections,
-                },
-                raw,
-            ));
+            let frame = Frame {
+                width,
+                height,
+                gate_logits: gated.then(|| out.gate_logits(i)),
+                gate_prob: gated.then(|| out.gate_prob(i)),
+                dispatched: slot_of[i].is_some(),
+                detections,
+            };
+            frames.push((frame, raw));
         }
-        timing.postprocess_ms += ms(t);
-        Ok(out)
+        frames
     }
 
     /// Run `images` once (buffers get real data), then time each kernel launch separately
@@ -578,11 +523,6 @@ impl Detector {
             .map_err(|_| Error::Gpu { context: "detector".into(), message: "a previous call panicked".into() })?;
         rt.plan.read_tensor(&self.ctx, id, graph.tensors[id].dtype, graph.tensors[id].floats * slots)
     }
-}
-
-fn gate_prob(gate: &[f32], i: usize) -> f32 {
-    let (l0, l1) = (gate[i * GATE_STRIDE], gate[i * GATE_STRIDE + 1]);
-    1.0 / (1.0 + (l0 - l1).exp())
 }
 
 fn ms(t: Instant) -> f64 {

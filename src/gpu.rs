@@ -8,9 +8,9 @@ use std::sync::{Arc, Mutex};
 use crate::error::{Error, Result};
 
 /// Environment variable selecting the backend: `vulkan`, `metal`, `dx12`, `gl` or `all`.
-pub const ENV_BACKEND: &str = "GATED_SSD_BACKEND";
+pub const ENV_BACKEND: &str = crate::env::BACKEND;
 /// Environment variable selecting an adapter by a case-insensitive substring of its name.
-pub const ENV_ADAPTER: &str = "GATED_SSD_ADAPTER";
+pub const ENV_ADAPTER: &str = crate::env::ADAPTER;
 
 const INSTALL_HINT: &str = "On Debian/Ubuntu without a GPU, install the software Vulkan driver: \
 `sudo apt-get install -y mesa-vulkan-drivers` (lavapipe). Set GATED_SSD_BACKEND / \
@@ -48,7 +48,7 @@ impl GpuOptions {
     /// The defaults with the environment applied, refusing a backend name it does not know
     /// (`Default` / [`GpuOptions::with_env`] ignore such a value).
     pub fn from_env() -> Result<Self> {
-        if let Ok(b) = std::env::var(ENV_BACKEND).or_else(|_| std::env::var("WGPU_BACKEND")) {
+        if let (Some(b), _) = crate::env::gpu_vars() {
             if parse_backends(&b).is_none() {
                 return Err(Error::InvalidOption {
                     option: ENV_BACKEND,
@@ -62,14 +62,12 @@ impl GpuOptions {
     /// Apply `GATED_SSD_BACKEND` and `GATED_SSD_ADAPTER` (falling back to wgpu's own
     /// `WGPU_BACKEND` / `WGPU_ADAPTER_NAME`); an unknown backend name is ignored here.
     pub fn with_env(mut self) -> Self {
-        let var = |a: &str, b: &str| std::env::var(a).or_else(|_| std::env::var(b)).ok();
-        if let Some(b) = var(ENV_BACKEND, "WGPU_BACKEND") {
+        let (backend, adapter) = crate::env::gpu_vars();
+        if let Some(b) = backend {
             self.backends = parse_backends(&b).unwrap_or(self.backends);
         }
-        if let Some(n) = var(ENV_ADAPTER, "WGPU_ADAPTER_NAME") {
-            if !n.is_empty() {
-                self.adapter_name = Some(n);
-            }
+        if adapter.is_some() {
+            self.adapter_name = adapter;
         }
         self
     }
@@ -318,7 +316,7 @@ impl GpuContext {
 
     /// Run `f` inside out-of-memory and validation error scopes and turn what they catch into
     /// typed errors.
-    pub(crate) fn scoped<T>(&self, context: &str, f: impl FnOnce() -> T) -> Result<T> {
+    pub fn scoped<T>(&self, context: &str, f: impl FnOnce() -> T) -> Result<T> {
         self.check(context)?;
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let val = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
@@ -337,7 +335,7 @@ impl GpuContext {
     }
 
     /// Block until the queue is idle (or the device is lost).
-    pub(crate) fn wait(&self, context: &str) -> Result<()> {
+    pub fn wait(&self, context: &str) -> Result<()> {
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| Error::Gpu { context: context.to_string(), message: e.to_string() })?;

@@ -17,14 +17,17 @@
 //! # Ok::<(), gated_ssd::Error>(())
 //! ```
 //!
-//! Where to look: `arch.rs` (the network's shape), `model.rs` (weights -> kernel launches),
-//! `plan.rs` (buffers, bind groups, passes), `kernels/` + `shaders/` (one file per kernel),
-//! `detector.rs` (the batch flow and the gate), `postprocess.rs` (decode + NMS).
+//! Where to look: `arch.rs` (the network's shape), `model/` (weights -> kernel launches),
+//! `kernels/select.rs` (which kernel and block each launch gets, and why), `plan.rs` (buffers,
+//! bind groups, passes; it runs a schedule), `kernels/` + `shaders/` (one file per kernel),
+//! `detector.rs` (the batch flow and the gate), `postprocess.rs` (decode + NMS), `env.rs`
+//! (every environment variable, read once).
 
 pub mod anchors;
 pub mod arch;
 mod detector;
 pub mod draw;
+pub mod env;
 mod error;
 mod gpu;
 pub mod image_file;
@@ -40,6 +43,7 @@ pub mod weights;
 pub use detector::{BatchReport, Detector, DetectorOptions, Frame, GateMode, RawHeads, RunOptions, Timing, F16_ENV};
 pub use error::{Error, Result, WeightsProblem};
 pub use gpu::{AdapterReport, GpuContext, GpuOptions, ENV_ADAPTER, ENV_BACKEND};
+pub use kernels::{KernelChoice, Tuning};
 pub use model::ModelInfo;
 pub use plan::{OpSummary, OpTime, PlanStats};
 pub use postprocess::{Detection, PostprocessOptions};

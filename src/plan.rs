@@ -7,16 +7,18 @@
 use std::collections::BTreeMap;
 use std::num::NonZeroU64;
 use std::sync::Arc;
+use std::time::Instant;
 
 use wgpu::util::DeviceExt;
 
 use crate::error::Result;
 use crate::gpu::GpuContext;
 use crate::kernels::Dtype;
-use crate::model::{Bind, FrameSet, Graph, Stage, GATE_STRIDE};
+use crate::model::{Bind, FrameSet, Graph, Op, Stage, GATE_STRIDE};
 use crate::pipelines::{bind_whole_buffers, Compiled, PipelineCache};
+use Launch::Direct;
 
-struct Dispatch {
+struct Step {
     name: String,
     kernel: String,
     macs: u64,
@@ -41,6 +43,81 @@ pub enum Launch {
     Direct(u32),
     /// Over the count the GPU gate wrote (extras and heads only).
     Indirect,
+}
+
+/// Which frames of a run go through extras and heads.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Dispatch<'a> {
+    /// Every frame, in the same submission as the backbone.
+    All,
+    /// These frames (ascending slots), after the gate's submission.
+    Listed(&'a [u32]),
+    /// The frames whose person probability is above the threshold, decided on the host
+    /// between two submissions.
+    HostGate(f32),
+    /// The same decided on the GPU: extras and heads launch indirectly in one submission.
+    GpuGate(f32),
+}
+
+/// What one run of the plan does, as data: the detector's gate mode and its dispatched frames.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Schedule<'a> {
+    /// Frame slots holding input (`write_inputs`).
+    pub frames: u32,
+    /// Run the gate and read its logits back.
+    pub gate: bool,
+    pub dispatch: Dispatch<'a>,
+    /// Time each stage with timestamp queries (where the adapter has them).
+    pub profile: bool,
+}
+
+/// Host wall-clock milliseconds of a run's phases.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Phases {
+    /// Submit of preprocess + backbone (+ gate) until the gate logits are on the host (runs
+    /// that decide on the host only).
+    pub backbone_gate_ms: f64,
+    /// Gate decision and upload of the compacted frame list.
+    pub decide_ms: f64,
+    /// Extras + heads until their outputs are on the host (one-submission runs: all of it).
+    pub heads_ms: f64,
+}
+
+/// What a run brought back; the buffers are sized once for `max_batch` frames.
+#[derive(Debug, Default)]
+pub(crate) struct Outputs {
+    /// Gate logits, `GATE_STRIDE` floats per frame (when the gate ran).
+    pub gate: Vec<f32>,
+    /// The dispatched frames' slots, ascending; head slot `k` holds frame `dispatched[k]`.
+    pub dispatched: Vec<u32>,
+    /// Box regression and class logits per dispatched frame.
+    pub loc: Vec<f32>,
+    pub conf: Vec<f32>,
+    pub phases: Phases,
+    /// GPU milliseconds per stage that ran (when profiling).
+    pub gpu_ms: BTreeMap<Stage, f64>,
+}
+
+impl Outputs {
+    /// Frame `i`'s gate logits (background, person).
+    pub fn gate_logits(&self, i: usize) -> [f32; 2] {
+        [self.gate[i * GATE_STRIDE], self.gate[i * GATE_STRIDE + 1]]
+    }
+
+    /// `softmax(gate logits)[1]` of frame `i`.
+    pub fn gate_prob(&self, i: usize) -> f32 {
+        let [l0, l1] = self.gate_logits(i);
+        1.0 / (1.0 + (l0 - l1).exp())
+    }
+}
+
+fn set_frames(list: &mut Vec<u32>, frames: impl IntoIterator<Item = u32>) {
+    list.clear();
+    list.extend(frames);
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
 }
 
 /// The GPU-driven gate's pipeline and buffers.
@@ -105,7 +182,7 @@ pub(crate) struct Plan {
     tensor_buffer: Vec<usize>,
     buffers: Vec<wgpu::Buffer>,
     frames_dispatched: wgpu::Buffer,
-    dispatches: Vec<Dispatch>,
+    dispatches: Vec<Step>,
     gate_read: wgpu::Buffer,
     /// Staging for `heads`: per frame slot [bbox_regression | cls_logits].
     heads_read: wgpu::Buffer,
@@ -185,6 +262,145 @@ fn allocate(graph: &Graph, keep_all: bool) -> (Vec<usize>, Vec<usize>) {
     (assign, sizes)
 }
 
+/// The buffers a plan binds: what each [`Bind`] of an op resolves to.
+struct Bound<'a> {
+    buffers: &'a [wgpu::Buffer],
+    assign: &'a [usize],
+    weights: &'a wgpu::Buffer,
+    identity: &'a wgpu::Buffer,
+    dispatched: &'a wgpu::Buffer,
+    unused: &'a wgpu::Buffer,
+}
+
+impl Bound<'_> {
+    /// `op`'s pipeline (from `cache`) and bind group.
+    fn step(&self, device: &wgpu::Device, cache: &mut PipelineCache, op: &Op) -> Result<Step> {
+        let compiled = cache.get(device, &op.kernel, op.storage)?;
+        let entries: Vec<wgpu::BindGroupEntry> = op
+            .binds
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                let resource = match b {
+                    Bind::Tensor(t) => self.buffers[self.assign[*t]].as_entire_binding(),
+                    Bind::Weight(r) => wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: self.weights,
+                        offset: r.offset as u64 * 4,
+                        size: NonZeroU64::new((r.len.max(4) as u64) * 4),
+                    }),
+                    Bind::Frames(FrameSet::Identity) => self.identity.as_entire_binding(),
+                    Bind::Frames(FrameSet::Dispatched) => self.dispatched.as_entire_binding(),
+                    Bind::Unused => self.unused.as_entire_binding(),
+                };
+                wgpu::BindGroupEntry { binding: i as u32, resource }
+            })
+            .collect();
+        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(&op.name),
+            layout: &compiled.layout,
+            entries: &entries,
+        });
+        Ok(Step {
+            name: op.name.clone(),
+            kernel: op.kernel.shader().name.to_string(),
+            macs: op.kernel.macs(),
+            stage: op.stage,
+            compiled,
+            bind_group,
+            workgroups: op.kernel.workgroups(),
+        })
+    }
+}
+
+/// Launch counts, multiply-adds and the launch table of a plan (buffers and pipelines are
+/// counted by the caller).
+fn summary(graph: &Graph, assign: &[usize], max_batch: u32) -> PlanStats {
+    let mut stats = PlanStats { max_batch, weight_bytes: graph.weights.len() as u64 * 4, ..Default::default() };
+    for op in &graph.ops {
+        *stats.dispatches.entry(op.stage.name()).or_default() += 1;
+        *stats.macs.entry(op.stage.name()).or_default() += op.kernel.macs();
+        let out = op.output();
+        stats.ops.push(OpSummary {
+            stage: op.stage.name(),
+            name: op.name.clone(),
+            shader: op.kernel.shader().name,
+            output: graph.tensors[out].name.clone(),
+            buffer: assign[out],
+            floats_per_frame: graph.tensors[out].floats,
+            macs_per_frame: op.kernel.macs(),
+        });
+    }
+    stats
+}
+
+impl Timestamps {
+    /// Two queries per stage, where the device has timestamp queries.
+    fn new(ctx: &GpuContext) -> Option<Self> {
+        let device = &ctx.device;
+        let read = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
+        ctx.features().contains(wgpu::Features::TIMESTAMP_QUERY).then(|| {
+            let n = 2 * Stage::ALL.len() as u32;
+            Timestamps {
+                set: device.create_query_set(&wgpu::QuerySetDescriptor {
+                    label: Some("stage timestamps"),
+                    ty: wgpu::QueryType::Timestamp,
+                    count: n,
+                }),
+                resolve: buffer(
+                    device,
+                    "timestamps",
+                    wgpu::QUERY_RESOLVE_BUFFER_ALIGNMENT * Stage::ALL.len() as u64,
+                    wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                ),
+                read: buffer(device, "timestamps.read", n as u64 * 8, read),
+                period_ns: ctx.queue.get_timestamp_period() as f64,
+            }
+        })
+    }
+}
+
+impl GpuGate {
+    /// The compaction pipeline over the gate logits, writing `frames.dispatched` and the
+    /// indirect arguments of every extras/heads launch among `dispatches`, for `mb` slots.
+    fn new(
+        device: &wgpu::Device,
+        cache: &mut PipelineCache,
+        dispatches: &[Step],
+        [gate_logits, frames_dispatched]: [&wgpu::Buffer; 2],
+        mb: u64,
+    ) -> Result<Self> {
+        let mut launch_of = vec![None; dispatches.len()];
+        let mut dims: Vec<[u32; 2]> = Vec::new();
+        for (i, d) in dispatches.iter().enumerate() {
+            if d.stage == Stage::Heads {
+                launch_of[i] = Some(dims.len());
+                dims.push([d.workgroups.0, d.workgroups.1]);
+            }
+        }
+        let compact = crate::kernels::Kernel::GateCompact(crate::kernels::GateCompact { launches: dims.len() as u32 });
+        let compiled = cache.get(device, &compact, crate::kernels::Storage::F32)?;
+        let dims_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("gate.dims"),
+            contents: bytemuck::cast_slice(&dims),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        let read = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
+        let params = buffer(device, "gate.params", 8, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST);
+        let info =
+            buffer(device, "gate.info", 4 * (1 + mb), wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC);
+        let info_read = buffer(device, "gate.info.read", 4 * (1 + mb), read);
+        let args = buffer(
+            device,
+            "gate.args",
+            12 * dims.len() as u64,
+            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT,
+        );
+        let bound = [gate_logits, &params, &dims_buf, frames_dispatched, &info, &args];
+        let bind_group = bind_whole_buffers(device, Some("gate compaction"), &compiled, &bound);
+        Ok(GpuGate { compiled, bind_group, params, info, info_read, args, launch_of, _dims: dims_buf })
+    }
+}
+
 impl Plan {
     /// Largest batch whose biggest tensor fits one storage binding.
     pub fn batch_limit(graph: &Graph, limits: &wgpu::Limits) -> u32 {
@@ -205,134 +421,37 @@ impl Plan {
                 .enumerate()
                 .map(|(i, &b)| buffer(device, &format!("arena{i}"), b as u64 * mb, usage))
                 .collect();
-            let weights = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("weights"),
-                contents: bytemuck::cast_slice(&graph.weights),
-                usage: wgpu::BufferUsages::STORAGE,
-            });
             let identity: Vec<u32> = (0..max_batch).collect();
-            let frames_identity = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("frames.identity"),
-                contents: bytemuck::cast_slice(&identity),
-                usage: wgpu::BufferUsages::STORAGE,
-            });
-            let frames_dispatched = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("frames.dispatched"),
-                contents: bytemuck::cast_slice(&identity),
-                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
-            });
+            let init = |label, contents: &[u8], usage| {
+                device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage })
+            };
+            let weights = init("weights", bytemuck::cast_slice(&graph.weights), wgpu::BufferUsages::STORAGE);
+            let frames_identity = init("frames.identity", bytemuck::cast_slice(&identity), wgpu::BufferUsages::STORAGE);
+            let dispatched_usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
+            let frames_dispatched = init("frames.dispatched", bytemuck::cast_slice(&identity), dispatched_usage);
             let unused = buffer(device, "unused", 16, wgpu::BufferUsages::STORAGE);
             let mut cache = PipelineCache::default();
             let wanted: Vec<_> = graph.ops.iter().map(|op| (&op.kernel, op.storage)).collect();
             cache.prepare(ctx, &wanted)?;
-            let mut stats = PlanStats { max_batch, ..Default::default() };
-            let dispatches: Vec<Dispatch> = graph
-                .ops
-                .iter()
-                .map(|op| {
-                    let compiled = cache.get(device, &op.kernel, op.storage)?;
-                    let entries: Vec<wgpu::BindGroupEntry> = op
-                        .binds
-                        .iter()
-                        .enumerate()
-                        .map(|(i, b)| {
-                            let resource = match b {
-                                Bind::Tensor(t) => buffers[assign[*t]].as_entire_binding(),
-                                Bind::Weight(r) => wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                                    buffer: &weights,
-                                    offset: r.offset as u64 * 4,
-                                    size: NonZeroU64::new((r.len.max(4) as u64) * 4),
-                                }),
-                                Bind::Frames(FrameSet::Identity) => frames_identity.as_entire_binding(),
-                                Bind::Frames(FrameSet::Dispatched) => frames_dispatched.as_entire_binding(),
-                                Bind::Unused => unused.as_entire_binding(),
-                            };
-                            wgpu::BindGroupEntry { binding: i as u32, resource }
-                        })
-                        .collect();
-                    let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-                        label: Some(&op.name),
-                        layout: &compiled.layout,
-                        entries: &entries,
-                    });
-                    *stats.dispatches.entry(op.stage.name()).or_default() += 1;
-                    let out = op.output();
-                    stats.ops.push(OpSummary {
-                        stage: op.stage.name(),
-                        name: op.name.clone(),
-                        shader: op.kernel.shader().name,
-                        output: graph.tensors[out].name.clone(),
-                        buffer: assign[out],
-                        floats_per_frame: graph.tensors[out].floats,
-                        macs_per_frame: op.kernel.macs(),
-                    });
-                    *stats.macs.entry(op.stage.name()).or_default() += op.kernel.macs();
-                    Ok(Dispatch {
-                        name: op.name.clone(),
-                        kernel: op.kernel.shader().name.to_string(),
-                        macs: op.kernel.macs(),
-                        stage: op.stage,
-                        compiled,
-                        bind_group,
-                        workgroups: op.kernel.workgroups(),
-                    })
-                })
-                .collect::<Result<_>>()?;
+            let bound = Bound {
+                buffers: &buffers,
+                assign: &assign,
+                weights: &weights,
+                identity: &frames_identity,
+                dispatched: &frames_dispatched,
+                unused: &unused,
+            };
+            let dispatches: Vec<Step> =
+                graph.ops.iter().map(|op| bound.step(device, &mut cache, op)).collect::<Result<_>>()?;
+            let mut stats = summary(graph, &assign, max_batch);
             stats.arena_buffers = buffers.len();
             stats.arena_bytes = sizes.iter().map(|&b| b as u64 * mb).sum();
-            stats.weight_bytes = graph.weights.len() as u64 * 4;
             let read = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
             let gate_read = buffer(device, "gate.read", (GATE_STRIDE as u64) * 4 * mb, read);
             let heads_read =
                 buffer(device, "heads.read", (graph.io.loc_floats + graph.io.conf_floats) as u64 * 4 * mb, read);
-            let timestamps = ctx.features().contains(wgpu::Features::TIMESTAMP_QUERY).then(|| {
-                let n = 2 * Stage::ALL.len() as u32;
-                Timestamps {
-                    set: device.create_query_set(&wgpu::QuerySetDescriptor {
-                        label: Some("stage timestamps"),
-                        ty: wgpu::QueryType::Timestamp,
-                        count: n,
-                    }),
-                    resolve: buffer(
-                        device,
-                        "timestamps",
-                        wgpu::QUERY_RESOLVE_BUFFER_ALIGNMENT * Stage::ALL.len() as u64,
-                        wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
-                    ),
-                    read: buffer(device, "timestamps.read", n as u64 * 8, read),
-                    period_ns: ctx.queue.get_timestamp_period() as f64,
-                }
-            });
-            // The GPU-driven gate: indirect arguments for every extras/heads launch.
-            let mut launch_of = vec![None; dispatches.len()];
-            let mut dims: Vec<[u32; 2]> = Vec::new();
-            for (i, d) in dispatches.iter().enumerate() {
-                if d.stage == Stage::Heads {
-                    launch_of[i] = Some(dims.len());
-                    dims.push([d.workgroups.0, d.workgroups.1]);
-                }
-            }
-            let compact =
-                crate::kernels::Kernel::GateCompact(crate::kernels::GateCompact { launches: dims.len() as u32 });
-            let compiled = cache.get(device, &compact, crate::kernels::Storage::F32)?;
-            let dims_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("gate.dims"),
-                contents: bytemuck::cast_slice(&dims),
-                usage: wgpu::BufferUsages::STORAGE,
-            });
-            let params = buffer(device, "gate.params", 8, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST);
-            let info =
-                buffer(device, "gate.info", 4 * (1 + mb), wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC);
-            let info_read = buffer(device, "gate.info.read", 4 * (1 + mb), read);
-            let args = buffer(
-                device,
-                "gate.args",
-                12 * dims.len() as u64,
-                wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT,
-            );
-            let bound = [&buffers[assign[graph.io.gate_logits]], &params, &dims_buf, &frames_dispatched, &info, &args];
-            let bind_group = bind_whole_buffers(device, Some("gate compaction"), &compiled, &bound);
-            let gpu_gate = GpuGate { compiled, bind_group, params, info, info_read, args, launch_of, _dims: dims_buf };
+            let gate_logits = &buffers[assign[graph.io.gate_logits]];
+            let gpu_gate = GpuGate::new(device, &mut cache, &dispatches, [gate_logits, &frames_dispatched], mb)?;
             stats.pipelines = cache.len();
             Ok(Plan {
                 tensor_buffer: assign,
@@ -342,7 +461,7 @@ impl Plan {
                 dispatches,
                 gate_read,
                 heads_read,
-                timestamps,
+                timestamps: Timestamps::new(ctx),
                 stats,
                 io: graph.io,
                 _keep: vec![weights, frames_identity, unused],
@@ -350,8 +469,120 @@ impl Plan {
         })?
     }
 
-    pub fn has_timestamps(&self) -> bool {
-        self.timestamps.is_some()
+    /// Host buffers for the outputs of up to `max_batch` frames.
+    pub fn outputs(&self) -> Outputs {
+        let mb = self.stats.max_batch as usize;
+        let (lf, cf) = self.head_floats();
+        Outputs {
+            gate: vec![0.0; mb * GATE_STRIDE],
+            dispatched: Vec::with_capacity(mb),
+            loc: vec![0.0; mb * lf],
+            conf: vec![0.0; mb * cf],
+            ..Default::default()
+        }
+    }
+
+    /// Run `s`: every stage it asks for over its frames, extras and heads over the frames it
+    /// dispatches, and read back into `out` what the host needs (gate logits when the gate ran,
+    /// the dispatched list, their head outputs, stage times when profiling).
+    pub fn run(&self, ctx: &GpuContext, s: &Schedule, out: &mut Outputs) -> Result<()> {
+        let n = s.frames;
+        let profile = s.profile && self.timestamps.is_some();
+        (out.phases, out.gpu_ms) = (Phases::default(), BTreeMap::new());
+        let t = Instant::now();
+        let mut stages = vec![(Stage::Preprocess, Direct(n)), (Stage::Backbone, Direct(n))];
+        if s.gate {
+            stages.push((Stage::Gate, Direct(n)));
+        }
+        // One submission, unless the host decides the dispatched frames between the two.
+        let one_pass = matches!(s.dispatch, Dispatch::All | Dispatch::GpuGate(_));
+        let context = match s.dispatch {
+            Dispatch::All => "running the network",
+            Dispatch::GpuGate(_) => "running the GPU-gated network",
+            Dispatch::Listed(_) | Dispatch::HostGate(_) => "running backbone and gate",
+        };
+        if s.dispatch == Dispatch::All {
+            set_frames(&mut out.dispatched, 0..n);
+            self.write_dispatched(ctx, &out.dispatched);
+            stages.push((Stage::Heads, Direct(n)));
+        }
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        ctx.scoped(context, || {
+            self.encode(&mut enc, &stages, profile);
+            if let Dispatch::GpuGate(threshold) = s.dispatch {
+                // The GPU decides and compacts; extras and heads launch indirectly over the K
+                // dispatched frames in the same submission: no round trip in the middle.
+                self.encode_gate_compaction(ctx, &mut enc, n, threshold);
+                self.encode(&mut enc, &[(Stage::Heads, Launch::Indirect)], profile);
+            }
+            if s.gate {
+                self.copy_gate(&mut enc, n);
+            }
+            if one_pass {
+                self.copy_heads(&mut enc, n);
+            }
+            ctx.queue.submit([enc.finish()]);
+        })?;
+        if let Dispatch::GpuGate(_) = s.dispatch {
+            stages.push((Stage::Heads, Launch::Indirect));
+        }
+        if s.gate {
+            self.read_gate(ctx, &mut out.gate[..n as usize * GATE_STRIDE])?;
+        }
+        if let Dispatch::GpuGate(_) = s.dispatch {
+            self.read_compaction(ctx, n, &mut out.dispatched)?;
+        }
+        if one_pass {
+            self.read_dispatched_heads(ctx, out)?;
+            out.phases.heads_ms = ms(t);
+        } else {
+            out.phases.backbone_gate_ms = ms(t);
+            if self.run_heads_after_gate(ctx, s, out, profile)? {
+                stages.push((Stage::Heads, Direct(out.dispatched.len() as u32)));
+            }
+        }
+        if profile {
+            let ran: Vec<Stage> = stages.iter().map(|(stage, _)| *stage).collect();
+            out.gpu_ms = self.read_timestamps(ctx, &ran)?;
+        }
+        Ok(())
+    }
+
+    /// The host's half of a gated run: decide the dispatched frames from the logits (or take
+    /// the listed ones), then run extras and heads over them in a second submission. Returns
+    /// whether the heads ran.
+    fn run_heads_after_gate(&self, ctx: &GpuContext, s: &Schedule, out: &mut Outputs, profile: bool) -> Result<bool> {
+        let t = Instant::now();
+        match s.dispatch {
+            Dispatch::Listed(frames) => set_frames(&mut out.dispatched, frames.iter().copied()),
+            Dispatch::HostGate(threshold) => {
+                let keep: Vec<u32> = (0..s.frames).filter(|&i| out.gate_prob(i as usize) > threshold).collect();
+                set_frames(&mut out.dispatched, keep);
+            }
+            Dispatch::All | Dispatch::GpuGate(_) => unreachable!("decided in the first submission"),
+        }
+        self.write_dispatched(ctx, &out.dispatched);
+        out.phases.decide_ms = ms(t);
+        let t = Instant::now();
+        let k = out.dispatched.len() as u32;
+        if k > 0 {
+            let mut enc = ctx.device.create_command_encoder(&Default::default());
+            ctx.scoped("running extras and heads", || {
+                self.encode(&mut enc, &[(Stage::Heads, Direct(k))], profile);
+                self.copy_heads(&mut enc, k);
+                ctx.queue.submit([enc.finish()]);
+            })?;
+            self.read_dispatched_heads(ctx, out)?;
+        }
+        out.phases.heads_ms = ms(t);
+        Ok(k > 0)
+    }
+
+    /// The head outputs of the dispatched frames into `out.loc` / `out.conf`.
+    fn read_dispatched_heads(&self, ctx: &GpuContext, out: &mut Outputs) -> Result<()> {
+        let k = out.dispatched.len();
+        let (lf, cf) = self.head_floats();
+        self.read_heads(ctx, &mut out.loc[..k * lf], &mut out.conf[..k * cf])
     }
 
     /// Upload the gathered pixels and interpolation weights of `n` frames.
@@ -361,7 +592,7 @@ impl Plan {
     }
 
     /// Set the compacted list of dispatched frames read by the extras and heads.
-    pub fn write_dispatched(&self, ctx: &GpuContext, frames: &[u32]) {
+    fn write_dispatched(&self, ctx: &GpuContext, frames: &[u32]) {
         if !frames.is_empty() {
             ctx.queue.write_buffer(&self.frames_dispatched, 0, bytemuck::cast_slice(frames));
         }
@@ -369,7 +600,7 @@ impl Plan {
 
     /// Encode the passes of `stages` (one compute pass per stage, with timestamps when the
     /// adapter has them and `profile` is set).
-    pub fn encode(&self, enc: &mut wgpu::CommandEncoder, stages: &[(Stage, Launch)], profile: bool) {
+    fn encode(&self, enc: &mut wgpu::CommandEncoder, stages: &[(Stage, Launch)], profile: bool) {
         for &(stage, launch) in stages {
             if launch == Launch::Direct(0) {
                 continue;
@@ -411,7 +642,7 @@ impl Plan {
 
     /// The GPU-driven gate for `n` frames: compact the dispatched frames, write the indirect
     /// arguments of every extras/heads launch, and copy the compacted list for the host.
-    pub fn encode_gate_compaction(&self, ctx: &GpuContext, enc: &mut wgpu::CommandEncoder, n: u32, threshold: f32) {
+    fn encode_gate_compaction(&self, ctx: &GpuContext, enc: &mut wgpu::CommandEncoder, n: u32, threshold: f32) {
         let g = &self.gpu_gate;
         ctx.queue.write_buffer(&g.params, 0, bytemuck::cast_slice(&[threshold.to_bits(), n]));
         {
@@ -427,7 +658,7 @@ impl Plan {
     }
 
     /// The compacted list the GPU gate wrote in the last batch.
-    pub fn read_compaction(&self, ctx: &GpuContext, n: u32, out: &mut Vec<u32>) -> Result<()> {
+    fn read_compaction(&self, ctx: &GpuContext, n: u32, out: &mut Vec<u32>) -> Result<()> {
         let g = &self.gpu_gate;
         crate::readback::map_read_with(ctx, &g.info_read, 0, 4 * (1 + n as u64), "reading the gate's frame list", |b| {
             let v: &[u32] = bytemuck::cast_slice(b);
@@ -437,18 +668,18 @@ impl Plan {
         })
     }
 
-    pub fn copy_gate(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
+    fn copy_gate(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
         let bytes = GATE_STRIDE as u64 * 4 * n as u64;
         enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.gate_logits]], 0, &self.gate_read, 0, bytes);
     }
 
-    pub fn copy_heads(&self, enc: &mut wgpu::CommandEncoder, k: u32) {
+    fn copy_heads(&self, enc: &mut wgpu::CommandEncoder, k: u32) {
         let (lf, cf) = self.head_floats();
         let bytes = (lf + cf) as u64 * 4 * k as u64;
         enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.heads]], 0, &self.heads_read, 0, bytes);
     }
 
-    pub fn read_gate(&self, ctx: &GpuContext, dst: &mut [f32]) -> Result<()> {
+    fn read_gate(&self, ctx: &GpuContext, dst: &mut [f32]) -> Result<()> {
         crate::readback::map_read_into(ctx, &self.gate_read, 0, dst, "reading gate logits")
     }
 
@@ -459,7 +690,7 @@ impl Plan {
 
     /// The head outputs of the first `loc.len() / loc_floats` frame slots, split into box
     /// regression and class logits (no allocation).
-    pub fn read_heads(&self, ctx: &GpuContext, loc: &mut [f32], conf: &mut [f32]) -> Result<()> {
+    fn read_heads(&self, ctx: &GpuContext, loc: &mut [f32], conf: &mut [f32]) -> Result<()> {
         let (lf, cf) = self.head_floats();
         let k = loc.len() / lf;
         debug_assert!(loc.len() == k * lf && conf.len() == k * cf, "read_heads: whole frame slots");
@@ -477,7 +708,7 @@ impl Plan {
     }
 
     /// GPU milliseconds of the stages the last `encode` calls timed.
-    pub fn read_timestamps(&self, ctx: &GpuContext, stages: &[Stage]) -> Result<BTreeMap<Stage, f64>> {
+    fn read_timestamps(&self, ctx: &GpuContext, stages: &[Stage]) -> Result<BTreeMap<Stage, f64>> {
         let mut out = BTreeMap::new();
         let Some(t) = &self.timestamps else {
             return Ok(out);

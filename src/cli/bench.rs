@@ -202,7 +202,7 @@ pub fn run(argv: &[String]) -> Result<i32, String> {
     let peak = if a.flag("no-peak") {
         None
     } else {
-        let p = gated_ssd::kernels::measure_fma_peak(&ctx, 9).map_err(|e| e.to_string())?;
+        let p = super::fma_peak::measure_fma_peak(&ctx, 9).map_err(|e| e.to_string())?;
         eprintln!("FMA peak: {p:.1} GFLOP/s");
         Some(p)
     };

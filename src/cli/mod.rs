@@ -3,6 +3,7 @@
 pub mod args;
 pub mod bench;
 pub mod detect;
+pub mod fma_peak;
 
 use std::path::PathBuf;
 
@@ -31,7 +32,7 @@ pub fn storage_line(s: &gated_ssd::PlanStats) -> String {
 }
 
 /// `gated-ssd info [--ops] [--f16]`: what the GPU context chose, what the weights and plan look like,
-/// and with `--ops` every launch with the buffer it writes.
+/// and with `--ops` every launch with its kernel, block and selection rule, and the buffer it writes.
 pub fn info(argv: &[String]) -> Result<i32, String> {
     let a = args::Args::parse(argv, &["weights"], &["ops", "f16"])?;
     let ctx = gated_ssd::GpuContext::new().map_err(|e| e.to_string())?;
@@ -78,6 +79,11 @@ pub fn info(argv: &[String]) -> Result<i32, String> {
         );
     }
     if a.flag("ops") {
+        let (family, why) = det.kernel_family();
+        println!("\nkernels: {family:?} ({why}); per launch: stage, layer, shader, block, rule");
+        for c in det.kernel_choices() {
+            println!("  {c}");
+        }
         println!("\n| # | stage | launch | shader | writes | buffer | floats/frame | MMAC/frame |\n|---|---|---|---|---|---|---|---|");
         for (i, o) in s.ops.iter().enumerate() {
             let writes = if o.output == o.name { "(same)".to_string() } else { o.output.clone() };

@@ -4,9 +4,9 @@
 //! With f16 storage and channels in multiples of 8, the subgroup kernel can run packed
 //! (`shaders/depthwise_sgh_k*s*.wgsl`): x and y as words of 8 f16 values, weights f32.
 
-use super::{
-    ceil_div, depthwise_sg_shader, pad4, Act, Dtype, Pointwise, Shader, Storage, Variant, DEPTHWISE, DEPTHWISE_RB,
-};
+#[cfg(doc)]
+use super::Selector;
+use super::{ceil_div, depthwise_sg_shader, pad4, Act, Shader, Variant, DEPTHWISE, DEPTHWISE_RB};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Depthwise {
@@ -22,45 +22,12 @@ pub struct Depthwise {
     pub act: Act,
     pub variant: Variant,
     /// Packed f16 (`depthwise_sgh_*.wgsl`): activations read and written as `vec4<u32>` words
-    /// of 8 f16 values (weights stay f32). Set by the plan where [`Depthwise::prefer_packed`]
+    /// of 8 f16 values (weights stay f32). Set by the plan where [`Selector::depthwise`]
     /// says so; only valid where [`Depthwise::packable`].
     pub packed: bool,
 }
 
 impl Depthwise {
-    /// The variant that runs. Eligibility: depthwise_sg is unrolled for kernel size 3 or 5 at
-    /// stride 1 or 2, the register-blocked depthwise_rb for kernel sizes up to 5 at stride up
-    /// to 2; anything else falls back to the generic kernel.
-    pub fn effective_variant(&self) -> Variant {
-        match self.variant {
-            Variant::SubgroupBlocked { .. } if depthwise_sg_shader(self.ks, self.stride, false).is_some() => {
-                self.variant
-            }
-            Variant::SubgroupBlocked { rm, .. } | Variant::RegisterBlocked { rm, .. }
-                if self.ks <= 5 && self.stride <= 2 =>
-            {
-                Variant::RegisterBlocked { rm, cn: 1 }
-            }
-            _ => Variant::Tiled,
-        }
-    }
-
-    /// Whether the packed-f16 kernel can run this layer: f16 in and out, the subgroup kernel
-    /// (kernel size 3 or 5, stride 1 or 2) and channels in multiples of 8.
-    pub fn packable(&self, storage: Storage) -> bool {
-        storage == Storage { x: Dtype::F16, y: Dtype::F16 }
-            && matches!(self.effective_variant(), Variant::SubgroupBlocked { .. })
-            && depthwise_sg_shader(self.ks, self.stride, true).is_some()
-            && self.c > 0
-            && self.c.is_multiple_of(8)
-    }
-
-    /// Whether the plan should run this layer packed: wherever it can, unless
-    /// `GATED_SSD_F16_PACKED=0` (the switch of the packed 1x1 kernel too).
-    pub fn prefer_packed(&self, storage: Storage) -> bool {
-        std::env::var(Pointwise::PACKED_ENV).as_deref() != Ok("0") && self.packable(storage)
-    }
-
     /// Channel units per pixel, as the shader indexes them: words of 8 when packed, else vec4s.
     fn channel_units(&self) -> u32 {
         if self.packed {

@@ -7,10 +7,10 @@
 //! The plan fuses a block where a file exists for its kernel size, stride and input channels
 //! ([`ExpandDwFile::find`]: the early stride-2 blocks, where the expand conv has few input
 //! channels and each expanded value is computed by about 1.2 (3x3) or 1.6 (5x5) threads), in
-//! the subgroup family, unless `GATED_SSD_FUSE=0`. Everything else runs the two kernels. The
-//! expanded values stay f32 in registers, also under f16 storage.
+//! the subgroup family, unless `Tuning::fuse` is off (`GATED_SSD_FUSE=0`). Everything else
+//! runs the two kernels. The expanded values stay f32 in registers, also under f16 storage.
 
-use super::{ceil_div, pad4, Act, KernelProfile, Shader};
+use super::{ceil_div, pad4, Act, Shader};
 
 /// The generated fused shaders, one per (kernel size, stride, input channels).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -77,9 +77,8 @@ pub static EXPAND_DW_K5S2_I24: Shader = Shader {
 };
 
 impl ExpandDepthwise {
-    /// Environment switch: `GATED_SSD_FUSE=0` (exactly "0") runs every block as two kernels;
-    /// any other value, or none, fuses where a file exists.
-    pub const ENV: &'static str = "GATED_SSD_FUSE";
+    /// The environment variable of [`crate::kernels::Tuning::fuse`].
+    pub const ENV: &'static str = crate::env::FUSE;
 
     /// The fused layer, if a file is generated for its input channels, kernel size and stride.
     #[allow(clippy::too_many_arguments)]
@@ -96,14 +95,6 @@ impl ExpandDepthwise {
     ) -> Option<Self> {
         let file = ExpandDwFile::find(k, ks, stride)?;
         Some(ExpandDepthwise { h, w, k, c, ho, wo, pad_t, pad_l, act, file })
-    }
-
-    /// Whether the plan fuses blocks at all: the subgroup family (its kernels assume subgroups
-    /// of exactly 8) and no `GATED_SSD_FUSE=0`. With f32 and f16 maps alike: under f16 storage
-    /// the fused kernel reads and writes `vec4<f16>` and measured faster than the two launches'
-    /// packed kernels too (docs/PERFORMANCE.md).
-    pub fn enabled(profile: KernelProfile) -> bool {
-        profile == KernelProfile::RegisterBlockedSubgroup && std::env::var(Self::ENV).as_deref() != Ok("0")
     }
 
     pub fn ks(&self) -> u32 {

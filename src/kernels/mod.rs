@@ -7,25 +7,30 @@ mod conv2d;
 mod depthwise;
 mod dw_project;
 mod expand_dw;
-mod fma_peak;
 mod gate_compact;
 mod linear;
 mod pointwise;
 mod pool;
 mod preprocess;
+#[cfg(feature = "testing")]
 mod runner;
+mod select;
 
 pub use conv2d::Conv2d;
 pub use depthwise::Depthwise;
 pub use dw_project::{DepthwiseProject, DW_PROJECT_K3S1};
 pub use expand_dw::{ExpandDepthwise, ExpandDwFile, EXPAND_DW_K3S2_I16, EXPAND_DW_K5S2_I24};
-pub use fma_peak::measure_fma_peak;
 pub use gate_compact::GateCompact;
 pub use linear::Linear;
 pub use pointwise::Pointwise;
 pub use pool::PoolMean;
 pub use preprocess::Preprocess;
+#[cfg(feature = "testing")]
 pub use runner::{run_kernel, run_kernel_io, run_kernel_typed};
+pub use select::{
+    family, subgroup_columns, KernelChoice, KernelProfile, Packing, Rule, Selector, Tuning, Variant, BLOCK_COLUMNS,
+    BLOCK_ROWS, DW_RX, DW_RY,
+};
 
 /// Activation fused into the producing kernel (the shader's `ACT` constant).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -163,8 +168,6 @@ pub static GATE_COMPACT: Shader = Shader {
     source: include_str!("../../shaders/gate_compact.wgsl"),
     writable: &[false, false, false, true, true, true],
 };
-pub static FMA_PEAK: Shader =
-    Shader { name: "fma_peak", source: include_str!("../../shaders/fma_peak.wgsl"), writable: &[false, true] };
 
 pub static POINTWISE_RB: Shader = Shader {
     name: "pointwise_rb",
@@ -291,187 +294,7 @@ pub static ALL_SHADERS: &[&Shader] = &[
     &EXPAND_DW_K3S2_I16,
     &EXPAND_DW_K5S2_I24,
     &GATE_COMPACT,
-    &FMA_PEAK,
 ];
-
-/// Which family of kernels a plan uses. GPUs get workgroup-tiled kernels; CPU adapters
-/// (lavapipe), where every storage load is a per-lane scalar loop, get register-blocked ones
-/// that reuse each loaded value many times. Both compute the same function and are tested
-/// against the same references.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Variant {
-    Tiled,
-    /// Each thread computes `rm` pixels x `cn` vec4 output channels (depthwise: `rm` pixels
-    /// along x).
-    RegisterBlocked {
-        rm: u32,
-        cn: u32,
-    },
-    /// Register-blocked, weights shared across a subgroup of exactly 8 consecutive
-    /// invocations by broadcast (1x1, dense and depthwise convolutions; depthwise: `rm` pixels
-    /// along x x `cn` output rows).
-    SubgroupBlocked {
-        rm: u32,
-        cn: u32,
-    },
-}
-
-/// Kernel family for a whole plan.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum KernelProfile {
-    Tiled,
-    RegisterBlocked,
-    /// Register-blocked, with subgroup broadcasts for 1x1, dense and depthwise convolutions
-    /// (subgroups of 8).
-    RegisterBlockedSubgroup,
-}
-
-impl KernelProfile {
-    /// Environment override `GATED_SSD_KERNELS` (`tiled` | `blocked`).
-    pub const ENV: &'static str = "GATED_SSD_KERNELS";
-
-    /// Register-blocked on CPU adapters (with subgroup broadcasts when their subgroups are
-    /// exactly 8 wide), tiled elsewhere, unless `GATED_SSD_KERNELS` says `tiled`, `blocked` or
-    /// `subgroup`.
-    pub fn for_adapter(report: &crate::AdapterReport) -> Self {
-        let sg8 = report.subgroups && report.subgroup_sizes == (8, 8);
-        match std::env::var(Self::ENV).map(|v| v.to_ascii_lowercase()).as_deref() {
-            Ok("tiled") => KernelProfile::Tiled,
-            Ok("blocked") | Ok("register-blocked") => KernelProfile::RegisterBlocked,
-            Ok("subgroup") if sg8 => KernelProfile::RegisterBlockedSubgroup,
-            _ if report.device_type == "Cpu" && sg8 => KernelProfile::RegisterBlockedSubgroup,
-            _ if report.device_type == "Cpu" => KernelProfile::RegisterBlocked,
-            _ => KernelProfile::Tiled,
-        }
-    }
-
-    /// The kernel for a 1x1 or dense convolution of `m` pixels and `n` output channels.
-    pub fn conv_variant(self, m: u32, n: u32) -> Variant {
-        match (self, self.blocked(m, n)) {
-            (KernelProfile::RegisterBlockedSubgroup, Variant::RegisterBlocked { rm, cn }) => {
-                Variant::SubgroupBlocked { rm, cn }
-            }
-            (_, v) => v,
-        }
-    }
-
-    /// The kernel for a 1x1 convolution of `m` pixels and `n` output channels that does not
-    /// run packed. Like [`KernelProfile::conv_variant`], except that the subgroup family's 1x1
-    /// kernel takes up to 16 vec4 columns per thread, split evenly ([`subgroup_columns`]).
-    /// `GATED_SSD_PW_CN=8` keeps `conv_variant`'s rule (at most 8 columns) for A/B runs, and a
-    /// valid `GATED_SSD_RB` forces one block for every layer as before.
-    pub fn pointwise_variant(self, m: u32, n: u32) -> Variant {
-        self.wide_columns(m, n, "GATED_SSD_PW_CN")
-    }
-
-    /// The kernel for a dense KxK convolution (stem, extras, heads) of `m` output pixels and
-    /// `n` output channels: the same wide, even column blocks as the 1x1 kernel in the subgroup
-    /// family (`conv2d_sg.wgsl` takes up to 16 too); `GATED_SSD_CONV_CN=8` keeps `conv_variant`.
-    pub fn dense_variant(self, m: u32, n: u32) -> Variant {
-        self.wide_columns(m, n, "GATED_SSD_CONV_CN")
-    }
-
-    /// `conv_variant`, with the subgroup family's columns from [`subgroup_columns`] unless the
-    /// A/B knob `knob` says 8 or `GATED_SSD_RB` forces a block.
-    fn wide_columns(self, m: u32, n: u32, knob: &str) -> Variant {
-        match self.conv_variant(m, n) {
-            Variant::SubgroupBlocked { rm, .. } if rb_override().is_none() && env_choice(knob, &[8, 16]) != Some(8) => {
-                Variant::SubgroupBlocked { rm, cn: subgroup_columns(pad4(n) / 4) }
-            }
-            v => v,
-        }
-    }
-
-    /// The register block (or tiling) for a layer of `m` pixels and `n` output channels.
-    fn blocked(self, m: u32, n: u32) -> Variant {
-        match self {
-            KernelProfile::Tiled => Variant::Tiled,
-            KernelProfile::RegisterBlocked | KernelProfile::RegisterBlockedSubgroup => {
-                if let Some((rm, cn)) = rb_override() {
-                    return Variant::RegisterBlocked { rm, cn };
-                }
-                let n4 = pad4(n) / 4;
-                // Pixels per lane: 8, or 4 below 64 pixels; in the subgroup family 2 on maps of
-                // at most 16 pixels (the 3x3 and 1x1 extras and heads), where a subgroup's 32
-                // would be mostly past the map: on lavapipe those rows still cost their loads
-                // and FMAs, while the weight loads, shared by the subgroup, stay the same. (The
-                // plain family loads its own weights per thread, so fewer rows would cost it.)
-                let rm = if m >= 64 {
-                    8
-                } else if m > 16 || self != KernelProfile::RegisterBlockedSubgroup {
-                    4
-                } else {
-                    2
-                };
-                // Subgroup kernels load a weight block once per 8 lanes, so wider column blocks
-                // pay: each activation load then feeds 4*cn FMAs. Measured per layer on lavapipe
-                // (docs/PERFORMANCE.md, `examples/block_scan.rs`): 8 columns win from 24 channels
-                // up (4 x 8 over 4 x 4 on the small extras and heads too), 4 below; the plain
-                // family keeps its measured 8 x 2.
-                let cn = match self {
-                    KernelProfile::RegisterBlockedSubgroup if n4 >= 6 => 8,
-                    KernelProfile::RegisterBlockedSubgroup if n4 >= 3 => 4,
-                    _ if n4 >= 2 => 2,
-                    _ => 1,
-                };
-                Variant::RegisterBlocked { rm, cn }
-            }
-        }
-    }
-
-    /// Depthwise on an output `wo` pixels wide: `rm` output pixels along x per thread; with
-    /// subgroups of 8 the lanes of a subgroup share a channel and its tap weights.
-    pub fn depthwise_variant(self, wo: u32) -> Variant {
-        // 8 pixels per thread measured ~30 % faster than 4 on lavapipe (docs/PERFORMANCE.md);
-        // tuning knobs: GATED_SSD_DW_RX=4|8, GATED_SSD_DW_SG=0 for the plain kernel.
-        let knob = env_choice("GATED_SSD_DW_RX", &[4, 8]);
-        let rm = knob.unwrap_or(8);
-        match self {
-            KernelProfile::Tiled => Variant::Tiled,
-            KernelProfile::RegisterBlockedSubgroup if std::env::var("GATED_SSD_DW_SG").as_deref() != Ok("0") => {
-                // `cn` = output rows per thread (GATED_SSD_DW_RY=1|2|4). Pixels along x: the
-                // fewest blocks of at most 8, split evenly (at least 4), so that a 10-wide map
-                // takes 2 x 5 pixels instead of 2 x 8 and a 19-wide one 3 x 7 instead of 3 x 8:
-                // on lavapipe the pixels past the edge cost their loads and FMAs like real ones.
-                let rm = knob.unwrap_or_else(|| even_blocks(wo, 8).max(4));
-                Variant::SubgroupBlocked { rm, cn: env_choice("GATED_SSD_DW_RY", &[1, 2, 4]).unwrap_or(4) }
-            }
-            KernelProfile::RegisterBlocked | KernelProfile::RegisterBlockedSubgroup => {
-                Variant::RegisterBlocked { rm, cn: 1 }
-            }
-        }
-    }
-}
-
-/// Vec4 columns per thread of the subgroup 1x1 and dense kernels for `n4` vec4 output
-/// columns: the fewest column blocks of at most 16 columns, split evenly. On lavapipe every
-/// activation load is a loop over the lanes, and each column block reloads the activations, so
-/// fewer blocks save loads; even splits keep the FMAs on columns that exist
-/// (docs/PERFORMANCE.md, "16-column 1x1 blocks" and "16-column dense blocks").
-pub fn subgroup_columns(n4: u32) -> u32 {
-    even_blocks(n4, 16)
-}
-
-/// The size of each of the fewest blocks of at most `most` that cover `n` (at least 1), split
-/// as evenly as they can be.
-fn even_blocks(n: u32, most: u32) -> u32 {
-    let n = n.max(1);
-    ceil_div(n, ceil_div(n, most))
-}
-
-/// Tuning knob `GATED_SSD_RB=rm,cn` (rm 2|4|8, cn 1|2|4|8): one block for every 1x1 and dense
-/// layer; any other value is ignored.
-fn rb_override() -> Option<(u32, u32)> {
-    let v = std::env::var("GATED_SSD_RB").ok()?;
-    let (a, b) = v.split_once(',')?;
-    let (rm, cn) = (a.trim().parse().ok()?, b.trim().parse().ok()?);
-    (matches!(rm, 2 | 4 | 8) && matches!(cn, 1 | 2 | 4 | 8)).then_some((rm, cn))
-}
-
-/// A tuning knob: the value of environment variable `name` when it is one of `allowed`.
-fn env_choice(name: &str, allowed: &[u32]) -> Option<u32> {
-    std::env::var(name).ok()?.parse().ok().filter(|v| allowed.contains(v))
-}
 
 /// One kernel launch description: which shader, its constants, its workgroup grid per slot.
 #[derive(Debug, Clone, PartialEq)]

@@ -4,7 +4,9 @@
 //! With f16 storage and channels in multiples of 8, the subgroup kernel can run packed
 //! (`shaders/pointwise_sgh.wgsl`): x, w, residual and y as words of 8 f16 values.
 
-use super::{ceil_div, pad4, Act, Dtype, Storage, Variant};
+#[cfg(doc)]
+use super::Selector;
+use super::{ceil_div, pad4, Act, Variant};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pointwise {
@@ -20,40 +22,14 @@ pub struct Pointwise {
     pub variant: Variant,
     /// Packed f16 (`pointwise_sgh.wgsl`): activations, residual, output and weights are read
     /// and written as `vec4<u32>` words of 8 f16 values; weights f16-rounded
-    /// ([`Pointwise::weight_buffer`]). Set by the plan where [`Pointwise::prefer_packed`]
+    /// ([`Pointwise::weight_buffer`]). Set by the plan where [`Selector::packs_pointwise`]
     /// says so; only valid where [`Pointwise::packable`].
     pub packed: bool,
 }
 
 impl Pointwise {
-    /// Environment override of [`Pointwise::prefer_packed`]: `0` keeps the `vec4<f16>` kernel.
-    pub const PACKED_ENV: &'static str = "GATED_SSD_F16_PACKED";
-
-    /// Whether the packed-f16 kernel can run this layer: f16 in and out, the subgroup family
-    /// with an even number of vec4 columns per thread (each word holds two), and input and
-    /// output channels in multiples of 8 (whole words; every 1x1 layer of the shipped networks).
-    pub fn packable(&self, storage: Storage) -> bool {
-        storage == Storage { x: Dtype::F16, y: Dtype::F16 }
-            && matches!(self.variant, Variant::SubgroupBlocked { cn: 2 | 4 | 8, .. })
-            && self.k > 0
-            && self.n > 0
-            && self.k.is_multiple_of(8)
-            && self.n.is_multiple_of(8)
-    }
-
-    /// Whether the plan should run this layer packed: where it can, and where it measured
-    /// faster than the `vec4<f16>` kernel on lavapipe (docs/PERFORMANCE.md): with at least 64
-    /// input channels, or no more outputs than inputs. The expand convs of the early blocks
-    /// (16..40 channels in, 6x as many out) store many outputs per MAC, and there the
-    /// pack2x16float of every output costs more than the halved loads save.
-    /// `GATED_SSD_F16_PACKED=0` turns it off, `=all` runs every packable layer packed.
-    pub fn prefer_packed(&self, storage: Storage) -> bool {
-        match std::env::var(Self::PACKED_ENV).as_deref() {
-            Ok("0") => false,
-            Ok("all") => self.packable(storage),
-            _ => self.packable(storage) && (self.k >= 64 || self.n <= self.k),
-        }
-    }
+    /// The environment variable of [`crate::kernels::Tuning::f16_packed`].
+    pub const PACKED_ENV: &'static str = crate::env::F16_PACKED;
 
     /// The weight buffer for this kernel from the GEMM layout `[pad4(k)][pad4(n)]` (f32): that
     /// layout as is, or packed (two f16 per 32-bit word, low half first, as `pack2x16float`

@@ -16,16 +16,6 @@ pub struct PoolMean {
 }
 
 impl PoolMean {
-    /// Environment override: `GATED_SSD_POOL_SG=0` keeps the workgroup reduction where
-    /// subgroups exist (for A/B runs).
-    pub const ENV: &'static str = "GATED_SSD_POOL_SG";
-
-    /// The pool for `hw` pixels of `c` channels on a device that has subgroups or not.
-    pub fn new(hw: u32, c: u32, device_subgroups: bool) -> Self {
-        let subgroups = device_subgroups && std::env::var(Self::ENV).as_deref() != Ok("0");
-        PoolMean { hw, c, subgroups }
-    }
-
     /// Channel vec4s per pixel.
     fn c4(&self) -> u32 {
         pad4(self.c) / 4

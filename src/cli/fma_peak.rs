@@ -1,19 +1,20 @@
-//! The adapter's measured FMA throughput (`shaders/fma_peak.wgsl`): the roof the benchmark
-//! reports achieved GFLOP/s against.
+//! The adapter's measured FMA throughput (`fma_peak.wgsl`): the roof the benchmark reports
+//! achieved GFLOP/s against. A tool of the bench, not a kernel of the library (also used by
+//! `examples/load_probe.rs`).
 
 use std::time::Instant;
 
+use gated_ssd::{GpuContext, Result};
 use wgpu::util::DeviceExt;
 
-use crate::error::Result;
-use crate::gpu::GpuContext;
+const SOURCE: &str = include_str!("fma_peak.wgsl");
 
 /// Best GFLOP/s of a pure-FMA kernel over `runs` timed dispatches (after a warm-up), sized to
 /// take tens of milliseconds, timed on the host around submit and wait (so launch overhead
 /// counts against it). The best run, not the median: this is the roof the achieved
 /// figures are compared with, and on a shared CPU adapter slow runs are interference.
 pub fn measure_fma_peak(ctx: &GpuContext, runs: usize) -> Result<f64> {
-    let device = &ctx.device;
+    let device = ctx.device();
     let iters = 2048u32;
     let seed: [f32; 8] = [0.5, 0.25, 0.125, 0.0625, 0.999, 0.998, 0.997, 0.996];
     let workgroups = (256u32, 4u32); // 262144 threads
@@ -22,7 +23,7 @@ pub fn measure_fma_peak(ctx: &GpuContext, runs: usize) -> Result<f64> {
     let out = ctx.scoped("FMA peak probe", || {
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("fma_peak"),
-            source: wgpu::ShaderSource::Wgsl(super::FMA_PEAK.source.into()),
+            source: wgpu::ShaderSource::Wgsl(SOURCE.into()),
         });
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some("fma_peak"),
@@ -67,7 +68,7 @@ pub fn measure_fma_peak(ctx: &GpuContext, runs: usize) -> Result<f64> {
             pass.dispatch_workgroups(workgroups.0, workgroups.1, 1);
         }
         let t = Instant::now();
-        ctx.queue.submit([enc.finish()]);
+        ctx.queue().submit([enc.finish()]);
         ctx.wait("FMA peak probe")?;
         if r > 0 {
             times.push(t.elapsed().as_secs_f64());
@@ -75,4 +76,15 @@ pub fn measure_fma_peak(ctx: &GpuContext, runs: usize) -> Result<f64> {
     }
     let best = times.iter().copied().fold(f64::INFINITY, f64::min);
     Ok(flops / best / 1e9)
+}
+
+#[cfg(test)]
+mod tests {
+    /// The probe's shader parses and validates with naga (no optional capability).
+    #[test]
+    fn fma_peak_validates() {
+        use naga::valid::{Capabilities, ValidationFlags, Validator};
+        let module = naga::front::wgsl::parse_str(super::SOURCE).unwrap_or_else(|e| panic!("{e}"));
+        Validator::new(ValidationFlags::all(), Capabilities::empty()).validate(&module).expect("fma_peak validates");
+    }
 }
