@@ -553,14 +553,13 @@ impl Plan {
     /// whether the heads ran.
     fn run_heads_after_gate(&self, ctx: &GpuContext, s: &Schedule, out: &mut Outputs, profile: bool) -> Result<bool> {
         let t = Instant::now();
-        match s.dispatch {
-            Dispatch::Listed(frames) => set_frames(&mut out.dispatched, frames.iter().copied()),
-            Dispatch::HostGate(threshold) => {
-                let keep: Vec<u32> = (0..s.frames).filter(|&i| out.gate_prob(i as usize) > threshold).collect();
-                set_frames(&mut out.dispatched, keep);
-            }
-            Dispatch::All | Dispatch::GpuGate(_) => unreachable!("decided in the first submission"),
-        }
+        let keep: Vec<u32> = match s.dispatch {
+            Dispatch::Listed(frames) => frames.to_vec(),
+            Dispatch::HostGate(threshold) => (0..s.frames).filter(|&i| out.gate_prob(i as usize) > threshold).collect(),
+            // Decided with the first submission.
+            Dispatch::All | Dispatch::GpuGate(_) => out.dispatched.clone(),
+        };
+        set_frames(&mut out.dispatched, keep);
         self.write_dispatched(ctx, &out.dispatched);
         out.phases.decide_ms = ms(t);
         let t = Instant::now();
