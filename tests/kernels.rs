@@ -847,7 +847,7 @@ fn subgroup_column_rule() {
         [10, 20, 28, 48, 288, 128, 64, 9, 6].iter().map(|&n4| gated_ssd::kernels::subgroup_columns(n4)).collect();
     assert_eq!(cns, [10, 10, 14, 16, 16, 16, 16, 9, 6]);
     // Only the subgroup family's 1x1 and dense kernels take them; the other families keep
-    // `conv_variant` (so does the packed 1x1 kernel, by model.rs's choice, not checked here).
+    // `conv_variant` (so does the packed 1x1 kernel: `Selector::pointwise`, checked in select.rs).
     if ["GATED_SSD_RB", "GATED_SSD_PW_CN", "GATED_SSD_CONV_CN"].iter().all(|v| std::env::var(v).is_err()) {
         let sg = KernelProfile::RegisterBlockedSubgroup;
         assert_eq!(sg.pointwise_variant(361, 40), Variant::SubgroupBlocked { rm: 8, cn: 10 });

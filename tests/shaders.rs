@@ -10,7 +10,9 @@
 mod common;
 
 use gated_ssd::kernels::wgsl::{self, Emitted};
-use gated_ssd::kernels::{all_shaders, Dtype, KernelProfile, Shader, ShaderFile, Storage, HAND_WRITTEN};
+use gated_ssd::kernels::{
+    all_shaders, Dtype, KernelProfile, Selector, Shader, ShaderFile, Storage, Tuning, HAND_WRITTEN,
+};
 use naga::valid::{Capabilities, ShaderStages, SubgroupOperationSet, ValidationFlags, Validator};
 
 fn validate(shader: &Shader, source: &str, extra: Capabilities, what: &str) {
@@ -62,7 +64,8 @@ fn all_shaders_covers_every_plan() {
         for profile in [KernelProfile::Tiled, KernelProfile::RegisterBlocked, KernelProfile::RegisterBlockedSubgroup] {
             for maps in [Dtype::F32, Dtype::F16] {
                 for subgroups in [false, true] {
-                    let graph = gated_ssd::model::build_for(&wf, profile, maps, subgroups).unwrap();
+                    let sel = Selector::new(profile, Tuning::default(), subgroups);
+                    let graph = gated_ssd::model::build_for(&wf, &sel, maps).unwrap();
                     for op in &graph.ops {
                         let shader = op.kernel.shader();
                         let listed = all.iter().find(|(s, _)| s.key() == shader.key());
@@ -89,6 +92,14 @@ fn load_probe_validates() {
     };
     let probe = Shader::File(&PROBE);
     validate(&probe, PROBE.text, Capabilities::SHADER_FLOAT16_IN_FLOAT32, "f32");
+}
+
+/// The bench's FMA peak probe (`src/cli/fma_peak.wgsl`; not a kernel of the library).
+#[test]
+fn fma_peak_validates() {
+    static FMA_PEAK: ShaderFile =
+        ShaderFile { name: "fma_peak", text: include_str!("../src/cli/fma_peak.wgsl"), writable: &[false, true] };
+    validate(&Shader::File(&FMA_PEAK), FMA_PEAK.text, Capabilities::empty(), "f32");
 }
 
 /// Every kernel that moves activations has the storage aliases (and so is validated with f16

@@ -4,9 +4,9 @@
 //! With f16 storage and channels in multiples of 8, the subgroup kernel can run packed (the
 //! emitted depthwise_sgh): x and y as words of 8 f16 values, weights f32.
 
-use super::{
-    ceil_div, depthwise_sg_shader, pad4, wgsl, Act, Dtype, Emitted, Pointwise, Shader, Storage, Variant, DEPTHWISE,
-};
+#[cfg(doc)]
+use super::Selector;
+use super::{ceil_div, depthwise_sg_shader, pad4, Act, Emitted, Shader, Variant, DEPTHWISE};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Depthwise {
@@ -22,7 +22,7 @@ pub struct Depthwise {
     pub act: Act,
     pub variant: Variant,
     /// Packed f16 (depthwise_sgh): activations read and written as `vec4<u32>` words
-    /// of 8 f16 values (weights stay f32). Set by the plan where [`Depthwise::prefer_packed`]
+    /// of 8 f16 values (weights stay f32). Set by the plan where [`Selector::depthwise`]
     /// says so; only valid where [`Depthwise::packable`].
     pub packed: bool,
 }
@@ -31,39 +31,6 @@ impl Depthwise {
     /// (kernel size, stride) pairs with an unrolled subgroup kernel (depthwise_sg and its
     /// packed twin): the kernel sizes and strides of the shipped networks.
     pub const SG_SHAPES: [(u32, u32); 4] = [(3, 1), (3, 2), (5, 1), (5, 2)];
-
-    /// The variant that runs. Eligibility: depthwise_sg is unrolled for kernel size 3 or 5 at
-    /// stride 1 or 2, the register-blocked depthwise_rb for kernel sizes up to 5 at stride up
-    /// to 2; anything else falls back to the generic kernel.
-    pub fn effective_variant(&self) -> Variant {
-        match self.variant {
-            Variant::SubgroupBlocked { .. } if depthwise_sg_shader(self.ks, self.stride, false).is_some() => {
-                self.variant
-            }
-            Variant::SubgroupBlocked { rm, .. } | Variant::RegisterBlocked { rm, .. }
-                if self.ks <= wgsl::MAX_KS && self.stride <= 2 =>
-            {
-                Variant::RegisterBlocked { rm, cn: 1 }
-            }
-            _ => Variant::Tiled,
-        }
-    }
-
-    /// Whether the packed-f16 kernel can run this layer: f16 in and out, the subgroup kernel
-    /// (kernel size 3 or 5, stride 1 or 2) and channels in multiples of 8.
-    pub fn packable(&self, storage: Storage) -> bool {
-        storage == Storage { x: Dtype::F16, y: Dtype::F16 }
-            && matches!(self.effective_variant(), Variant::SubgroupBlocked { .. })
-            && depthwise_sg_shader(self.ks, self.stride, true).is_some()
-            && self.c > 0
-            && self.c.is_multiple_of(8)
-    }
-
-    /// Whether the plan should run this layer packed: wherever it can, unless
-    /// `GATED_SSD_F16_PACKED=0` (the switch of the packed 1x1 kernel too).
-    pub fn prefer_packed(&self, storage: Storage) -> bool {
-        std::env::var(Pointwise::PACKED_ENV).as_deref() != Ok("0") && self.packable(storage)
-    }
 
     /// Channel units per pixel, as the shader indexes them: words of 8 when packed, else vec4s.
     fn channel_units(&self) -> u32 {
