@@ -26,7 +26,7 @@ pub const DW_RY_VAR: &str = "GATED_SSD_DW_RY";
 pub const DW_SG: &str = "GATED_SSD_DW_SG";
 /// [`Tuning::f16`]: `1` or `0`.
 pub const F16: &str = "GATED_SSD_F16";
-/// [`Tuning::f16_packed`]: `1` (where measured faster), `0` or `all`.
+/// [`Tuning::f16_packed`]: `1` or `rule` (where measured faster), `0` or `all`.
 pub const F16_PACKED: &str = "GATED_SSD_F16_PACKED";
 /// [`Tuning::fuse`]: `1` or `0`.
 pub const FUSE: &str = "GATED_SSD_FUSE";
@@ -88,7 +88,8 @@ impl Tuning {
         if let Some((n, v)) = get(F16_PACKED) {
             t.f16_packed = match v.to_ascii_lowercase().as_str() {
                 "all" => Packing::All,
-                _ => match switch(n, &v).map_err(|_| invalid(n, &v, "1, 0 or all"))? {
+                "rule" => Packing::Measured,
+                _ => match switch(n, &v).map_err(|_| invalid(n, &v, "1 (or rule: where measured faster), 0 or all"))? {
                     true => Packing::Measured,
                     false => Packing::Off,
                 },
@@ -170,6 +171,7 @@ mod tests {
         assert_eq!(t, want);
         assert_eq!(from(&[(F16_PACKED, "0")]).unwrap().f16_packed, Packing::Off);
         assert_eq!(from(&[(F16_PACKED, "1")]).unwrap().f16_packed, Packing::Measured);
+        assert_eq!(from(&[(F16_PACKED, "rule")]).unwrap().f16_packed, Packing::Measured);
         want.validate().unwrap();
     }
 
@@ -184,7 +186,7 @@ mod tests {
             (DW_RX_VAR, "5", "4 or 8"),
             (DW_RY_VAR, "x", "1 or 2 or 4"),
             (DW_SG, "maybe", "1 or 0"),
-            (F16_PACKED, "some", "1, 0 or all"),
+            (F16_PACKED, "some", "0 or all"),
             (FUSE, "2", "1 or 0"),
         ];
         for (name, value, allowed) in cases {
