@@ -51,7 +51,7 @@ impl Rng {
 thread_local! {
     /// Kernel launches of the test running on this thread, by shader: count and seconds (one
     /// pipeline compiled each: the main cost on a CPU adapter).
-    static LAUNCHES: std::cell::RefCell<std::collections::BTreeMap<&'static str, (u32, f64)>> =
+    static LAUNCHES: std::cell::RefCell<std::collections::BTreeMap<String, (u32, f64)>> =
         const { std::cell::RefCell::new(std::collections::BTreeMap::new()) };
 }
 
@@ -59,14 +59,14 @@ thread_local! {
 fn launch(kernel: &Kernel, st: Storage, inputs: &[&[u8]], out_bytes: usize, slots: u32) -> gated_ssd::Result<Vec<u8>> {
     let t = std::time::Instant::now();
     let out = run_kernel_typed(&ctx(), kernel, st, inputs, out_bytes, slots);
-    count(kernel.shader().name, t);
+    count(&kernel.shader().name(), t);
     out
 }
 
-fn count(shader: &'static str, since: std::time::Instant) {
+fn count(shader: &str, since: std::time::Instant) {
     LAUNCHES.with(|m| {
         let mut m = m.borrow_mut();
-        let e = m.entry(shader).or_default();
+        let e = m.entry(shader.to_string()).or_default();
         *e = (e.0 + 1, e.1 + since.elapsed().as_secs_f64());
     });
 }
@@ -872,7 +872,7 @@ fn conv2d_vec4_store_random_shapes() {
         for (_, variant) in variants.into_iter().enumerate().filter(|&(v, _)| takes(i, v)) {
             let p = Conv2d { variant, ..p.clone() };
             assert!(p.vec4_store(), "{p:?}");
-            assert_eq!(Kernel::Conv2d(p.clone()).shader().name, "conv2d_sg_v4");
+            assert_eq!(Kernel::Conv2d(p.clone()).shader().name(), "conv2d_sg_v4");
             check_conv(&p, Storage::F32, 3, 2, 1500 + i);
         }
         // Each field of the layout one float off in turn (the frame and the regions grown to
@@ -901,7 +901,7 @@ fn conv2d_vec4_store_random_shapes() {
         for (j, o) in off.into_iter().enumerate() {
             let o = Conv2d { variant: SG_WIDE[j % SG_WIDE.len()], ..o };
             assert!(!o.vec4_store(), "{o:?}");
-            assert_eq!(Kernel::Conv2d(o.clone()).shader().name, "conv2d_sg", "one float off: scalar stores");
+            assert_eq!(Kernel::Conv2d(o.clone()).shader().name(), "conv2d_sg", "one float off: scalar stores");
             check_conv(&o, Storage::F32, 3, 2, 1600 + 10 * i + j as u64);
         }
         if has_f16() {
@@ -959,7 +959,7 @@ fn subgroup_column_rule() {
         [10, 20, 28, 48, 288, 128, 64, 9, 6].iter().map(|&n4| gated_ssd::kernels::subgroup_columns(n4)).collect();
     assert_eq!(cns, [10, 10, 14, 16, 16, 16, 16, 9, 6]);
     // Only the subgroup family's 1x1 and dense kernels take them; the other families keep
-    // `conv_variant` (so does the packed 1x1 kernel, by model.rs's choice, not checked here).
+    // `conv_variant` (so does the packed 1x1 kernel: `Selector::pointwise`, checked in select.rs).
     if ["GATED_SSD_RB", "GATED_SSD_PW_CN", "GATED_SSD_CONV_CN"].iter().all(|v| std::env::var(v).is_err()) {
         let sg = KernelProfile::RegisterBlockedSubgroup;
         assert_eq!(sg.pointwise_variant(361, 40), Variant::SubgroupBlocked { rm: 8, cn: 10 });
@@ -1000,9 +1000,9 @@ fn depthwise_random_shapes() {
     }
 }
 
-/// The fused expand + depthwise kernels on random shapes: every generated file, maps from 1x1
+/// The fused expand + depthwise kernels on random shapes: every fused kernel, maps from 1x1
 /// to 40x40 (partial and single pixel blocks), channel counts that leave lanes without a
-/// channel vec4 and vec4s half filled, input channels below the file's (padded with zeros),
+/// channel vec4 and vec4s half filled, input channels below the kernel's (padded with zeros),
 /// paddings 0 to 2 and every activation (the long sweep: random ones); f32 maps and, where the
 /// adapter has f16, f16 maps.
 #[test]
@@ -1240,7 +1240,7 @@ fn every_real_layer(config: &str, maps: Dtype) {
     // levels have 3 x 6 class values per pixel and take the scalar stores (and so are checked
     // here too), the 4-anchor ones (12 values) the vec4 stores.
     let named = |shader: &str| -> Vec<&str> {
-        ops.iter().filter(|op| op.kernel.shader().name == shader).map(|op| op.name.as_str()).collect()
+        ops.iter().filter(|op| op.kernel.shader().name() == shader).map(|op| op.name.as_str()).collect()
     };
     let (scalar, vec4) = (named("conv2d_sg"), named("conv2d_sg_v4"));
     if !config.contains("_c3") {
@@ -1451,7 +1451,7 @@ fn gate_compaction_matches_reference() {
             1,
         )
         .expect("runs");
-        count(k.shader().name, t);
+        count(&k.shader().name(), t);
         let as_u32 = |b: &[u8]| bytemuck::cast_slice::<u8, u32>(b).to_vec();
         let (frames, info, args) = (as_u32(&out[0]), as_u32(&out[1]), as_u32(&out[2]));
         // Reference: the host's rule, p = softmax(l)[1] > thr, in frame order.

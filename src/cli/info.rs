@@ -1,5 +1,5 @@
 //! `gated-ssd info`: what the GPU context chose, what the weights and plan look like, how long
-//! loading took, and with `--ops` every launch with the buffer it writes.
+//! loading took, and with `--ops` every launch with the buffer it writes, its kernel and block, and why.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -11,7 +11,7 @@ pub struct InfoArgs {
     /// safetensors weights (default: found as `gated-ssd --help` describes)
     #[arg(long, value_name = "FILE")]
     pub weights: Option<PathBuf>,
-    /// List every kernel launch with the buffer it writes.
+    /// List every kernel launch: the buffer it writes, its kernel, block and the rule that chose it.
     #[arg(long)]
     pub ops: bool,
     /// Store feature maps as f16 (where the adapter has shader-f16).
@@ -51,6 +51,13 @@ pub fn run(a: &InfoArgs) -> Result<i32, String> {
         println!("  note: {n}");
     }
     print_plan(det.plan_stats(), a.ops);
+    if a.ops {
+        let (family, why) = det.kernel_family();
+        println!("\nkernels: {family:?} ({why}); per launch: stage, layer, shader, block, rule");
+        for c in det.kernel_choices() {
+            println!("  {c}");
+        }
+    }
     println!(
         "ready in {total_s:.2} s (GPU context {adapter_s:.2} s, weights and pipelines {:.2} s)",
         total_s - adapter_s

@@ -5,6 +5,7 @@ pub mod bench_report;
 pub mod detect;
 pub mod info;
 pub mod progress;
+pub mod fma_peak;
 
 use std::path::{Path, PathBuf};
 

@@ -1,12 +1,12 @@
-//! Depthwise KSxKS convolution (`shaders/depthwise.wgsl`) with bias and activation.
-//! Bindings: x, w [KS*KS][C4] (vec4), bias, frames, y.
+//! Depthwise KSxKS convolution with bias and activation: tiled (`shaders/depthwise.wgsl`) or
+//! register-blocked (the emitted depthwise_rb, and depthwise_sg unrolled per kernel size and
+//! stride). Bindings: x, w [KS*KS][C4] (vec4), bias, frames, y.
+//! With f16 storage and channels in multiples of 8, the subgroup kernel can run packed (the
+//! emitted depthwise_sgh): x and y as words of 8 f16 values, weights f32.
 
-//! With f16 storage and channels in multiples of 8, the subgroup kernel can run packed
-//! (`shaders/depthwise_sgh_k*s*.wgsl`): x and y as words of 8 f16 values, weights f32.
-
-use super::{
-    ceil_div, depthwise_sg_shader, pad4, Act, Dtype, Pointwise, Shader, Storage, Variant, DEPTHWISE, DEPTHWISE_RB,
-};
+#[cfg(doc)]
+use super::Selector;
+use super::{ceil_div, depthwise_sg_shader, pad4, Act, Emitted, Shader, Variant, DEPTHWISE};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Depthwise {
@@ -21,45 +21,16 @@ pub struct Depthwise {
     pub pad_l: u32,
     pub act: Act,
     pub variant: Variant,
-    /// Packed f16 (`depthwise_sgh_*.wgsl`): activations read and written as `vec4<u32>` words
-    /// of 8 f16 values (weights stay f32). Set by the plan where [`Depthwise::prefer_packed`]
+    /// Packed f16 (depthwise_sgh): activations read and written as `vec4<u32>` words
+    /// of 8 f16 values (weights stay f32). Set by the plan where [`Selector::depthwise`]
     /// says so; only valid where [`Depthwise::packable`].
     pub packed: bool,
 }
 
 impl Depthwise {
-    /// The variant that runs. Eligibility: depthwise_sg is unrolled for kernel size 3 or 5 at
-    /// stride 1 or 2, the register-blocked depthwise_rb for kernel sizes up to 5 at stride up
-    /// to 2; anything else falls back to the generic kernel.
-    pub fn effective_variant(&self) -> Variant {
-        match self.variant {
-            Variant::SubgroupBlocked { .. } if depthwise_sg_shader(self.ks, self.stride, false).is_some() => {
-                self.variant
-            }
-            Variant::SubgroupBlocked { rm, .. } | Variant::RegisterBlocked { rm, .. }
-                if self.ks <= 5 && self.stride <= 2 =>
-            {
-                Variant::RegisterBlocked { rm, cn: 1 }
-            }
-            _ => Variant::Tiled,
-        }
-    }
-
-    /// Whether the packed-f16 kernel can run this layer: f16 in and out, the subgroup kernel
-    /// (kernel size 3 or 5, stride 1 or 2) and channels in multiples of 8.
-    pub fn packable(&self, storage: Storage) -> bool {
-        storage == Storage { x: Dtype::F16, y: Dtype::F16 }
-            && matches!(self.effective_variant(), Variant::SubgroupBlocked { .. })
-            && depthwise_sg_shader(self.ks, self.stride, true).is_some()
-            && self.c > 0
-            && self.c.is_multiple_of(8)
-    }
-
-    /// Whether the plan should run this layer packed: wherever it can, unless
-    /// `GATED_SSD_F16_PACKED=0` (the switch of the packed 1x1 kernel too).
-    pub fn prefer_packed(&self, storage: Storage) -> bool {
-        std::env::var(Pointwise::PACKED_ENV).as_deref() != Ok("0") && self.packable(storage)
-    }
+    /// (kernel size, stride) pairs with an unrolled subgroup kernel (depthwise_sg and its
+    /// packed twin): the kernel sizes and strides of the shipped networks.
+    pub const SG_SHAPES: [(u32, u32); 4] = [(3, 1), (3, 2), (5, 1), (5, 2)];
 
     /// Channel units per pixel, as the shader indexes them: words of 8 when packed, else vec4s.
     fn channel_units(&self) -> u32 {
@@ -70,16 +41,18 @@ impl Depthwise {
         }
     }
 
-    pub fn shader(&self) -> &'static Shader {
+    pub fn shader(&self) -> Shader {
         if self.packed {
             if let Some(s) = depthwise_sg_shader(self.ks, self.stride, true) {
                 return s;
             }
         }
         match self.effective_variant() {
-            Variant::SubgroupBlocked { .. } => depthwise_sg_shader(self.ks, self.stride, false).unwrap_or(&DEPTHWISE),
-            Variant::RegisterBlocked { .. } => &DEPTHWISE_RB,
-            Variant::Tiled => &DEPTHWISE,
+            Variant::SubgroupBlocked { .. } => {
+                depthwise_sg_shader(self.ks, self.stride, false).unwrap_or((&DEPTHWISE).into())
+            }
+            Variant::RegisterBlocked { .. } => Shader::Emitted(Emitted::DepthwiseRb),
+            Variant::Tiled => (&DEPTHWISE).into(),
         }
     }
 
@@ -99,7 +72,7 @@ impl Depthwise {
             Variant::RegisterBlocked { rm, .. } => {
                 c.extend([("KS", self.ks as f64), ("STRIDE", self.stride as f64), ("RX", rm as f64)])
             }
-            // depthwise_sg (KS and STRIDE are constants of its file): `rm` pixels along x and
+            // depthwise_sg (KS and STRIDE are constants of its kernel): `rm` pixels along x and
             // `cn` output rows per thread.
             Variant::SubgroupBlocked { rm, cn } => c.extend([("RX", rm as f64), ("RY", cn as f64)]),
         }
