@@ -96,6 +96,7 @@ impl Asset {
 pub struct Place {
     /// Which rule produced it ("beside the executable", "data folder", "checkout").
     pub rule: &'static str,
+    /// The file or folder looked for there.
     pub path: PathBuf,
 }
 
