@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The test command of the README: sets up a Vulkan adapter if needed, then runs every test
 # (shader validation, kernels vs f64 references, end to end vs torchvision goldens, gating,
-# demo, reliability) on it.
+# demo, reliability, the Python package) on it.
 #
 # Without arguments: builds every target once, runs each test target on its own (cargo's usual
 # output, "test result:" lines included) and ends with a table of each target's time, so a
@@ -56,6 +56,12 @@ if [ "$rc" -eq 0 ]; then
     record "$t" "$start" "$rc"
     [ "$rc" -eq 0 ] || failed=1
   done
+  # The Python package (python/): built against the same target/, then its pytest tests.
+  start=$(now)
+  rc=0
+  bash tools/test_python.sh || rc=$?
+  record "python (pytest)" "$start" "$rc"
+  [ "$rc" -eq 0 ] || failed=1
 fi
 
 secs() { printf '%d.%d' "$(($1 / 1000))" "$(($1 % 1000 / 100))"; }
