@@ -3,9 +3,9 @@
 pub mod bench;
 pub mod bench_report;
 pub mod detect;
+pub mod fma_peak;
 pub mod info;
 pub mod progress;
-pub mod fma_peak;
 
 use std::path::{Path, PathBuf};
 
