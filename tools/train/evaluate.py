@@ -25,6 +25,7 @@ from torchvision.ops import box_iou
 from tqdm import tqdm
 
 from common import SCRATCH, build, gated_infer, load_state
+from teachers.metrics import ap_curve as ap_of
 
 
 PAUSE = os.environ.get("TRAIN_PAUSE_FILE", "/work/scratch/PAUSE")
@@ -65,23 +66,6 @@ def matches(dets, gts):
 def ap50(dets, gts):
     """dets: list per image of (boxes [N,4], scores [N]); gts: list of [M,4]. VOC all-point AP."""
     return ap_of(*matches(dets, gts))
-
-
-def ap_of(recs, npos):
-    """AP from matches(): (score, tp) per detection and the number of ground-truth boxes."""
-    recs = list(recs)
-    if not recs or npos == 0:
-        return 0.0, np.zeros(0), np.zeros(0)
-    recs.sort(key=lambda r: -r[0])
-    tp = np.cumsum([r[1] for r in recs])
-    fp = np.cumsum([1 - r[1] for r in recs])
-    rec, prec = tp / npos, tp / np.maximum(tp + fp, 1e-9)
-    mrec = np.concatenate([[0], rec, [1]])
-    mpre = np.concatenate([[0], prec, [0]])
-    for i in range(len(mpre) - 2, -1, -1):
-        mpre[i] = max(mpre[i], mpre[i + 1])
-    idx = np.where(mrec[1:] != mrec[:-1])[0]
-    return float(np.sum((mrec[idx + 1] - mrec[idx]) * mpre[idx + 1])), rec, prec
 
 
 def paired_bootstrap(res_a, res_b, gts, n=2000, seed=0):

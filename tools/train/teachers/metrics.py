@@ -27,10 +27,12 @@ def matches(dets, gts):
     return recs, npos
 
 
-def ap_of(recs, npos):
-    if not recs or npos == 0:
-        return 0.0
+def ap_curve(recs, npos):
+    """VOC all-point AP of (score, is_tp) records against `npos` labelled boxes, with the
+    recall and precision curves (evaluate.py uses this one too: it is free of torch)."""
     recs = sorted(recs, key=lambda r: -r[0])
+    if not recs or npos == 0:
+        return 0.0, np.zeros(0), np.zeros(0)
     tp = np.cumsum([r[1] for r in recs])
     fp = np.cumsum([1 - r[1] for r in recs])
     rec, prec = tp / npos, tp / np.maximum(tp + fp, 1e-9)
@@ -39,7 +41,11 @@ def ap_of(recs, npos):
     for i in range(len(mpre) - 2, -1, -1):
         mpre[i] = max(mpre[i], mpre[i + 1])
     idx = np.where(mrec[1:] != mrec[:-1])[0]
-    return float(np.sum((mrec[idx + 1] - mrec[idx]) * mpre[idx + 1]))
+    return float(np.sum((mrec[idx + 1] - mrec[idx]) * mpre[idx + 1])), rec, prec
+
+
+def ap_of(recs, npos):
+    return ap_curve(recs, npos)[0]
 
 
 def ap50(dets, gts):
