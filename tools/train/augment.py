@@ -17,12 +17,13 @@ def make_aug():
     flip = v2.RandomHorizontalFlip(0.5)
     sanit = v2.SanitizeBoundingBoxes(min_size=2)
 
-    def aug(img_u8, boxes):
-        """img_u8 [3,H,W] uint8, boxes [N,4] xyxy pixels -> (img uint8, boxes)."""
+    def aug(img_u8, boxes, labels=None):
+        """img_u8 [3,H,W] uint8, boxes [N,4] xyxy pixels -> (img uint8, boxes); with `labels`
+        ([N] int64, e.g. box indices), (img, boxes, the surviving boxes' labels)."""
         h, w = img_u8.shape[-2:]
         img = tv_tensors.Image(img_u8)
         bb = tv_tensors.BoundingBoxes(boxes.reshape(-1, 4), format="XYXY", canvas_size=(h, w))
-        lab = torch.ones(len(bb), dtype=torch.int64)
+        lab = torch.ones(len(bb), dtype=torch.int64) if labels is None else labels
         img, bb, lab = photo(img, bb, lab)
         img, bb, lab = zoom(img, bb, lab)
         if len(bb):
@@ -33,5 +34,6 @@ def make_aug():
             out = (img, bb, lab)
         img, bb, lab = flip(*out)
         d = sanit({"image": img, "boxes": bb, "labels": lab})
-        return d["image"].as_subclass(torch.Tensor), d["boxes"].as_subclass(torch.Tensor)
+        out = d["image"].as_subclass(torch.Tensor), d["boxes"].as_subclass(torch.Tensor)
+        return out if labels is None else (*out, d["labels"])
     return aug

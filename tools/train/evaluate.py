@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from common import SCRATCH, build, gated_infer, load_state
 from teachers.metrics import ap_curve as ap_of
+from teachers.metrics import at_score
 
 
 PAUSE = os.environ.get("TRAIN_PAUSE_FILE", "/work/scratch/PAUSE")
@@ -140,6 +141,14 @@ def auc(scores, labels):
     if not len(pos) or not len(neg):
         return None
     return float(((pos[:, None] > neg[None]).sum() + 0.5 * (pos[:, None] == neg[None]).sum()) / (len(pos) * len(neg)))
+
+
+def at_display_score(res, gts, idx, score):
+    """Recall, mean score of the true positives, true positives and labelled boxes of the frames
+    `idx`, counting the ungated detections >= `score` (teachers/metrics.py's at_score)."""
+    dets = [np.concatenate([np.asarray(res[i][0]).reshape(-1, 4), np.asarray(res[i][1]).reshape(-1, 1)], 1)
+            for i in idx]
+    return dict(zip(("recall", "mean_tp_score", "tp", "boxes"), at_score(dets, [np.asarray(gts[i]) for i in idx], score)))
 
 
 def choose_threshold(res, items, max_lost=0.01, min_score=0.5):
@@ -306,6 +315,7 @@ def main():
             r["gate_at_det_score"] = gate_metrics(res, items, thr, ds, found_ds)
             r["gate_at_0.5"] = gate_metrics(res, items, 0.5)
             r["gate_cross_fitted"] = cross_fitted(res, items, ds, found_ds)
+            r["at_det_score"] = {sub: at_display_score(res, gts, ix, ds) for sub, ix in subsets.items()}
             idx = subsets["coco128-held (COCO GT)"]
             keep = [(res[i][0], res[i][1]) if res[i][2] > thr else (res[i][0][:0], res[i][1][:0]) for i in idx]
             r["AP50 coco128-held gated"] = round(ap50(keep, [gts[i] for i in idx])[0], 4)
@@ -371,6 +381,11 @@ def main():
     L += ["", "Best F1 over all held-out person boxes (IoU 0.5, score grid 0.05): " + ", ".join(
         f"{n} {r['max_F1']['f1']:.3f} at score {r['max_F1']['score']:g} (P {r['max_F1']['precision']:.3f}, "
         f"R {r['max_F1']['recall']:.3f})" for n, r in report["models"].items() if "max_F1" in r)]
+    L += ["", "Recall and mean score of the true positives at the display score (detections >= det_score, "
+          "IoU 0.5, ungated): " + "; ".join(
+              f"{n} (>= {r['gate_at_det_score']['min_score']:g}): " + ", ".join(
+                  f"{sub.split(' ')[0]} R {v['recall']:.3f} ({v['tp']}/{v['boxes']}), mean TP score {v['mean_tp_score']:.2f}"
+                  for sub, v in r["at_det_score"].items()) for n, r in report["models"].items() if "at_det_score" in r)]
     for name in names[1:]:
         b = report["models"][name]["AP50 coco128-held minus " + names[0]]
         L += ["", f"AP50 coco128-held, {name} minus {names[0]}, paired bootstrap over the {len(idx)} images "

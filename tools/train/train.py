@@ -61,6 +61,8 @@ def n_views_r2(it):
 def cmd_views(a):
     if a.recipe == "r2":
         return cmd_views_r2(a)
+    if a.recipe == "r7":
+        return cmd_views_r7(a)
     items = [it for it in json.load(open(a.manifest)) if it["split"] == "train"]
     random.seed(a.seed)
     torch.manual_seed(a.seed)
@@ -146,6 +148,59 @@ def cmd_views_r2(a):
           "boxes", sum(len(b) for b in boxes))
 
 
+def cmd_views_r7(a):
+    """Round 7: round 2's views and composites (n_views_r2 per image, `--composites N`) on the
+    ensemble's labels (`--labels`, `labels_r7.py`): positives >= `--pos`, ignore regions from the
+    band [`--ignore_lo`, `--pos`) carried through each view's augmentation with the boxes, and a
+    soft gate target per view. Stores `ign` and `gate_t` beside `boxes`."""
+    from copypaste import PERSON_GROUP_P, CopyPaste, person_group
+    from labels_r7 import is_background, item_boxes, load_labels, split_view
+    items = [it for it in json.load(open(a.manifest)) if it["split"] == "train"]
+    labels = load_labels(a.labels)
+    random.seed(a.seed)
+    torch.manual_seed(a.seed)
+    aug = make_aug()
+    out = dict(imgs=[], boxes=[], ign=[], gate_t=[], meta=[])
+    person_items, bg_items, groups = [], [], []
+
+    def add(im, pos, ign, gate, m_):
+        n = len(pos)
+        im, bb = view_300(im, torch.cat([pos.reshape(-1, 4), ign.reshape(-1, 4)]))
+        for k, v in zip(("imgs", "boxes", "ign", "gate_t", "meta"), (im, bb[:n], bb[n:], gate, m_)):
+            out[k].append(v)
+
+    for it in tqdm(items, desc="real views", mininterval=10):
+        u8 = load_u8(it["path"])
+        b0, sc, gt = item_boxes(it, labels, a.pos, a.ignore_lo)
+        if it["source"] in EXTRA_SOURCES and max(u8.shape[-2:]) > 1024:  # wallpapers up to 4K: views are 300 px
+            f = 1024 / max(u8.shape[-2:])
+            u8 = F.interpolate(u8[None].float(), scale_factor=f, mode="bilinear", antialias=True)[0]
+            u8, b0 = u8.round().clamp(0, 255).to(torch.uint8), b0 * f
+        if (sc >= a.pos).any():
+            person_items.append((u8, b0[sc >= a.pos]))
+            groups.append(person_group(it["source"]))
+        elif is_background(it, sc, gt):
+            bg_items.append((u8, b0[:0]))
+        idx0 = torch.arange(len(b0))
+        for v in range(n_views_r2(it)):
+            pause()
+            im, bb, idx = (u8, b0, idx0) if v == 0 else aug(u8, b0, idx0)
+            pos, ign, gate = split_view(bb, idx, sc, gt, a.pos)
+            add(im, pos, ign, gate, dict(path=it["path"], source=it["source"], view=v))
+    cp = CopyPaste(person_items, bg_items, groups, PERSON_GROUP_P, seed=a.seed)
+    print("person crops", {g: len(v) for g, v in cp.crops.items()}, "person images", len(person_items),
+          "backgrounds", len(bg_items))
+    for k in tqdm(range(a.composites), desc="composites", mininterval=10):
+        pause()
+        kind, im, bb = cp.mixed(random.random())
+        add(im, bb, torch.zeros(0, 4), float(len(bb) > 0), dict(path=f"composite/{kind}/{k}", source="composite", view=k))
+    out["imgs"] = torch.stack(out["imgs"])
+    torch.save(out, a.out)
+    print("views", len(out["imgs"]), "with person", sum(len(b) > 0 for b in out["boxes"]),
+          "boxes", sum(len(b) for b in out["boxes"]), "ignore regions", sum(len(b) for b in out["ign"]),
+          "mean gate target", round(sum(out["gate_t"]) / len(out["gate_t"]), 3))
+
+
 def init_model(a):
     """Model with the right backbone init (features.0..5 weights are what the cache used)."""
     # --init: a train/gate checkpoint (.pt) or an exported file such as weights/person.safetensors
@@ -221,6 +276,7 @@ def cmd_cache(a):
         if a.freeze == 8:
             t8.append(x.half())
     out = dict(t3=torch.cat(t3), boxes=v["boxes"], meta=v["meta"], freeze=a.freeze, arch=a.arch)
+    out.update({k: v[k] for k in ("ign", "gate_t") if k in v})  # round 7's views: ignore regions, gate targets
     if t5:  # --freeze 3 stops at features.3: training recomputes features.4..5
         out["t5"] = torch.cat(t5)
     if t8:
@@ -371,7 +427,8 @@ def cmd_train(a):
     c = load_cache(a.cache)
     if c["arch"] not in (None, a.arch):
         raise SystemExit(f"--cache {a.cache} holds {c['arch']} features, --arch is {a.arch}")
-    ign = load_ignore(a.ignore, c) if a.ignore else None
+    ign = load_ignore(a.ignore, c) if a.ignore else c.get("ign")  # round 7: the views' own ignore regions
+    gate_t = torch.tensor(c["gate_t"]) if "gate_t" in c else None
     n = len(c["boxes"])
     m = init_model(a)
     for i in range(a.freeze + 1):
@@ -434,8 +491,11 @@ def cmd_train(a):
                 ilist_anchor = m.anchor_generator(il, feats)
             l_reg, l_cls = multibox_loss(m, tg, head, ilist_anchor, a.min_neg,
                                          [ign[j] for j in idx.tolist()] if ign else None)
-            y = torch.tensor([int(len(t["boxes"]) > 0) for t in tg])
-            l_gate = F.cross_entropy(gate, y)
+            if gate_t is None:
+                l_gate = F.cross_entropy(gate, torch.tensor([int(len(t["boxes"]) > 0) for t in tg]))
+            else:  # soft target: the ensemble's confidence that a person is in the view
+                y = gate_t[idx]
+                l_gate = F.cross_entropy(gate, torch.stack([1 - y, y], 1))
             loss = l_reg + l_cls + a.beta * l_gate
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -628,7 +688,8 @@ def main():
     ap.add_argument("--clip", type=float, default=10.0, help="max grad norm")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--fresh", action="store_true")
-    ap.add_argument("--recipe", default="r1", choices=["r1", "r2"], help="views: r1 (round 1) or r2 (copy-paste)")
+    ap.add_argument("--recipe", default="r1", choices=["r1", "r2", "r7"],
+                    help="views: r1 (round 1), r2 (copy-paste), r7 (r2 on the ensemble's --labels)")
     ap.add_argument("--composites", type=int, default=4000, help="views r2: number of copy-paste views")
     ap.add_argument("--sources", help="views r2: comma list; only these sources give real views and backgrounds")
     ap.add_argument("--gate_width", type=int, default=0, help="gate: train a fresh gate of this width")
@@ -637,7 +698,10 @@ def main():
     ap.add_argument("--teacher", default=os.path.join(SCRATCH, "data/teacher_dets.json"))
     ap.add_argument("--steps", type=int, default=0, help="train: total steps (overrides --epochs)")
     ap.add_argument("--ignore", help="train: ignore-region files from `ignore`, one per --cache part, same order")
-    ap.add_argument("--ignore_lo", type=float, default=0.25, help="ignore: lowest teacher score of a region")
+    ap.add_argument("--ignore_lo", type=float, default=0.25,
+                    help="ignore: lowest teacher score of a region; views r7: lowest ensemble score (use 0.05)")
+    ap.add_argument("--labels", default=os.path.join(SCRATCH, "labels_r7.json"), help="views r7: ensemble labels")
+    ap.add_argument("--pos", type=float, default=0.25, help="views r7: lowest ensemble score of a positive")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     dict(views=cmd_views, cache=cmd_cache, train=cmd_train, mimic=cmd_mimic, gate=cmd_gate, ignore=cmd_ignore)[a.cmd](a)
