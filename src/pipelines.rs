@@ -17,7 +17,7 @@ pub(crate) struct Compiled {
 /// A shader module with its bind-group and pipeline layouts.
 type Module = (wgpu::ShaderModule, wgpu::BindGroupLayout, wgpu::PipelineLayout);
 /// Shader, storage types and the bit patterns of its override constants.
-type PipelineKey = (ShaderKey, Storage, Vec<(&'static str, u64)>);
+pub(crate) type PipelineKey = (ShaderKey, Storage, Vec<(&'static str, u64)>);
 
 #[derive(Default)]
 pub(crate) struct PipelineCache {
@@ -122,7 +122,7 @@ impl PipelineCache {
     }
 }
 
-fn key_of(kernel: &Kernel, storage: Storage) -> PipelineKey {
+pub(crate) fn key_of(kernel: &Kernel, storage: Storage) -> PipelineKey {
     (kernel.shader().key(), storage, kernel.constants().iter().map(|(k, v)| (*k, v.to_bits())).collect())
 }
 

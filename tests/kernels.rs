@@ -71,8 +71,9 @@ fn count(shader: &str, since: std::time::Instant) {
     });
 }
 
-/// Printed when a test ends (`--nocapture` shows it): its kernel launches by shader and its
-/// time, so a change to a sweep sees its cost.
+/// Printed when a test ends (`--nocapture` shows it): its kernel launches by shader, its time
+/// and the pipelines compiled so far (a launch whose pipeline an earlier one compiled reuses
+/// it), so a change to a sweep sees its cost.
 struct Cost(std::time::Instant);
 
 impl Cost {
@@ -91,7 +92,11 @@ impl Drop for Cost {
             let list: Vec<String> = m.iter().map(|(s, (c, t))| format!("{s} {c} ({t:.1} s)")).collect();
             format!("{n} kernel launches: {}", list.join(", "))
         });
-        eprintln!("cost: {name}: {:.1} s, {by_shader}", self.0.elapsed().as_secs_f64());
+        let compiled = gated_ssd::kernels::pipelines_compiled();
+        eprintln!(
+            "cost: {name}: {:.1} s, {by_shader} ({compiled} pipelines compiled in this binary so far)",
+            self.0.elapsed().as_secs_f64()
+        );
     }
 }
 
@@ -916,9 +921,6 @@ fn conv2d_vec4_store_random_shapes() {
 #[test]
 fn depthwise_pixel_rule() {
     let _cost = Cost::start();
-    if ["GATED_SSD_DW_RX", "GATED_SSD_DW_RY", "GATED_SSD_DW_SG"].iter().any(|v| std::env::var(v).is_ok()) {
-        return;
-    }
     let sg = KernelProfile::RegisterBlockedSubgroup;
     for wo in 1..=400u32 {
         let Variant::SubgroupBlocked { rm, cn } = sg.depthwise_variant(wo) else {
@@ -960,28 +962,26 @@ fn subgroup_column_rule() {
     assert_eq!(cns, [10, 10, 14, 16, 16, 16, 16, 9, 6]);
     // Only the subgroup family's 1x1 and dense kernels take them; the other families keep
     // `conv_variant` (so does the packed 1x1 kernel: `Selector::pointwise`, checked in select.rs).
-    if ["GATED_SSD_RB", "GATED_SSD_PW_CN", "GATED_SSD_CONV_CN"].iter().all(|v| std::env::var(v).is_err()) {
-        let sg = KernelProfile::RegisterBlockedSubgroup;
-        assert_eq!(sg.pointwise_variant(361, 40), Variant::SubgroupBlocked { rm: 8, cn: 10 });
-        assert_eq!(sg.pointwise_variant(25, 512), Variant::SubgroupBlocked { rm: 4, cn: 16 });
-        assert_eq!(sg.conv_variant(361, 40), Variant::SubgroupBlocked { rm: 8, cn: 8 });
-        // Dense: extra.0.2 (512 channels on 5x5) in 8 blocks of 16, the 36-wide heads of the
-        // 10x10 level in one block of 9.
-        assert_eq!(sg.dense_variant(25, 512), Variant::SubgroupBlocked { rm: 4, cn: 16 });
-        assert_eq!(sg.dense_variant(100, 36), Variant::SubgroupBlocked { rm: 8, cn: 9 });
-        // Maps of at most 16 pixels (extra.1.2 on 3x3, extra.2.2 on 1x1, the 1x1 before it on
-        // 3x3, the last two heads) take 2 pixels per lane.
-        assert_eq!(sg.dense_variant(9, 256), Variant::SubgroupBlocked { rm: 2, cn: 16 });
-        assert_eq!(sg.dense_variant(1, 24), Variant::SubgroupBlocked { rm: 2, cn: 6 });
-        assert_eq!(sg.pointwise_variant(9, 128), Variant::SubgroupBlocked { rm: 2, cn: 16 });
-        assert_eq!(sg.pointwise_variant(17, 128), Variant::SubgroupBlocked { rm: 4, cn: 16 });
-        // The plain family loads its weights per thread: it keeps 4 pixels there.
-        assert_eq!(KernelProfile::RegisterBlocked.conv_variant(9, 256), Variant::RegisterBlocked { rm: 4, cn: 2 });
-        for p in [KernelProfile::Tiled, KernelProfile::RegisterBlocked] {
-            assert_eq!(p.pointwise_variant(361, 160), p.conv_variant(361, 160), "{p:?}");
-            assert_eq!(p.depthwise_variant(10), p.depthwise_variant(150), "{p:?}");
-            assert_eq!(p.dense_variant(100, 24), p.conv_variant(100, 24), "{p:?}");
-        }
+    let sg = KernelProfile::RegisterBlockedSubgroup;
+    assert_eq!(sg.pointwise_variant(361, 40), Variant::SubgroupBlocked { rm: 8, cn: 10 });
+    assert_eq!(sg.pointwise_variant(25, 512), Variant::SubgroupBlocked { rm: 4, cn: 16 });
+    assert_eq!(sg.conv_variant(361, 40), Variant::SubgroupBlocked { rm: 8, cn: 8 });
+    // Dense: extra.0.2 (512 channels on 5x5) in 8 blocks of 16, the 36-wide heads of the
+    // 10x10 level in one block of 9.
+    assert_eq!(sg.dense_variant(25, 512), Variant::SubgroupBlocked { rm: 4, cn: 16 });
+    assert_eq!(sg.dense_variant(100, 36), Variant::SubgroupBlocked { rm: 8, cn: 9 });
+    // Maps of at most 16 pixels (extra.1.2 on 3x3, extra.2.2 on 1x1, the 1x1 before it on
+    // 3x3, the last two heads) take 2 pixels per lane.
+    assert_eq!(sg.dense_variant(9, 256), Variant::SubgroupBlocked { rm: 2, cn: 16 });
+    assert_eq!(sg.dense_variant(1, 24), Variant::SubgroupBlocked { rm: 2, cn: 6 });
+    assert_eq!(sg.pointwise_variant(9, 128), Variant::SubgroupBlocked { rm: 2, cn: 16 });
+    assert_eq!(sg.pointwise_variant(17, 128), Variant::SubgroupBlocked { rm: 4, cn: 16 });
+    // The plain family loads its weights per thread: it keeps 4 pixels there.
+    assert_eq!(KernelProfile::RegisterBlocked.conv_variant(9, 256), Variant::RegisterBlocked { rm: 4, cn: 2 });
+    for p in [KernelProfile::Tiled, KernelProfile::RegisterBlocked] {
+        assert_eq!(p.pointwise_variant(361, 160), p.conv_variant(361, 160), "{p:?}");
+        assert_eq!(p.depthwise_variant(10), p.depthwise_variant(150), "{p:?}");
+        assert_eq!(p.dense_variant(100, 24), p.conv_variant(100, 24), "{p:?}");
     }
 }
 
@@ -1218,11 +1218,7 @@ fn every_real_layer(config: &str, maps: Dtype) {
     let packed = ops.iter().filter(|op| matches!(&op.kernel, Kernel::Pointwise(p) if p.packed)).count();
     let packed_dw = ops.iter().filter(|op| matches!(&op.kernel, Kernel::Depthwise(p) if p.packed)).count();
     let fused = ops.iter().filter(|op| matches!(op.kernel, Kernel::ExpandDepthwise(_))).count();
-    let overridden =
-        [Pointwise::PACKED_ENV, "GATED_SSD_KERNELS", "GATED_SSD_RB", "GATED_SSD_DW_SG", ExpandDepthwise::ENV]
-            .iter()
-            .any(|v| std::env::var(v).is_ok());
-    if maps == Dtype::F16 && subgroups_of_8() && !overridden {
+    if maps == Dtype::F16 && subgroups_of_8() {
         assert!(packed >= 20, "{config}: only {packed} packed 1x1 launches in the f16 plan");
         assert!(packed_dw >= 14, "{config}: only {packed_dw} packed depthwise launches in the f16 plan");
     }
@@ -1230,7 +1226,7 @@ fn every_real_layer(config: &str, maps: Dtype) {
     // and, without SE (Lite0) and with f32 maps, the depthwise + projection of features.1.0 and
     // .2.1 (3x3 stride 1, projections of 16 and 24 channels).
     let dwp = ops.iter().filter(|op| matches!(op.kernel, Kernel::DepthwiseProject(_))).count();
-    if subgroups_of_8() && !overridden {
+    if subgroups_of_8() {
         assert_eq!(fused, 2, "{config}: fused expand + depthwise launches in the subgroup plan");
         let want = if config.contains("lite0") && maps == Dtype::F32 { 2 } else { 0 };
         assert_eq!(dwp, want, "{config} ({maps:?}): fused depthwise + projection launches in the subgroup plan");
@@ -1245,10 +1241,10 @@ fn every_real_layer(config: &str, maps: Dtype) {
     let (scalar, vec4) = (named("conv2d_sg"), named("conv2d_sg_v4"));
     if !config.contains("_c3") {
         assert!(scalar.is_empty(), "{config}: dense layers with scalar stores in the subgroup plan: {scalar:?}");
-    } else if subgroups_of_8() && !overridden {
+    } else if subgroups_of_8() {
         assert!(!scalar.is_empty(), "{config}: the 6-anchor three-class heads should take the scalar stores");
     }
-    if subgroups_of_8() && !overridden {
+    if subgroups_of_8() {
         assert!(vec4.len() >= 4, "{config}: only {vec4:?} dense layers store vec4s in the subgroup plan");
     }
     let mut seen = std::collections::HashSet::new();

@@ -30,7 +30,7 @@ pub use pointwise::Pointwise;
 pub use pool::PoolMean;
 pub use preprocess::Preprocess;
 #[cfg(feature = "testing")]
-pub use runner::{run_kernel, run_kernel_io, run_kernel_typed};
+pub use runner::{pipelines_compiled, run_kernel, run_kernel_io, run_kernel_typed};
 pub use select::{
     family, subgroup_columns, KernelChoice, KernelProfile, Packing, Rule, Selector, Tuning, Variant, BLOCK_COLUMNS,
     BLOCK_ROWS, DW_RX, DW_RY,

@@ -1,12 +1,49 @@
 //! Run one kernel on host data: the path the kernel tests take, through the same pipeline
 //! cache and binding order as the engine.
 
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+
 use wgpu::util::DeviceExt;
 
 use super::{Kernel, Storage};
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
-use crate::pipelines::{bind_whole_buffers, PipelineCache};
+use crate::pipelines::{bind_whole_buffers, Compiled, PipelineCache, PipelineKey};
+
+/// The pipelines the harness compiled, by device and pipeline key: a launch with the same
+/// shader, storage and override constants as an earlier one on the same device reuses its
+/// pipeline (a test binary checks many kernels whose constants coincide, and on a CPU adapter
+/// each compile is the main cost). The lock is held only for the lookup and the insert, so
+/// tests on several threads still compile in parallel.
+static COMPILED: Mutex<Option<HashMap<Key, Arc<Compiled>>>> = Mutex::new(None);
+/// Pipelines compiled by the harness in this process (see [`pipelines_compiled`]).
+static COMPILES: AtomicUsize = AtomicUsize::new(0);
+
+/// How many pipelines the harness has compiled in this process (launches that found theirs
+/// already compiled are not counted).
+pub fn pipelines_compiled() -> usize {
+    COMPILES.load(Ordering::Relaxed)
+}
+
+type Key = (wgpu::Device, PipelineKey);
+
+/// The pipeline of `key`, and whether it was compiled now (then it is remembered by
+/// [`remember`] once its error scope came back clean, so a pipeline that failed validation
+/// is compiled again, and fails again, on every launch).
+fn pipeline(key: &Key, kernel: &Kernel, storage: Storage) -> Result<(Arc<Compiled>, bool)> {
+    let cached = COMPILED.lock().unwrap_or_else(|e| e.into_inner()).get_or_insert_with(HashMap::new).get(key).cloned();
+    if let Some(p) = cached {
+        return Ok((p, false));
+    }
+    COMPILES.fetch_add(1, Ordering::Relaxed);
+    Ok((PipelineCache::default().get(&key.0, kernel, storage)?, true))
+}
+
+fn remember(key: Key, compiled: Arc<Compiled>) {
+    COMPILED.lock().unwrap_or_else(|e| e.into_inner()).get_or_insert_with(HashMap::new).insert(key, compiled);
+}
 
 /// Run `kernel` once over `slots` frame slots. `inputs` are the bytes of each read-only binding
 /// in binding order; the output binding (the last) is `out_bytes` long, zero-initialised, and
@@ -54,9 +91,9 @@ fn run_io(ctx: &GpuContext, kernel: &Kernel, storage: Storage, data: &[&[u8]], s
     }
     let device = &ctx.device;
     let padded = |n: usize| (n.max(16).div_ceil(4) * 4) as u64;
-    let reads = ctx.scoped("run_kernel", || {
-        let mut cache = PipelineCache::default();
-        let compiled = cache.get(device, kernel, storage)?;
+    let key = (device.clone(), crate::pipelines::key_of(kernel, storage));
+    let (reads, compiled) = ctx.scoped("run_kernel", || {
+        let (compiled, new) = pipeline(&key, kernel, storage)?;
         // Zero-length bindings are not allowed; pad every buffer to at least 16 bytes.
         let bufs: Vec<wgpu::Buffer> = data
             .iter()
@@ -89,8 +126,11 @@ fn run_io(ctx: &GpuContext, kernel: &Kernel, storage: Storage, data: &[&[u8]], s
             reads.push((read, size, data[i].len()));
         }
         ctx.queue.submit([enc.finish()]);
-        Ok::<_, Error>(reads)
+        Ok::<_, Error>((reads, new.then_some(compiled)))
     })??;
+    if let Some(compiled) = compiled {
+        remember(key, compiled);
+    }
     reads
         .iter()
         .map(|(read, size, len)| {
