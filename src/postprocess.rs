@@ -105,68 +105,16 @@ pub fn detections(
     let n = anchors.len();
     scratch.boxes.clear();
     scratch.boxes.extend((0..n).map(|a| decode(&loc[4 * a..4 * a + 4], &anchors[a], size)));
-    scratch.probs.clear();
-    scratch.probs.resize(n * c, 0.0);
-    for a in 0..n {
-        let row = &conf[a * c..(a + 1) * c];
-        let m = row.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
-        let out = &mut scratch.probs[a * c..(a + 1) * c];
-        let mut sum = 0.0f32;
-        for (o, &v) in out.iter_mut().zip(row) {
-            *o = (v - m).exp();
-            sum += *o;
-        }
-        for o in out.iter_mut() {
-            *o /= sum;
-        }
-    }
-    // Per class: candidates above the threshold, top-k by score. cand: (score, anchor, class)
-    // in torchvision's concatenation order (class by class, each by descending score).
-    scratch.cand.clear();
-    for label in 1..c {
-        let first = scratch.cand.len();
-        scratch.cand.extend((0..n).filter_map(|a| {
-            let s = scratch.probs[a * c + label];
-            (s > opts.score_threshold).then_some((s, a, label))
-        }));
-        let class = &mut scratch.cand[first..];
-        class.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
-        scratch.cand.truncate(first + opts.topk_candidates.min(scratch.cand.len() - first));
-    }
-    // batched_nms never suppresses across classes. Like torchvision on the CPU, small sets
-    // (<= 4000 coordinates) use the coordinate trick (boxes shifted apart by class, one NMS;
-    // the shift changes IoU rounding, so it is reproduced), larger ones one NMS per class.
-    let cand = &scratch.cand;
-    let mut kept: Vec<usize> = Vec::new();
-    if cand.len() * 4 <= 4000 {
-        let max_coord = cand.iter().flat_map(|x| scratch.boxes[x.1]).fold(f32::NEG_INFINITY, f32::max);
-        scratch.shifted.clear();
-        scratch.shifted.extend(cand.iter().map(|x| {
-            let off = x.2 as f32 * (max_coord + 1.0);
-            let b = scratch.boxes[x.1];
-            [b[0] + off, b[1] + off, b[2] + off, b[3] + off]
-        }));
-        let mut order: Vec<usize> = (0..cand.len()).collect();
-        order.sort_by(|&i, &j| cand[j].0.total_cmp(&cand[i].0)); // stable: ties keep order
-        kept.extend(nms(&scratch.shifted, &order, opts.nms_iou).into_iter().map(|p| order[p]));
-    } else {
-        let mut first = 0;
-        while first < cand.len() {
-            let label = cand[first].2;
-            let end = first + cand[first..].iter().take_while(|x| x.2 == label).count();
-            let order: Vec<usize> = cand[first..end].iter().map(|x| x.1).collect();
-            kept.extend(nms(&scratch.boxes, &order, opts.nms_iou).into_iter().map(|p| first + p));
-            first = end;
-        }
-        kept.sort_by(|&i, &j| cand[j].0.total_cmp(&cand[i].0));
-    }
+    softmax_rows(&conf[..n * c], c, &mut scratch.probs);
+    candidates(&scratch.probs, c, opts, &mut scratch.cand);
+    let mut kept = batched_nms(&scratch.cand, &scratch.boxes, opts.nms_iou, &mut scratch.shifted);
     kept.truncate(opts.max_detections);
     // resize_boxes: ratios original / resized, in float32.
     let rw = image_size.0 as f32 / size;
     let rh = image_size.1 as f32 / size;
     kept.iter()
         .map(|&i| {
-            let (score, a, label) = cand[i];
+            let (score, a, label) = scratch.cand[i];
             let b = scratch.boxes[a];
             Detection {
                 bbox: [b[0] * rw, b[1] * rh, b[2] * rw, b[3] * rh],
@@ -176,6 +124,72 @@ pub fn detections(
             }
         })
         .collect()
+}
+
+/// Softmax of each row of `c` logits in `conf`, into `probs` (same layout).
+fn softmax_rows(conf: &[f32], c: usize, probs: &mut Vec<f32>) {
+    probs.clear();
+    probs.resize(conf.len(), 0.0);
+    for (row, out) in conf.chunks_exact(c).zip(probs.chunks_exact_mut(c)) {
+        let m = row.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+        let mut sum = 0.0f32;
+        for (o, &v) in out.iter_mut().zip(row) {
+            *o = (v - m).exp();
+            sum += *o;
+        }
+        for o in out.iter_mut() {
+            *o /= sum;
+        }
+    }
+}
+
+/// Per class (background excluded): candidates above the threshold, top-k by score, as
+/// (score, anchor, class) in torchvision's concatenation order (class by class, each by
+/// descending score).
+fn candidates(probs: &[f32], c: usize, opts: &PostprocessOptions, cand: &mut Vec<(f32, usize, usize)>) {
+    let n = probs.len() / c;
+    cand.clear();
+    for label in 1..c {
+        let first = cand.len();
+        cand.extend((0..n).filter_map(|a| {
+            let s = probs[a * c + label];
+            (s > opts.score_threshold).then_some((s, a, label))
+        }));
+        let class = &mut cand[first..];
+        class.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
+        cand.truncate(first + opts.topk_candidates.min(cand.len() - first));
+    }
+}
+
+/// torchvision's batched_nms over `cand`: the indices into `cand` it keeps, by descending
+/// score. It never suppresses across classes. Like torchvision on the CPU, small sets
+/// (<= 4000 coordinates) use the coordinate trick (boxes shifted apart by class, one NMS; the
+/// shift changes IoU rounding, so it is reproduced), larger ones one NMS per class.
+fn batched_nms(cand: &[(f32, usize, usize)], boxes: &[[f32; 4]], iou: f32, shifted: &mut Vec<[f32; 4]>) -> Vec<usize> {
+    let mut kept: Vec<usize> = Vec::new();
+    if cand.len() * 4 <= 4000 {
+        let max_coord = cand.iter().flat_map(|x| boxes[x.1]).fold(f32::NEG_INFINITY, f32::max);
+        shifted.clear();
+        shifted.extend(cand.iter().map(|x| {
+            let off = x.2 as f32 * (max_coord + 1.0);
+            let b = boxes[x.1];
+            [b[0] + off, b[1] + off, b[2] + off, b[3] + off]
+        }));
+        let mut order: Vec<usize> = (0..cand.len()).collect();
+        order.sort_by(|&i, &j| cand[j].0.total_cmp(&cand[i].0)); // stable: ties keep order
+        kept.extend(nms(shifted, &order, iou).into_iter().map(|p| order[p]));
+    } else {
+        let mut first = 0;
+        while first < cand.len() {
+            let label = cand[first].2;
+            let end = first + cand[first..].iter().take_while(|x| x.2 == label).count();
+            let order: Vec<usize> = cand[first..end].iter().map(|x| x.1).collect();
+            kept.extend(nms(boxes, &order, iou).into_iter().map(|p| first + p));
+            first = end;
+        }
+        kept.sort_by(|&i, &j| cand[j].0.total_cmp(&cand[i].0));
+    }
+    kept
 }
 
 #[cfg(test)]
