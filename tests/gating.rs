@@ -5,8 +5,28 @@
 
 mod common;
 
+use std::sync::{Mutex, OnceLock};
+
 use common::{ctx, Golden};
-use gated_ssd::{Detector, DetectorOptions, GateMode};
+use gated_ssd::{BatchReport, Detector, DetectorOptions, GateMode};
+
+/// Run `images` through the binary's one B0 detector (max batch 4) set to `mode`, the GPU-driven
+/// gate or not, and threshold `thr`. Gate mode, gate path and threshold are run-time settings
+/// (the plan is the same for all), so one detector serves every test here: its pipelines are
+/// built once, and each run sees the settings left by others' runs replaced.
+fn run(images: &[image::DynamicImage], mode: GateMode, gpu_gate: bool, thr: f32) -> BatchReport {
+    static DET: OnceLock<Mutex<Detector>> = OnceLock::new();
+    let det = DET.get_or_init(|| {
+        let opts = DetectorOptions { max_batch: 4, ..Default::default() };
+        let det = Detector::from_bytes(ctx(), common::synth_weights("efficientnet_b0"), "synth", opts);
+        Mutex::new(det.expect("loads"))
+    });
+    let mut det = det.lock().unwrap_or_else(|e| e.into_inner());
+    det.set_gate_mode(mode);
+    det.set_gpu_gate(gpu_gate);
+    det.set_gate_threshold(thr).expect("a threshold in [0, 1]");
+    det.run(images, true).unwrap_or_else(|e| panic!("{mode:?} run (gpu gate {gpu_gate}, threshold {thr}): {e}"))
+}
 
 #[test]
 fn only_frames_above_threshold_are_dispatched_and_match_ungated() {
@@ -15,11 +35,7 @@ fn only_frames_above_threshold_are_dispatched_and_match_ungated() {
     // Repeat so the batch is longer than max_batch (split into batches) and dispatched frames
     // are not a prefix.
     images.extend(images.clone());
-    let det = |mode, thr| {
-        let opts = DetectorOptions { gate: mode, gate_threshold: Some(thr), max_batch: 4, ..Default::default() };
-        Detector::from_bytes(ctx(), common::synth_weights("efficientnet_b0"), "synth", opts).expect("loads")
-    };
-    let ungated = det(GateMode::Ungated, 0.5).run(&images, true).expect("ungated run");
+    let ungated = run(&images, GateMode::Ungated, false, 0.5);
     let probs: Vec<f32> = ungated.frames.iter().map(|f| f.as_ref().unwrap().gate_prob.unwrap()).collect();
     let mut sorted = probs.clone();
     sorted.sort_by(f32::total_cmp);
@@ -32,7 +48,7 @@ fn only_frames_above_threshold_are_dispatched_and_match_ungated() {
     let expected: Vec<usize> = (0..probs.len()).filter(|&i| probs[i] > thr).collect();
     assert!(!expected.is_empty() && expected.len() < probs.len());
 
-    let gated = det(GateMode::Gated, thr).run(&images, true).expect("gated run");
+    let gated = run(&images, GateMode::Gated, false, thr);
     let dispatched: Vec<usize> = gated.raw.iter().map(|r| r.frame).collect();
     assert_eq!(dispatched, expected, "dispatched frames (threshold {thr}, probs {probs:?})");
     assert_eq!(gated.timing.dispatched, expected.len());
@@ -52,7 +68,7 @@ fn only_frames_above_threshold_are_dispatched_and_match_ungated() {
         assert!(r.loc == u.loc && r.conf == u.conf, "frame {}: head outputs differ from the ungated run", r.frame);
     }
 
-    let off = det(GateMode::Off, 0.5).run(&images, true).expect("default-SSD run");
+    let off = run(&images, GateMode::Off, false, 0.5);
     assert_eq!(off.raw.len(), images.len());
     for (r, u) in off.raw.iter().zip(&ungated.raw) {
         assert!(r.loc == u.loc && r.conf == u.conf, "frame {}: default SSD differs from ungated", r.frame);
@@ -60,7 +76,7 @@ fn only_frames_above_threshold_are_dispatched_and_match_ungated() {
     assert!(off.frames.iter().all(|f| f.as_ref().unwrap().gate_prob.is_none()));
 
     // Nothing above the threshold: no frame dispatched, nothing computed past the gate.
-    let none = det(GateMode::Gated, 1.0).run(&images, true).expect("all-skipped run");
+    let none = run(&images, GateMode::Gated, false, 1.0);
     assert!(none.raw.is_empty() && none.frames.iter().all(|f| !f.as_ref().unwrap().dispatched));
 }
 
@@ -71,15 +87,11 @@ fn gpu_driven_gate_matches_host_readback() {
     let golden = Golden::open("efficientnet_b0");
     let mut images: Vec<_> = golden.images().iter().map(|p| common::load_image(p)).collect();
     images.extend(images.clone());
-    let det = |gpu_gate, thr| {
-        let opts = DetectorOptions { gate_threshold: Some(thr), gpu_gate, max_batch: 4, ..Default::default() };
-        Detector::from_bytes(ctx(), common::synth_weights("efficientnet_b0"), "synth", opts).expect("loads")
-    };
     // 0.45 splits the fixture images (gate probabilities 0.35 .. 0.46); 1.0 dispatches none,
     // 0.0 all.
     for thr in [0.45f32, 1.0, 0.0] {
-        let host = det(false, thr).run(&images, true).expect("host path");
-        let gpu = det(true, thr).run(&images, true).expect("gpu path");
+        let host = run(&images, GateMode::Gated, false, thr);
+        let gpu = run(&images, GateMode::Gated, true, thr);
         let frames = |r: &gated_ssd::BatchReport| r.raw.iter().map(|x| x.frame).collect::<Vec<_>>();
         assert_eq!(frames(&gpu), frames(&host), "threshold {thr}: dispatched frames");
         for (a, b) in gpu.raw.iter().zip(&host.raw) {
