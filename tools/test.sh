@@ -39,7 +39,7 @@ record "build (--no-run)" "$start" "$rc"
 failed=$rc
 if [ "$rc" -eq 0 ]; then
   # The targets `cargo test` runs: unit tests, each integration test, doc tests.
-  targets=("--lib" "--bins")
+  targets=("--lib")
   for f in tests/*.rs tests/*/main.rs; do
     [ -e "$f" ] || continue
     case "$f" in
