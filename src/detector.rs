@@ -138,6 +138,10 @@ pub struct RunOptions<'a> {
     /// instead of what the gate decides. The gate still runs and is reported; for benchmarks
     /// on synthetic inputs.
     pub force_dispatch: Option<&'a [bool]>,
+    /// With [`GateMode::Gated`]: dispatch these frames (one flag per input image) in addition
+    /// to what the gate (or `force_dispatch`) decides, on the host and the GPU-driven gate
+    /// alike (per-camera memory: [`crate::Cameras`]).
+    pub also_dispatch: Option<&'a [bool]>,
 }
 
 /// Everything one call produced.
@@ -352,17 +356,15 @@ impl Detector {
 
     /// Like [`Detector::detect`], with timing and optionally the raw head outputs.
     pub fn run<I: FrameSource>(&self, images: &[I], keep_raw: bool) -> Result<BatchReport> {
-        self.run_with(images, &RunOptions { keep_raw, force_dispatch: None })
+        self.run_with(images, &RunOptions { keep_raw, ..Default::default() })
     }
 
     /// [`Detector::run`] with every knob: raw outputs, and a forced gate decision.
     pub fn run_with<I: FrameSource>(&self, images: &[I], ro: &RunOptions) -> Result<BatchReport> {
-        if let Some(f) = ro.force_dispatch {
-            if f.len() != images.len() {
-                return Err(Error::InvalidOption {
-                    option: "force_dispatch",
-                    reason: format!("{} decisions for {} images", f.len(), images.len()),
-                });
+        for (option, flags) in [("force_dispatch", ro.force_dispatch), ("also_dispatch", ro.also_dispatch)] {
+            if let Some(f) = flags.filter(|f| f.len() != images.len()) {
+                let reason = format!("{} decisions for {} images", f.len(), images.len());
+                return Err(Error::InvalidOption { option, reason });
             }
         }
         let t0 = Instant::now();
@@ -387,8 +389,14 @@ impl Detector {
             .map_err(|_| Error::Gpu { context: "detector".into(), message: "a previous call panicked".into() })?;
         for chunk in valid.chunks(self.stats.max_batch as usize) {
             let srcs: Vec<&dyn FrameSource> = chunk.iter().map(|&i| &images[i] as &dyn FrameSource).collect();
-            let force: Option<Vec<bool>> = ro.force_dispatch.map(|f| chunk.iter().map(|&i| f[i]).collect());
-            let out = self.run_chunk(&mut rt, &srcs, ro.keep_raw, force.as_deref(), &mut timing)?;
+            // Slots (ascending) of the frames forced through, and of those added to the gate's.
+            let also_at = |i: usize| ro.also_dispatch.is_some_and(|a| a[i]);
+            let slots = |keep: &dyn Fn(usize) -> bool| -> Vec<u32> {
+                chunk.iter().enumerate().filter(|(_, &i)| keep(i)).map(|(s, _)| s as u32).collect()
+            };
+            let also = slots(&also_at);
+            let force = ro.force_dispatch.map(|f| slots(&|i| f[i] || also_at(i)));
+            let out = self.run_chunk(&mut rt, &srcs, ro.keep_raw, (force.as_deref(), &also), &mut timing)?;
             for (j, (frame, r)) in out.into_iter().enumerate() {
                 frames[chunk[j]] = Some(Ok(frame));
                 if let Some((loc, conf)) = r {
@@ -408,7 +416,7 @@ impl Detector {
         rt: &mut Runtime,
         imgs: &[&dyn FrameSource],
         keep_raw: bool,
-        force: Option<&[bool]>,
+        (forced, also): (Option<&[u32]>, &[u32]),
         timing: &mut Timing,
     ) -> Result<Vec<FrameOut>> {
         let t = Instant::now();
@@ -422,15 +430,14 @@ impl Detector {
         rt.plan.write_inputs(&self.ctx, &rt.pixels[..n as usize * px_stride], &rt.lambdas[..n as usize * lam_stride]);
         timing.prepare_ms += ms(t);
         timing.batches += 1;
-        let forced: Option<Vec<u32>> = force.map(|f| (0..n).filter(|&i| f[i as usize]).collect());
-        let dispatch = match (self.opts.gate, forced.as_deref()) {
+        let dispatch = match (self.opts.gate, forced) {
             (GateMode::Gated, Some(frames)) => Dispatch::Listed(frames),
             (GateMode::Gated, None) if self.opts.gpu_gate => Dispatch::GpuGate(self.threshold),
             (GateMode::Gated, None) => Dispatch::HostGate(self.threshold),
             (GateMode::Ungated | GateMode::Off, _) => Dispatch::All,
         };
-        let schedule =
-            Schedule { frames: n, gate: self.opts.gate != GateMode::Off, dispatch, profile: self.opts.profile };
+        let gate = self.opts.gate != GateMode::Off;
+        let schedule = Schedule { frames: n, gate, dispatch, also, profile: self.opts.profile };
         rt.plan.run(&self.ctx, &schedule, &mut rt.out)?;
         let out = &rt.out;
         timing.backbone_gate_ms += out.phases.backbone_gate_ms;

@@ -59,6 +59,14 @@ pub enum Error {
     #[error("image {path}: {reason}")]
     ImageFile { path: PathBuf, reason: String },
 
+    /// A frame tagged with a camera a [`crate::Cameras`] does not have.
+    #[error("camera {camera} is unknown (cameras are 0..{cameras})")]
+    UnknownCamera { camera: usize, cameras: usize },
+
+    /// A camera given two frames in one [`crate::Cameras::step`].
+    #[error("camera {camera} has two frames in one step (one frame per camera and step)")]
+    DuplicateCamera { camera: usize },
+
     #[error("invalid option {option}: {reason}")]
     InvalidOption { option: &'static str, reason: String },
 

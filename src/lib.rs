@@ -20,11 +20,12 @@
 //! Where to look: `arch.rs` (the network's shape), `model/` (weights -> kernel launches),
 //! `kernels/select.rs` (which kernel and block each launch gets, and why), `plan.rs` (buffers,
 //! bind groups, passes; it runs a schedule), `kernels/` + `shaders/` (one file per kernel),
-//! `detector.rs` (the batch flow and the gate), `postprocess.rs` (decode + NMS), `env.rs`
+//! `detector.rs` (the batch flow and the gate), `cameras.rs` (per-camera memory over time), `postprocess.rs` (decode + NMS), `env.rs`
 //! (every environment variable, read once).
 
 pub mod anchors;
 pub mod arch;
+mod cameras;
 mod detector;
 pub mod draw;
 pub mod env;
@@ -42,6 +43,7 @@ pub mod preprocess;
 mod readback;
 pub mod weights;
 
+pub use cameras::{CameraFrame, CameraPolicy, CameraState, Cameras, Outcome, Reason, StepReport};
 pub use detector::{BatchReport, Detector, DetectorOptions, Frame, GateMode, RawHeads, RunOptions, Timing, F16_ENV};
 pub use error::{Error, Result, WeightsProblem};
 pub use gpu::{AdapterReport, GpuContext, GpuOptions, ENV_ADAPTER, ENV_BACKEND};

@@ -67,6 +67,9 @@ pub(crate) struct Schedule<'a> {
     /// Run the gate and read its logits back.
     pub gate: bool,
     pub dispatch: Dispatch<'a>,
+    /// With [`Dispatch::HostGate`] / [`Dispatch::GpuGate`]: slots dispatched whatever the gate
+    /// says (ascending), added to the frames it keeps.
+    pub also: &'a [u32],
     /// Time each stage with timestamp queries (where the adapter has them).
     pub profile: bool,
 }
@@ -385,7 +388,8 @@ impl GpuGate {
             usage: wgpu::BufferUsages::STORAGE,
         });
         let read = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
-        let params = buffer(device, "gate.params", 8, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST);
+        // Threshold bits, N, then one force flag per slot.
+        let params = buffer(device, "gate.params", 4 * (2 + mb), wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST);
         let info =
             buffer(device, "gate.info", 4 * (1 + mb), wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC);
         let info_read = buffer(device, "gate.info.read", 4 * (1 + mb), read);
@@ -512,7 +516,7 @@ impl Plan {
             if let Dispatch::GpuGate(threshold) = s.dispatch {
                 // The GPU decides and compacts; extras and heads launch indirectly over the K
                 // dispatched frames in the same submission: no round trip in the middle.
-                self.encode_gate_compaction(ctx, &mut enc, n, threshold);
+                self.encode_gate_compaction(ctx, &mut enc, (n, threshold), s.also);
                 self.encode(&mut enc, &[(Stage::Heads, Launch::Indirect)], profile);
             }
             if s.gate {
@@ -555,7 +559,9 @@ impl Plan {
         let t = Instant::now();
         let keep: Vec<u32> = match s.dispatch {
             Dispatch::Listed(frames) => frames.to_vec(),
-            Dispatch::HostGate(threshold) => (0..s.frames).filter(|&i| out.gate_prob(i as usize) > threshold).collect(),
+            Dispatch::HostGate(threshold) => {
+                (0..s.frames).filter(|&i| out.gate_prob(i as usize) > threshold || s.also.contains(&i)).collect()
+            }
             // Decided with the first submission.
             Dispatch::All | Dispatch::GpuGate(_) => out.dispatched.clone(),
         };
@@ -640,10 +646,22 @@ impl Plan {
     }
 
     /// The GPU-driven gate for `n` frames: compact the dispatched frames, write the indirect
-    /// arguments of every extras/heads launch, and copy the compacted list for the host.
-    fn encode_gate_compaction(&self, ctx: &GpuContext, enc: &mut wgpu::CommandEncoder, n: u32, threshold: f32) {
+    /// arguments of every extras/heads launch, and copy the compacted list for the host. The
+    /// slots in `also` are kept whatever their probability.
+    fn encode_gate_compaction(
+        &self,
+        ctx: &GpuContext,
+        enc: &mut wgpu::CommandEncoder,
+        (n, threshold): (u32, f32),
+        also: &[u32],
+    ) {
         let g = &self.gpu_gate;
-        ctx.queue.write_buffer(&g.params, 0, bytemuck::cast_slice(&[threshold.to_bits(), n]));
+        let mut params = vec![0u32; 2 + n as usize];
+        params[..2].copy_from_slice(&[threshold.to_bits(), n]);
+        for &i in also.iter().filter(|&&i| i < n) {
+            params[2 + i as usize] = 1;
+        }
+        ctx.queue.write_buffer(&g.params, 0, bytemuck::cast_slice(&params));
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("gate compaction"),

@@ -19,7 +19,7 @@
 use std::path::{Path, PathBuf};
 
 use gated_ssd::draw::{draw_text, fill, frame_rect, text_width, FontRef, Fonts};
-use gated_ssd::{Detection, Detector, DetectorOptions, Frame, GateMode, GpuContext, Timing};
+use gated_ssd::{CameraPolicy, Cameras, Detection, Detector, DetectorOptions, Frame, GateMode, GpuContext, Reason, Timing};
 use image::{Rgb, RgbImage};
 use serde_json::json;
 
@@ -51,7 +51,11 @@ cargo run --release --example six_cam -- [OPTIONS] [IMAGE x6]
                        the executable or in ../share/gated-ssd/)
   --frames DIR         the six image files of DIR, sorted by name
   --sequence DIR       synchronized frames DIR/cam0/ ... DIR/cam5/ (same count in each,
-                       sorted by name), one batch per step: OUT/step0000/cam0.png ...
+                       sorted by name), one batch per step: OUT/step0000/cam0.png ...;
+                       per-camera memory (gated_ssd::Cameras, default policy): a camera
+                       stays dispatched a few frames after a person, and is never
+                       skipped more than max_skip frames in a row
+  --no-memory          with --sequence: judge every frame alone (the paper's gate)
   --out DIR            output folder (default out/six_cam)
   --weights FILE       safetensors weights (default: GATED_SSD_WEIGHTS, else
                        person.safetensors beside the executable or in
@@ -107,6 +111,8 @@ struct Options {
     weights: Option<PathBuf>,
     gate_threshold: Option<f32>,
     no_gate: bool,
+    /// `--sequence` without per-camera memory (every frame judged alone).
+    no_memory: bool,
     score: Option<f32>,
     max_detections: Option<usize>,
     runs: usize,
@@ -121,6 +127,7 @@ fn parse(argv: &[String]) -> Result<Option<Options>, Failure> {
         weights: None,
         gate_threshold: None,
         no_gate: false,
+        no_memory: false,
         score: None,
         max_detections: None,
         runs: DEFAULT_RUNS,
@@ -149,6 +156,7 @@ fn parse(argv: &[String]) -> Result<Option<Options>, Failure> {
         match name {
             "help" => return Ok(None),
             "no-gate" => o.no_gate = true,
+            "no-memory" => o.no_memory = true,
             "frames" => o.frames = Some(value()?.into()),
             "sequence" => o.sequence = Some(value()?.into()),
             "out" => o.out = value()?.into(),
@@ -159,8 +167,8 @@ fn parse(argv: &[String]) -> Result<Option<Options>, Failure> {
             "max-detections" => o.max_detections = Some(count(name, &value()?)?),
             _ => return Err(usage(format!("usage: unknown option --{name}"))),
         }
-        if inline.is_some() && name == "no-gate" {
-            return Err(usage("usage: --no-gate takes no value"));
+        if inline.is_some() && (name == "no-gate" || name == "no-memory") {
+            return Err(usage(format!("usage: --{name} takes no value")));
         }
     }
     let sources = [!o.images.is_empty(), o.frames.is_some(), o.sequence.is_some()];
@@ -309,6 +317,9 @@ struct Setup {
     score: f32,
     weights: PathBuf,
     fonts: Fonts,
+    /// `--sequence`: the memory policy, and each camera's reason in the current step.
+    policy: CameraPolicy,
+    reasons: Vec<Reason>,
 }
 
 /// Run the demo with command-line arguments (without the program name). Returns the output
@@ -396,6 +407,8 @@ pub fn run(argv: &[String]) -> Result<PathBuf, Failure> {
         adapter_short,
         weights: weights.clone(),
         fonts: Fonts::load(),
+        policy: if o.no_memory { CameraPolicy::off() } else { CameraPolicy::default() },
+        reasons: Vec::new(),
     };
     std::fs::create_dir_all(&o.out).map_err(|e| usage(format!("--out {}: {e}", o.out.display())))?;
 
@@ -453,17 +466,21 @@ fn run_sequence(
     let mut step_ms = Vec::with_capacity(n);
     let mut dispatched = [0usize; 6];
     let mut drawn = [0usize; 6];
-    let mut first = Some(first);
+    let mut first = Some(first.0);
+    let mut reasons = [[0usize; 4]; 6];
+    let mut cams = Cameras::new(&s.det, 6, s.policy.clone()).map_err(|e| usage(e.to_string()))?;
     let bar = progress_bar(n as u64);
     for (k, paths) in steps.iter().enumerate() {
-        let (imgs, (frames, timing)) = match first.take() {
+        let imgs = match first.take() {
             Some(f) => f,
-            None => {
-                let imgs: Vec<RgbImage> = paths.iter().map(|p| decode(p)).collect::<Result<_, _>>()?;
-                let r = detect(s, &imgs)?;
-                (imgs, r)
-            }
+            None => paths.iter().map(|p| decode(p)).collect::<Result<_, _>>()?,
         };
+        let (frames, timing) = step(&mut cams, &imgs)?;
+        s.reasons = frames.iter().map(|f| f.reason).collect();
+        let frames: Vec<Frame> = frames.into_iter().map(|f| f.frame).collect();
+        for (c, r) in s.reasons.iter().enumerate() {
+            reasons[c][REASONS.iter().position(|x| x == r).unwrap_or(3)] += 1;
+        }
         let dir = out.join(format!("step{k:04}"));
         std::fs::create_dir_all(&dir).map_err(|e| usage(format!("{}: {e}", dir.display())))?;
         write_outputs(s, paths, &imgs, &frames, &timing, None, &dir, Some((k, n)))?;
@@ -487,9 +504,12 @@ fn run_sequence(
     bar.finish_and_clear();
     println!("adapter: {}", s.adapter);
     println!("{n} steps of 6 frames, {}; detections drawn at score > {:.2}", gate_words(s), s.score);
-    println!("{:<18} {:>12} {:>12}", "camera", "dispatched", "detections");
+    println!("memory: {}", memory_words(&s.policy));
+    println!("{:<18} {:>12} {:>12}   gate / hold / watchdog / skipped", "camera", "dispatched", "detections");
     for (c, (name, _)) in CAMERAS.iter().enumerate() {
-        println!("{:<18} {:>5} of {:<4} {:>12}", format!("cam{c} {name}"), dispatched[c], n, drawn[c]);
+        let [g, h, w, k] = reasons[c];
+        let cam = format!("cam{c} {name}");
+        println!("{cam:<18} {:>5} of {:<4} {:>12}   {g} / {h} / {w} / {k}", dispatched[c], n, drawn[c]);
     }
     println!("time per step (the whole batch, host wall clock): median {:.1} ms", median(&step_ms));
     println!(
@@ -498,6 +518,29 @@ fn run_sequence(
         n - 1
     );
     Ok(())
+}
+
+const REASONS: [Reason; 4] = [Reason::Gate, Reason::Hold, Reason::Watchdog, Reason::Skipped];
+
+/// One `--sequence` step of the six cameras through the per-camera memory.
+fn step(cams: &mut Cameras, imgs: &[RgbImage]) -> Result<(Vec<gated_ssd::CameraFrame>, Timing), Failure> {
+    let fail = |e: gated_ssd::Error| usage(format!("running the detector: {e}"));
+    let r = cams.step(&[0, 1, 2, 3, 4, 5], imgs).map_err(fail)?;
+    let frames = r.frames.into_iter().collect::<Result<Vec<_>, _>>().map_err(fail)?;
+    Ok((frames, r.timing))
+}
+
+fn memory_words(p: &CameraPolicy) -> String {
+    match p.max_skip {
+        None if p.hold == 0 => "off (--no-memory): every frame judged alone".into(),
+        m => format!(
+            "hold {} frames after a detection >= {:.2} or p(person) > {:.2}; watchdog after {} skipped",
+            p.hold,
+            p.hold_score,
+            p.hold_gate,
+            m.map_or("-".into(), |m| m.to_string())
+        ),
+    }
 }
 
 /// A bar over the `--sequence` steps on stderr, hidden when stderr is not a terminal (logs and
@@ -592,7 +635,12 @@ fn gate_words(s: &Setup) -> String {
     }
 }
 
-fn decision(s: &Setup, f: &Frame) -> &'static str {
+fn decision(s: &Setup, c: usize, f: &Frame) -> &'static str {
+    match s.reasons.get(c) {
+        Some(Reason::Hold) => return "dispatched (hold)",
+        Some(Reason::Watchdog) => return "dispatched (watchdog)",
+        _ => {}
+    }
     match (s.mode, f.dispatched) {
         (GateMode::Gated, true) => "dispatched",
         (GateMode::Gated, false) => "skipped by gate",
@@ -635,7 +683,7 @@ fn print_table(s: &Setup, paths: &[PathBuf], frames: &[Frame]) {
             format!("cam{c} {}", CAMERAS[c].0),
             format!("{name} {}x{}", f.width, f.height),
             p,
-            decision(s, f),
+            decision(s, c, f),
             if f.dispatched { count_words(&f.detections) } else { "-".into() }
         );
     }
@@ -711,7 +759,7 @@ fn write_outputs(
             "height": f.height,
             "gate_prob": f.gate_prob,
             "dispatched": f.dispatched,
-            "decision": decision(s, f),
+            "decision": decision(s, c, f),
             "banner_height": drawn.banner_height,
             "line_width": style.line,
             "detections": f.detections.iter().zip(&drawn.rects).map(|(d, r)| json!({
@@ -785,7 +833,7 @@ fn banner_lines(s: &Setup, c: usize, f: &Frame, step: Option<(usize, usize)>) ->
     };
     BannerLines {
         title: format!("cam{c} {}   {p}", CAMERAS[c].0),
-        status: decision(s, f).to_string(),
+        status: decision(s, c, f).to_string(),
         status_color,
         detail,
     }

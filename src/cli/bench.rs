@@ -362,7 +362,7 @@ fn run_case(
         det.set_gate_mode(GateMode::Off);
         let d = det.run(&batch, false).map_err(|e| e.to_string())?;
         det.set_gate_mode(GateMode::Gated);
-        let ro = RunOptions { keep_raw: false, force_dispatch: forced.then_some(flags.as_slice()) };
+        let ro = RunOptions { force_dispatch: forced.then_some(flags.as_slice()), ..Default::default() };
         let g = det.run_with(&batch, &ro).map_err(|e| e.to_string())?;
         if g.timing.dispatched != k as usize {
             return Err(format!("case k={k}, batch {b}: the gate dispatched {} frames", g.timing.dispatched));

@@ -23,7 +23,7 @@ pub const FALLBACK_SCORE: f32 = 0.01;
 #[command(after_help = EXIT_STATUS)]
 pub struct DetectArgs {
     /// Image files (PNG, JPEG, ...).
-    #[arg(value_name = "IMAGE", required = true)]
+    #[arg(value_name = "IMAGE", required_unless_present = "sequence")]
     pub images: Vec<PathBuf>,
     /// safetensors weights (default: found as `gated-ssd --help` describes)
     #[arg(long, value_name = "FILE")]
@@ -61,6 +61,8 @@ pub struct DetectArgs {
     /// No table on stdout.
     #[arg(long)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub memory: super::sequence::MemoryArgs,
 }
 
 struct Outcome {
@@ -69,7 +71,7 @@ struct Outcome {
 }
 
 /// The score threshold in use and where it came from (reported on stderr and in the JSON).
-struct Score {
+pub(super) struct Score {
     value: f32,
     source: &'static str,
 }
@@ -85,6 +87,9 @@ struct Collected {
 }
 
 pub fn run(a: &DetectArgs) -> Result<i32, String> {
+    if let Some(dir) = &a.memory.sequence {
+        return super::sequence::run(a, dir);
+    }
     let weights = super::weights_path(a.weights.as_deref())?;
     let (det, score) = load(a, &weights)?;
     let total = a.images.len();
@@ -111,7 +116,7 @@ pub fn run(a: &DetectArgs) -> Result<i32, String> {
 }
 
 /// The detector with the options asked for, and the score threshold it uses.
-fn load(a: &DetectArgs, weights: &Path) -> Result<(Detector, Score), String> {
+pub(super) fn load(a: &DetectArgs, weights: &Path) -> Result<(Detector, Score), String> {
     let mut opts = DetectorOptions { gate_threshold: a.gate_threshold, max_batch: a.max_batch, ..Default::default() };
     if a.no_gate {
         opts.gate = GateMode::Ungated;

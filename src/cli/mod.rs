@@ -6,6 +6,7 @@ pub mod detect;
 pub mod fma_peak;
 pub mod info;
 pub mod progress;
+pub mod sequence;
 
 use std::path::{Path, PathBuf};
 

@@ -1,0 +1,134 @@
+//! `gated-ssd detect --sequence DIR`: synchronized camera folders (`DIR/<camera>/`, frames in
+//! name order) through [`gated_ssd::Cameras`], one step per frame index; per frame its decision
+//! and reason (gate, hold, watchdog, skipped) as a table line or a JSON line.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use gated_ssd::{CameraPolicy, Cameras, Error};
+use serde_json::json;
+
+use super::detect::{load, DetectArgs};
+
+/// The memory options of `detect --sequence`.
+#[derive(clap::Args, Debug)]
+pub struct MemoryArgs {
+    /// Folder of camera folders (`DIR/cam0/`, `DIR/cam1/`, ...; any names, in name order):
+    /// frame k of every camera is one step, with per-camera memory (hold and watchdog).
+    #[arg(long, value_name = "DIR", conflicts_with = "images")]
+    pub sequence: Option<PathBuf>,
+    /// Frames a camera stays dispatched after a detection scoring 0.5 or more, or a gate
+    /// probability above --hold-gate.
+    #[arg(long, value_name = "N", default_value_t = CameraPolicy::default().hold, requires = "sequence")]
+    pub hold: u32,
+    /// Gate probability above which a frame starts the hold.
+    #[arg(long, value_name = "P", default_value_t = CameraPolicy::default().hold_gate, requires = "sequence")]
+    pub hold_gate: f32,
+    /// Most frames in a row a camera is skipped.
+    #[arg(long, value_name = "N", default_value_t = CameraPolicy::default().max_skip.unwrap_or(0),
+          requires = "sequence")]
+    pub max_skip: u32,
+    /// Judge every frame alone (the paper's gate: no hold, no watchdog).
+    #[arg(long, requires = "sequence")]
+    pub no_memory: bool,
+}
+
+/// The camera folders of `dir` and each one's frames.
+fn cameras(dir: &Path) -> Result<Vec<(String, Vec<PathBuf>)>, String> {
+    let list = |d: &Path| -> Result<Vec<PathBuf>, String> {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(d)
+            .map_err(|e| format!("--sequence {}: {e}", d.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .collect();
+        v.sort();
+        Ok(v)
+    };
+    let mut cams = Vec::new();
+    for d in list(dir)?.into_iter().filter(|p| p.is_dir()) {
+        let name = d.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        cams.push((name, list(&d)?.into_iter().filter(|p| p.is_file()).collect()));
+    }
+    if cams.is_empty() {
+        return Err(format!("--sequence {}: no camera folders in it", dir.display()));
+    }
+    Ok(cams)
+}
+
+pub fn run(a: &DetectArgs, dir: &Path) -> Result<i32, String> {
+    let cams = cameras(dir)?;
+    let weights = super::weights_path(a.weights.as_deref())?;
+    let (det, _score) = load(a, &weights)?;
+    let m = &a.memory;
+    let policy = if m.no_memory {
+        CameraPolicy::off()
+    } else {
+        CameraPolicy { hold: m.hold, hold_gate: m.hold_gate, max_skip: Some(m.max_skip), ..Default::default() }
+    };
+    let mut stream = Cameras::new(&det, cams.len(), policy).map_err(|e| e.to_string())?;
+    let mut out: Box<dyn Write> = match a.json.as_deref() {
+        None | Some("-") => Box::new(std::io::stdout().lock()),
+        Some(path) => Box::new(std::fs::File::create(path).map_err(|e| format!("--json {path}: {e}"))?),
+    };
+    let steps = cams.iter().map(|c| c.1.len()).max().unwrap_or(0);
+    let mut failed = 0;
+    for k in 0..steps {
+        let tags: Vec<usize> = (0..cams.len()).filter(|&c| k < cams[c].1.len()).collect();
+        let (mut good, mut imgs) = (Vec::new(), Vec::new());
+        for &c in &tags {
+            match gated_ssd::image_file::open(&cams[c].1[k]) {
+                Ok(img) => {
+                    good.push(c);
+                    imgs.push(img);
+                }
+                Err(e) => {
+                    failed += 1;
+                    report(&mut out, a, k, &cams[c], k, Err(&e)).map_err(|e| e.to_string())?;
+                }
+            }
+        }
+        let r = stream.step(&good, &imgs).map_err(|e| format!("step {k}: {e}"))?;
+        for (&c, f) in good.iter().zip(&r.frames) {
+            failed += f.is_err() as usize;
+            report(&mut out, a, k, &cams[c], k, f.as_ref()).map_err(|e| e.to_string())?;
+        }
+    }
+    Ok(if failed > 0 { 1 } else { 0 })
+}
+
+/// One frame's line: JSON with `--json`, else a table line.
+fn report(
+    out: &mut dyn Write,
+    a: &DetectArgs,
+    step: usize,
+    (camera, frames): &(String, Vec<PathBuf>),
+    k: usize,
+    f: Result<&gated_ssd::CameraFrame, &Error>,
+) -> std::io::Result<()> {
+    let path = frames[k].display().to_string();
+    if a.json.is_some() {
+        let v = match f {
+            Ok(f) => json!({
+                "step": step, "camera": camera, "path": path, "gate_prob": f.gate_prob,
+                "reason": f.reason.name(), "dispatched": f.frame.dispatched,
+                "detections": f.frame.detections.iter().map(|d| json!({
+                    "box": d.bbox, "score": d.score, "label": d.label,
+                })).collect::<Vec<_>>(),
+            }),
+            Err(e) => json!({ "step": step, "camera": camera, "path": path, "error": e.to_string() }),
+        };
+        return writeln!(out, "{v}");
+    }
+    if a.quiet {
+        return Ok(());
+    }
+    match f {
+        Ok(f) => {
+            let p = f.gate_prob.map_or("-".into(), |p| format!("{p:.3}"));
+            let best = f.frame.detections.iter().map(|d| d.score).reduce(f32::max);
+            let best = best.map_or("-".into(), |s| format!("{s:.2}"));
+            let n = f.frame.detections.len();
+            writeln!(out, "{step:>5} {camera:<10} p {p} {:<9} {n:>3} detections (best {best})  {path}", f.reason.name())
+        }
+        Err(e) => writeln!(out, "{step:>5} {camera:<10} ERROR {e}"),
+    }
+}
