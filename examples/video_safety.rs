@@ -1,11 +1,11 @@
 //! Safety of the gate over time, with per-camera memory off and on (`gated_ssd::Cameras`):
 //! frames with people skipped, the longest run of skipped frames on a camera showing a person,
 //! detections >= 0.5 lost against the ungated detector, and the share of empty frames skipped.
-//! `tools/video_safety.sh` runs it on the held-out data (one command); docs/RELIABILITY.md
+//! `tools/video_safety.sh` runs it on the held-out data (one command); docs/CAMERAS.md
 //! holds today's figures.
 //!
 //! ```text
-//! cargo run --release --example video_safety -- --manifest M.json --bikes DIR [--weights FILE]
+//! cargo run --release --example video_safety -- --manifest M.json --bikes DIR [--weights FILE] [--live]
 //! ```
 //!
 //! Streams: the held-out walkway frames (manifest `vtest`, split `held`, one camera), the
@@ -13,9 +13,9 @@
 //! >= 0.5, there are no labels), and six cameras assembled from the held-out photos (manifest
 //! `coco128` and `photos`, split `held`): runs of 4..12 frames of one photo, person and empty
 //! runs alternating, a sliding crop so no two frames are equal. Every frame runs once ungated;
-//! each policy is then replayed on those outputs with `CameraState` (the rules `Cameras` runs),
-//! and the paper's gate and the default policy also run live through `Cameras`, which must
-//! decide exactly as the replay.
+//! each policy is then replayed on those outputs with `CameraState` (the rules `Cameras` runs).
+//! With `--live` the paper's gate and the default policy also run live through `Cameras`, which
+//! must decide exactly as the replay (tests/cameras.rs checks the same on synthetic weights).
 
 use std::path::{Path, PathBuf};
 
@@ -25,7 +25,7 @@ use image::{DynamicImage, GenericImageView};
 /// Score of the detections counted (and the hold's display score).
 const COUNTED: f32 = 0.5;
 /// Frames per camera of the six-camera sequences.
-const SIX_CAM_STEPS: usize = 60;
+const SIX_CAM_STEPS: usize = 40;
 
 /// A frame of a stream: where its pixels come from, and whether it shows a person (`None`:
 /// no label; taken from the ungated detections).
@@ -68,8 +68,9 @@ fn run() -> Result<(), String> {
     let bikes = arg(&args, "--bikes").ok_or("--bikes DIR is required")?;
     let weights = gated_ssd::locate::weights(arg(&args, "--weights").as_deref().map(Path::new), &[])
         .map_err(|e| e.to_string())?;
-    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&manifest).map_err(|e| format!("{manifest}: {e}"))?)
-        .map_err(|e| format!("{manifest}: {e}"))?;
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest).map_err(|e| format!("{manifest}: {e}"))?)
+            .map_err(|e| format!("{manifest}: {e}"))?;
     let streams = [walkway(&m)?, bikes_stream(Path::new(&bikes))?, six_cam(&m)?];
     let ctx = GpuContext::new().map_err(|e| e.to_string())?;
     let opts = DetectorOptions { gate: GateMode::Ungated, ..Default::default() };
@@ -80,28 +81,27 @@ fn run() -> Result<(), String> {
     println!("weights: {} (gate threshold {thr}); detections counted at score >= {COUNTED}", weights.display());
     let seen: Vec<Vec<Vec<Seen>>> = streams.iter().map(|s| ungated(&det, s)).collect::<Result<_, _>>()?;
     let policies = sweep(thr);
-    let rows: Vec<Vec<Metrics>> =
-        policies.iter().map(|p| seen.iter().map(|s| metrics(p, thr, s)).collect()).collect();
+    let rows: Vec<Vec<Metrics>> = policies.iter().map(|p| seen.iter().map(|s| metrics(p, thr, s)).collect()).collect();
     print_sweep(&policies, &rows, &streams);
     let chosen = choose(&policies, &rows);
     println!("\nchosen (goal met on every stream, most empty frames skipped): {}", words(&policies[chosen]));
-    det.set_gate_mode(GateMode::Gated);
-    let off = CameraPolicy { hold_gate: 1.0, ..CameraPolicy::off() };
-    for (label, p) in [("memory off", &off), ("default", &CameraPolicy::default())] {
-        for (s, sn) in streams.iter().zip(&seen) {
-            let live = live(&det, p, s)?;
-            let replayed = replay(p, thr, sn);
-            let same = live == replayed.iter().map(|c| c.iter().map(|r| r.0).collect()).collect::<Vec<Vec<_>>>();
-            println!("live Cameras run, {label}, {}: {}", s.name, if same { "same decisions as the replay" } else { "DIFFERS" });
-            if !same {
-                return Err(format!("{}: live decisions differ from the replay", s.name));
+    println!("\nper stream, memory off | default policy ({})", words(&CameraPolicy::default()));
+    let default_row: Vec<Metrics> = seen.iter().map(|s| metrics(&CameraPolicy::default(), thr, s)).collect();
+    let off_row: Vec<Metrics> = seen.iter().map(|s| metrics(&CameraPolicy::off(), thr, s)).collect();
+    print_pair(&streams, &off_row, &default_row);
+    if args.iter().any(|a| a == "--live") {
+        det.set_gate_mode(GateMode::Gated);
+        for (label, p) in [("memory off", CameraPolicy::off()), ("default", CameraPolicy::default())] {
+            for (s, sn) in streams.iter().zip(&seen) {
+                let replayed: Vec<Vec<Reason>> =
+                    replay(&p, thr, sn).iter().map(|c| c.iter().map(|r| r.0).collect()).collect();
+                if live(&det, &p, s)? != replayed {
+                    return Err(format!("{label}, {}: live decisions differ from the replay", s.name));
+                }
+                println!("live Cameras run, {label}, {}: same decisions as the replay", s.name);
             }
         }
     }
-    println!("\nper stream, memory off | default policy ({})", words(&CameraPolicy::default()));
-    let default_row: Vec<Metrics> = seen.iter().map(|s| metrics(&CameraPolicy::default(), thr, s)).collect();
-    let off_row: Vec<Metrics> = seen.iter().map(|s| metrics(&off, thr, s)).collect();
-    print_pair(&streams, &off_row, &default_row);
     Ok(())
 }
 
@@ -183,6 +183,7 @@ fn ungated(det: &Detector, s: &Stream) -> Result<Vec<Vec<Seen>>, String> {
     for cam in &s.cams {
         let mut seen = Vec::with_capacity(cam.len());
         for chunk in cam.chunks(6) {
+            eprint!(".");
             let imgs: Vec<DynamicImage> = chunk.iter().map(load).collect::<Result<_, _>>()?;
             let frames = det.detect(&imgs).map_err(|e| e.to_string())?;
             for (item, f) in chunk.iter().zip(frames) {
@@ -271,7 +272,7 @@ fn metrics(p: &CameraPolicy, thr: f32, cams: &[Vec<Seen>]) -> Metrics {
 }
 
 fn sweep(thr: f32) -> Vec<CameraPolicy> {
-    let mut v = vec![CameraPolicy { hold_gate: 1.0, ..CameraPolicy::off() }];
+    let mut v = vec![CameraPolicy::off()];
     for max_skip in [None, Some(2), Some(4), Some(8)] {
         for hold in [0, 1, 2, 4, 8] {
             for hold_gate in [0.7f32, 0.9, 1.0] {
@@ -294,7 +295,8 @@ fn meets(p: &CameraPolicy, m: &Metrics) -> bool {
 
 fn choose(policies: &[CameraPolicy], rows: &[Vec<Metrics>]) -> usize {
     let empty_share = |r: &[Metrics]| {
-        r.iter().map(|m| m.empty_skipped).sum::<usize>() as f64 / r.iter().map(|m| m.empty_frames).sum::<usize>().max(1) as f64
+        r.iter().map(|m| m.empty_skipped).sum::<usize>() as f64
+            / r.iter().map(|m| m.empty_frames).sum::<usize>().max(1) as f64
     };
     (0..policies.len())
         .filter(|&i| policies[i].max_skip.is_some() && rows[i].iter().all(|m| meets(&policies[i], m)))
@@ -349,7 +351,9 @@ fn print_sweep(policies: &[CameraPolicy], rows: &[Vec<Metrics>], streams: &[Stre
 }
 
 fn print_pair(streams: &[Stream], off: &[Metrics], on: &[Metrics]) {
-    println!("| stream | person frames skipped | longest person skip | dets >= 0.5 lost | empty skipped | dispatched |");
+    println!(
+        "| stream | person frames skipped | longest person skip | dets >= 0.5 lost | empty skipped | dispatched |"
+    );
     println!("|---|---|---|---|---|---|");
     for ((s, a), b) in streams.iter().zip(off).zip(on) {
         let (a, b) = (cells(a), cells(b));

@@ -22,7 +22,7 @@ use crate::error::{Error, Result};
 use crate::preprocess::FrameSource;
 
 /// The memory rules. `Default` is the policy chosen from the measurements in
-/// docs/RELIABILITY.md ("Cameras over time"); [`CameraPolicy::off`] is the paper's frame-alone gate.
+/// docs/CAMERAS.md; [`CameraPolicy::off`] is the paper's frame-alone gate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraPolicy {
     /// Frames a camera stays dispatched after a triggering frame (0: no hold).
@@ -282,7 +282,16 @@ mod tests {
         let p = CameraPolicy { hold: 2, max_skip: None, ..Default::default() };
         assert_eq!(
             replay(&p, &[true, false, false, false, true, false, false, false]),
-            [Reason::Gate, Reason::Hold, Reason::Hold, Reason::Skipped, Reason::Gate, Reason::Hold, Reason::Hold, Reason::Skipped]
+            [
+                Reason::Gate,
+                Reason::Hold,
+                Reason::Hold,
+                Reason::Skipped,
+                Reason::Gate,
+                Reason::Hold,
+                Reason::Hold,
+                Reason::Skipped
+            ]
         );
     }
 
@@ -322,13 +331,10 @@ mod tests {
     fn gate_reason_wins_over_forced() {
         let p = CameraPolicy { hold: 2, max_skip: Some(1), ..Default::default() };
         // Held frames the gate dispatches anyway are the gate's.
-        assert_eq!(replay(&p, &[true, true, false, false, false]), [
-            Reason::Gate,
-            Reason::Gate,
-            Reason::Hold,
-            Reason::Hold,
-            Reason::Skipped
-        ]);
+        assert_eq!(
+            replay(&p, &[true, true, false, false, false]),
+            [Reason::Gate, Reason::Gate, Reason::Hold, Reason::Hold, Reason::Skipped]
+        );
     }
 
     #[test]

@@ -389,7 +389,8 @@ impl GpuGate {
         });
         let read = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
         // Threshold bits, N, then one force flag per slot.
-        let params = buffer(device, "gate.params", 4 * (2 + mb), wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST);
+        let params =
+            buffer(device, "gate.params", 4 * (2 + mb), wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST);
         let info =
             buffer(device, "gate.info", 4 * (1 + mb), wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC);
         let info_read = buffer(device, "gate.info.read", 4 * (1 + mb), read);

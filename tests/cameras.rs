@@ -6,7 +6,9 @@
 mod common;
 
 use common::{ctx, Golden};
-use gated_ssd::{CameraPolicy, CameraState, Cameras, Detector, DetectorOptions, Error, GateMode, Outcome, Reason, RunOptions};
+use gated_ssd::{
+    CameraPolicy, CameraState, Cameras, Detector, DetectorOptions, Error, GateMode, Outcome, Reason, RunOptions,
+};
 use image::DynamicImage;
 
 fn det(mode: GateMode, thr: f32, gpu_gate: bool) -> Detector {
@@ -71,7 +73,8 @@ fn also_dispatch_adds_forced_frames_on_both_gate_paths() {
         assert_eq!(got, want, "{what}: force_dispatch (none) plus also_dispatch");
     }
     let short = vec![true; n - 1];
-    let e = det(GateMode::Gated, thr, false).run_with(&images, &RunOptions { also_dispatch: Some(&short), ..Default::default() });
+    let e = det(GateMode::Gated, thr, false)
+        .run_with(&images, &RunOptions { also_dispatch: Some(&short), ..Default::default() });
     assert!(matches!(e, Err(Error::InvalidOption { option: "also_dispatch", .. })), "{e:?}");
 }
 
@@ -154,7 +157,10 @@ fn bad_cameras_and_policies_are_errors() {
     assert!(matches!(cams.step(&[1, 1], &img), Err(Error::DuplicateCamera { camera: 1 })));
     assert!(matches!(cams.step(&[0], &img), Err(Error::InvalidOption { option: "cameras", .. })));
     assert_eq!(cams.state(0).unwrap().frames, 0, "a refused step records nothing");
-    assert!(matches!(Cameras::new(&d, 0, CameraPolicy::default()), Err(Error::InvalidOption { option: "cameras", .. })));
+    assert!(matches!(
+        Cameras::new(&d, 0, CameraPolicy::default()),
+        Err(Error::InvalidOption { option: "cameras", .. })
+    ));
     let low = CameraPolicy { hold_gate: 0.4, ..Default::default() };
     assert!(matches!(Cameras::new(&d, 1, low), Err(Error::InvalidOption { option: "hold_gate", .. })));
 }

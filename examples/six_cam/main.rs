@@ -19,7 +19,9 @@
 use std::path::{Path, PathBuf};
 
 use gated_ssd::draw::{draw_text, fill, frame_rect, text_width, FontRef, Fonts};
-use gated_ssd::{CameraPolicy, Cameras, Detection, Detector, DetectorOptions, Frame, GateMode, GpuContext, Reason, Timing};
+use gated_ssd::{
+    CameraPolicy, Cameras, Detection, Detector, DetectorOptions, Frame, GateMode, GpuContext, Reason, Timing,
+};
 use image::{Rgb, RgbImage};
 use serde_json::json;
 

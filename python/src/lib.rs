@@ -309,7 +309,8 @@ fn run_inputs(
             good_index.push(base + j);
         }
         let flags: Option<Vec<bool>> = force.map(|f| good_index.iter().map(|&i| f[i]).collect());
-        let report = det.run_with(&good, &RunOptions { keep_raw, force_dispatch: flags.as_deref(), ..Default::default() })?;
+        let report =
+            det.run_with(&good, &RunOptions { keep_raw, force_dispatch: flags.as_deref(), ..Default::default() })?;
         let mut frames = report.frames.into_iter();
         for d in decoded {
             results.push(match d {
