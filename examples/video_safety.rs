@@ -9,7 +9,7 @@
 //! ```
 //!
 //! Streams: the held-out walkway frames (manifest `vtest`, split `held`, one camera), the
-//! frames in `--bikes DIR` (one camera; "shows a person" = the ungated detector finds one at
+//! first 125 frames in `--bikes DIR` (5 s, one camera; "shows a person" = the ungated detector finds one at
 //! >= 0.5, there are no labels), and six cameras assembled from the held-out photos (manifest
 //! `coco128` and `photos`, split `held`): runs of 4..12 frames of one photo, person and empty
 //! runs alternating, a sliding crop so no two frames are equal. Every frame runs once ungated;
@@ -25,7 +25,9 @@ use image::{DynamicImage, GenericImageView};
 /// Score of the detections counted (and the hold's display score).
 const COUNTED: f32 = 0.5;
 /// Frames per camera of the six-camera sequences.
-const SIX_CAM_STEPS: usize = 40;
+const SIX_CAM_STEPS: usize = 30;
+/// Frames of the bikes clip (its first 5 s at 25 fps).
+const BIKES_FRAMES: usize = 125;
 
 /// A frame of a stream: where its pixels come from, and whether it shows a person (`None`:
 /// no label; taken from the ungated detections).
@@ -130,6 +132,7 @@ fn bikes_stream(dir: &Path) -> Result<Stream, String> {
         .filter(|p| p.extension().is_some_and(|x| x == "jpg" || x == "png"))
         .collect();
     v.sort();
+    v.truncate(BIKES_FRAMES);
     let items: Vec<Item> = v.into_iter().map(|path| Item { path, shift: None, person: None }).collect();
     Ok(Stream { name: format!("bikes.mp4 ({} frames)", items.len()), cams: vec![items] })
 }

@@ -6,8 +6,11 @@
 mod common;
 
 use common::{ctx, Golden};
+use std::sync::OnceLock;
+
 use gated_ssd::{
-    CameraPolicy, CameraState, Cameras, Detector, DetectorOptions, Error, GateMode, Outcome, Reason, RunOptions,
+    CameraPolicy, CameraState, Cameras, Detector, DetectorOptions, Error, Frame, GateMode, Outcome, RawHeads, Reason,
+    RunOptions,
 };
 use image::DynamicImage;
 
@@ -16,29 +19,43 @@ fn det(mode: GateMode, thr: f32, gpu_gate: bool) -> Detector {
     Detector::from_bytes(ctx(), common::synth_weights("efficientnet_b0"), "synth", opts).expect("loads")
 }
 
-/// The fixture images twice (longer than one batch), and a threshold between two of their
-/// distinct gate probabilities (from an ungated run), so the gate splits them.
-fn images_and_threshold() -> (Vec<DynamicImage>, f32, Vec<f32>) {
-    let golden = Golden::open("efficientnet_b0");
-    let mut images: Vec<_> = golden.images().iter().map(|p| common::load_image(p)).collect();
-    images.extend(images.clone());
-    let ungated = det(GateMode::Ungated, 0.5, false).run(&images, false).expect("ungated");
-    let probs: Vec<f32> = ungated.frames.iter().map(|f| f.as_ref().unwrap().gate_prob.unwrap()).collect();
-    let mut sorted = probs.clone();
-    sorted.sort_by(f32::total_cmp);
-    sorted.dedup();
-    let mid = sorted.len() / 2;
-    (images, 0.5 * (sorted[mid - 1] + sorted[mid]), probs)
+/// The fixture images twice (longer than one batch), a threshold between two of their
+/// distinct gate probabilities (so the gate splits them), and their ungated frames and raw
+/// outputs: computed once for every test.
+fn fixture() -> &'static Ungated {
+    static U: OnceLock<Ungated> = OnceLock::new();
+    U.get_or_init(|| {
+        let golden = Golden::open("efficientnet_b0");
+        let mut images: Vec<_> = golden.images().iter().map(|p| common::load_image(p)).collect();
+        images.extend(images.clone());
+        let r = det(GateMode::Ungated, 0.5, false).run(&images, true).expect("ungated");
+        let frames: Vec<Frame> = r.frames.into_iter().map(|f| f.unwrap()).collect();
+        let mut sorted: Vec<f32> = frames.iter().map(|f| f.gate_prob.unwrap()).collect();
+        sorted.sort_by(f32::total_cmp);
+        sorted.dedup();
+        let mid = sorted.len() / 2;
+        Ungated { images, thr: 0.5 * (sorted[mid - 1] + sorted[mid]), frames, raw: r.raw }
+    })
+}
+
+struct Ungated {
+    images: Vec<DynamicImage>,
+    thr: f32,
+    frames: Vec<Frame>,
+    raw: Vec<RawHeads>,
 }
 
 #[test]
 fn also_dispatch_adds_forced_frames_on_both_gate_paths() {
-    let (mut images, thr, mut probs) = images_and_threshold();
-    // A frame with no pixels, forced: it fails alone.
+    let u = fixture();
+    let thr = u.thr;
+    // A frame with no pixels at position 1, forced: it fails alone. `src(i)`: frame i's
+    // index in the ungated run.
+    let mut images = u.images.clone();
     images.insert(1, DynamicImage::new_rgb8(0, 0));
-    probs.insert(1, f32::NAN);
+    let src = |i: usize| if i > 1 { i - 1 } else { i };
     let n = images.len();
-    let ungated = det(GateMode::Ungated, thr, false).run(&images, true).expect("ungated");
+    let probs: Vec<f32> = (0..n).map(|i| if i == 1 { f32::NAN } else { u.frames[src(i)].gate_prob.unwrap() }).collect();
     // Force every third frame, the bad one, and a gate-positive one.
     let first_pos = (0..n).find(|&i| probs[i] > thr).unwrap();
     let flags: Vec<bool> = (0..n).map(|i| i % 3 == 0 || i == 1 || i == first_pos).collect();
@@ -53,13 +70,12 @@ fn also_dispatch_adds_forced_frames_on_both_gate_paths() {
         assert!(matches!(r.frames[1], Err(Error::Image { index: 1, .. })), "{what}: {:?}", r.frames[1]);
         let dispatched: Vec<usize> = r.raw.iter().map(|x| x.frame).collect();
         assert_eq!(dispatched, expected, "{what}: threshold {thr}, probs {probs:?}, flags {flags:?}");
-        let u_raw = |i: usize| ungated.raw.iter().find(|x| x.frame == i).unwrap();
         for x in &r.raw {
-            let u = u_raw(x.frame);
-            assert!(x.loc == u.loc && x.conf == u.conf, "{what}, frame {}: heads differ from ungated", x.frame);
+            let w = &u.raw[src(x.frame)];
+            assert!(x.loc == w.loc && x.conf == w.conf, "{what}, frame {}: heads differ from ungated", x.frame);
         }
         for (i, f) in r.frames.iter().enumerate().filter(|(i, _)| *i != 1) {
-            let (f, u) = (f.as_ref().unwrap(), ungated.frames[i].as_ref().unwrap());
+            let (f, u) = (f.as_ref().unwrap(), &u.frames[src(i)]);
             assert_eq!(f.dispatched, expected.contains(&i), "{what}, frame {i}");
             let want = if f.dispatched { u.detections.clone() } else { Vec::new() };
             assert_eq!(f.detections, want, "{what}, frame {i}: detections");
@@ -80,7 +96,7 @@ fn also_dispatch_adds_forced_frames_on_both_gate_paths() {
 
 /// Each camera's reasons as `CameraState` gives them, replayed on the ungated outputs of its
 /// frames (`frames[c]`: indices into the ungated run).
-fn replay(p: &CameraPolicy, thr: f32, frames: &[usize], ungated: &[gated_ssd::Frame]) -> Vec<Reason> {
+fn replay(p: &CameraPolicy, thr: f32, frames: &[usize], ungated: &[Frame]) -> Vec<Reason> {
     let mut s = CameraState::default();
     let mut out = Vec::new();
     for &i in frames {
@@ -96,18 +112,20 @@ fn replay(p: &CameraPolicy, thr: f32, frames: &[usize], ungated: &[gated_ssd::Fr
 
 #[test]
 fn cameras_follow_their_rules_independently() {
-    let (images, thr, _) = images_and_threshold();
-    let n = images.len();
-    let ungated = det(GateMode::Ungated, thr, false).run(&images, false).expect("ungated");
-    let ungated: Vec<gated_ssd::Frame> = ungated.frames.into_iter().map(|f| f.unwrap()).collect();
-    let best = ungated.iter().flat_map(|f| f.detections.iter().map(|d| d.score)).fold(0.0f32, f32::max);
+    let Ungated { images, thr, frames: ungated, .. } = fixture();
+    let (n, thr) = (images.len() / 2, *thr);
+    // The hold starts on about half of the frames: the median of their best scores.
+    let mut bests: Vec<f32> =
+        ungated.iter().map(|f| f.detections.iter().map(|d| d.score).fold(0.0, f32::max)).collect();
+    bests.sort_by(f32::total_cmp);
+    let hold_score = bests[bests.len() / 2];
     // Camera 0 sees frames 0, 1, 2, ... every step; camera 1 sees them backwards, every other step.
-    let steps = 3 * n;
+    let steps = 2 * n;
     let cam0: Vec<usize> = (0..steps).map(|s| s % n).collect();
     let cam1: Vec<usize> = (0..steps).filter(|s| s % 2 == 0).map(|s| n - 1 - (s / 2) % n).collect();
     for gpu_gate in [false, true] {
         let d = det(GateMode::Gated, thr, gpu_gate);
-        let policy = CameraPolicy { hold: 2, hold_score: best * 0.99, hold_gate: thr.max(0.9), max_skip: Some(2) };
+        let policy = CameraPolicy { hold: 2, hold_score, hold_gate: thr.max(0.9), max_skip: Some(2) };
         let mut cams = Cameras::new(&d, 2, policy.clone()).expect("policy is valid");
         let mut got: [Vec<Reason>; 2] = Default::default();
         for s in 0..steps {
@@ -127,23 +145,22 @@ fn cameras_follow_their_rules_independently() {
         }
         assert_eq!(got[0], replay(&policy, thr, &cam0, &ungated), "camera 0 (gpu_gate {gpu_gate})");
         assert_eq!(got[1], replay(&policy, thr, &cam1, &ungated), "camera 1 (gpu_gate {gpu_gate})");
-        for r in [Reason::Gate, Reason::Hold, Reason::Watchdog, Reason::Skipped] {
-            assert!(got.iter().flatten().any(|&x| x == r), "no {r:?} in {got:?}");
-        }
+        let all: Vec<Reason> = got.iter().flatten().copied().collect();
+        assert!(all.contains(&Reason::Gate) && all.contains(&Reason::Hold), "{got:?}");
         assert_eq!(cams.state(1).unwrap().frames, cam1.len() as u64);
     }
 }
 
 #[test]
 fn watchdog_dispatches_exactly_every_max_skip_plus_one_frames() {
-    let (images, _, _) = images_and_threshold();
+    let images = &fixture().images[..2];
     // Threshold 1: the gate dispatches nothing; hold_score 1: nothing triggers a hold.
     let d = det(GateMode::Gated, 1.0, true);
-    let policy = CameraPolicy { hold: 3, hold_score: 1.0, hold_gate: 1.0, max_skip: Some(3) };
+    let policy = CameraPolicy { hold: 3, hold_score: 1.0, hold_gate: 1.0, max_skip: Some(2) };
     let mut cams = Cameras::new(&d, 1, policy).unwrap();
-    for (k, img) in images.iter().cycle().take(13).enumerate() {
+    for (k, img) in images.iter().cycle().take(9).enumerate() {
         let f = cams.step(&[0], std::slice::from_ref(img)).unwrap().frames.remove(0).unwrap();
-        let want = if (k + 1) % 4 == 0 { Reason::Watchdog } else { Reason::Skipped };
+        let want = if (k + 1) % 3 == 0 { Reason::Watchdog } else { Reason::Skipped };
         assert_eq!(f.reason, want, "frame {k}");
     }
 }

@@ -17,19 +17,18 @@ pub struct MemoryArgs {
     /// frame k of every camera is one step, with per-camera memory (hold and watchdog).
     #[arg(long, value_name = "DIR", conflicts_with = "images")]
     pub sequence: Option<PathBuf>,
-    /// Frames a camera stays dispatched after a detection scoring 0.5 or more, or a gate
+    /// With --sequence: frames a camera stays dispatched after a detection scoring 0.5 or more, or a gate
     /// probability above --hold-gate.
-    #[arg(long, value_name = "N", default_value_t = CameraPolicy::default().hold, requires = "sequence")]
+    #[arg(long, value_name = "N", default_value_t = CameraPolicy::default().hold)]
     pub hold: u32,
-    /// Gate probability above which a frame starts the hold.
-    #[arg(long, value_name = "P", default_value_t = CameraPolicy::default().hold_gate, requires = "sequence")]
+    /// With --sequence: gate probability above which a frame starts the hold.
+    #[arg(long, value_name = "P", default_value_t = CameraPolicy::default().hold_gate)]
     pub hold_gate: f32,
-    /// Most frames in a row a camera is skipped.
-    #[arg(long, value_name = "N", default_value_t = CameraPolicy::default().max_skip.unwrap_or(0),
-          requires = "sequence")]
+    /// With --sequence: most frames in a row a camera is skipped.
+    #[arg(long, value_name = "N", default_value_t = CameraPolicy::default().max_skip.unwrap_or(0))]
     pub max_skip: u32,
-    /// Judge every frame alone (the paper's gate: no hold, no watchdog).
-    #[arg(long, requires = "sequence")]
+    /// With --sequence: judge every frame alone (the paper's gate: no hold, no watchdog).
+    #[arg(long)]
     pub no_memory: bool,
 }
 
