@@ -5,7 +5,8 @@
 //! holds today's figures.
 //!
 //! ```text
-//! cargo run --release --example video_safety -- --manifest M.json --bikes DIR [--weights FILE] [--live]
+//! cargo run --release --example video_safety -- --manifest M.json --bikes DIR [--weights FILE]
+//!     [--bikes-frames N] [--steps N] [--live]
 //! ```
 //!
 //! Streams: the held-out walkway frames (manifest `vtest`, split `held`, one camera), the
@@ -24,9 +25,9 @@ use image::{DynamicImage, GenericImageView};
 
 /// Score of the detections counted (and the hold's display score).
 const COUNTED: f32 = 0.5;
-/// Frames per camera of the six-camera sequences.
+/// Frames per camera of the six-camera sequences (`--steps`).
 const SIX_CAM_STEPS: usize = 30;
-/// Frames of the bikes clip (its first 5 s at 25 fps).
+/// Frames of the bikes clip (its first 5 s at 25 fps; `--bikes-frames`).
 const BIKES_FRAMES: usize = 125;
 
 /// A frame of a stream: where its pixels come from, and whether it shows a person (`None`:
@@ -73,7 +74,11 @@ fn run() -> Result<(), String> {
     let m: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&manifest).map_err(|e| format!("{manifest}: {e}"))?)
             .map_err(|e| format!("{manifest}: {e}"))?;
-    let streams = [walkway(&m)?, bikes_stream(Path::new(&bikes))?, six_cam(&m)?];
+    let count = |name: &str, default: usize| -> Result<usize, String> {
+        arg(&args, name).map_or(Ok(default), |v| v.parse().map_err(|e| format!("{name} {v}: {e}")))
+    };
+    let bikes = bikes_stream(Path::new(&bikes), count("--bikes-frames", BIKES_FRAMES)?)?;
+    let streams = [walkway(&m)?, bikes, six_cam(&m, count("--steps", SIX_CAM_STEPS)?)?];
     let ctx = GpuContext::new().map_err(|e| e.to_string())?;
     let opts = DetectorOptions { gate: GateMode::Ungated, ..Default::default() };
     let mut det = Detector::from_path(ctx.clone(), &weights, opts).map_err(|e| e.to_string())?;
@@ -125,20 +130,20 @@ fn walkway(m: &serde_json::Value) -> Result<Stream, String> {
     Ok(Stream { name: format!("walkway ({} frames)", v.len()), cams: vec![v] })
 }
 
-fn bikes_stream(dir: &Path) -> Result<Stream, String> {
+fn bikes_stream(dir: &Path, frames: usize) -> Result<Stream, String> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
         .map_err(|e| format!("--bikes {}: {e}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "jpg" || x == "png"))
         .collect();
     v.sort();
-    v.truncate(BIKES_FRAMES);
+    v.truncate(frames);
     let items: Vec<Item> = v.into_iter().map(|path| Item { path, shift: None, person: None }).collect();
     Ok(Stream { name: format!("bikes.mp4 ({} frames)", items.len()), cams: vec![items] })
 }
 
 /// Six cameras over the held-out photos: alternating empty and person runs of 4..12 frames.
-fn six_cam(m: &serde_json::Value) -> Result<Stream, String> {
+fn six_cam(m: &serde_json::Value, steps: usize) -> Result<Stream, String> {
     let all: Vec<Item> = held(m, "coco128").chain(held(m, "photos")).map(labelled).collect();
     let (people, empty): (Vec<Item>, Vec<Item>) = all.into_iter().partition(|i| i.person == Some(true));
     if people.is_empty() || empty.is_empty() {
@@ -154,18 +159,18 @@ fn six_cam(m: &serde_json::Value) -> Result<Stream, String> {
     for c in 0..6 {
         let mut v = Vec::new();
         let mut person = c % 2 == 1;
-        while v.len() < SIX_CAM_STEPS {
+        while v.len() < steps {
             let len = 4 + next(9);
             let src = if person { &people[pi % people.len()] } else { &empty[ei % empty.len()] };
             (pi, ei) = if person { (pi + 1, ei) } else { (pi, ei + 1) };
-            for k in 0..len.min(SIX_CAM_STEPS - v.len()) {
+            for k in 0..len.min(steps - v.len()) {
                 v.push(Item { shift: Some((2 * k as u32, k as u32)), ..src.clone() });
             }
             person = !person;
         }
         cams.push(v);
     }
-    Ok(Stream { name: format!("six cameras ({SIX_CAM_STEPS} steps)"), cams })
+    Ok(Stream { name: format!("six cameras ({steps} steps)"), cams })
 }
 
 /// The frame's pixels: the file, cropped by 24 pixels less each way and shifted when asked.
