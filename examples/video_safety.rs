@@ -10,8 +10,8 @@
 //! ```
 //!
 //! Streams: the held-out walkway frames (manifest `vtest`, split `held`, one camera), the
-//! first 125 frames in `--bikes DIR` (5 s, one camera; "shows a person" = the ungated detector finds one at
-//! >= 0.5, there are no labels), and six cameras assembled from the held-out photos (manifest
+//! first 125 frames in `--bikes DIR` (5 s, one camera; "shows a person": the ungated
+//! detector finds one at 0.5 or more, there are no labels), and six cameras assembled from the held-out photos (manifest
 //! `coco128` and `photos`, split `held`): runs of 4..12 frames of one photo, person and empty
 //! runs alternating, a sliding crop so no two frames are equal. Every frame runs once ungated;
 //! each policy is then replayed on those outputs with `CameraState` (the rules `Cameras` runs).

@@ -143,8 +143,8 @@ fn cameras_follow_their_rules_independently() {
                 got[f.camera].push(f.reason);
             }
         }
-        assert_eq!(got[0], replay(&policy, thr, &cam0, &ungated), "camera 0 (gpu_gate {gpu_gate})");
-        assert_eq!(got[1], replay(&policy, thr, &cam1, &ungated), "camera 1 (gpu_gate {gpu_gate})");
+        assert_eq!(got[0], replay(&policy, thr, &cam0, ungated), "camera 0 (gpu_gate {gpu_gate})");
+        assert_eq!(got[1], replay(&policy, thr, &cam1, ungated), "camera 1 (gpu_gate {gpu_gate})");
         let all: Vec<Reason> = got.iter().flatten().copied().collect();
         assert!(all.contains(&Reason::Gate) && all.contains(&Reason::Hold), "{got:?}");
         assert_eq!(cams.state(1).unwrap().frames, cam1.len() as u64);
@@ -154,9 +154,10 @@ fn cameras_follow_their_rules_independently() {
 #[test]
 fn watchdog_dispatches_exactly_every_max_skip_plus_one_frames() {
     let images = &fixture().images[..2];
-    // Threshold 1: the gate dispatches nothing; hold_score 1: nothing triggers a hold.
+    // Threshold 1: the gate dispatches nothing; hold 0: only the watchdog forces frames (the
+    // synthetic weights' detections saturate at score 1).
     let d = det(GateMode::Gated, 1.0, true);
-    let policy = CameraPolicy { hold: 3, hold_score: 1.0, hold_gate: 1.0, max_skip: Some(2) };
+    let policy = CameraPolicy { hold: 0, hold_score: 1.0, hold_gate: 1.0, max_skip: Some(2) };
     let mut cams = Cameras::new(&d, 1, policy).unwrap();
     for (k, img) in images.iter().cycle().take(9).enumerate() {
         let f = cams.step(&[0], std::slice::from_ref(img)).unwrap().frames.remove(0).unwrap();
