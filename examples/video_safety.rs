@@ -91,7 +91,7 @@ fn run() -> Result<(), String> {
     let rows: Vec<Vec<Metrics>> = policies.iter().map(|p| seen.iter().map(|s| metrics(p, thr, s)).collect()).collect();
     print_sweep(&policies, &rows, &streams);
     let chosen = choose(&policies, &rows);
-    println!("\nchosen (goal met on every stream, most empty frames skipped): {}", words(&policies[chosen]));
+    println!("\nchosen (goal met on every stream with max_skip <= {DEFAULT_MAX_SKIP}; fewest person frames skipped, then most empty frames skipped): {}", words(&policies[chosen]));
     println!("\nper stream, memory off | default policy ({})", words(&CameraPolicy::default()));
     let default_row: Vec<Metrics> = seen.iter().map(|s| metrics(&CameraPolicy::default(), thr, s)).collect();
     let off_row: Vec<Metrics> = seen.iter().map(|s| metrics(&CameraPolicy::off(), thr, s)).collect();
@@ -301,14 +301,22 @@ fn meets(p: &CameraPolicy, m: &Metrics) -> bool {
     m.lost * 200 <= m.counted && m.longest_person_skip <= bound
 }
 
+/// Longest watchdog bound a default may have: a camera showing a person is never left more than
+/// 4 frames (0.4 s at 10 frames/s) without full detection, whatever the gate says.
+const DEFAULT_MAX_SKIP: u32 = 4;
+
+/// Safety first: among the policies that meet the goal with a watchdog of at most
+/// `DEFAULT_MAX_SKIP`, the fewest person frames skipped, then the most empty frames skipped.
 fn choose(policies: &[CameraPolicy], rows: &[Vec<Metrics>]) -> usize {
-    let empty_share = |r: &[Metrics]| {
-        r.iter().map(|m| m.empty_skipped).sum::<usize>() as f64
-            / r.iter().map(|m| m.empty_frames).sum::<usize>().max(1) as f64
-    };
+    let total = |r: &[Metrics], f: fn(&Metrics) -> usize| r.iter().map(f).sum::<usize>();
+    let empty_share = |r: &[Metrics]| total(r, |m| m.empty_skipped) as f64 / total(r, |m| m.empty_frames).max(1) as f64;
     (0..policies.len())
-        .filter(|&i| policies[i].max_skip.is_some() && rows[i].iter().all(|m| meets(&policies[i], m)))
-        .max_by(|&a, &b| empty_share(&rows[a]).total_cmp(&empty_share(&rows[b])).then(b.cmp(&a)))
+        .filter(|&i| policies[i].max_skip.is_some_and(|m| m <= DEFAULT_MAX_SKIP))
+        .filter(|&i| rows[i].iter().all(|m| meets(&policies[i], m)))
+        .min_by(|&a, &b| {
+            let skipped = |i: usize| total(&rows[i], |m| m.person_skipped);
+            skipped(a).cmp(&skipped(b)).then(empty_share(&rows[b]).total_cmp(&empty_share(&rows[a]))).then(a.cmp(&b))
+        })
         .unwrap_or(0)
 }
 

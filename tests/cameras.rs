@@ -6,7 +6,7 @@
 mod common;
 
 use common::{ctx, Golden};
-use std::sync::OnceLock;
+use std::sync::{Mutex, MutexGuard, OnceLock};
 
 use gated_ssd::{
     CameraPolicy, CameraState, Cameras, Detector, DetectorOptions, Error, Frame, GateMode, Outcome, RawHeads, Reason,
@@ -14,9 +14,20 @@ use gated_ssd::{
 };
 use image::DynamicImage;
 
-fn det(mode: GateMode, thr: f32, gpu_gate: bool) -> Detector {
-    let opts = DetectorOptions { gate: mode, gate_threshold: Some(thr), gpu_gate, max_batch: 4, ..Default::default() };
-    Detector::from_bytes(ctx(), common::synth_weights("efficientnet_b0"), "synth", opts).expect("loads")
+/// One detector for the whole binary (building a plan compiles every pipeline on lavapipe):
+/// gate mode, GPU gate and threshold are run-time settings, set for each use.
+fn det(mode: GateMode, thr: f32, gpu_gate: bool) -> MutexGuard<'static, Detector> {
+    static D: OnceLock<Mutex<Detector>> = OnceLock::new();
+    let d = D.get_or_init(|| {
+        let opts = DetectorOptions { max_batch: 4, ..Default::default() };
+        let d = Detector::from_bytes(ctx(), common::synth_weights("efficientnet_b0"), "synth", opts);
+        Mutex::new(d.expect("loads"))
+    });
+    let mut d = d.lock().unwrap_or_else(|e| e.into_inner());
+    d.set_gate_mode(mode);
+    d.set_gpu_gate(gpu_gate);
+    d.set_gate_threshold(thr).expect("threshold in [0, 1]");
+    d
 }
 
 /// The fixture images twice (longer than one batch), a threshold between two of their
