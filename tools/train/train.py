@@ -94,13 +94,34 @@ def view_300(im, bb):
     return im.round().clamp(0, 255).to(torch.uint8), bb.reshape(-1, 4).float()
 
 
+def capped(it, u8, b0):
+    """Wallpapers of the extra sources (up to 4K) cut to 1024 px on the long side: views are 300 px."""
+    if it["source"] not in EXTRA_SOURCES or max(u8.shape[-2:]) <= 1024:
+        return u8, b0
+    f = 1024 / max(u8.shape[-2:])
+    u8 = F.interpolate(u8[None].float(), scale_factor=f, mode="bilinear", antialias=True)[0]
+    return u8.round().clamp(0, 255).to(torch.uint8), b0 * f
+
+
+def composites(a, person_items, bg_items, groups):
+    """`--composites` copy-paste views (image, boxes, meta) from these person images and backgrounds."""
+    from copypaste import PERSON_GROUP_P, CopyPaste
+    cp = CopyPaste(person_items, bg_items, groups, PERSON_GROUP_P, seed=a.seed)
+    print("person crops", {g: len(v) for g, v in cp.crops.items()}, "person images", len(person_items),
+          "backgrounds", len(bg_items))
+    for k in tqdm(range(a.composites), desc="composites", mininterval=10):
+        pause()
+        kind, im, bb = cp.mixed(random.random())
+        yield im, bb, dict(path=f"composite/{kind}/{k}", source="composite", view=k)
+
+
 def cmd_views_r2(a):
     """Real SSD-augmented views (n_views_r2 per training image) + `--composites` copy-paste views
     (70 % crops of persons, 15 % whole person images shrunk onto a background, 15 % person-free
     composites with distractor patches). Only the TRAIN split is read. With `--sources`, only
     those sources' images give real views and composite backgrounds (person crops still come
     from every training image): the views a new source adds to an existing views file."""
-    from copypaste import PERSON_GROUP_P, CopyPaste, person_group
+    from copypaste import person_group
     items = [it for it in json.load(open(a.manifest)) if it["split"] == "train"]
     known = {it["source"] for it in items}
     sources = set(a.sources.split(",")) if a.sources else known
@@ -121,10 +142,7 @@ def cmd_views_r2(a):
     for it in tqdm(items, desc="real views", mininterval=10):
         u8 = load_u8(it["path"])
         b0 = torch.tensor(it["boxes"], dtype=torch.float32).reshape(-1, 4)
-        if it["source"] in EXTRA_SOURCES and max(u8.shape[-2:]) > 1024:  # wallpapers up to 4K: views are 300 px
-            f = 1024 / max(u8.shape[-2:])
-            u8 = F.interpolate(u8[None].float(), scale_factor=f, mode="bilinear", antialias=True)[0]
-            u8, b0 = u8.round().clamp(0, 255).to(torch.uint8), b0 * f
+        u8, b0 = capped(it, u8, b0)
         if len(b0):
             person_items.append((u8, b0))
             groups.append(person_group(it["source"]))
@@ -136,13 +154,8 @@ def cmd_views_r2(a):
             pause()
             im, bb = (u8, b0) if v == 0 else aug(u8, b0)
             add(im, bb, dict(path=it["path"], source=it["source"], view=v))
-    cp = CopyPaste(person_items, bg_items, groups, PERSON_GROUP_P, seed=a.seed)
-    print("person crops", {g: len(v) for g, v in cp.crops.items()}, "person images", len(person_items),
-          "backgrounds", len(bg_items))
-    for k in tqdm(range(a.composites), desc="composites", mininterval=10):
-        pause()
-        kind, im, bb = cp.mixed(random.random())
-        add(im, bb, dict(path=f"composite/{kind}/{k}", source="composite", view=k))
+    for im, bb, m_ in composites(a, person_items, bg_items, groups):
+        add(im, bb, m_)
     torch.save(dict(imgs=torch.stack(imgs), boxes=boxes, meta=meta), a.out)
     print("views", len(imgs), "with person", sum(len(b) > 0 for b in boxes),
           "boxes", sum(len(b) for b in boxes))
@@ -153,7 +166,7 @@ def cmd_views_r7(a):
     ensemble's labels (`--labels`, `labels_r7.py`): positives >= `--pos`, ignore regions from the
     band [`--ignore_lo`, `--pos`) carried through each view's augmentation with the boxes, and a
     soft gate target per view. Stores `ign` and `gate_t` beside `boxes`."""
-    from copypaste import PERSON_GROUP_P, CopyPaste, person_group
+    from copypaste import person_group
     from labels_r7 import is_background, item_boxes, load_labels, split_view
     items = [it for it in json.load(open(a.manifest)) if it["split"] == "train"]
     labels = load_labels(a.labels)
@@ -172,10 +185,7 @@ def cmd_views_r7(a):
     for it in tqdm(items, desc="real views", mininterval=10):
         u8 = load_u8(it["path"])
         b0, sc, gt = item_boxes(it, labels, a.pos, a.ignore_lo)
-        if it["source"] in EXTRA_SOURCES and max(u8.shape[-2:]) > 1024:  # wallpapers up to 4K: views are 300 px
-            f = 1024 / max(u8.shape[-2:])
-            u8 = F.interpolate(u8[None].float(), scale_factor=f, mode="bilinear", antialias=True)[0]
-            u8, b0 = u8.round().clamp(0, 255).to(torch.uint8), b0 * f
+        u8, b0 = capped(it, u8, b0)
         if (sc >= a.pos).any():
             person_items.append((u8, b0[sc >= a.pos]))
             groups.append(person_group(it["source"]))
@@ -187,13 +197,8 @@ def cmd_views_r7(a):
             im, bb, idx = (u8, b0, idx0) if v == 0 else aug(u8, b0, idx0)
             pos, ign, gate = split_view(bb, idx, sc, gt, a.pos)
             add(im, pos, ign, gate, dict(path=it["path"], source=it["source"], view=v))
-    cp = CopyPaste(person_items, bg_items, groups, PERSON_GROUP_P, seed=a.seed)
-    print("person crops", {g: len(v) for g, v in cp.crops.items()}, "person images", len(person_items),
-          "backgrounds", len(bg_items))
-    for k in tqdm(range(a.composites), desc="composites", mininterval=10):
-        pause()
-        kind, im, bb = cp.mixed(random.random())
-        add(im, bb, torch.zeros(0, 4), float(len(bb) > 0), dict(path=f"composite/{kind}/{k}", source="composite", view=k))
+    for im, bb, m_ in composites(a, person_items, bg_items, groups):
+        add(im, bb, torch.zeros(0, 4), float(len(bb) > 0), m_)
     out["imgs"] = torch.stack(out["imgs"])
     torch.save(out, a.out)
     print("views", len(out["imgs"]), "with person", sum(len(b) > 0 for b in out["boxes"]),
