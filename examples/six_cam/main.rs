@@ -415,7 +415,9 @@ pub fn run(argv: &[String]) -> Result<PathBuf, Failure> {
     std::fs::create_dir_all(&o.out).map_err(|e| usage(format!("--out {}: {e}", o.out.display())))?;
 
     if o.sequence.is_some() {
-        run_sequence(&mut s, &steps, (first, first_result), &o.out)?;
+        // The first batch was the warm-up and timestamp probe; step 0 runs again through
+        // `Cameras`, so its decision carries memory like every other step's.
+        run_sequence(&mut s, &steps, first, &o.out)?;
     } else {
         run_single(&mut s, &steps[0], first, first_result, &o.out, o.runs)?;
     }
@@ -458,17 +460,12 @@ fn run_single(
     Ok(())
 }
 
-fn run_sequence(
-    s: &mut Setup,
-    steps: &[Vec<PathBuf>],
-    first: (Vec<RgbImage>, Detected),
-    out: &Path,
-) -> Result<(), Failure> {
+fn run_sequence(s: &mut Setup, steps: &[Vec<PathBuf>], first: Vec<RgbImage>, out: &Path) -> Result<(), Failure> {
     let n = steps.len();
     let mut step_ms = Vec::with_capacity(n);
     let mut dispatched = [0usize; 6];
     let mut drawn = [0usize; 6];
-    let mut first = Some(first.0);
+    let mut first = Some(first);
     let mut reasons = [[0usize; 4]; 6];
     let mut cams = Cameras::new(&s.det, 6, s.policy.clone()).map_err(|e| usage(e.to_string()))?;
     let bar = progress_bar(n as u64);
