@@ -1200,52 +1200,22 @@ fn first_check(key: &str) -> bool {
     long_tests() || seen.get_or_insert_with(Default::default).insert(key.to_string())
 }
 
-/// Every kernel launch of the real model with every kernel family, one slot each, random data,
-/// with feature maps stored as `maps` (each launch with the storage the plan gives it).
-fn every_real_layer(config: &str, maps: Dtype) {
+/// Every kernel launch of the real model with one kernel family, one slot each, random data,
+/// with feature maps stored as `maps` (each launch with the storage the plan gives it). One
+/// test per (config, storage, family), so the two test threads share the work evenly.
+fn every_real_layer(config: &str, maps: Dtype, profile: KernelProfile) {
+    if profile == KernelProfile::RegisterBlockedSubgroup && !subgroups_of_8() {
+        eprintln!("adapter subgroups are not 8 wide: the subgroup family is not selectable here, nothing to test");
+        return;
+    }
+    if maps == Dtype::F16 && !has_f16() {
+        return;
+    }
     let bytes = common::synth_weights(config);
     let wf = gated_ssd::weights::WeightFile::from_bytes(bytes, config).expect("synth weights parse");
-    let mut ops = Vec::new();
-    let mut profiles = vec![KernelProfile::Tiled, KernelProfile::RegisterBlocked];
-    if subgroups_of_8() {
-        profiles.push(KernelProfile::RegisterBlockedSubgroup);
-    }
-    for profile in profiles {
-        ops.extend(gated_ssd::model::build_stored(&wf, profile, maps).expect("graph builds").ops);
-    }
-    // With f16 maps and the subgroup family, the plan runs the wide 1x1 layers packed: check
-    // that this test sees them (and so checks the packed kernel on every such layer shape).
-    let packed = ops.iter().filter(|op| matches!(&op.kernel, Kernel::Pointwise(p) if p.packed)).count();
-    let packed_dw = ops.iter().filter(|op| matches!(&op.kernel, Kernel::Depthwise(p) if p.packed)).count();
-    let fused = ops.iter().filter(|op| matches!(op.kernel, Kernel::ExpandDepthwise(_))).count();
-    if maps == Dtype::F16 && subgroups_of_8() {
-        assert!(packed >= 20, "{config}: only {packed} packed 1x1 launches in the f16 plan");
-        assert!(packed_dw >= 14, "{config}: only {packed_dw} packed depthwise launches in the f16 plan");
-    }
-    // The subgroup family fuses features.2.0 and .3.0 (expand + depthwise), f32 or f16 maps;
-    // and, without SE (Lite0) and with f32 maps, the depthwise + projection of features.1.0 and
-    // .2.1 (3x3 stride 1, projections of 16 and 24 channels).
-    let dwp = ops.iter().filter(|op| matches!(op.kernel, Kernel::DepthwiseProject(_))).count();
-    if subgroups_of_8() {
-        assert_eq!(fused, 2, "{config}: fused expand + depthwise launches in the subgroup plan");
-        let want = if config.contains("lite0") && maps == Dtype::F32 { 2 } else { 0 };
-        assert_eq!(dwp, want, "{config} ({maps:?}): fused depthwise + projection launches in the subgroup plan");
-    }
-    // With two classes (person and background) every dense layer of the subgroup plan (stem,
-    // extras, fused heads) stores whole vec4s; with three classes the heads of the 6-anchor
-    // levels have 3 x 6 class values per pixel and take the scalar stores (and so are checked
-    // here too), the 4-anchor ones (12 values) the vec4 stores.
-    let named = |shader: &str| -> Vec<&str> {
-        ops.iter().filter(|op| op.kernel.shader().name() == shader).map(|op| op.name.as_str()).collect()
-    };
-    let (scalar, vec4) = (named("conv2d_sg"), named("conv2d_sg_v4"));
-    if !config.contains("_c3") {
-        assert!(scalar.is_empty(), "{config}: dense layers with scalar stores in the subgroup plan: {scalar:?}");
-    } else if subgroups_of_8() {
-        assert!(!scalar.is_empty(), "{config}: the 6-anchor three-class heads should take the scalar stores");
-    }
-    if subgroups_of_8() {
-        assert!(vec4.len() >= 4, "{config}: only {vec4:?} dense layers store vec4s in the subgroup plan");
+    let ops = gated_ssd::model::build_stored(&wf, profile, maps).expect("graph builds").ops;
+    if profile == KernelProfile::RegisterBlockedSubgroup {
+        check_subgroup_plan(config, maps, &ops);
     }
     let mut seen = std::collections::HashSet::new();
     let mut checked = 0;
@@ -1272,28 +1242,74 @@ fn every_real_layer(config: &str, maps: Dtype) {
         }
     }
     eprintln!(
-        "{config} ({maps:?} maps): {} distinct launches, {checked} checked here, the rest by another config \
-         ({packed} packed 1x1, {packed_dw} packed depthwise, {fused} fused expand + depthwise)",
+        "{config} ({maps:?} maps, {profile:?}): {} distinct launches, {checked} checked here, the rest by another config",
         seen.len()
     );
 }
 
-#[test]
-fn every_real_layer_b0() {
-    let _cost = Cost::start();
-    every_real_layer("efficientnet_b0", Dtype::F32);
+/// The subgroup family's plan takes the packed, fused and vec4-store kernels where it should,
+/// so that [`every_real_layer`] checks each of them on every such layer shape.
+fn check_subgroup_plan(config: &str, maps: Dtype, ops: &[gated_ssd::model::Op]) {
+    let count = |f: &dyn Fn(&Kernel) -> bool| ops.iter().filter(|op| f(&op.kernel)).count();
+    let packed = count(&|k| matches!(k, Kernel::Pointwise(p) if p.packed));
+    let packed_dw = count(&|k| matches!(k, Kernel::Depthwise(p) if p.packed));
+    // With f16 maps the plan runs the wide 1x1 and depthwise layers packed.
+    if maps == Dtype::F16 {
+        assert!(packed >= 20, "{config}: only {packed} packed 1x1 launches in the f16 plan");
+        assert!(packed_dw >= 14, "{config}: only {packed_dw} packed depthwise launches in the f16 plan");
+    }
+    // features.2.0 and .3.0 fuse expand + depthwise, f32 or f16 maps; and, without SE (Lite0)
+    // and with f32 maps, the depthwise + projection of features.1.0 and .2.1 (3x3 stride 1,
+    // projections of 16 and 24 channels).
+    let fused = count(&|k| matches!(k, Kernel::ExpandDepthwise(_)));
+    assert_eq!(fused, 2, "{config}: fused expand + depthwise launches in the subgroup plan");
+    let dwp = count(&|k| matches!(k, Kernel::DepthwiseProject(_)));
+    let want = if config.contains("lite0") && maps == Dtype::F32 { 2 } else { 0 };
+    assert_eq!(dwp, want, "{config} ({maps:?}): fused depthwise + projection launches in the subgroup plan");
+    // With two classes (person and background) every dense layer (stem, extras, fused heads)
+    // stores whole vec4s; with three classes the heads of the 6-anchor levels have 3 x 6 class
+    // values per pixel and take the scalar stores (and so are checked too), the 4-anchor ones
+    // (12 values) the vec4 stores.
+    let named = |shader: &str| -> Vec<&str> {
+        ops.iter().filter(|op| op.kernel.shader().name() == shader).map(|op| op.name.as_str()).collect()
+    };
+    let (scalar, vec4) = (named("conv2d_sg"), named("conv2d_sg_v4"));
+    if config.contains("_c3") {
+        assert!(!scalar.is_empty(), "{config}: the 6-anchor three-class heads should take the scalar stores");
+    } else {
+        assert!(scalar.is_empty(), "{config}: dense layers with scalar stores in the subgroup plan: {scalar:?}");
+    }
+    assert!(vec4.len() >= 4, "{config}: only {vec4:?} dense layers store vec4s in the subgroup plan");
+    eprintln!("{config} ({maps:?} maps): {packed} packed 1x1, {packed_dw} packed depthwise, {fused} fused expand + depthwise");
 }
 
-#[test]
-fn every_real_layer_lite0() {
-    let _cost = Cost::start();
-    every_real_layer("efficientnet_lite0", Dtype::F32);
+/// One test per (config, storage, kernel family) of [`every_real_layer`].
+macro_rules! every_real_layer_tests {
+    ($($name:ident: $config:literal, $maps:ident, $profile:ident;)*) => {$(
+        #[test]
+        fn $name() {
+            let _cost = Cost::start();
+            every_real_layer($config, Dtype::$maps, KernelProfile::$profile);
+        }
+    )*};
 }
 
-#[test]
-fn every_real_layer_three_classes() {
-    let _cost = Cost::start();
-    every_real_layer("efficientnet_b0_c3w64", Dtype::F32);
+every_real_layer_tests! {
+    every_real_layer_b0_tiled: "efficientnet_b0", F32, Tiled;
+    every_real_layer_b0_blocked: "efficientnet_b0", F32, RegisterBlocked;
+    every_real_layer_b0_subgroup: "efficientnet_b0", F32, RegisterBlockedSubgroup;
+    every_real_layer_lite0_tiled: "efficientnet_lite0", F32, Tiled;
+    every_real_layer_lite0_blocked: "efficientnet_lite0", F32, RegisterBlocked;
+    every_real_layer_lite0_subgroup: "efficientnet_lite0", F32, RegisterBlockedSubgroup;
+    every_real_layer_three_classes_tiled: "efficientnet_b0_c3w64", F32, Tiled;
+    every_real_layer_three_classes_blocked: "efficientnet_b0_c3w64", F32, RegisterBlocked;
+    every_real_layer_three_classes_subgroup: "efficientnet_b0_c3w64", F32, RegisterBlockedSubgroup;
+    every_real_layer_b0_f16_storage_tiled: "efficientnet_b0", F16, Tiled;
+    every_real_layer_b0_f16_storage_blocked: "efficientnet_b0", F16, RegisterBlocked;
+    every_real_layer_b0_f16_storage_subgroup: "efficientnet_b0", F16, RegisterBlockedSubgroup;
+    every_real_layer_lite0_f16_storage_tiled: "efficientnet_lite0", F16, Tiled;
+    every_real_layer_lite0_f16_storage_blocked: "efficientnet_lite0", F16, RegisterBlocked;
+    every_real_layer_lite0_f16_storage_subgroup: "efficientnet_lite0", F16, RegisterBlockedSubgroup;
 }
 
 fn has_f16() -> bool {
@@ -1302,22 +1318,6 @@ fn has_f16() -> bool {
         eprintln!("adapter has no shader-f16: f16 storage is not selectable here, nothing to test");
     }
     yes
-}
-
-#[test]
-fn every_real_layer_b0_f16_storage() {
-    let _cost = Cost::start();
-    if has_f16() {
-        every_real_layer("efficientnet_b0", Dtype::F16);
-    }
-}
-
-#[test]
-fn every_real_layer_lite0_f16_storage() {
-    let _cost = Cost::start();
-    if has_f16() {
-        every_real_layer("efficientnet_lite0", Dtype::F16);
-    }
 }
 
 /// The f16-storage variant of every kernel family on random shapes: f16 in and out, and f16 in
