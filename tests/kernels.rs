@@ -1280,7 +1280,9 @@ fn check_subgroup_plan(config: &str, maps: Dtype, ops: &[gated_ssd::model::Op]) 
         assert!(scalar.is_empty(), "{config}: dense layers with scalar stores in the subgroup plan: {scalar:?}");
     }
     assert!(vec4.len() >= 4, "{config}: only {vec4:?} dense layers store vec4s in the subgroup plan");
-    eprintln!("{config} ({maps:?} maps): {packed} packed 1x1, {packed_dw} packed depthwise, {fused} fused expand + depthwise");
+    eprintln!(
+        "{config} ({maps:?} maps): {packed} packed 1x1, {packed_dw} packed depthwise, {fused} fused expand + depthwise"
+    );
 }
 
 /// One test per (config, storage, kernel family) of [`every_real_layer`].

@@ -348,6 +348,43 @@ fn usage_errors_exit_2() {
     assert!(stderr(&out).contains("nms_iou"), "{}", stderr(&out));
 }
 
+/// `detect --sequence`: the default hold gate follows a raised gate threshold (a hold gate below
+/// the threshold is refused, naming it), and the memory options need --sequence.
+#[test]
+fn sequence_hold_gate_follows_the_gate_threshold() {
+    let seq = dir().join("seq");
+    for (c, name) in ["shipped_cam0.png", "shipped_cam1.png"].iter().enumerate() {
+        let d = seq.join(format!("cam{c}"));
+        std::fs::create_dir_all(&d).unwrap();
+        for k in 0..2 {
+            std::fs::copy(fixture(name), d.join(format!("{k}.png"))).unwrap();
+        }
+    }
+    let base = ["detect", "--json", "-", "--sequence", seq.to_str().unwrap(), "--gate-threshold", "0.8"];
+    let with = |extra: &[&str]| {
+        let mut a: Vec<&Path> = base.iter().map(Path::new).collect();
+        a.extend([Path::new("--weights"), good_weights()]);
+        a.extend(extra.iter().map(Path::new));
+        run(&a, &[])
+    };
+    let out = with(&[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let lines: Vec<Value> = stdout(&out).lines().map(|l| serde_json::from_str(l).expect("a JSON line")).collect();
+    assert_eq!(lines.len(), 4, "two cameras x two steps: {lines:?}");
+    assert!(lines.iter().all(|l| l["reason"].is_string() && l["error"].is_null()), "{lines:?}");
+    let out = with(&["--hold-gate", "0.5"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("hold_gate"), "{}", stderr(&out));
+    for opt in [&["--hold", "3"][..], &["--hold-gate", "0.9"], &["--max-skip", "2"], &["--no-memory"]] {
+        let mut a = vec!["detect"];
+        a.extend(opt);
+        a.push("x.png");
+        let out = run_str(&a, &[]);
+        assert_eq!(out.status.code(), Some(2), "{a:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains("--sequence"), "{a:?}: {}", stderr(&out));
+    }
+}
+
 fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }

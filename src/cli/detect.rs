@@ -87,6 +87,7 @@ struct Collected {
 }
 
 pub fn run(a: &DetectArgs) -> Result<i32, String> {
+    a.memory.check_unused()?;
     if let Some(dir) = &a.memory.sequence {
         return super::sequence::run(a, dir);
     }

@@ -18,18 +18,46 @@ pub struct MemoryArgs {
     #[arg(long, value_name = "DIR", conflicts_with = "images")]
     pub sequence: Option<PathBuf>,
     /// With --sequence: frames a camera stays dispatched after a detection scoring 0.5 or more, or a gate
-    /// probability above --hold-gate.
-    #[arg(long, value_name = "N", default_value_t = CameraPolicy::default().hold)]
-    pub hold: u32,
-    /// With --sequence: gate probability above which a frame starts the hold.
-    #[arg(long, value_name = "P", default_value_t = CameraPolicy::default().hold_gate)]
-    pub hold_gate: f32,
-    /// With --sequence: most frames in a row a camera is skipped.
-    #[arg(long, value_name = "N", default_value_t = CameraPolicy::default().max_skip.unwrap_or(0))]
-    pub max_skip: u32,
+    /// probability above --hold-gate [default: 8].
+    #[arg(long, value_name = "N")]
+    pub hold: Option<u32>,
+    /// With --sequence: gate probability above which a frame starts the hold [default: 0.7, or the
+    /// gate threshold where that is higher].
+    #[arg(long, value_name = "P")]
+    pub hold_gate: Option<f32>,
+    /// With --sequence: most frames in a row a camera is skipped [default: 4].
+    #[arg(long, value_name = "N")]
+    pub max_skip: Option<u32>,
     /// With --sequence: judge every frame alone (the paper's gate: no hold, no watchdog).
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["hold", "hold_gate", "max_skip"])]
     pub no_memory: bool,
+}
+
+impl MemoryArgs {
+    /// The options given without --sequence, which would do nothing: a usage error. (clap's
+    /// `requires` cannot say it: --sequence conflicts with the image list, which satisfies it.)
+    pub fn check_unused(&self) -> Result<(), String> {
+        let given = [self.hold.is_some(), self.hold_gate.is_some(), self.max_skip.is_some(), self.no_memory];
+        if self.sequence.is_none() && given.contains(&true) {
+            return Err("--hold, --hold-gate, --max-skip and --no-memory need --sequence DIR".into());
+        }
+        Ok(())
+    }
+
+    /// The camera policy these options ask for under `gate_threshold`: the default hold gate
+    /// follows a threshold raised above it (a hold gate below the threshold is refused).
+    fn policy(&self, gate_threshold: f32) -> CameraPolicy {
+        if self.no_memory {
+            return CameraPolicy::off();
+        }
+        let d = CameraPolicy::default();
+        CameraPolicy {
+            hold: self.hold.unwrap_or(d.hold),
+            hold_gate: self.hold_gate.unwrap_or(d.hold_gate.max(gate_threshold)),
+            max_skip: self.max_skip.or(d.max_skip),
+            ..d
+        }
+    }
 }
 
 /// The camera folders of `dir` and each one's frames.
@@ -57,12 +85,7 @@ pub fn run(a: &DetectArgs, dir: &Path) -> Result<i32, String> {
     let cams = cameras(dir)?;
     let weights = super::weights_path(a.weights.as_deref())?;
     let (det, _score) = load(a, &weights)?;
-    let m = &a.memory;
-    let policy = if m.no_memory {
-        CameraPolicy::off()
-    } else {
-        CameraPolicy { hold: m.hold, hold_gate: m.hold_gate, max_skip: Some(m.max_skip), ..Default::default() }
-    };
+    let policy = a.memory.policy(det.gate_threshold());
     let mut stream = Cameras::new(&det, cams.len(), policy).map_err(|e| e.to_string())?;
     let mut out: Box<dyn Write> = match a.json.as_deref() {
         None | Some("-") => Box::new(std::io::stdout().lock()),
