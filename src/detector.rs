@@ -163,6 +163,21 @@ struct Runtime {
     scratch: Scratch,
 }
 
+impl Runtime {
+    /// Host buffers for `plan`'s `max_batch` frames.
+    fn new(plan: Plan) -> Self {
+        let side = INPUT_SIZE as usize;
+        let mb = plan.stats().max_batch as usize;
+        Runtime {
+            pixels: vec![0; mb * 4 * side * side],
+            lambdas: vec![0.0; mb * 2 * side],
+            out: plan.outputs(),
+            scratch: Scratch::default(),
+            plan,
+        }
+    }
+}
+
 /// What [`Detector::graph`] chose besides the graph.
 struct Chosen {
     profile: KernelProfile,
@@ -231,19 +246,11 @@ impl Detector {
         }
         let max_batch = opts.max_batch.min(Plan::batch_limit(&graph, ctx.limits()));
         let plan = Plan::new(&ctx, &graph, max_batch, opts.keep_intermediates)?;
-        let mut stats = plan.stats.clone();
+        let mut stats = plan.stats().clone();
         stats.kernels = Some(chosen.profile);
         stats.maps = chosen.maps;
         stats.f16_requested = chosen.f16_requested;
-        let side = INPUT_SIZE as usize;
-        let mb = max_batch as usize;
-        let rt = Runtime {
-            pixels: vec![0; mb * 4 * side * side],
-            lambdas: vec![0.0; mb * 2 * side],
-            out: plan.outputs(),
-            scratch: Scratch::default(),
-            plan,
-        };
+        let rt = Runtime::new(plan);
         let anchors = anchors::default_boxes(&anchors::GRID);
         debug_assert_eq!(anchors.len(), graph.num_anchors);
         let choices = graph.ops.iter().map(|op| KernelChoice::new(op.stage.name(), &op.name, &op.kernel, op.rule));
@@ -354,6 +361,12 @@ impl Detector {
         Ok(self.run(images, false)?.frames)
     }
 
+    /// [`Detector::detect`] as a future: it awaits the GPU instead of blocking on it (the
+    /// synchronous calls are this, run by `pollster`).
+    pub async fn detect_async<I: FrameSource>(&self, images: &[I]) -> Result<Vec<Result<Frame>>> {
+        Ok(self.run_with_async(images, &RunOptions::default()).await?.frames)
+    }
+
     /// Like [`Detector::detect`], with timing and optionally the raw head outputs.
     pub fn run<I: FrameSource>(&self, images: &[I], keep_raw: bool) -> Result<BatchReport> {
         self.run_with(images, &RunOptions { keep_raw, ..Default::default() })
@@ -361,6 +374,11 @@ impl Detector {
 
     /// [`Detector::run`] with every knob: raw outputs, and a forced gate decision.
     pub fn run_with<I: FrameSource>(&self, images: &[I], ro: &RunOptions) -> Result<BatchReport> {
+        pollster::block_on(self.run_with_async(images, ro))
+    }
+
+    /// [`Detector::run_with`] as a future.
+    pub async fn run_with_async<I: FrameSource>(&self, images: &[I], ro: &RunOptions<'_>) -> Result<BatchReport> {
         for (option, flags) in [("force_dispatch", ro.force_dispatch), ("also_dispatch", ro.also_dispatch)] {
             if let Some(f) = flags.filter(|f| f.len() != images.len()) {
                 let reason = format!("{} decisions for {} images", f.len(), images.len());
@@ -368,25 +386,11 @@ impl Detector {
             }
         }
         let t0 = Instant::now();
-        let mut frames: Vec<Option<Result<Frame>>> = (0..images.len()).map(|_| None).collect();
-        let mut valid = Vec::new();
-        for (i, img) in images.iter().enumerate() {
-            let (w, h) = img.dimensions();
-            if w == 0 || h == 0 {
-                frames[i] = Some(Err(Error::Image {
-                    index: i,
-                    reason: format!("image is {w}x{h}; it needs at least one pixel"),
-                }));
-            } else {
-                valid.push(i);
-            }
-        }
+        let (mut frames, valid) = check_images(images);
         let mut timing = Timing { frames: images.len(), ..Default::default() };
         let mut raw = Vec::new();
-        let mut rt = self
-            .rt
-            .lock()
-            .map_err(|_| Error::Gpu { context: "detector".into(), message: "a previous call panicked".into() })?;
+        let mut guard = self.runtime()?;
+        let rt = &mut *guard;
         for chunk in valid.chunks(self.stats.max_batch as usize) {
             let srcs: Vec<&dyn FrameSource> = chunk.iter().map(|&i| &images[i] as &dyn FrameSource).collect();
             // Slots (ascending) of the frames forced through, and of those added to the gate's.
@@ -396,8 +400,11 @@ impl Detector {
             };
             let also = slots(&also_at);
             let force = ro.force_dispatch.map(|f| slots(&|i| f[i] || also_at(i)));
-            let out = self.run_chunk(&mut rt, &srcs, ro.keep_raw, (force.as_deref(), &also), &mut timing)?;
-            for (j, (frame, r)) in out.into_iter().enumerate() {
+            self.upload(rt, &srcs, &mut timing);
+            let schedule = self.schedule(srcs.len() as u32, force.as_deref(), &also);
+            rt.plan.run(&self.ctx, &schedule, &mut rt.out).await?;
+            let dims: Vec<(u32, u32)> = srcs.iter().map(|img| img.dimensions()).collect();
+            for (j, (frame, r)) in self.collect(rt, &dims, ro.keep_raw, &mut timing).into_iter().enumerate() {
                 frames[chunk[j]] = Some(Ok(frame));
                 if let Some((loc, conf)) = r {
                     raw.push(RawHeads { frame: chunk[j], loc, conf });
@@ -409,27 +416,29 @@ impl Detector {
         Ok(BatchReport { frames, raw, timing })
     }
 
-    /// One batch of at most `max_batch` frames: gather and upload, hand the plan the
-    /// schedule the gate mode asks for, and post-process what it brings back.
-    fn run_chunk(
-        &self,
-        rt: &mut Runtime,
-        imgs: &[&dyn FrameSource],
-        keep_raw: bool,
-        (forced, also): (Option<&[u32]>, &[u32]),
-        timing: &mut Timing,
-    ) -> Result<Vec<FrameOut>> {
+    fn runtime(&self) -> Result<std::sync::MutexGuard<'_, Runtime>> {
+        self.rt
+            .lock()
+            .map_err(|_| Error::Gpu { context: "detector".into(), message: "a previous call panicked".into() })
+    }
+
+    /// Gather and upload one batch of at most `max_batch` frames into `rt`'s input buffers.
+    fn upload(&self, rt: &mut Runtime, imgs: &[&dyn FrameSource], timing: &mut Timing) {
         let t = Instant::now();
-        let n = imgs.len() as u32;
+        let n = imgs.len();
         let side = INPUT_SIZE as usize;
         let (px_stride, lam_stride) = (4 * side * side, 2 * side);
         for (slot, img) in imgs.iter().enumerate() {
             let px = &mut rt.pixels[slot * px_stride..(slot + 1) * px_stride];
             preprocess::gather(*img, INPUT_SIZE, px, &mut rt.lambdas[slot * lam_stride..(slot + 1) * lam_stride]);
         }
-        rt.plan.write_inputs(&self.ctx, &rt.pixels[..n as usize * px_stride], &rt.lambdas[..n as usize * lam_stride]);
+        rt.plan.write_inputs(&self.ctx, &rt.pixels[..n * px_stride], &rt.lambdas[..n * lam_stride]);
         timing.prepare_ms += ms(t);
         timing.batches += 1;
+    }
+
+    /// The plan's schedule for `n` uploaded frames in this detector's gate mode.
+    fn schedule<'a>(&self, n: u32, forced: Option<&'a [u32]>, also: &'a [u32]) -> Schedule<'a> {
         let dispatch = match (self.opts.gate, forced) {
             (GateMode::Gated, Some(frames)) => Dispatch::Listed(frames),
             (GateMode::Gated, None) if self.opts.gpu_gate => Dispatch::GpuGate(self.threshold),
@@ -437,8 +446,12 @@ impl Detector {
             (GateMode::Ungated | GateMode::Off, _) => Dispatch::All,
         };
         let gate = self.opts.gate != GateMode::Off;
-        let schedule = Schedule { frames: n, gate, dispatch, also, profile: self.opts.profile };
-        rt.plan.run(&self.ctx, &schedule, &mut rt.out)?;
+        Schedule { frames: n, gate, dispatch, also, profile: self.opts.profile }
+    }
+
+    /// Add the plan's phases to `timing` and post-process what it brought back for frames of
+    /// sizes `dims`.
+    fn collect(&self, rt: &mut Runtime, dims: &[(u32, u32)], keep_raw: bool, timing: &mut Timing) -> Vec<FrameOut> {
         let out = &rt.out;
         timing.backbone_gate_ms += out.phases.backbone_gate_ms;
         timing.decide_ms += out.phases.decide_ms;
@@ -448,24 +461,23 @@ impl Detector {
         }
         timing.dispatched += out.dispatched.len();
         let t = Instant::now();
-        let frames = self.frames(rt, imgs, keep_raw);
+        let frames = self.frames(rt, dims, keep_raw);
         timing.postprocess_ms += ms(t);
-        Ok(frames)
+        frames
     }
 
     /// Each frame's result from the plan's outputs: its gate, and the decoded detections (and
     /// raw outputs when `keep_raw`) of the dispatched ones.
-    fn frames(&self, rt: &mut Runtime, imgs: &[&dyn FrameSource], keep_raw: bool) -> Vec<FrameOut> {
+    fn frames(&self, rt: &mut Runtime, dims: &[(u32, u32)], keep_raw: bool) -> Vec<FrameOut> {
         let (lf, cf) = rt.plan.head_floats();
         let out = &rt.out;
-        let mut slot_of = vec![None; imgs.len()];
+        let mut slot_of = vec![None; dims.len()];
         for (k, &f) in out.dispatched.iter().enumerate() {
             slot_of[f as usize] = Some(k);
         }
         let gated = self.opts.gate != GateMode::Off;
-        let mut frames = Vec::with_capacity(imgs.len());
-        for (i, img) in imgs.iter().enumerate() {
-            let (width, height) = img.dimensions();
+        let mut frames = Vec::with_capacity(dims.len());
+        for (i, &(width, height)) in dims.iter().enumerate() {
             let (detections, raw) = match slot_of[i] {
                 Some(k) => {
                     let loc = &out.loc[k * lf..(k + 1) * lf];
@@ -504,10 +516,7 @@ impl Detector {
     pub fn profile_ops<I: FrameSource>(&self, images: &[I]) -> Result<Vec<crate::plan::OpTime>> {
         let n = images.len().min(self.stats.max_batch as usize);
         self.run(&images[..n], false)?;
-        let rt = self
-            .rt
-            .lock()
-            .map_err(|_| Error::Gpu { context: "detector".into(), message: "a previous call panicked".into() })?;
+        let rt = self.runtime()?;
         rt.plan.profile_ops(&self.ctx, |_| n as u32)
     }
 
@@ -524,12 +533,26 @@ impl Detector {
             .iter()
             .rposition(|t| t.name == name)
             .ok_or_else(|| Error::InvalidOption { option: "name", reason: format!("no tensor named {name:?}") })?;
-        let rt = self
-            .rt
-            .lock()
-            .map_err(|_| Error::Gpu { context: "detector".into(), message: "a previous call panicked".into() })?;
+        let rt = self.runtime()?;
         rt.plan.read_tensor(&self.ctx, id, graph.tensors[id].dtype, graph.tensors[id].floats * slots)
     }
+}
+
+/// Per image, an error for those with no pixels (the rest stay `None`, to be filled), and the
+/// indices of the valid ones.
+fn check_images<I: FrameSource>(images: &[I]) -> (Vec<Option<Result<Frame>>>, Vec<usize>) {
+    let mut frames: Vec<Option<Result<Frame>>> = (0..images.len()).map(|_| None).collect();
+    let mut valid = Vec::new();
+    for (i, img) in images.iter().enumerate() {
+        let (w, h) = img.dimensions();
+        if w == 0 || h == 0 {
+            let reason = format!("image is {w}x{h}; it needs at least one pixel");
+            frames[i] = Some(Err(Error::Image { index: i, reason }));
+        } else {
+            valid.push(i);
+        }
+    }
+    (frames, valid)
 }
 
 fn ms(t: Instant) -> f64 {

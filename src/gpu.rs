@@ -318,16 +318,22 @@ impl GpuContext {
     }
 
     /// Run `f` inside out-of-memory and validation error scopes and turn what they catch into
-    /// typed errors.
+    /// typed errors (blocking wrapper of [`GpuContext::scoped_async`], for load-time work).
     pub fn scoped<T>(&self, context: &str, f: impl FnOnce() -> T) -> Result<T> {
+        pollster::block_on(self.scoped_async(context, f))
+    }
+
+    /// [`GpuContext::scoped`], awaiting the scopes' verdicts instead of blocking on them.
+    pub async fn scoped_async<T>(&self, context: &str, f: impl FnOnce() -> T) -> Result<T> {
         self.check(context)?;
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let val = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let out = f();
-        let v = pollster::block_on(val.pop());
-        let o = pollster::block_on(oom.pop());
-        if let Some(e) = o {
-            let _ = e;
+        // Both scopes are popped before the first await: the scope stack is per thread, and
+        // nothing else may push onto it in between.
+        let (v, o) = (val.pop(), oom.pop());
+        let (v, o) = (v.await, o.await);
+        if o.is_some() {
             return Err(Error::OutOfMemory { context: context.to_string() });
         }
         if let Some(e) = v {
@@ -335,6 +341,35 @@ impl GpuContext {
         }
         self.check(context)?;
         Ok(out)
+    }
+
+    /// Let `submission` finish so that the map callbacks waiting on it can fire. This is the
+    /// one place where native and the browser differ: native wgpu runs callbacks only inside
+    /// `poll`, so it waits here for that submission (not the whole queue); in the browser
+    /// the event loop runs them and the caller's await yields to it.
+    pub(crate) fn settle(&self, submission: &wgpu::SubmissionIndex, context: &str) -> Result<()> {
+        #[cfg(not(target_arch = "wasm32"))]
+        if let Err(e) =
+            self.device.poll(wgpu::PollType::Wait { submission_index: Some(submission.clone()), timeout: None })
+        {
+            self.check(context)?;
+            return Err(match e {
+                // The submission never ran (a destroyed or lost device fails every submission
+                // without a validation error), so nothing waiting on it will complete.
+                // It is recorded as the loss, so that later work on this context fails early.
+                wgpu::PollError::WrongSubmissionIndex(..) => {
+                    let reason = format!("{context}: the submission failed ({e})");
+                    if let Ok(mut l) = self.lost.lock() {
+                        l.get_or_insert_with(|| reason.clone());
+                    }
+                    Error::DeviceLost { reason }
+                }
+                wgpu::PollError::Timeout => Error::Gpu { context: context.to_string(), message: e.to_string() },
+            });
+        }
+        #[cfg(target_arch = "wasm32")]
+        let _ = submission;
+        self.check(context)
     }
 
     /// Block until the queue is idle (or the device is lost).

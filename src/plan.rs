@@ -16,16 +16,31 @@ use crate::gpu::GpuContext;
 use crate::kernels::Dtype;
 use crate::model::{Bind, FrameSet, Graph, Op, Stage, GATE_STRIDE};
 use crate::pipelines::{bind_whole_buffers, Compiled, PipelineCache};
+use crate::readback::{map_read_into, map_read_with};
 use Launch::Direct;
 
+/// One launch: its pipeline, what it binds and its grid (shared by every runtime of a plan).
 struct Step {
     name: String,
     kernel: String,
     macs: u64,
     stage: Stage,
     compiled: Arc<Compiled>,
-    bind_group: wgpu::BindGroup,
+    binds: Vec<Bind>,
     workgroups: (u32, u32),
+}
+
+/// What the runtimes of one plan share: weights, pipelines, launches and the arena's layout.
+/// A second runtime ([`Plan::twin`]) costs only its own buffers and bind groups.
+struct Program {
+    weights: wgpu::Buffer,
+    steps: Vec<Step>,
+    gate_compact: Arc<Compiled>,
+    /// Tensor -> arena buffer, and each arena buffer's bytes for `max_batch` slots.
+    tensor_buffer: Vec<usize>,
+    sizes: Vec<u64>,
+    stats: PlanStats,
+    io: crate::model::Io,
 }
 
 /// GPU timestamp queries, two per stage.
@@ -181,19 +196,28 @@ pub struct OpSummary {
     pub macs_per_frame: u64,
 }
 
+/// A plan runtime: the shared program and one set of arena, input, output and staging
+/// buffers (one batch in flight).
 pub(crate) struct Plan {
-    tensor_buffer: Vec<usize>,
+    program: Arc<Program>,
     buffers: Vec<wgpu::Buffer>,
     frames_dispatched: wgpu::Buffer,
-    dispatches: Vec<Step>,
+    /// One per step of the program.
+    bind_groups: Vec<wgpu::BindGroup>,
     gate_read: wgpu::Buffer,
     /// Staging for `heads`: per frame slot [bbox_regression | cls_logits].
     heads_read: wgpu::Buffer,
     timestamps: Option<Timestamps>,
     gpu_gate: GpuGate,
-    pub stats: PlanStats,
-    io: crate::model::Io,
     _keep: Vec<wgpu::Buffer>,
+}
+
+/// A run whose first submission is queued: what [`Plan::finish`] needs to complete it.
+pub(crate) struct Submitted {
+    index: wgpu::SubmissionIndex,
+    stages: Vec<(Stage, Launch)>,
+    one_pass: bool,
+    started: Instant,
 }
 
 fn buffer(device: &wgpu::Device, label: &str, size: u64, usage: wgpu::BufferUsages) -> wgpu::Buffer {
@@ -276,10 +300,9 @@ struct Bound<'a> {
 }
 
 impl Bound<'_> {
-    /// `op`'s pipeline (from `cache`) and bind group.
-    fn step(&self, device: &wgpu::Device, cache: &mut PipelineCache, op: &Op) -> Result<Step> {
-        let compiled = cache.get(device, &op.kernel, op.storage)?;
-        let entries: Vec<wgpu::BindGroupEntry> = op
+    /// The bind group of `step` on these buffers.
+    fn bind_group(&self, device: &wgpu::Device, step: &Step) -> wgpu::BindGroup {
+        let entries: Vec<wgpu::BindGroupEntry> = step
             .binds
             .iter()
             .enumerate()
@@ -298,21 +321,25 @@ impl Bound<'_> {
                 wgpu::BindGroupEntry { binding: i as u32, resource }
             })
             .collect();
-        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some(&op.name),
-            layout: &compiled.layout,
+        device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(&step.name),
+            layout: &step.compiled.layout,
             entries: &entries,
-        });
-        Ok(Step {
-            name: op.name.clone(),
-            kernel: op.kernel.shader().name().into_owned(),
-            macs: op.kernel.macs(),
-            stage: op.stage,
-            compiled,
-            bind_group,
-            workgroups: op.kernel.workgroups(),
         })
     }
+}
+
+/// `op`'s launch with its pipeline from `cache`.
+fn step(device: &wgpu::Device, cache: &mut PipelineCache, op: &Op) -> Result<Step> {
+    Ok(Step {
+        name: op.name.clone(),
+        kernel: op.kernel.shader().name().into_owned(),
+        macs: op.kernel.macs(),
+        stage: op.stage,
+        compiled: cache.get(device, &op.kernel, op.storage)?,
+        binds: op.binds.clone(),
+        workgroups: op.kernel.workgroups(),
+    })
 }
 
 /// Launch counts, multiply-adds and the launch table of a plan (buffers and pipelines are
@@ -363,25 +390,29 @@ impl Timestamps {
 }
 
 impl GpuGate {
+    /// The compaction kernel for the extras/heads launches among `steps`.
+    fn kernel(steps: &[Step]) -> crate::kernels::Kernel {
+        let launches = steps.iter().filter(|d| d.stage == Stage::Heads).count() as u32;
+        crate::kernels::Kernel::GateCompact(crate::kernels::GateCompact { launches })
+    }
+
     /// The compaction pipeline over the gate logits, writing `frames.dispatched` and the
-    /// indirect arguments of every extras/heads launch among `dispatches`, for `mb` slots.
+    /// indirect arguments of every extras/heads launch among `steps`, for `mb` slots.
     fn new(
         device: &wgpu::Device,
-        cache: &mut PipelineCache,
-        dispatches: &[Step],
+        compiled: Arc<Compiled>,
+        steps: &[Step],
         [gate_logits, frames_dispatched]: [&wgpu::Buffer; 2],
         mb: u64,
-    ) -> Result<Self> {
-        let mut launch_of = vec![None; dispatches.len()];
+    ) -> Self {
+        let mut launch_of = vec![None; steps.len()];
         let mut dims: Vec<[u32; 2]> = Vec::new();
-        for (i, d) in dispatches.iter().enumerate() {
+        for (i, d) in steps.iter().enumerate() {
             if d.stage == Stage::Heads {
                 launch_of[i] = Some(dims.len());
                 dims.push([d.workgroups.0, d.workgroups.1]);
             }
         }
-        let compact = crate::kernels::Kernel::GateCompact(crate::kernels::GateCompact { launches: dims.len() as u32 });
-        let compiled = cache.get(device, &compact, crate::kernels::Storage::F32)?;
         let dims_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("gate.dims"),
             contents: bytemuck::cast_slice(&dims),
@@ -402,7 +433,7 @@ impl GpuGate {
         );
         let bound = [gate_logits, &params, &dims_buf, frames_dispatched, &info, &args];
         let bind_group = bind_whole_buffers(device, Some("gate compaction"), &compiled, &bound);
-        Ok(GpuGate { compiled, bind_group, params, info, info_read, args, launch_of, _dims: dims_buf })
+        GpuGate { compiled, bind_group, params, info, info_read, args, launch_of, _dims: dims_buf }
     }
 }
 
@@ -419,64 +450,95 @@ impl Plan {
         let device = &ctx.device;
         let (assign, sizes) = allocate(graph, keep_all);
         let mb = max_batch as u64;
-        ctx.scoped("building the execution plan", || {
+        let program = ctx.scoped("building the execution plan", || {
+            let weights = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("weights"),
+                contents: bytemuck::cast_slice(&graph.weights),
+                usage: wgpu::BufferUsages::STORAGE,
+            });
+            let mut cache = PipelineCache::default();
+            let wanted: Vec<_> = graph.ops.iter().map(|op| (&op.kernel, op.storage)).collect();
+            cache.prepare(ctx, &wanted)?;
+            let steps: Vec<Step> = graph.ops.iter().map(|op| step(device, &mut cache, op)).collect::<Result<_>>()?;
+            let gate_compact = cache.get(device, &GpuGate::kernel(&steps), crate::kernels::Storage::F32)?;
+            let mut stats = summary(graph, &assign, max_batch);
+            stats.arena_buffers = sizes.len();
+            stats.arena_bytes = sizes.iter().map(|&b| b as u64 * mb).sum();
+            stats.pipelines = cache.len();
+            let sizes = sizes.iter().map(|&b| b as u64 * mb).collect();
+            Ok::<_, crate::error::Error>(Program {
+                weights,
+                steps,
+                gate_compact,
+                tensor_buffer: assign,
+                sizes,
+                stats,
+                io: graph.io,
+            })
+        })??;
+        Self::runtime(ctx, Arc::new(program))
+    }
+
+    /// A second runtime of the same program (weights and pipelines shared), so that one batch
+    /// can run while the previous one is read back.
+    pub fn twin(&self, ctx: &GpuContext) -> Result<Self> {
+        Self::runtime(ctx, self.program.clone())
+    }
+
+    /// Arena, input, output and staging buffers and bind groups for `program`.
+    fn runtime(ctx: &GpuContext, program: Arc<Program>) -> Result<Self> {
+        let device = &ctx.device;
+        let p = &*program;
+        let mb = p.stats.max_batch as u64;
+        ctx.scoped("allocating the plan's buffers", || {
             let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
-            let buffers: Vec<wgpu::Buffer> = sizes
-                .iter()
-                .enumerate()
-                .map(|(i, &b)| buffer(device, &format!("arena{i}"), b as u64 * mb, usage))
-                .collect();
-            let identity: Vec<u32> = (0..max_batch).collect();
+            let buffers: Vec<wgpu::Buffer> =
+                p.sizes.iter().enumerate().map(|(i, &b)| buffer(device, &format!("arena{i}"), b, usage)).collect();
+            let identity: Vec<u32> = (0..mb as u32).collect();
             let init = |label, contents: &[u8], usage| {
                 device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage })
             };
-            let weights = init("weights", bytemuck::cast_slice(&graph.weights), wgpu::BufferUsages::STORAGE);
             let frames_identity = init("frames.identity", bytemuck::cast_slice(&identity), wgpu::BufferUsages::STORAGE);
             let dispatched_usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
             let frames_dispatched = init("frames.dispatched", bytemuck::cast_slice(&identity), dispatched_usage);
             let unused = buffer(device, "unused", 16, wgpu::BufferUsages::STORAGE);
-            let mut cache = PipelineCache::default();
-            let wanted: Vec<_> = graph.ops.iter().map(|op| (&op.kernel, op.storage)).collect();
-            cache.prepare(ctx, &wanted)?;
             let bound = Bound {
                 buffers: &buffers,
-                assign: &assign,
-                weights: &weights,
+                assign: &p.tensor_buffer,
+                weights: &p.weights,
                 identity: &frames_identity,
                 dispatched: &frames_dispatched,
                 unused: &unused,
             };
-            let dispatches: Vec<Step> =
-                graph.ops.iter().map(|op| bound.step(device, &mut cache, op)).collect::<Result<_>>()?;
-            let mut stats = summary(graph, &assign, max_batch);
-            stats.arena_buffers = buffers.len();
-            stats.arena_bytes = sizes.iter().map(|&b| b as u64 * mb).sum();
+            let bind_groups = p.steps.iter().map(|d| bound.bind_group(device, d)).collect();
             let read = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
             let gate_read = buffer(device, "gate.read", (GATE_STRIDE as u64) * 4 * mb, read);
-            let heads_read =
-                buffer(device, "heads.read", (graph.io.loc_floats + graph.io.conf_floats) as u64 * 4 * mb, read);
-            let gate_logits = &buffers[assign[graph.io.gate_logits]];
-            let gpu_gate = GpuGate::new(device, &mut cache, &dispatches, [gate_logits, &frames_dispatched], mb)?;
-            stats.pipelines = cache.len();
-            Ok(Plan {
-                tensor_buffer: assign,
+            let heads_read = buffer(device, "heads.read", (p.io.loc_floats + p.io.conf_floats) as u64 * 4 * mb, read);
+            let gate_logits = &buffers[p.tensor_buffer[p.io.gate_logits]];
+            let gpu_gate =
+                GpuGate::new(device, p.gate_compact.clone(), &p.steps, [gate_logits, &frames_dispatched], mb);
+            Plan {
                 gpu_gate,
                 buffers,
                 frames_dispatched,
-                dispatches,
+                bind_groups,
                 gate_read,
                 heads_read,
                 timestamps: Timestamps::new(ctx),
-                stats,
-                io: graph.io,
-                _keep: vec![weights, frames_identity, unused],
-            })
-        })?
+                _keep: vec![frames_identity, unused],
+                program: program.clone(),
+            }
+        })
+    }
+
+    /// Memory and launch counts.
+    pub fn stats(&self) -> &PlanStats {
+        &self.program.stats
     }
 
     /// Host buffers for the outputs of up to `max_batch` frames.
     pub fn outputs(&self) -> Outputs {
-        let mb = self.stats.max_batch as usize;
+        let mb = self.program.stats.max_batch as usize;
         let (lf, cf) = self.head_floats();
         Outputs {
             gate: vec![0.0; mb * GATE_STRIDE],
@@ -490,11 +552,18 @@ impl Plan {
     /// Run `s`: every stage it asks for over its frames, extras and heads over the frames it
     /// dispatches, and read back into `out` what the host needs (gate logits when the gate ran,
     /// the dispatched list, their head outputs, stage times when profiling).
-    pub fn run(&self, ctx: &GpuContext, s: &Schedule, out: &mut Outputs) -> Result<()> {
+    pub async fn run(&self, ctx: &GpuContext, s: &Schedule<'_>, out: &mut Outputs) -> Result<()> {
+        let submitted = self.submit(ctx, s, out).await?;
+        self.finish(ctx, s, submitted, out).await
+    }
+
+    /// Queue the first submission of `s` (all of it with [`Dispatch::All`] and
+    /// [`Dispatch::GpuGate`]) without waiting for it: [`Plan::finish`] completes the run.
+    pub async fn submit(&self, ctx: &GpuContext, s: &Schedule<'_>, out: &mut Outputs) -> Result<Submitted> {
         let n = s.frames;
         let profile = s.profile && self.timestamps.is_some();
         (out.phases, out.gpu_ms) = (Phases::default(), BTreeMap::new());
-        let t = Instant::now();
+        let started = Instant::now();
         let mut stages = vec![(Stage::Preprocess, Direct(n)), (Stage::Backbone, Direct(n))];
         if s.gate {
             stages.push((Stage::Gate, Direct(n)));
@@ -512,51 +581,70 @@ impl Plan {
             stages.push((Stage::Heads, Direct(n)));
         }
         let mut enc = ctx.device.create_command_encoder(&Default::default());
-        ctx.scoped(context, || {
-            self.encode(&mut enc, &stages, profile);
-            if let Dispatch::GpuGate(threshold) = s.dispatch {
-                // The GPU decides and compacts; extras and heads launch indirectly over the K
-                // dispatched frames in the same submission: no round trip in the middle.
-                self.encode_gate_compaction(ctx, &mut enc, (n, threshold), s.also);
-                self.encode(&mut enc, &[(Stage::Heads, Launch::Indirect)], profile);
-            }
-            if s.gate {
-                self.copy_gate(&mut enc, n);
-            }
-            if one_pass {
-                self.copy_heads(&mut enc, n);
-            }
-            ctx.queue.submit([enc.finish()]);
-        })?;
+        let index = ctx
+            .scoped_async(context, || {
+                self.encode(&mut enc, &stages, profile);
+                if let Dispatch::GpuGate(threshold) = s.dispatch {
+                    // The GPU decides and compacts; extras and heads launch indirectly over the K
+                    // dispatched frames in the same submission: no round trip in the middle.
+                    self.encode_gate_compaction(ctx, &mut enc, (n, threshold), s.also);
+                    self.encode(&mut enc, &[(Stage::Heads, Launch::Indirect)], profile);
+                }
+                if s.gate {
+                    self.copy_gate(&mut enc, n);
+                }
+                if one_pass {
+                    self.copy_heads(&mut enc, n);
+                }
+                ctx.queue.submit([enc.finish()])
+            })
+            .await?;
         if let Dispatch::GpuGate(_) = s.dispatch {
             stages.push((Stage::Heads, Launch::Indirect));
         }
+        Ok(Submitted { index, stages, one_pass, started })
+    }
+
+    /// Complete a run [`Plan::submit`] queued: wait for its submission only (not the whole
+    /// queue), read back what the host needs, and with a host decision run extras and heads.
+    pub async fn finish(&self, ctx: &GpuContext, s: &Schedule<'_>, sub: Submitted, out: &mut Outputs) -> Result<()> {
+        let Submitted { mut index, mut stages, one_pass, started } = sub;
+        let n = s.frames;
+        let profile = s.profile && self.timestamps.is_some();
         if s.gate {
-            self.read_gate(ctx, &mut out.gate[..n as usize * GATE_STRIDE])?;
+            let logits = &mut out.gate[..n as usize * GATE_STRIDE];
+            map_read_into(ctx, &self.gate_read, 0, &index, logits, "reading gate logits").await?;
         }
         if let Dispatch::GpuGate(_) = s.dispatch {
-            self.read_compaction(ctx, n, &mut out.dispatched)?;
+            self.read_compaction(ctx, n, &index, &mut out.dispatched).await?;
         }
         if one_pass {
-            self.read_dispatched_heads(ctx, out)?;
-            out.phases.heads_ms = ms(t);
+            self.read_dispatched_heads(ctx, &index, out).await?;
+            out.phases.heads_ms = ms(started);
         } else {
-            out.phases.backbone_gate_ms = ms(t);
-            if self.run_heads_after_gate(ctx, s, out, profile)? {
+            out.phases.backbone_gate_ms = ms(started);
+            if let Some(heads) = self.run_heads_after_gate(ctx, s, out, profile).await? {
                 stages.push((Stage::Heads, Direct(out.dispatched.len() as u32)));
+                index = heads;
             }
         }
         if profile {
             let ran: Vec<Stage> = stages.iter().map(|(stage, _)| *stage).collect();
-            out.gpu_ms = self.read_timestamps(ctx, &ran)?;
+            out.gpu_ms = self.read_timestamps(ctx, &index, &ran).await?;
         }
         Ok(())
     }
 
     /// The host's half of a gated run: decide the dispatched frames from the logits (or take
     /// the listed ones), then run extras and heads over them in a second submission. Returns
-    /// whether the heads ran.
-    fn run_heads_after_gate(&self, ctx: &GpuContext, s: &Schedule, out: &mut Outputs, profile: bool) -> Result<bool> {
+    /// that submission when the heads ran.
+    async fn run_heads_after_gate(
+        &self,
+        ctx: &GpuContext,
+        s: &Schedule<'_>,
+        out: &mut Outputs,
+        profile: bool,
+    ) -> Result<Option<wgpu::SubmissionIndex>> {
         let t = Instant::now();
         let keep: Vec<u32> = match s.dispatch {
             Dispatch::Listed(frames) => frames.to_vec(),
@@ -571,30 +659,47 @@ impl Plan {
         out.phases.decide_ms = ms(t);
         let t = Instant::now();
         let k = out.dispatched.len() as u32;
+        let mut ran = None;
         if k > 0 {
             let mut enc = ctx.device.create_command_encoder(&Default::default());
-            ctx.scoped("running extras and heads", || {
-                self.encode(&mut enc, &[(Stage::Heads, Direct(k))], profile);
-                self.copy_heads(&mut enc, k);
-                ctx.queue.submit([enc.finish()]);
-            })?;
-            self.read_dispatched_heads(ctx, out)?;
+            let index = ctx
+                .scoped_async("running extras and heads", || {
+                    self.encode(&mut enc, &[(Stage::Heads, Direct(k))], profile);
+                    self.copy_heads(&mut enc, k);
+                    ctx.queue.submit([enc.finish()])
+                })
+                .await?;
+            self.read_dispatched_heads(ctx, &index, out).await?;
+            ran = Some(index);
         }
         out.phases.heads_ms = ms(t);
-        Ok(k > 0)
+        Ok(ran)
     }
 
     /// The head outputs of the dispatched frames into `out.loc` / `out.conf`.
-    fn read_dispatched_heads(&self, ctx: &GpuContext, out: &mut Outputs) -> Result<()> {
+    async fn read_dispatched_heads(
+        &self,
+        ctx: &GpuContext,
+        after: &wgpu::SubmissionIndex,
+        out: &mut Outputs,
+    ) -> Result<()> {
         let k = out.dispatched.len();
         let (lf, cf) = self.head_floats();
-        self.read_heads(ctx, &mut out.loc[..k * lf], &mut out.conf[..k * cf])
+        self.read_heads(ctx, after, &mut out.loc[..k * lf], &mut out.conf[..k * cf]).await
     }
 
     /// Upload the gathered pixels and interpolation weights of `n` frames.
     pub fn write_inputs(&self, ctx: &GpuContext, pixels: &[u32], lambdas: &[f32]) {
-        ctx.queue.write_buffer(&self.buffers[self.tensor_buffer[self.io.pixels]], 0, bytemuck::cast_slice(pixels));
-        ctx.queue.write_buffer(&self.buffers[self.tensor_buffer[self.io.lambdas]], 0, bytemuck::cast_slice(lambdas));
+        ctx.queue.write_buffer(
+            &self.buffers[self.program.tensor_buffer[self.program.io.pixels]],
+            0,
+            bytemuck::cast_slice(pixels),
+        );
+        ctx.queue.write_buffer(
+            &self.buffers[self.program.tensor_buffer[self.program.io.lambdas]],
+            0,
+            bytemuck::cast_slice(lambdas),
+        );
     }
 
     /// Set the compacted list of dispatched frames read by the extras and heads.
@@ -619,9 +724,10 @@ impl Plan {
             });
             let mut pass = enc
                 .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(stage.name()), timestamp_writes: ts });
-            for (i, d) in self.dispatches.iter().enumerate().filter(|(_, d)| d.stage == stage) {
+            let steps = self.program.steps.iter().zip(&self.bind_groups).enumerate();
+            for (i, (d, bind_group)) in steps.filter(|(_, (d, _))| d.stage == stage) {
                 pass.set_pipeline(&d.compiled.pipeline);
-                pass.set_bind_group(0, &d.bind_group, &[]);
+                pass.set_bind_group(0, bind_group, &[]);
                 match launch {
                     Launch::Direct(slots) => pass.dispatch_workgroups(d.workgroups.0, d.workgroups.1, slots),
                     Launch::Indirect => {
@@ -676,39 +782,60 @@ impl Plan {
     }
 
     /// The compacted list the GPU gate wrote in the last batch.
-    fn read_compaction(&self, ctx: &GpuContext, n: u32, out: &mut Vec<u32>) -> Result<()> {
-        let g = &self.gpu_gate;
-        crate::readback::map_read_with(ctx, &g.info_read, 0, 4 * (1 + n as u64), "reading the gate's frame list", |b| {
+    async fn read_compaction(
+        &self,
+        ctx: &GpuContext,
+        n: u32,
+        after: &wgpu::SubmissionIndex,
+        out: &mut Vec<u32>,
+    ) -> Result<()> {
+        let range = (0, 4 * (1 + n as u64));
+        map_read_with(ctx, &self.gpu_gate.info_read, range, after, "reading the gate's frame list", |b| {
             let v: &[u32] = bytemuck::cast_slice(b);
             let k = (v[0] as usize).min(n as usize);
             out.clear();
             out.extend_from_slice(&v[1..1 + k]);
         })
+        .await
     }
 
     fn copy_gate(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
         let bytes = GATE_STRIDE as u64 * 4 * n as u64;
-        enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.gate_logits]], 0, &self.gate_read, 0, bytes);
+        enc.copy_buffer_to_buffer(
+            &self.buffers[self.program.tensor_buffer[self.program.io.gate_logits]],
+            0,
+            &self.gate_read,
+            0,
+            bytes,
+        );
     }
 
     fn copy_heads(&self, enc: &mut wgpu::CommandEncoder, k: u32) {
         let (lf, cf) = self.head_floats();
         let bytes = (lf + cf) as u64 * 4 * k as u64;
-        enc.copy_buffer_to_buffer(&self.buffers[self.tensor_buffer[self.io.heads]], 0, &self.heads_read, 0, bytes);
-    }
-
-    fn read_gate(&self, ctx: &GpuContext, dst: &mut [f32]) -> Result<()> {
-        crate::readback::map_read_into(ctx, &self.gate_read, 0, dst, "reading gate logits")
+        enc.copy_buffer_to_buffer(
+            &self.buffers[self.program.tensor_buffer[self.program.io.heads]],
+            0,
+            &self.heads_read,
+            0,
+            bytes,
+        );
     }
 
     /// Floats per frame of the box regression and of the class logits.
     pub fn head_floats(&self) -> (usize, usize) {
-        (self.io.loc_floats, self.io.conf_floats)
+        (self.program.io.loc_floats, self.program.io.conf_floats)
     }
 
     /// The head outputs of the first `loc.len() / loc_floats` frame slots, split into box
     /// regression and class logits (no allocation).
-    fn read_heads(&self, ctx: &GpuContext, loc: &mut [f32], conf: &mut [f32]) -> Result<()> {
+    async fn read_heads(
+        &self,
+        ctx: &GpuContext,
+        after: &wgpu::SubmissionIndex,
+        loc: &mut [f32],
+        conf: &mut [f32],
+    ) -> Result<()> {
         let (lf, cf) = self.head_floats();
         let k = loc.len() / lf;
         debug_assert!(loc.len() == k * lf && conf.len() == k * cf, "read_heads: whole frame slots");
@@ -716,26 +843,33 @@ impl Plan {
             return Ok(());
         }
         let bytes = ((lf + cf) * k * 4) as u64;
-        crate::readback::map_read_with(ctx, &self.heads_read, 0, bytes, "reading head outputs", |b| {
+        map_read_with(ctx, &self.heads_read, (0, bytes), after, "reading head outputs", |b| {
             let v: &[f32] = bytemuck::cast_slice(b);
             for ((slot, l), c) in v.chunks_exact(lf + cf).zip(loc.chunks_exact_mut(lf)).zip(conf.chunks_exact_mut(cf)) {
                 l.copy_from_slice(&slot[..lf]);
                 c.copy_from_slice(&slot[lf..]);
             }
         })
+        .await
     }
 
     /// GPU milliseconds of the stages the last `encode` calls timed.
-    fn read_timestamps(&self, ctx: &GpuContext, stages: &[Stage]) -> Result<BTreeMap<Stage, f64>> {
+    async fn read_timestamps(
+        &self,
+        ctx: &GpuContext,
+        after: &wgpu::SubmissionIndex,
+        stages: &[Stage],
+    ) -> Result<BTreeMap<Stage, f64>> {
         let mut out = BTreeMap::new();
         let Some(t) = &self.timestamps else {
             return Ok(out);
         };
         let n = 2 * Stage::ALL.len();
         let mut ticks = vec![0u64; n];
-        crate::readback::map_read_with(ctx, &t.read, 0, n as u64 * 8, "reading timestamps", |b| {
+        map_read_with(ctx, &t.read, (0, n as u64 * 8), after, "reading timestamps", |b| {
             ticks.copy_from_slice(bytemuck::cast_slice(b))
-        })?;
+        })
+        .await?;
         for s in stages {
             let si = Stage::ALL.iter().position(|x| x == s).unwrap_or(0);
             let (a, b) = (ticks[2 * si], ticks[2 * si + 1]);
@@ -749,7 +883,7 @@ impl Plan {
     pub fn profile_ops(&self, ctx: &GpuContext, slots: impl Fn(Stage) -> u32) -> Result<Vec<OpTime>> {
         let Some(t) = &self.timestamps else { return Ok(Vec::new()) };
         let device = &ctx.device;
-        let n = self.dispatches.len() as u32;
+        let n = self.program.steps.len() as u32;
         let set = device.create_query_set(&wgpu::QuerySetDescriptor {
             label: Some("op timestamps"),
             ty: wgpu::QueryType::Timestamp,
@@ -760,7 +894,7 @@ impl Plan {
             buffer(device, "op.resolve", bytes, wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC);
         let read = buffer(device, "op.read", bytes, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
         let mut enc = device.create_command_encoder(&Default::default());
-        for (i, d) in self.dispatches.iter().enumerate() {
+        for (i, (d, bind_group)) in self.program.steps.iter().zip(&self.bind_groups).enumerate() {
             let ts = wgpu::ComputePassTimestampWrites {
                 query_set: &set,
                 beginning_of_pass_write_index: Some(2 * i as u32),
@@ -769,18 +903,19 @@ impl Plan {
             let mut pass =
                 enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: Some(ts) });
             pass.set_pipeline(&d.compiled.pipeline);
-            pass.set_bind_group(0, &d.bind_group, &[]);
+            pass.set_bind_group(0, bind_group, &[]);
             pass.dispatch_workgroups(d.workgroups.0, d.workgroups.1, slots(d.stage).max(1));
         }
         enc.resolve_query_set(&set, 0..2 * n, &resolve, 0);
         enc.copy_buffer_to_buffer(&resolve, 0, &read, 0, bytes);
-        ctx.queue.submit([enc.finish()]);
+        let index = ctx.queue.submit([enc.finish()]);
         let mut ticks = vec![0u64; 2 * n as usize];
-        crate::readback::map_read_with(ctx, &read, 0, bytes, "reading op timestamps", |b| {
+        pollster::block_on(map_read_with(ctx, &read, (0, bytes), &index, "reading op timestamps", |b| {
             ticks.copy_from_slice(bytemuck::cast_slice(b))
-        })?;
+        }))?;
         Ok(self
-            .dispatches
+            .program
+            .steps
             .iter()
             .enumerate()
             .map(|(i, d)| OpTime {
@@ -797,18 +932,18 @@ impl Plan {
     /// live at the end, or all of them with `keep_all`).
     /// f16 tensors are widened to f32.
     pub fn read_tensor(&self, ctx: &GpuContext, tensor: usize, dtype: Dtype, floats: usize) -> Result<Vec<f32>> {
-        let src = &self.buffers[self.tensor_buffer[tensor]];
+        let src = &self.buffers[self.program.tensor_buffer[tensor]];
         // Copies must be multiples of 4 bytes; f16 tensors hold whole vec4s, so this only pads.
         let bytes = (floats * dtype.bytes()).div_ceil(4) as u64 * 4;
         let tmp = buffer(&ctx.device, "debug.read", bytes, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         enc.copy_buffer_to_buffer(src, 0, &tmp, 0, bytes);
-        ctx.queue.submit([enc.finish()]);
-        crate::readback::map_read_with(ctx, &tmp, 0, bytes, "reading a tensor", |b| match dtype {
+        let index = ctx.queue.submit([enc.finish()]);
+        pollster::block_on(map_read_with(ctx, &tmp, (0, bytes), &index, "reading a tensor", |b| match dtype {
             Dtype::F32 => bytemuck::cast_slice::<u8, f32>(b)[..floats].to_vec(),
             Dtype::F16 => {
                 b.chunks_exact(2).take(floats).map(|h| half::f16::from_le_bytes([h[0], h[1]]).to_f32()).collect()
             }
-        })
+        }))
     }
 }

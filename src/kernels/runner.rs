@@ -92,7 +92,7 @@ fn run_io(ctx: &GpuContext, kernel: &Kernel, storage: Storage, data: &[&[u8]], s
     let device = &ctx.device;
     let padded = |n: usize| (n.max(16).div_ceil(4) * 4) as u64;
     let key = (device.clone(), crate::pipelines::key_of(kernel, storage));
-    let (reads, compiled) = ctx.scoped("run_kernel", || {
+    let (reads, compiled, index) = ctx.scoped("run_kernel", || {
         let (compiled, new) = pipeline(&key, kernel, storage)?;
         // Zero-length bindings are not allowed; pad every buffer to at least 16 bytes.
         let bufs: Vec<wgpu::Buffer> = data
@@ -125,8 +125,8 @@ fn run_io(ctx: &GpuContext, kernel: &Kernel, storage: Storage, data: &[&[u8]], s
             enc.copy_buffer_to_buffer(b, 0, &read, 0, size);
             reads.push((read, size, data[i].len()));
         }
-        ctx.queue.submit([enc.finish()]);
-        Ok::<_, Error>((reads, new.then_some(compiled)))
+        let index = ctx.queue.submit([enc.finish()]);
+        Ok::<_, Error>((reads, new.then_some(compiled), index))
     })??;
     if let Some(compiled) = compiled {
         remember(key, compiled);
@@ -134,7 +134,9 @@ fn run_io(ctx: &GpuContext, kernel: &Kernel, storage: Storage, data: &[&[u8]], s
     reads
         .iter()
         .map(|(read, size, len)| {
-            crate::readback::map_read_with(ctx, read, 0, *size, "run_kernel", |b| b[..*len].to_vec())
+            let read_back =
+                crate::readback::map_read_with(ctx, read, (0, *size), &index, "run_kernel", |b| b[..*len].to_vec());
+            pollster::block_on(read_back)
         })
         .collect()
 }
