@@ -17,6 +17,8 @@ use crate::postprocess::{self, Detection, PostprocessOptions, Scratch};
 use crate::preprocess::{self, FrameSource};
 use crate::weights::WeightFile;
 
+mod stream;
+
 /// How the frame gate is used.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum GateMode {
@@ -203,6 +205,8 @@ pub struct Detector {
     choices: Vec<KernelChoice>,
     family: (KernelProfile, &'static str),
     rt: Mutex<Runtime>,
+    /// A second runtime for [`Detector::stream`] (built by its first call).
+    twin: Mutex<Option<Runtime>>,
 }
 
 impl std::fmt::Debug for Detector {
@@ -266,6 +270,7 @@ impl Detector {
             graph: opts.keep_intermediates.then_some(graph),
             opts,
             rt: Mutex::new(rt),
+            twin: Mutex::new(None),
         })
     }
 
