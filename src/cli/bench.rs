@@ -182,6 +182,11 @@ pub struct BenchArgs {
     /// Store feature maps as f16 (where the adapter has shader-f16).
     #[arg(long)]
     pub f16: bool,
+    /// Also run each case's batches through `Detector::stream` (two batches in flight),
+    /// default SSD and GPU-driven gate, and report throughput (frames/s) and median latency
+    /// per batch next to the same figures batch by batch.
+    #[arg(long)]
+    pub stream: bool,
 }
 
 /// One case: k of six frames with people, the three modes' series.
@@ -190,6 +195,32 @@ pub struct Case {
     pub default: Series,
     pub gated: Series,
     pub gated_gpu: Series,
+    /// With `--stream`: (default SSD, GPU-driven gate) through `Detector::stream`.
+    pub stream: Option<(Streamed, Streamed)>,
+}
+
+/// One mode's batches through `Detector::stream`: the stream's wall time and each batch's
+/// latency (taken from the input until its report is delivered).
+#[derive(Debug, Clone, Default)]
+pub struct Streamed {
+    pub frames: usize,
+    pub wall_ms: f64,
+    pub latency: Vec<f64>,
+}
+
+impl Streamed {
+    pub fn fps(&self) -> f64 {
+        self.frames as f64 / (self.wall_ms * 1e-3)
+    }
+
+    pub fn json(&self) -> Value {
+        json!({"frames_per_s": self.fps(), "latency_ms": Stats::of(&self.latency).map(|s| s.json())})
+    }
+}
+
+/// Frames per second of a series run batch by batch (six frames a batch, wall time).
+pub fn batch_fps(s: &Series) -> f64 {
+    6.0 * s.wall.len() as f64 / (s.wall.iter().sum::<f64>() * 1e-3)
 }
 
 /// What the report states about the run besides the cases.
@@ -235,8 +266,17 @@ pub fn run(a: &BenchArgs) -> Result<i32, String> {
     let op_table = if a.per_op { per_op_table(&det, &imgs)? } else { String::new() };
     let (runs, warmup) = (a.runs as usize, a.warmup as usize);
     let mut cases = Vec::new();
+    let mut stream_md = String::new();
     for &k in &a.cases {
-        cases.push(run_case(&mut det, k, (&pos, &neg), a.forced, runs, warmup)?);
+        let mut case = run_case(&mut det, k, (&pos, &neg), a.forced, runs, warmup)?;
+        if a.stream {
+            case.stream = Some(stream_case(&mut det, k, (&pos, &neg), runs, warmup)?);
+        }
+        cases.push(case);
+    }
+    if a.stream {
+        stream_md = stream_table(&cases);
+        eprintln!("{stream_md}");
     }
     let setup = Setup {
         adapter,
@@ -250,7 +290,8 @@ pub fn run(a: &BenchArgs) -> Result<i32, String> {
         warmup,
         peak,
     };
-    super::bench_report::write(&setup, det.plan_stats(), &cases, &op_table, &a.out, a.json.as_deref())?;
+    let extra = op_table + &stream_md;
+    super::bench_report::write(&setup, det.plan_stats(), &cases, &extra, &a.out, a.json.as_deref())?;
     Ok(0)
 }
 
@@ -347,18 +388,11 @@ fn run_case(
     runs: usize,
     warmup: usize,
 ) -> Result<Case, String> {
-    let mut c = Case { k, default: Series::default(), gated: Series::default(), gated_gpu: Series::default() };
+    let mut c =
+        Case { k, default: Series::default(), gated: Series::default(), gated_gpu: Series::default(), stream: None };
     let bar = progress::bar((warmup + runs) as u64, &format!("k={k}"));
     for b in 0..warmup + runs {
-        let flags: Vec<bool> = (0..6).map(|c| ((c + b) % 6) < k as usize).collect();
-        let batch: Vec<&DynamicImage> = flags
-            .iter()
-            .enumerate()
-            .map(|(c, &p)| {
-                let list = if p { pos } else { neg };
-                list[(b * 6 + c) % list.len()]
-            })
-            .collect();
+        let (flags, batch) = case_batch(k, b, (pos, neg));
         det.set_gate_mode(GateMode::Off);
         let d = det.run(&batch, false).map_err(|e| e.to_string())?;
         det.set_gate_mode(GateMode::Gated);
@@ -389,6 +423,72 @@ fn run_case(
     bar.finish_and_clear();
     report_case(&c);
     Ok(c)
+}
+
+/// Batch `b` of case k: which of the six frames have people (positions rotating over the
+/// cameras), and the frames.
+fn case_batch<'p>(
+    k: u32,
+    b: usize,
+    (pos, neg): (&[&'p DynamicImage], &[&'p DynamicImage]),
+) -> (Vec<bool>, Vec<&'p DynamicImage>) {
+    let flags: Vec<bool> = (0..6).map(|c| ((c + b) % 6) < k as usize).collect();
+    let batch = flags
+        .iter()
+        .enumerate()
+        .map(|(c, &p)| {
+            let list = if p { pos } else { neg };
+            list[(b * 6 + c) % list.len()]
+        })
+        .collect();
+    (flags, batch)
+}
+
+/// Case k's batches through `Detector::stream`, default SSD then GPU-driven gate, each after
+/// an untimed stream of the warm-up batches (the first stream also builds the second runtime).
+fn stream_case(
+    det: &mut Detector,
+    k: u32,
+    frames: (&[&DynamicImage], &[&DynamicImage]),
+    runs: usize,
+    warmup: usize,
+) -> Result<(Streamed, Streamed), String> {
+    let batches: Vec<Vec<&DynamicImage>> = (0..warmup + runs).map(|b| case_batch(k, b, frames).1).collect();
+    let one = |det: &Detector| -> Result<Streamed, String> {
+        det.stream(&batches[..warmup.max(1)], |_, _| ()).map_err(|e| e.to_string())?;
+        let mut s = Streamed { frames: 6 * runs, ..Default::default() };
+        let t = std::time::Instant::now();
+        det.stream(&batches[warmup..], |_, r| s.latency.push(r.timing.total_ms)).map_err(|e| e.to_string())?;
+        s.wall_ms = t.elapsed().as_secs_f64() * 1e3;
+        Ok(s)
+    };
+    det.set_gate_mode(GateMode::Off);
+    let default = one(det)?;
+    det.set_gate_mode(GateMode::Gated);
+    det.set_gpu_gate(true);
+    let gated = one(det);
+    det.set_gpu_gate(false);
+    Ok((default, gated?))
+}
+
+/// Throughput and median latency per batch, batch by batch and streamed, as markdown.
+fn stream_table(cases: &[Case]) -> String {
+    let mut t = String::from("\nBatch by batch vs `Detector::stream` (two batches in flight), wall clock: frames/s and median latency per batch of six\n\n| k | mode | batch frames/s | batch median ms | stream frames/s | stream median latency ms |\n|---|---|---|---|---|---|\n");
+    for c in cases {
+        let Some((sd, sg)) = &c.stream else { continue };
+        for (mode, series, streamed) in [("default", &c.default, sd), ("gated (GPU-driven)", &c.gated_gpu, sg)] {
+            let med = |v: &[f64]| Stats::of(v).unwrap_or_default().median;
+            t += &format!(
+                "| {} | {mode} | {:.2} | {:.1} | {:.2} | {:.1} |\n",
+                c.k,
+                batch_fps(series),
+                med(&series.wall),
+                streamed.fps(),
+                med(&streamed.latency)
+            );
+        }
+    }
+    t
 }
 
 fn report_case(c: &Case) {

@@ -219,6 +219,13 @@ fn json_doc(
             if !c.gated_gpu.wall.is_empty() {
                 v["gated_gpu_driven"] = c.gated_gpu.json();
             }
+            if let Some((d, g)) = &c.stream {
+                v["stream"] = json!({
+                    "default": d.json(),
+                    "gated_gpu_driven": g.json(),
+                    "batch_frames_per_s": {"default": super::bench::batch_fps(&c.default), "gated_gpu_driven": super::bench::batch_fps(&c.gated_gpu)},
+                });
+            }
             v
         })
         .collect();
