@@ -162,7 +162,8 @@ struct Runtime {
     pixels: Vec<u32>,
     lambdas: Vec<f32>,
     out: Outputs,
-    scratch: Scratch,
+    /// One per post-processing thread.
+    scratch: Vec<Scratch>,
 }
 
 impl Runtime {
@@ -174,7 +175,7 @@ impl Runtime {
             pixels: vec![0; mb * 4 * side * side],
             lambdas: vec![0.0; mb * 2 * side],
             out: plan.outputs(),
-            scratch: Scratch::default(),
+            scratch: Vec::new(),
             plan,
         }
     }
@@ -383,6 +384,9 @@ impl Detector {
     }
 
     /// [`Detector::run_with`] as a future.
+    // The runtime's guard is held across the GPU awaits on purpose: calls on one detector run
+    // one at a time (the synchronous wrappers block on the lock, as before).
+    #[allow(clippy::await_holding_lock)]
     pub async fn run_with_async<I: FrameSource>(&self, images: &[I], ro: &RunOptions<'_>) -> Result<BatchReport> {
         for (option, flags) in [("force_dispatch", ro.force_dispatch), ("also_dispatch", ro.also_dispatch)] {
             if let Some(f) = flags.filter(|f| f.len() != images.len()) {
@@ -480,25 +484,16 @@ impl Detector {
         for (k, &f) in out.dispatched.iter().enumerate() {
             slot_of[f as usize] = Some(k);
         }
+        let jobs: Vec<(usize, usize)> = slot_of.iter().enumerate().filter_map(|(i, s)| s.map(|k| (i, k))).collect();
+        // In frame order, as `jobs`.
+        let mut decoded = self.decode((out, (lf, cf)), &jobs, dims, &mut rt.scratch).into_iter();
         let gated = self.opts.gate != GateMode::Off;
         let mut frames = Vec::with_capacity(dims.len());
         for (i, &(width, height)) in dims.iter().enumerate() {
             let (detections, raw) = match slot_of[i] {
                 Some(k) => {
-                    let loc = &out.loc[k * lf..(k + 1) * lf];
-                    let conf = &out.conf[k * cf..(k + 1) * cf];
-                    let classes = &self.graph_info.classes;
-                    let opts = &self.opts.postprocess;
-                    let d = postprocess::detections(
-                        loc,
-                        conf,
-                        &self.anchors,
-                        classes,
-                        (width, height),
-                        opts,
-                        &mut rt.scratch,
-                    );
-                    (d, keep_raw.then(|| (loc.to_vec(), conf.to_vec())))
+                    let raw = || (out.loc[k * lf..(k + 1) * lf].to_vec(), out.conf[k * cf..(k + 1) * cf].to_vec());
+                    (decoded.next().unwrap_or_default(), keep_raw.then(raw))
                 }
                 None => (Vec::new(), None),
             };
@@ -513,6 +508,38 @@ impl Detector {
             frames.push((frame, raw));
         }
         frames
+    }
+
+    /// Decode and NMS of each (frame, head slot) of `jobs`, in order. Frames are independent,
+    /// so on native they are split over the cores, each thread with its own scratch; on wasm32
+    /// (no threads) they run in turn. The results are the same either way.
+    fn decode(
+        &self,
+        (out, (lf, cf)): (&Outputs, (usize, usize)),
+        jobs: &[(usize, usize)],
+        dims: &[(u32, u32)],
+        scratch: &mut Vec<Scratch>,
+    ) -> Vec<Vec<Detection>> {
+        let one = move |&(i, k): &(usize, usize), s: &mut Scratch| {
+            let (loc, conf) = (&out.loc[k * lf..(k + 1) * lf], &out.conf[k * cf..(k + 1) * cf]);
+            let opts = &self.opts.postprocess;
+            postprocess::detections(loc, conf, &self.anchors, &self.graph_info.classes, dims[i], opts, s)
+        };
+        let cores =
+            if cfg!(target_arch = "wasm32") { 1 } else { std::thread::available_parallelism().map_or(1, |n| n.get()) };
+        let threads = cores.min(jobs.len()).max(1);
+        if scratch.len() < threads {
+            scratch.resize_with(threads, Scratch::default);
+        }
+        if threads == 1 {
+            return jobs.iter().map(|j| one(j, &mut scratch[0])).collect();
+        }
+        std::thread::scope(|sc| {
+            let parts = jobs.chunks(jobs.len().div_ceil(threads)).zip(scratch.iter_mut());
+            let handles: Vec<_> =
+                parts.map(|(part, s)| sc.spawn(move || part.iter().map(|j| one(j, s)).collect::<Vec<_>>())).collect();
+            handles.into_iter().flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))).collect()
+        })
     }
 
     /// Run `images` once (buffers get real data), then time each kernel launch separately

@@ -212,4 +212,33 @@ mod tests {
         // IoU exactly at the threshold is kept (suppression needs IoU > threshold).
         assert!((iou(&[0.0, 0.0, 2.0, 1.0], &[1.0, 0.0, 3.0, 1.0]) - 1.0 / 3.0).abs() < 1e-6);
     }
+
+    /// Frames are decoded on several threads, each with its own scratch: a scratch that held
+    /// other frames' candidates must give what a fresh one gives.
+    #[test]
+    fn detections_do_not_depend_on_the_scratch_history() {
+        let anchors = crate::anchors::default_boxes(&crate::anchors::GRID);
+        let classes = vec!["background".to_string(), "person".to_string()];
+        let mut seed = 1u32;
+        let mut frame = || -> (Vec<f32>, Vec<f32>) {
+            let mut next = || {
+                seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+                (seed >> 8) as f32 / (1u32 << 24) as f32 * 6.0 - 3.0
+            };
+            let loc = (0..anchors.len() * 4).map(|_| 0.3 * next()).collect();
+            let conf = (0..anchors.len() * 2).map(|_| next()).collect();
+            (loc, conf)
+        };
+        let frames: Vec<_> = (0..3).map(|_| frame()).collect();
+        let opts = PostprocessOptions::default();
+        let run = |(loc, conf): &(Vec<f32>, Vec<f32>), s: &mut Scratch| {
+            detections(loc, conf, &anchors, &classes, (640, 480), &opts, s)
+        };
+        let mut used = Scratch::default();
+        let in_turn: Vec<_> = frames.iter().map(|f| run(f, &mut used)).collect();
+        assert!(in_turn.iter().all(|d| !d.is_empty()), "the frames have detections to compare");
+        for (f, d) in frames.iter().zip(&in_turn).rev() {
+            assert_eq!(&run(f, &mut Scratch::default()), d);
+        }
+    }
 }

@@ -28,7 +28,7 @@ fn batches() -> Vec<Vec<image::DynamicImage>> {
 }
 
 fn summary(frames: &[gated_ssd::Result<Frame>]) -> Vec<Result<Frame, String>> {
-    frames.iter().map(|f| f.as_ref().map(Clone::clone).map_err(|e| e.to_string())).collect()
+    frames.iter().map(|f| f.as_ref().cloned().map_err(|e| e.to_string())).collect()
 }
 
 #[test]

@@ -56,6 +56,9 @@ impl Detector {
     }
 
     /// [`Detector::stream`] as a future.
+    // Both runtimes stay locked for the whole stream, across its awaits: calls on one detector
+    // run one at a time (runtime first, then the twin, always in that order).
+    #[allow(clippy::await_holding_lock)]
     pub async fn stream_async<I, B>(
         &self,
         batches: impl IntoIterator<Item = B>,
