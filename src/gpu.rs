@@ -140,6 +140,8 @@ pub struct GpuContext {
     lost: Arc<Mutex<Option<String>>>,
     uncaptured: Arc<Mutex<Vec<String>>>,
     pub(crate) pipeline_cache: crate::pipeline_cache::PersistentCache,
+    /// Error-scope verdicts of load-time work not yet awaited (browser only).
+    verdicts: Verdicts,
 }
 
 impl fmt::Debug for GpuContext {
@@ -174,6 +176,11 @@ impl GpuContext {
 
     pub fn with_options(opts: &GpuOptions) -> Result<Arc<Self>> {
         pollster::block_on(Self::create(opts))
+    }
+
+    /// [`GpuContext::with_options`] without blocking (a browser page cannot block).
+    pub async fn with_options_async(opts: &GpuOptions) -> Result<Arc<Self>> {
+        Self::create(opts).await
     }
 
     async fn create(opts: &GpuOptions) -> Result<Arc<Self>> {
@@ -278,7 +285,8 @@ impl GpuContext {
             others,
         };
         let pipeline_cache = crate::pipeline_cache::PersistentCache::open(&device, &info, features);
-        Ok(GpuContext { device, queue, report, features, limits, lost, uncaptured, pipeline_cache })
+        let verdicts = Verdicts::default();
+        Ok(GpuContext { device, queue, report, features, limits, lost, uncaptured, pipeline_cache, verdicts })
     }
 
     /// What was chosen: adapter, backend, driver, optional features.
@@ -319,6 +327,7 @@ impl GpuContext {
 
     /// Run `f` inside out-of-memory and validation error scopes and turn what they catch into
     /// typed errors.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn scoped<T>(&self, context: &str, f: impl FnOnce() -> T) -> Result<T> {
         self.check(context)?;
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
@@ -326,14 +335,21 @@ impl GpuContext {
         let out = f();
         let v = pollster::block_on(val.pop());
         let o = pollster::block_on(oom.pop());
-        if let Some(e) = o {
-            let _ = e;
-            return Err(Error::OutOfMemory { context: context.to_string() });
-        }
-        if let Some(e) = v {
-            return Err(Error::Gpu { context: context.to_string(), message: e.to_string() });
-        }
+        verdict(context, v, o)?;
         self.check(context)?;
+        Ok(out)
+    }
+
+    /// [`GpuContext::scoped`] in a browser, where nothing may block: the scopes' verdicts are
+    /// kept for [`GpuContext::load_verdict`] to await, which every load path in `web` does.
+    #[cfg(target_arch = "wasm32")]
+    pub fn scoped<T>(&self, context: &str, f: impl FnOnce() -> T) -> Result<T> {
+        self.check(context)?;
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let val = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let out = f();
+        let (v, o) = (val.pop(), oom.pop());
+        self.verdicts.0.borrow_mut().push((context.to_string(), Box::pin(async move { (v.await, o.await) })));
         Ok(out)
     }
 
@@ -373,4 +389,54 @@ fn limits_shortfall(want: &wgpu::Limits, have: &wgpu::Limits) -> Option<String> 
         ),
     ];
     checks.iter().find(|(_, w, h)| h < w).map(|(n, w, h)| format!("{n} is {h}, gated-ssd needs {w}"))
+}
+
+/// A scope's verdict as a typed error: out of memory first, then validation.
+fn verdict(context: &str, validation: Option<wgpu::Error>, oom: Option<wgpu::Error>) -> Result<()> {
+    if oom.is_some() {
+        return Err(Error::OutOfMemory { context: context.to_string() });
+    }
+    match validation {
+        Some(e) => Err(Error::Gpu { context: context.to_string(), message: e.to_string() }),
+        None => Ok(()),
+    }
+}
+
+/// Error-scope verdicts still to be awaited. A browser page cannot block on them, so there
+/// [`GpuContext::scoped`] leaves them here for [`GpuContext::load_verdict`]; natively
+/// `scoped` waits for each, and this holds nothing.
+#[derive(Default)]
+struct Verdicts(#[cfg(target_arch = "wasm32")] std::cell::RefCell<Vec<(String, PendingVerdict)>>);
+
+/// The validation and out-of-memory verdicts of one scope.
+#[cfg(target_arch = "wasm32")]
+type PendingVerdict = std::pin::Pin<Box<dyn std::future::Future<Output = (Option<wgpu::Error>, Option<wgpu::Error>)>>>;
+
+impl Verdicts {
+    /// Await every pending verdict; the first error among them.
+    #[cfg(target_arch = "wasm32")]
+    async fn first_error(&self) -> Result<()> {
+        let pending = std::mem::take(&mut *self.0.borrow_mut());
+        let mut first = Ok(());
+        for (context, p) in pending {
+            let (v, o) = p.await;
+            first = first.and(verdict(&context, v, o));
+        }
+        first
+    }
+
+    #[cfg(not(target_arch = "wasm32"))]
+    async fn first_error(&self) -> Result<()> {
+        Ok(())
+    }
+}
+
+impl GpuContext {
+    /// Await the verdicts of the load-time GPU work since the last call (pipelines, plan
+    /// buffers): in a browser they arrive later than the work (see [`Verdicts`]); natively
+    /// `scoped` has already reported them. Then [`GpuContext::check`].
+    pub async fn load_verdict(&self, context: &str) -> Result<()> {
+        self.verdicts.first_error().await?;
+        self.check(context)
+    }
 }

@@ -41,6 +41,8 @@ mod plan;
 pub mod postprocess;
 pub mod preprocess;
 mod readback;
+#[cfg(all(target_arch = "wasm32", feature = "web"))]
+pub mod web;
 pub mod weights;
 
 pub use cameras::{CameraFrame, CameraPolicy, CameraState, Cameras, Outcome, Reason, StepReport};

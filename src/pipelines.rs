@@ -74,24 +74,7 @@ impl PipelineCache {
                 done.push((i, compiled));
             }
         };
-        let results: Vec<Result<Vec<(usize, Compiled)>>> = if threads == 1 || cfg!(target_arch = "wasm32") {
-            vec![work()]
-        } else {
-            std::thread::scope(|s| {
-                let handles: Vec<_> = (0..threads).map(|_| s.spawn(work)).collect();
-                handles
-                    .into_iter()
-                    .map(|h| {
-                        h.join().unwrap_or_else(|_| {
-                            Err(Error::Gpu {
-                                context: "compiling pipelines".into(),
-                                message: "a compiler thread panicked".into(),
-                            })
-                        })
-                    })
-                    .collect()
-            })
-        };
+        let results = on_threads(threads, work);
         let mut keys: Vec<Option<PipelineKey>> = todo.into_iter().map(|(k, _, _)| Some(k)).collect();
         for r in results {
             for (i, compiled) in r? {
@@ -120,6 +103,31 @@ impl PipelineCache {
     pub fn len(&self) -> usize {
         self.pipelines.len()
     }
+}
+
+/// `work` on `threads` threads (each takes jobs until none is left), or on this one.
+#[cfg(not(target_arch = "wasm32"))]
+fn on_threads<T: Send>(threads: usize, work: impl Fn() -> Result<T> + Sync) -> Vec<Result<T>> {
+    if threads == 1 {
+        return vec![work()];
+    }
+    std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads).map(|_| s.spawn(&work)).collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join().unwrap_or_else(|_| {
+                    Err(Error::Gpu { context: "compiling pipelines".into(), message: "a compiler thread panicked".into() })
+                })
+            })
+            .collect()
+    })
+}
+
+/// A browser page has one thread (and wgpu's WebGPU objects cannot leave it).
+#[cfg(target_arch = "wasm32")]
+fn on_threads<T>(_threads: usize, work: impl Fn() -> Result<T>) -> Vec<Result<T>> {
+    vec![work()]
 }
 
 pub(crate) fn key_of(kernel: &Kernel, storage: Storage) -> PipelineKey {

@@ -7,7 +7,7 @@
 use std::collections::BTreeMap;
 use std::num::NonZeroU64;
 use std::sync::Arc;
-use std::time::Instant;
+use web_time::Instant;
 
 use wgpu::util::DeviceExt;
 

@@ -11,6 +11,7 @@ use safetensors::SafeTensors;
 use crate::error::{Error, Result, WeightsProblem};
 
 enum Storage {
+    #[cfg(not(target_arch = "wasm32"))]
     Mapped(memmap2::Mmap),
     Owned(Vec<u8>),
 }
@@ -18,9 +19,27 @@ enum Storage {
 impl Storage {
     fn bytes(&self) -> &[u8] {
         match self {
+            #[cfg(not(target_arch = "wasm32"))]
             Storage::Mapped(m) => m,
             Storage::Owned(v) => v,
         }
+    }
+
+    /// The whole file, memory-mapped.
+    #[cfg(not(target_arch = "wasm32"))]
+    fn map(file: &std::fs::File) -> std::io::Result<Self> {
+        // SAFETY: the map is read-only; a file truncated under us while mapped is the one
+        // case memmap cannot guard against, as with every mmap-based loader.
+        unsafe { memmap2::Mmap::map(file) }.map(Storage::Mapped)
+    }
+
+    /// The whole file, read (wasm32 has no file mapping; in a browser it has no files either,
+    /// so this reports std's "unsupported" error, and pages load weights from bytes).
+    #[cfg(target_arch = "wasm32")]
+    fn map(mut file: &std::fs::File) -> std::io::Result<Self> {
+        let mut v = Vec::new();
+        std::io::Read::read_to_end(&mut file, &mut v)?;
+        Ok(Storage::Owned(v))
     }
 }
 
@@ -53,10 +72,8 @@ impl WeightFile {
                 WeightsProblem::Format(format!("file is {len} bytes, too short for a header")),
             ));
         }
-        // SAFETY: the map is read-only; a file truncated under us while mapped is the one
-        // case memmap cannot guard against, as with every mmap-based loader.
-        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
-        Self::parse(name, Storage::Mapped(map))
+        let storage = Storage::map(&file).map_err(io)?;
+        Self::parse(name, storage)
     }
 
     /// Parse a safetensors file held in memory; `name` is used in error messages.
