@@ -117,7 +117,10 @@ fn on_threads<T: Send>(threads: usize, work: impl Fn() -> Result<T> + Sync) -> V
             .into_iter()
             .map(|h| {
                 h.join().unwrap_or_else(|_| {
-                    Err(Error::Gpu { context: "compiling pipelines".into(), message: "a compiler thread panicked".into() })
+                    Err(Error::Gpu {
+                        context: "compiling pipelines".into(),
+                        message: "a compiler thread panicked".into(),
+                    })
                 })
             })
             .collect()

@@ -130,7 +130,7 @@ async fn timed_run(
     inner.det.borrow_mut().set_gate_mode(mode);
     let det = inner.det.borrow();
     let t = Instant::now();
-    let report = det.run_with(images, &RunOptions::default())?;
+    let report = det.run_with_async(images, &RunOptions::default()).await?;
     Ok((report.frames, t.elapsed().as_secs_f64() * 1e3))
 }
 

@@ -1,11 +1,13 @@
 // The page in a real browser: headless Chromium on its SwiftShader WebGPU adapter runs the six
 // shipped frames, and the results are compared with the native CLI's JSON on the same frames
 // and weights; then a broken weights file and a broken image must show errors on the page.
-// Usage: node web/test.mjs URL NATIVE_JSON BROKEN_DIR [SCREENSHOT.png]  (tools/web_test.sh)
+// Usage: node web/test.mjs URL NATIVE_JSON WORK_DIR [SCREENSHOT.png]  (tools/web_test.sh);
+// the page's results go to WORK_DIR/web.json. `node web/test.mjs --compare NATIVE_JSON WEB_JSON`
+// compares two saved results without a browser (to check that the comparison can fail).
+import { readFileSync, writeFileSync } from 'node:fs';
 import puppeteer from 'puppeteer-core';
 
 const [url, nativePath, brokenDir, shot] = process.argv.slice(2);
-import { readFileSync } from 'node:fs';
 
 // Tolerances. The browser runs other kernels (another family, Tint instead of naga + Vulkan)
 // in f32, so sums come in another order: scores and gate probabilities within 0.01, box
@@ -62,8 +64,8 @@ function compareFrames(native, web) {
       if (!used.has(j) && d.score - scoreThr > SCORE_TOL) fail(`${name}: the page's ${d.label} ${d.score.toFixed(3)} is not in the native output`);
     });
   });
-  console.log(`compared ${native.images.length} frames: ${boxes} detections matched; worst |box| ${worstBox.toFixed(2)} px, ` +
-    `worst |score| ${worstScore.toFixed(4)}, worst |gate p| ${worstGate.toFixed(4)} (tolerances: ${SCORE_TOL}, max(2 px, 1 %))`);
+  console.log(`compared ${native.images.length} frames: ${boxes} detections matched; worst |box| ${worstBox.toExponential(2)} px, ` +
+    `worst |score| ${worstScore.toExponential(2)}, worst |gate p| ${worstGate.toExponential(2)} (tolerances: ${SCORE_TOL}, max(2 px, 1 %))`);
   const nd = native.images.map((n) => n.dispatched).filter(Boolean).length;
   console.log(`gate: ${nd}/${native.images.length} dispatched natively, ${web.dispatched} in the page; batch default ${web.default_ms.toFixed(0)} ms, gated ${web.gated_ms.toFixed(0)} ms`);
 }
@@ -74,6 +76,16 @@ async function waitIdle(page, runsBefore, what, timeoutMs) {
     { timeout: timeoutMs, polling: 250 }, runsBefore,
   ).catch(() => fail(`${what}: the page did not finish within ${timeoutMs / 1e3} s`));
   return page.evaluate(() => JSON.parse(JSON.stringify(window.gatedSsd)));
+}
+
+function finish() {
+  console.log(`${failures.length === 0 ? 1 : 0} passed, ${failures.length === 0 ? 0 : 1} failed`);
+  process.exit(failures.length === 0 ? 0 : 1);
+}
+
+if (url === '--compare') {
+  compareFrames(JSON.parse(readFileSync(nativePath, 'utf8')), JSON.parse(readFileSync(brokenDir, 'utf8')));
+  finish();
 }
 
 const t0 = t();
@@ -95,7 +107,10 @@ try {
   console.log(`browser: page loaded, detector built and six frames run in ${((t() - t0) / 1e3).toFixed(1)} s`);
   console.log(`adapter: ${JSON.stringify(s.adapter)}`);
   if (s.error) fail(`the page shows an error: ${s.error}`);
-  if (s.result) compareFrames(JSON.parse(readFileSync(nativePath, 'utf8')), s.result);
+  if (s.result) {
+    writeFileSync(`${brokenDir}/web.json`, JSON.stringify(s.result, null, 1));
+    compareFrames(JSON.parse(readFileSync(nativePath, 'utf8')), s.result);
+  }
   if (shot) {
     await page.screenshot({ path: shot, fullPage: true });
     console.log(`screenshot: ${shot}`);
@@ -130,5 +145,4 @@ try {
 } finally {
   await browser.close();
 }
-console.log(`${failures.length === 0 ? 1 : 0} passed, ${failures.length === 0 ? 0 : 1} failed`);
-process.exit(failures.length === 0 ? 0 : 1);
+finish();
