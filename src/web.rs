@@ -10,6 +10,7 @@ use serde_json::{json, Value};
 use wasm_bindgen::prelude::*;
 use web_time::Instant;
 
+use crate::kernels::KernelProfile;
 use crate::{Detector, DetectorOptions, Error, Frame, GateMode, GpuContext, GpuOptions, RunOptions};
 
 /// Frames per call: the page's six cameras, one GPU batch.
@@ -41,10 +42,14 @@ impl WebDetector {
     /// plan within WebGPU's default limits whose kernels follow what the adapter reports.
     /// Every pipeline is compiled (by the browser's shader compiler) and run once, so that
     /// the first batch's time is the batch's, not the compiler's.
-    pub async fn create(bytes: Vec<u8>, name: String) -> Result<WebDetector, JsError> {
+    /// `kernels` (`tiled`, `blocked`, `subgroup`) overrides the family, as `GATED_SSD_KERNELS`
+    /// does natively (a page has no environment).
+    pub async fn create(bytes: Vec<u8>, name: String, kernels: Option<String>) -> Result<WebDetector, JsError> {
         console_panics();
         let ctx = GpuContext::with_options_async(&GpuOptions::default()).await.map_err(js_err)?;
-        let mut det = Detector::from_bytes(ctx.clone(), bytes, &name, DetectorOptions::default()).map_err(js_err)?;
+        let opts =
+            DetectorOptions { kernels: kernel_family(kernels.as_deref()).map_err(js_err)?, ..Default::default() };
+        let mut det = Detector::from_bytes(ctx.clone(), bytes, &name, opts).map_err(js_err)?;
         ctx.load_verdict("loading the detector").await.map_err(js_err)?;
         let score = det.info().score_threshold.unwrap_or(FALLBACK_SCORE);
         det.set_score_threshold(score).map_err(js_err)?;
@@ -132,6 +137,19 @@ async fn timed_run(
     let t = Instant::now();
     let report = det.run_with_async(images, &RunOptions::default()).await?;
     Ok((report.frames, t.elapsed().as_secs_f64() * 1e3))
+}
+
+fn kernel_family(name: Option<&str>) -> Result<Option<KernelProfile>, Error> {
+    Ok(Some(match name {
+        None | Some("") => return Ok(None),
+        Some("tiled") => KernelProfile::Tiled,
+        Some("blocked") => KernelProfile::RegisterBlocked,
+        Some("subgroup") => KernelProfile::RegisterBlockedSubgroup,
+        Some(other) => {
+            let reason = format!("unknown family {other:?}; use tiled, blocked or subgroup");
+            return Err(Error::InvalidOption { option: "kernels", reason });
+        }
+    }))
 }
 
 fn frame_json(f: &Frame) -> Value {

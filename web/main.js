@@ -10,6 +10,8 @@ const $ = (id) => document.getElementById(id);
 const state = { phase: 'loading', error: null, result: null, adapter: null, runs: 0 };
 window.gatedSsd = state;
 
+// ?kernels=tiled|blocked|subgroup overrides the kernel family (default: by adapter).
+const kernels = new URLSearchParams(location.search).get('kernels') || undefined;
 let detector = null;
 let busy = false;
 
@@ -41,7 +43,7 @@ async function loadWeights(bytes, name) {
   setStatus(`Compiling the detector for ${name} (${(bytes.length / 1e6).toFixed(1)} MB)…`);
   const t0 = performance.now();
   try {
-    const next = await WebDetector.create(bytes, name);
+    const next = await WebDetector.create(bytes, name, kernels);
     if (detector) detector.free();
     detector = next;
     state.adapter = JSON.parse(detector.adapter());
