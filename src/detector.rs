@@ -520,10 +520,12 @@ impl Detector {
         dims: &[(u32, u32)],
         scratch: &mut Vec<Scratch>,
     ) -> Vec<Vec<Detection>> {
+        // The fields, not `self`: on wasm32 the detector's GPU objects are not `Sync`, and the
+        // threaded branch must still compile there.
+        let (anchors, classes, opts) = (&self.anchors, &self.graph_info.classes, &self.opts.postprocess);
         let one = move |&(i, k): &(usize, usize), s: &mut Scratch| {
             let (loc, conf) = (&out.loc[k * lf..(k + 1) * lf], &out.conf[k * cf..(k + 1) * cf]);
-            let opts = &self.opts.postprocess;
-            postprocess::detections(loc, conf, &self.anchors, &self.graph_info.classes, dims[i], opts, s)
+            postprocess::detections(loc, conf, anchors, classes, dims[i], opts, s)
         };
         let cores =
             if cfg!(target_arch = "wasm32") { 1 } else { std::thread::available_parallelism().map_or(1, |n| n.get()) };
