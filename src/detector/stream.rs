@@ -2,7 +2,7 @@
 //! submitted before batch n is read back and post-processed.
 
 use std::collections::VecDeque;
-use std::time::Instant;
+use web_time::Instant;
 
 use super::{check_images, ms, BatchReport, Detector, Frame, Runtime, Timing};
 use crate::error::{Error, Result};
