@@ -16,10 +16,6 @@ use crate::{Detector, DetectorOptions, Error, Frame, GateMode, GpuContext, GpuOp
 /// Frames per call: the page's six cameras, one GPU batch.
 const MAX_FRAMES: usize = 6;
 
-/// The score a detection needs to be reported: the weights' recommendation, else
-/// torchvision's 0.01, as `gated-ssd detect` does (so the two can be compared).
-const FALLBACK_SCORE: f32 = 0.01;
-
 struct Inner {
     det: RefCell<Detector>,
     /// Set while a batch runs: a second call is refused rather than interleaved with it.
@@ -51,7 +47,9 @@ impl WebDetector {
             DetectorOptions { kernels: kernel_family(kernels.as_deref()).map_err(js_err)?, ..Default::default() };
         let mut det = Detector::from_bytes(ctx.clone(), bytes, &name, opts).map_err(js_err)?;
         ctx.load_verdict("loading the detector").await.map_err(js_err)?;
-        let score = det.info().score_threshold.unwrap_or(FALLBACK_SCORE);
+        // The weights' recommended score, else torchvision's, as `gated-ssd detect` does (so the
+        // two can be compared).
+        let score = det.info().score_threshold.unwrap_or(crate::PostprocessOptions::default().score_threshold);
         det.set_score_threshold(score).map_err(js_err)?;
         let inner = Rc::new(Inner { det: RefCell::new(det), busy: Cell::new(false) });
         let warm = image::RgbaImage::from_pixel(64, 48, image::Rgba([128, 128, 128, 255]));

@@ -15,10 +15,6 @@ Exit status: 0 when every image was processed, 1 when some image failed, 2 on a 
 weights or GPU error (after a GPU error, the results computed before it are still printed
 and written, and the images not reached are listed as not processed).";
 
-/// torchvision's score threshold: what `detect` uses when neither the option nor the weights
-/// give one.
-pub const FALLBACK_SCORE: f32 = 0.01;
-
 #[derive(clap::Args, Debug)]
 #[command(after_help = EXIT_STATUS)]
 pub struct DetectArgs {
@@ -138,7 +134,10 @@ pub(super) fn load(a: &DetectArgs, weights: &Path) -> Result<(Detector, Score), 
     let score = match (a.score_threshold, det.info().score_threshold) {
         (Some(value), _) => Score { value, source: "--score-threshold" },
         (None, Some(value)) => Score { value, source: "the weights' recommended score" },
-        (None, None) => Score { value: FALLBACK_SCORE, source: "torchvision's default; the weights recommend none" },
+        (None, None) => Score {
+            value: PostprocessOptions::default().score_threshold,
+            source: "torchvision's default; the weights recommend none",
+        },
     };
     det.set_score_threshold(score.value).map_err(|e| format!("{}: {e}", weights.display()))?;
     if a.score_threshold.is_none() {
