@@ -426,9 +426,7 @@ impl Detector {
     }
 
     fn runtime(&self) -> Result<std::sync::MutexGuard<'_, Runtime>> {
-        self.rt
-            .lock()
-            .map_err(|_| Error::Gpu { context: "detector".into(), message: "a previous call panicked".into() })
+        self.rt.lock().map_err(|_| poisoned())
     }
 
     /// Gather and upload one batch of at most `max_batch` frames into `rt`'s input buffers.
@@ -591,4 +589,9 @@ fn check_images<I: FrameSource>(images: &[I]) -> (Vec<Option<Result<Frame>>>, Ve
 
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
+}
+
+/// The error of a call that finds a runtime's lock poisoned by an earlier call's panic.
+fn poisoned() -> Error {
+    Error::Gpu { context: "detector".into(), message: "a previous call panicked".into() }
 }

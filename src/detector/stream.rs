@@ -4,8 +4,8 @@
 use std::collections::VecDeque;
 use web_time::Instant;
 
-use super::{check_images, ms, BatchReport, Detector, Frame, Runtime, Timing};
-use crate::error::{Error, Result};
+use super::{check_images, ms, poisoned, BatchReport, Detector, Frame, Runtime, Timing};
+use crate::error::Result;
 use crate::plan::{Schedule, Submitted};
 use crate::preprocess::FrameSource;
 
@@ -131,8 +131,4 @@ fn deliver(waiting: &mut VecDeque<Assembly>, on_batch: &mut impl FnMut(usize, Ba
         let frames = a.frames.into_iter().map(|f| f.expect("every frame is either invalid or processed")).collect();
         on_batch(a.index, BatchReport { frames, raw: Vec::new(), timing: a.timing });
     }
-}
-
-fn poisoned() -> Error {
-    Error::Gpu { context: "detector".into(), message: "a previous call panicked".into() }
 }
