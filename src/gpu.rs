@@ -142,6 +142,8 @@ pub struct GpuContext {
     pub(crate) pipeline_cache: crate::pipeline_cache::PersistentCache,
     /// Error-scope verdicts of load-time work not yet awaited (browser only).
     verdicts: Verdicts,
+    /// Unique in this process (see [`GpuContext::id`]).
+    id: u64,
 }
 
 impl fmt::Debug for GpuContext {
@@ -286,12 +288,20 @@ impl GpuContext {
         };
         let pipeline_cache = crate::pipeline_cache::PersistentCache::open(&device, &info, features);
         let verdicts = Verdicts::default();
-        Ok(GpuContext { device, queue, report, features, limits, lost, uncaptured, pipeline_cache, verdicts })
+        static NEXT_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let id = NEXT_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        Ok(GpuContext { device, queue, report, features, limits, lost, uncaptured, pipeline_cache, verdicts, id })
     }
 
     /// What was chosen: adapter, backend, driver, optional features.
     pub fn report(&self) -> &AdapterReport {
         &self.report
+    }
+
+    /// A number no other context of this process has: what caches keyed by context use, since
+    /// wgpu's device handles are only unique within their instance (each context has its own).
+    pub fn id(&self) -> u64 {
+        self.id
     }
 
     /// Features enabled on the device.

@@ -17,7 +17,7 @@
 
 mod common;
 
-use common::{ctx, SplitMix64};
+use common::{leased_ctx as ctx, SplitMix64};
 use gated_ssd::kernels::{
     pad4, run_kernel_typed, Act, Conv2d, Depthwise, DepthwiseProject, Dtype, ExpandDepthwise, ExpandDwFile, Kernel,
     KernelProfile, Linear, Pointwise, PoolMean, Preprocess, Storage, Variant,

@@ -12,8 +12,8 @@ use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
 use crate::pipelines::{bind_whole_buffers, Compiled, PipelineCache, PipelineKey};
 
-/// The pipelines the harness compiled, by device and pipeline key: a launch with the same
-/// shader, storage and override constants as an earlier one on the same device reuses its
+/// The pipelines the harness compiled, by context and pipeline key: a launch with the same
+/// shader, storage and override constants as an earlier one on the same context reuses its
 /// pipeline (a test binary checks many kernels whose constants coincide, and on a CPU adapter
 /// each compile is the main cost). The lock is held only for the lookup and the insert, so
 /// tests on several threads still compile in parallel.
@@ -27,18 +27,20 @@ pub fn pipelines_compiled() -> usize {
     COMPILES.load(Ordering::Relaxed)
 }
 
-type Key = (wgpu::Device, PipelineKey);
+/// [`GpuContext::id`] (not the device: device handles of two contexts can be equal) and the
+/// pipeline key.
+type Key = (u64, PipelineKey);
 
 /// The pipeline of `key`, and whether it was compiled now (then it is remembered by
 /// [`remember`] once its error scope came back clean, so a pipeline that failed validation
 /// is compiled again, and fails again, on every launch).
-fn pipeline(key: &Key, kernel: &Kernel, storage: Storage) -> Result<(Arc<Compiled>, bool)> {
+fn pipeline(device: &wgpu::Device, key: &Key, kernel: &Kernel, storage: Storage) -> Result<(Arc<Compiled>, bool)> {
     let cached = COMPILED.lock().unwrap_or_else(|e| e.into_inner()).get_or_insert_with(HashMap::new).get(key).cloned();
     if let Some(p) = cached {
         return Ok((p, false));
     }
     COMPILES.fetch_add(1, Ordering::Relaxed);
-    Ok((PipelineCache::default().get(&key.0, kernel, storage)?, true))
+    Ok((PipelineCache::default().get(device, kernel, storage)?, true))
 }
 
 fn remember(key: Key, compiled: Arc<Compiled>) {
@@ -91,9 +93,9 @@ fn run_io(ctx: &GpuContext, kernel: &Kernel, storage: Storage, data: &[&[u8]], s
     }
     let device = &ctx.device;
     let padded = |n: usize| (n.max(16).div_ceil(4) * 4) as u64;
-    let key = (device.clone(), crate::pipelines::key_of(kernel, storage));
+    let key = (ctx.id(), crate::pipelines::key_of(kernel, storage));
     let (reads, compiled, index) = ctx.scoped("run_kernel", || {
-        let (compiled, new) = pipeline(&key, kernel, storage)?;
+        let (compiled, new) = pipeline(device, &key, kernel, storage)?;
         // Zero-length bindings are not allowed; pad every buffer to at least 16 bytes.
         let bufs: Vec<wgpu::Buffer> = data
             .iter()

@@ -1,10 +1,10 @@
-//! Shared test helpers: one GPU context, the synth-v1 weight generator (the Rust twin of
+//! Shared test helpers: GPU contexts (one shared, or one per test thread), the synth-v1 weight generator (the Rust twin of
 //! `tools/fixtures/make_goldens.py`), fixture loading and comparisons with stated tolerances.
 #![allow(dead_code)]
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use gated_ssd::GpuContext;
 use safetensors::tensor::{Dtype, TensorView};
@@ -14,7 +14,8 @@ pub fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
 }
 
-/// One context for the whole test binary (tests run in parallel threads and share it).
+/// One context for the whole test binary (tests run in parallel threads and share it): tests
+/// that load detectors of the same model share its compiled pipelines through the driver.
 pub fn ctx() -> Arc<GpuContext> {
     static CTX: OnceLock<Arc<GpuContext>> = OnceLock::new();
     CTX.get_or_init(|| {
@@ -23,6 +24,33 @@ pub fn ctx() -> Arc<GpuContext> {
         c
     })
     .clone()
+}
+
+/// A context no other running test uses: its own device and queue, for tests that compile
+/// pipelines no other test needs (tests/kernels.rs). lavapipe compiles the pipelines of one
+/// device one at a time (measured: two test threads on one context keep 1.1 of 2 cores busy),
+/// so such tests keep every core busy only on a device each. A test thread leases a context
+/// for its life and hands it back when it ends, so the next test reuses its device and
+/// compiled pipelines.
+pub fn leased_ctx() -> Arc<GpuContext> {
+    static FREE: Mutex<Vec<Arc<GpuContext>>> = Mutex::new(Vec::new());
+    struct Lease(Arc<GpuContext>);
+    impl Drop for Lease {
+        fn drop(&mut self) {
+            FREE.lock().unwrap_or_else(|e| e.into_inner()).push(self.0.clone());
+        }
+    }
+    thread_local! {
+        static LEASE: Lease = {
+            let free = FREE.lock().unwrap_or_else(|e| e.into_inner()).pop();
+            Lease(free.unwrap_or_else(|| {
+                let c = GpuContext::new().expect("a GPU adapter (install mesa-vulkan-drivers for lavapipe)");
+                eprintln!("adapter: {}", c.report());
+                c
+            }))
+        };
+    }
+    LEASE.with(|l| l.0.clone())
 }
 
 // ---- synth-v1 -------------------------------------------------------------------------
