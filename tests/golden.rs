@@ -10,7 +10,7 @@
 
 mod common;
 
-use common::{assert_close, ctx, Golden};
+use common::{assert_close, leased_ctx as ctx, Golden};
 use gated_ssd::kernels::KernelProfile;
 use gated_ssd::{Detection, Detector, DetectorOptions, GateMode};
 
@@ -94,8 +94,12 @@ fn compare_with_golden(what: &str, det: &Detector, golden: &Golden) {
     }
 }
 
+// One test per model (its intermediate maps, then end to end), each on a context of its own:
+// the models compile in parallel, and no two tests compile the same one at the same time.
+
 #[test]
 fn b0_matches_torchvision() {
+    check_intermediates("efficientnet_b0");
     check_config("efficientnet_b0");
 }
 
@@ -114,11 +118,12 @@ fn b0_three_classes_narrow_gate_matches_torchvision() {
 
 #[test]
 fn lite0_matches_torchvision() {
+    check_intermediates("efficientnet_lite0");
     check_config("efficientnet_lite0");
 }
 
-/// Intermediate maps of the first image, to tell which stage drifts when the end-to-end
-/// comparison fails. They are stored as float16, hence the looser 2e-3.
+/// Intermediate maps of the first image, to tell which stage drifts (checked before the end to
+/// end comparison, so a drift is named by its stage). They are stored as float16, hence the looser 2e-3.
 fn check_intermediates(config: &str) {
     let golden = Golden::open(config);
     let img = common::load_image(&golden.images()[0]);
@@ -150,16 +155,6 @@ fn check_intermediates(config: &str) {
         compared += 1;
     }
     assert_eq!(compared, 7, "{config}: every debug map compared");
-}
-
-#[test]
-fn b0_intermediates_match_torchvision() {
-    check_intermediates("efficientnet_b0");
-}
-
-#[test]
-fn lite0_intermediates_match_torchvision() {
-    check_intermediates("efficientnet_lite0");
 }
 
 /// The shipped weights (`weights/person.safetensors`, float16 stored) on real frames against
