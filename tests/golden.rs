@@ -95,7 +95,7 @@ fn compare_with_golden(what: &str, det: &Detector, golden: &Golden) {
 }
 
 // One test per model (its intermediate maps, then end to end), each on a context of its own:
-// the models compile in parallel, and no two tests compile the same one at the same time.
+// the models compile in parallel, and two tests do not compile one model side by side.
 
 #[test]
 fn b0_matches_torchvision() {
@@ -122,8 +122,8 @@ fn lite0_matches_torchvision() {
     check_config("efficientnet_lite0");
 }
 
-/// Intermediate maps of the first image, to tell which stage drifts (checked before the end to
-/// end comparison, so a drift is named by its stage). They are stored as float16, hence the looser 2e-3.
+/// Intermediate maps of the first image, checked before the end-to-end comparison so that a
+/// drift is named by its stage. They are stored as float16, hence the looser 2e-3.
 fn check_intermediates(config: &str) {
     let golden = Golden::open(config);
     let img = common::load_image(&golden.images()[0]);

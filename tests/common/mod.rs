@@ -1,5 +1,6 @@
-//! Shared test helpers: GPU contexts (one shared, or one per test thread), the synth-v1 weight generator (the Rust twin of
-//! `tools/fixtures/make_goldens.py`), fixture loading and comparisons with stated tolerances.
+//! Shared test helpers: GPU contexts (one shared, or one per test thread), the synth-v1 weight
+//! generator (the Rust twin of `tools/fixtures/make_goldens.py`), fixture loading and
+//! comparisons with stated tolerances.
 #![allow(dead_code)]
 
 use std::collections::HashMap;
@@ -27,9 +28,10 @@ pub fn ctx() -> Arc<GpuContext> {
 }
 
 /// A context no other running test uses: its own device and queue, for tests that compile
-/// pipelines no other test needs (tests/kernels.rs). lavapipe compiles the pipelines of one
-/// device one at a time (measured: two test threads on one context keep 1.1 of 2 cores busy),
-/// so such tests keep every core busy only on a device each. A test thread leases a context
+/// pipelines the other tests running beside them do not (tests/kernels.rs, tests/golden.rs'
+/// one test per model). lavapipe compiles the pipelines of one device one at a time (measured:
+/// two test threads on one context keep 1.1 of 2 cores busy), so such tests keep every core
+/// busy only on a device each. A test thread leases a context
 /// for its life and hands it back when it ends, so the next test reuses its device and
 /// compiled pipelines.
 pub fn leased_ctx() -> Arc<GpuContext> {
