@@ -1,6 +1,9 @@
-// Dense KHxKW convolution over NHWC input (stem, SSD extras and detection heads), one thread
-// per (output pixel, vec4 of output channels), accumulating over taps and input channels.
+// Dense KHxKW convolution over NHWC input (stem, SSD extras and detection heads) as an
+// implicit GEMM: rows are output pixels, K runs over (ky, kx, vec4 of input channels), columns
+// are output channels, and the A tile is gathered from x (im2col on the fly) into workgroup
+// memory, as the 1x1 kernel (pointwise.wgsl) loads its A tile.
 //   y[k][p][co] = act(b[co] + sum_{ky,kx,ci} x[f][iy][ix][ci] * w[ky][kx][ci][co])
+// Each workgroup computes a (RM*TY) x (4*TX) tile; each thread RM pixels x one vec4 of columns.
 // The output is written as scalars with free strides so the heads can write straight into
 // torchvision's [frame, anchor, value] order at their level's anchor offset:
 //   y[k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co]                      co <  SPLIT
@@ -30,12 +33,21 @@ override OUT_PIX: u32;      // floats per output pixel in y
 override SPLIT: u32 = 4294967295u;  // first output channel of the second region (none by default)
 override OUT2_OFFSET: u32 = 0u;
 override OUT2_PIX: u32 = 0u;
+override TX: u32 = 16u;     // vec4 columns per workgroup
+override TK4: u32 = 4u;     // vec4 of K per step
+const RM: u32 = 4u;         // rows (output pixels) per thread
+const WG: u32 = 256u;
+override TY: u32 = WG / TX;
+override TM: u32 = RM * TY;
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> frames: array<u32>;
 @group(0) @binding(4) var<storage, read_write> y: array<YS>;
+
+var<workgroup> ta: array<vec4<f32>, TM * TK4>;
+var<workgroup> tb: array<vec4<f32>, TK4 * 4u * TX>;
 
 fn act(v: vec4<f32>) -> vec4<f32> {
     switch ACT {
@@ -46,51 +58,84 @@ fn act(v: vec4<f32>) -> vec4<f32> {
     }
 }
 
-@compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let co4n = (CO + 3u) / 4u;
-    let i = gid.x;
-    if (i >= HO * WO * co4n) {
+// The A element of output pixel p and K index c (tap c / C4, input vec4 c % C4), zero in the
+// padding.
+fn gather(xbase: u32, p: u32, c: u32) -> vec4<f32> {
+    let tap = c / C4;
+    let iy = i32((p / WO) * STRIDE + tap / KW) - i32(PAD_T);
+    let ix = i32((p % WO) * STRIDE + tap % KW) - i32(PAD_L);
+    if (iy < 0 || iy >= i32(H) || ix < 0 || ix >= i32(W)) {
+        return vec4<f32>(0.0);
+    }
+    return vec4<f32>(x[xbase + (u32(iy) * W + u32(ix)) * C4 + c % C4]);
+}
+
+@compute @workgroup_size(256)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) tid: u32) {
+    let m = HO * WO;
+    let k4 = KH * KW * C4;
+    let n4 = (CO + 3u) / 4u;
+    let tx = tid % TX;
+    let ty = tid / TX;
+    let m0 = wid.x * TM;
+    let n0 = wid.y * TX;
+    let k = wid.z;
+    let xbase = frames[k] * H * W * C4;
+    var acc: array<vec4<f32>, RM>;
+    for (var kt = 0u; kt < k4; kt += TK4) {
+        for (var i = tid; i < TM * TK4; i += WG) {
+            let r = i / TK4;
+            let c = kt + i % TK4;
+            var v = vec4<f32>(0.0);
+            if (m0 + r < m && c < k4) {
+                v = gather(xbase, m0 + r, c);
+            }
+            ta[i] = v;
+        }
+        for (var i = tid; i < TK4 * 4u * TX; i += WG) {
+            let r = kt * 4u + i / TX;
+            let c = n0 + i % TX;
+            var v = vec4<f32>(0.0);
+            if (r < k4 * 4u && c < n4) {
+                v = w[r * n4 + c];
+            }
+            tb[i] = v;
+        }
+        workgroupBarrier();
+        for (var c = 0u; c < TK4; c++) {
+            let b0 = tb[(c * 4u + 0u) * TX + tx];
+            let b1 = tb[(c * 4u + 1u) * TX + tx];
+            let b2 = tb[(c * 4u + 2u) * TX + tx];
+            let b3 = tb[(c * 4u + 3u) * TX + tx];
+            for (var r = 0u; r < RM; r++) {
+                let a = ta[(ty * RM + r) * TK4 + c];
+                acc[r] = fma(vec4<f32>(a.x), b0, acc[r]);
+                acc[r] = fma(vec4<f32>(a.y), b1, acc[r]);
+                acc[r] = fma(vec4<f32>(a.z), b2, acc[r]);
+                acc[r] = fma(vec4<f32>(a.w), b3, acc[r]);
+            }
+        }
+        workgroupBarrier();
+    }
+    let n = n0 + tx;
+    if (n >= n4) {
         return;
     }
-    let co4 = i % co4n;
-    let p = i / co4n;
-    let ox = p % WO;
-    let oy = p / WO;
-    let k = gid.z;
-    let xbase = frames[k] * H * W * C4;
-    var acc = bias[co4];
-    for (var ky = 0u; ky < KH; ky++) {
-        let iy = i32(oy * STRIDE + ky) - i32(PAD_T);
-        if (iy < 0 || iy >= i32(H)) {
+    for (var r = 0u; r < RM; r++) {
+        let p = m0 + ty * RM + r;
+        if (p >= m) {
             continue;
         }
-        for (var kx = 0u; kx < KW; kx++) {
-            let ix = i32(ox * STRIDE + kx) - i32(PAD_L);
-            if (ix < 0 || ix >= i32(W)) {
-                continue;
+        let o = act(acc[r] + bias[n]);
+        for (var j = 0u; j < 4u; j++) {
+            let c = n * 4u + j;
+            if (c < CO) {
+                var at = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + c;
+                if (c >= SPLIT) {
+                    at = k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + (c - SPLIT);
+                }
+                y[at] = YS(o[j]);
             }
-            let xrow = xbase + (u32(iy) * W + u32(ix)) * C4;
-            let wrow = (ky * KW + kx) * C4 * 4u;
-            for (var ci = 0u; ci < C4; ci++) {
-                let v = vec4<f32>(x[xrow + ci]);
-                let wb = (wrow + ci * 4u) * co4n + co4;
-                acc = fma(vec4<f32>(v.x), w[wb], acc);
-                acc = fma(vec4<f32>(v.y), w[wb + co4n], acc);
-                acc = fma(vec4<f32>(v.z), w[wb + 2u * co4n], acc);
-                acc = fma(vec4<f32>(v.w), w[wb + 3u * co4n], acc);
-            }
-        }
-    }
-    let o = act(acc);
-    for (var j = 0u; j < 4u; j++) {
-        let c = co4 * 4u + j;
-        if (c < CO) {
-            var at = k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + c;
-            if (c >= SPLIT) {
-                at = k * OUT_FRAME + OUT2_OFFSET + p * OUT2_PIX + (c - SPLIT);
-            }
-            y[at] = YS(o[j]);
         }
     }
 }

@@ -1,4 +1,4 @@
-//! Dense convolution (tiled `shaders/conv2d.wgsl`, or the emitted conv2d_rb, conv2d_sg and
+//! Dense convolution (`shaders/conv2d.wgsl`, a tiled implicit GEMM, or the emitted conv2d_rb, conv2d_sg and
 //! conv2d_sg_v4): stem, SSD extras, detection heads. Writes scalar
 //! output with free strides (`out_frame`, `out_offset`, `out_pix`) so a head writes directly
 //! into the `[frame, anchor, value]` layout torchvision returns; output channels from `split`
@@ -6,7 +6,7 @@
 //! of a feature map (box regression, then class logits) from one pass over its input.
 //! Bindings: x, w [KH*KW*Cin4*4][Cout4] (vec4), bias, frames, y (f32).
 
-use super::{ceil_div, pad4, Act, Emitted, Shader, Variant, CONV2D};
+use super::{ceil_div, gemm_tile, pad4, Act, Emitted, Shader, Variant, CONV2D};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Conv2d {
@@ -61,8 +61,14 @@ impl Conv2d {
             ("OUT2_OFFSET", self.out2_offset as f64),
             ("OUT2_PIX", self.out2_pix as f64),
         ];
-        if let Variant::RegisterBlocked { rm, cn } | Variant::SubgroupBlocked { rm, cn } = self.variant {
-            c.extend([("RM", rm as f64), ("CN", cn as f64)]);
+        match self.variant {
+            Variant::RegisterBlocked { rm, cn } | Variant::SubgroupBlocked { rm, cn } => {
+                c.extend([("RM", rm as f64), ("CN", cn as f64)])
+            }
+            Variant::Tiled => {
+                let (tx, tk4) = self.tile();
+                c.extend([("TX", tx as f64), ("TK4", tk4 as f64)])
+            }
         }
         c
     }
@@ -88,10 +94,18 @@ impl Conv2d {
         whole(self.co) && whole(self.out_frame) && whole(self.out_offset) && whole(self.out_pix) && second
     }
 
+    /// The tiled kernel's workgroup tile, `(TX, TK4)` ([`gemm_tile`]).
+    fn tile(&self) -> (u32, u32) {
+        gemm_tile(self.ho * self.wo, pad4(self.co) / 4)
+    }
+
     pub fn workgroups(&self) -> (u32, u32) {
         let co4 = pad4(self.co) / 4;
         match self.variant {
-            Variant::Tiled => (ceil_div(self.ho * self.wo * co4, 64), 1),
+            Variant::Tiled => {
+                let (tx, _) = self.tile();
+                (ceil_div(self.ho * self.wo, 4 * (256 / tx)), ceil_div(co4, tx))
+            }
             Variant::RegisterBlocked { rm, cn } => {
                 (ceil_div(ceil_div(self.ho * self.wo, rm) * ceil_div(co4, cn), 64), 1)
             }

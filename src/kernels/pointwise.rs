@@ -7,7 +7,7 @@
 
 #[cfg(doc)]
 use super::Selector;
-use super::{ceil_div, pad4, Act, Emitted, Shader, Variant, POINTWISE};
+use super::{ceil_div, gemm_tile, pad4, Act, Emitted, Shader, Variant, POINTWISE};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pointwise {
@@ -58,21 +58,9 @@ impl Pointwise {
         }
     }
 
-    /// Workgroup tile width in vec4 columns, chosen so narrow layers do not idle threads.
-    fn tx(&self) -> u32 {
-        match pad4(self.n) / 4 {
-            0..=4 => 4,
-            5..=8 => 8,
-            _ => 16,
-        }
-    }
-
-    fn tk4(&self) -> u32 {
-        if self.tx() == 4 {
-            2
-        } else {
-            4
-        }
+    /// The tiled kernel's workgroup tile, `(TX, TK4)` ([`gemm_tile`]).
+    fn tile(&self) -> (u32, u32) {
+        gemm_tile(self.m, pad4(self.n) / 4)
     }
 
     pub fn constants(&self) -> Vec<(&'static str, f64)> {
@@ -91,7 +79,10 @@ impl Pointwise {
             ("HAS_RES", self.residual as u32 as f64),
         ];
         match self.variant {
-            Variant::Tiled => c.extend([("TX", self.tx() as f64), ("TK4", self.tk4() as f64)]),
+            Variant::Tiled => {
+                let (tx, tk4) = self.tile();
+                c.extend([("TX", tx as f64), ("TK4", tk4 as f64)])
+            }
             Variant::RegisterBlocked { rm, cn } => c.extend([("RM", rm as f64), ("CN", cn as f64)]),
             // Groups of rows span frame slots except with the SE scale, which the kernel loads
             // once per k step for all of a lane's rows (`sg_row_space` in the emitter).
@@ -105,8 +96,8 @@ impl Pointwise {
     pub fn workgroups(&self) -> (u32, u32) {
         match self.variant {
             Variant::Tiled => {
-                let tm = 4 * (256 / self.tx());
-                (ceil_div(self.m, tm), ceil_div(pad4(self.n) / 4, self.tx()))
+                let (tx, _) = self.tile();
+                (ceil_div(self.m, 4 * (256 / tx)), ceil_div(pad4(self.n) / 4, tx))
             }
             Variant::RegisterBlocked { rm, cn } => {
                 (ceil_div(ceil_div(self.m, rm) * ceil_div(pad4(self.n) / 4, cn), 64), 1)

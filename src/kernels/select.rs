@@ -245,6 +245,22 @@ pub fn subgroup_columns(n4: u32) -> u32 {
     even_blocks(n4, wgsl::MAX_CN_SG)
 }
 
+/// The workgroup tile of the tiled family's GEMMs (`pointwise.wgsl`, and `conv2d.wgsl` as an
+/// implicit GEMM) for `m` output pixels and `n4` vec4 output columns: `(TX, TK4)`, vec4 columns
+/// per workgroup and vec4s of K per step. Each of the 256 threads computes 4 pixels x one vec4,
+/// so a tile is `4 * 256 / TX` pixels by `TX` vec4s. Narrow layers take narrow tiles so that no
+/// column of threads idles; small maps of wide layers (the 5x5, 3x3 and 1x1 extras) take 16-pixel
+/// tiles 64 vec4s wide, where a 64-pixel tile would leave most rows past the map. Workgroup
+/// memory stays within WebGPU's default 16 KiB: `(4 * 256 / TX + 4 * TX) * TK4` vec4s.
+pub fn gemm_tile(m: u32, n4: u32) -> (u32, u32) {
+    match n4 {
+        0..=4 => (4, 2),
+        5..=8 => (8, 4),
+        _ if m <= 32 && n4 >= 32 => (64, 2),
+        _ => (16, 4),
+    }
+}
+
 /// The size of each of the fewest blocks of at most `most` that cover `n` (at least 1), split
 /// as evenly as they can be.
 fn even_blocks(n: u32, most: u32) -> u32 {
@@ -566,6 +582,24 @@ mod tests {
         assert_eq!(sg.dense(100, 36), (Variant::SubgroupBlocked { rm: 8, cn: 9 }, Rule::WideColumns));
         let narrow = sel(SG, Tuning { wide_dense: false, ..d.clone() });
         assert_eq!(narrow.dense(100, 36), (Variant::SubgroupBlocked { rm: 8, cn: 8 }, Rule::NarrowColumns));
+    }
+
+    /// Every tile of the tiled GEMMs fits WebGPU's default 16 KiB of workgroup memory and
+    /// gives each of the 256 threads one vec4 column of 4 pixels; narrow layers and small maps
+    /// get their own tiles.
+    #[test]
+    fn gemm_tiles_fit_workgroup_memory() {
+        for m in [1, 9, 25, 32, 33, 100, 361, 5625, 22500] {
+            for n4 in 1..=400 {
+                let (tx, tk4) = gemm_tile(m, n4);
+                let (rows, vec4s) = (4 * (256 / tx), (4 * (256 / tx) + 4 * tx) * tk4);
+                assert_eq!(256 % tx, 0, "m {m} n4 {n4}");
+                assert!(vec4s * 16 <= 16384, "m {m} n4 {n4}: tile {rows} x {tx}, {} bytes", vec4s * 16);
+            }
+        }
+        assert_eq!(gemm_tile(100, 9), (16, 4));
+        assert_eq!(gemm_tile(9, 64), (64, 2));
+        assert_eq!(gemm_tile(361, 3), (4, 2));
     }
 
     /// `Tuning::block` forces one block on every 1x1 and dense layer, in the family's kernel,
