@@ -1,5 +1,6 @@
 // Fully connected layer on per-frame vectors (squeeze-excitation fc1/fc2, gate classifier).
-//   y[k][o] = act(b[o] + dot(x[k][:], w[o][:]))      for o < O;  0 for O <= o < OUT_STRIDE
+//   y[k][o] = act(b[o] + dot(sum_j x[k][j][:], w[o][:]))   for o < O;  0 for O <= o < OUT_STRIDE
+// x holds PARTS vectors per slot, added as they are read: a pool's parts (pool_mean.wgsl).
 // A workgroup covers 8 outputs with 8 lanes each splitting the input; the lanes' partial sums
 // are added in a fixed order, so results are the same on every run.
 
@@ -7,6 +8,7 @@ override I4: u32;           // inputs / 4
 override O: u32;            // outputs
 override OUT_STRIDE: u32;   // floats per slot in y (O rounded up to 4)
 override ACT: u32 = 0u;     // 0 none, 1 relu, 2 relu6, 3 silu, 4 sigmoid
+override PARTS: u32 = 1u;   // input vectors per slot, summed
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
@@ -33,7 +35,11 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     var acc = 0.0;
     if (o < O) {
         for (var i = lane; i < I4; i += 8u) {
-            acc += dot(x[k * I4 + i], w[o * I4 + i]);
+            var v = vec4<f32>(0.0);
+            for (var j = 0u; j < PARTS; j++) {
+                v += x[(k * PARTS + j) * I4 + i];
+            }
+            acc += dot(v, w[o * I4 + i]);
         }
     }
     part[tid] = acc;

@@ -1,6 +1,8 @@
 // Global average pool over the pixels of each frame, reduced with subgroup operations (for
 // adapters with subgroups; pool_mean.wgsl is the fallback and computes the same function).
-//   y[k][c] = mean_p x[f][p][c]
+//   y[k][part][c] = sum_{p in part} x[f][p][c] / HW
+// The pixels split into PARTS equal ranges, one workgroup row each (workgroup_id.y); the
+// consumer (linear.wgsl with the same PARTS) adds the parts.
 // Each subgroup takes one channel vec4 at a time: its lanes sum pixels lane, lane + size, ...
 // and subgroupAdd reduces them, so there is no workgroup memory and no barrier. Nothing
 // assumes how invocations map to subgroups or how wide they are: channels go to subgroups by
@@ -14,6 +16,7 @@ alias YS = f32;
 
 override HW: u32;
 override C4: u32;
+override PARTS: u32 = 1u;   // pixel ranges, one workgroup row each
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> frames: array<u32>;
@@ -30,15 +33,18 @@ fn main(
 ) {
     let k = wid.z;
     let xbase = frames[k] * HW * C4;
+    let chunk = (HW + PARTS - 1u) / PARTS;
+    let p0 = wid.y * chunk;
+    let p1 = min(HW, p0 + chunk);
     // c is uniform over the subgroup, so every lane reaches subgroupAdd.
     for (var c = wid.x * nsg + sg; c < C4; c += nwg.x * nsg) {
         var s = vec4<f32>(0.0);
-        for (var p = lane; p < HW; p += size) {
+        for (var p = p0 + lane; p < p1; p += size) {
             s += vec4<f32>(x[xbase + p * C4 + c]);
         }
         let total = subgroupAdd(s);
         if (lane == 0u) {
-            y[k * C4 + c] = vec4<YS>(total / f32(HW));
+            y[(k * PARTS + wid.y) * C4 + c] = vec4<YS>(total / f32(HW));
         }
     }
 }

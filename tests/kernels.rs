@@ -19,8 +19,8 @@ mod common;
 
 use common::{leased_ctx as ctx, SplitMix64};
 use gated_ssd::kernels::{
-    pad4, run_kernel_typed, Act, Conv2d, Depthwise, DepthwiseProject, Dtype, ExpandDepthwise, ExpandDwFile, Kernel,
-    KernelProfile, Linear, Pointwise, PoolMean, Preprocess, Storage, Variant,
+    pad4, pool_parts, run_kernel_typed, Act, Conv2d, Depthwise, DepthwiseProject, Dtype, ExpandDepthwise, ExpandDwFile,
+    Kernel, KernelProfile, Linear, Pointwise, PoolMean, Preprocess, Storage, Variant,
 };
 
 struct Rng(SplitMix64);
@@ -433,29 +433,29 @@ fn check_pool(p: &PoolMean, st: Storage, frames: u32, slots: u32, seed: u64) {
     let hw = p.hw as usize;
     let (xb, x) = stored(&rng.padded(frames as usize, hw, p.c, 1.0), st.x);
     let fl = frame_list(&mut rng, frames, slots);
-    let out = launch(
-        &Kernel::PoolMean(p.clone()),
-        st,
-        &[&xb, bytemuck::cast_slice(&fl)],
-        slots as usize * cp * st.y.bytes(),
-        slots,
-    )
-    .expect("pool runs");
-    let mut e = Expect::zeros(slots as usize * cp);
+    let (parts, len) = (p.parts as usize, slots as usize * p.parts as usize * cp);
+    let out = launch(&Kernel::PoolMean(p.clone()), st, &[&xb, bytemuck::cast_slice(&fl)], len * st.y.bytes(), slots)
+        .expect("pool runs");
+    // Part j sums pixels [j * chunk, (j + 1) * chunk) and divides by all the pixels.
+    let chunk = hw.div_ceil(parts);
+    let mut e = Expect::zeros(len);
     for k in 0..slots as usize {
-        for c in 0..p.c as usize {
-            let vals: Vec<f64> = (0..hw).map(|q| x[(fl[k] as usize * hw + q) * cp + c] as f64).collect();
-            let abs: f64 = vals.iter().map(|v| v.abs()).sum::<f64>() / hw as f64;
-            e.set(k * cp + c, vals.iter().sum::<f64>() / hw as f64, abs, Act::None);
+        for j in 0..parts {
+            for c in 0..p.c as usize {
+                let px = (j * chunk).min(hw)..((j + 1) * chunk).min(hw);
+                let vals: Vec<f64> = px.map(|q| x[(fl[k] as usize * hw + q) * cp + c] as f64).collect();
+                let abs: f64 = vals.iter().map(|v| v.abs()).sum::<f64>() / hw as f64;
+                e.set((k * parts + j) * cp + c, vals.iter().sum::<f64>() / hw as f64, abs, Act::None);
+            }
         }
     }
-    e.stored_as(st.y).check(&format!("{p:?} {st:?}"), &load(&out, slots as usize * cp, st.y));
+    e.stored_as(st.y).check(&format!("{p:?} {st:?}"), &load(&out, len, st.y));
 }
 
 fn check_linear(p: &Linear, slots: u32, seed: u64) {
     let mut rng = Rng::new(seed);
-    let (ip, op) = (pad4(p.i) as usize, pad4(p.o) as usize);
-    let x = rng.padded(slots as usize, 1, p.i, 1.0);
+    let (ip, op, parts) = (pad4(p.i) as usize, pad4(p.o) as usize, p.parts as usize);
+    let x = rng.padded(slots as usize * parts, 1, p.i, 1.0);
     let w = rng.padded(p.o as usize, 1, p.i, (3.0 / p.i as f32).sqrt());
     let b: Vec<f32> = (0..p.o).map(|_| rng.f() * 0.1).collect();
     let out = launch(
@@ -470,8 +470,8 @@ fn check_linear(p: &Linear, slots: u32, seed: u64) {
     for k in 0..slots as usize {
         for o in 0..p.o as usize {
             let (mut acc, mut abs) = (b[o] as f64, (b[o] as f64).abs());
-            for i in 0..p.i as usize {
-                let t = x[k * ip + i] as f64 * w[o * ip + i] as f64;
+            for (j, i) in (0..parts).flat_map(|j| (0..p.i as usize).map(move |i| (j, i))) {
+                let t = x[(k * parts + j) * ip + i] as f64 * w[o * ip + i] as f64;
                 acc += t;
                 abs += t.abs();
             }
@@ -588,7 +588,12 @@ fn pool_shapes() {
     shapes.extend([(1, 1), (1, 5), (63, 8), (64, 4), (65, 12), (127, 3), (128, 64), (129, 257)]);
     for (i, &(hw, c)) in shapes.iter().enumerate() {
         for subgroups in pool_variants() {
-            check_pool(&PoolMean { hw, c, subgroups }, Storage::F32, 3, 2, 1500 + i as u64);
+            // One pixel range (the CPU families) and the tiled family's ranges.
+            let mut parts = vec![1, pool_parts(hw)];
+            parts.dedup();
+            for parts in parts {
+                check_pool(&PoolMean { hw, c, subgroups, parts }, Storage::F32, 3, 2, 1500 + i as u64);
+            }
         }
     }
 }
@@ -1168,14 +1173,13 @@ fn pool_and_linear_random_shapes() {
     let mut rng = Rng::new(4);
     for i in 0..8u64 {
         let (hw, c) = (1 + rng.below(900), 1 + rng.below(300));
+        // Ranges past the map (parts > hw) are zero.
+        let parts = 1 + rng.below(5);
         for subgroups in pool_variants() {
-            check_pool(&PoolMean { hw, c, subgroups }, Storage::F32, 3, 2, 400 + i);
+            check_pool(&PoolMean { hw, c, subgroups, parts }, Storage::F32, 3, 2, 400 + i);
         }
-        check_linear(
-            &Linear { i: 1 + rng.below(300), o: 1 + rng.below(40), act: ACTS[rng.below(5) as usize] },
-            3,
-            500 + i,
-        );
+        let (i_, o, act) = (1 + rng.below(300), 1 + rng.below(40), ACTS[rng.below(5) as usize]);
+        check_linear(&Linear { i: i_, o, act, parts: 1 + rng.below(3) }, 3, 500 + i);
     }
 }
 
@@ -1349,7 +1353,7 @@ fn f16_storage_random_shapes() {
         }
         let (hw, c) = (1 + rng.below(900), 1 + rng.below(300));
         for subgroups in pool_variants() {
-            check_pool(&PoolMean { hw, c, subgroups }, io[1], 3, 2, 1000 + i);
+            check_pool(&PoolMean { hw, c, subgroups, parts: pool_parts(hw) }, io[1], 3, 2, 1000 + i);
         }
     }
     check_preprocess(

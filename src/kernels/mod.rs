@@ -32,8 +32,8 @@ pub use preprocess::Preprocess;
 #[cfg(feature = "testing")]
 pub use runner::{pipelines_compiled, run_kernel, run_kernel_io, run_kernel_typed};
 pub use select::{
-    family, gemm_tile, subgroup_columns, KernelChoice, KernelProfile, Packing, Rule, Selector, Tuning, Variant,
-    BLOCK_COLUMNS, BLOCK_ROWS, DW_RX, DW_RY,
+    family, gemm_tile, pool_parts, subgroup_columns, KernelChoice, KernelProfile, Packing, Rule, Selector, Tuning,
+    Variant, BLOCK_COLUMNS, BLOCK_ROWS, DW_RX, DW_RY,
 };
 pub use wgsl::Emitted;
 

@@ -261,6 +261,14 @@ pub fn gemm_tile(m: u32, n4: u32) -> (u32, u32) {
     }
 }
 
+/// Pixel ranges of a pool over `hw` pixels in the tiled family: one per 1,024 pixels, at most
+/// 64. A GPU runs a few workgroups per frame otherwise (one per 64 channel vec4s), each summing
+/// the whole map (the 150x150 squeeze-excitation pools: 22,500 pixels); the CPU families keep
+/// one range, where lavapipe's threads already fill the cores.
+pub fn pool_parts(hw: u32) -> u32 {
+    ceil_div(hw, 1024).clamp(1, 64)
+}
+
 /// The size of each of the fewest blocks of at most `most` that cover `n` (at least 1), split
 /// as evenly as they can be.
 fn even_blocks(n: u32, most: u32) -> u32 {
@@ -441,7 +449,8 @@ impl Selector {
     /// has them, unless [`Tuning::pool_subgroups`] is off.
     pub fn pool(&self, hw: u32, c: u32) -> (PoolMean, Rule) {
         let subgroups = self.subgroups && self.tuning.pool_subgroups;
-        (PoolMean { hw, c, subgroups }, if subgroups { Rule::PoolSubgroup } else { Rule::PoolWorkgroup })
+        let parts = if self.profile == KernelProfile::Tiled { pool_parts(hw) } else { 1 };
+        (PoolMean { hw, c, subgroups, parts }, if subgroups { Rule::PoolSubgroup } else { Rule::PoolWorkgroup })
     }
 }
 
@@ -544,8 +553,8 @@ fn block_words(kernel: &Kernel) -> String {
             Variant::SubgroupBlocked { rm, cn } => format!("{cn} rows x {rm} px"),
         },
         Kernel::ExpandDepthwise(_) | Kernel::DepthwiseProject(_) => "4 rows x 8 px".to_string(),
-        Kernel::PoolMean(p) if p.subgroups => "subgroup per vec4".to_string(),
-        Kernel::PoolMean(_) => "256-thread tree".to_string(),
+        Kernel::PoolMean(p) if p.subgroups => format!("subgroup per vec4, {} parts", p.parts),
+        Kernel::PoolMean(p) => format!("256-thread tree, {} parts", p.parts),
         Kernel::Preprocess(_) | Kernel::Linear(_) | Kernel::GateCompact(_) => "-".to_string(),
     }
 }
@@ -686,6 +695,11 @@ mod tests {
         assert!(!p.subgroups && r == Rule::PoolWorkgroup);
         let (p, _) = Selector::new(SG, Tuning::default(), false).pool(100, 1280);
         assert!(!p.subgroups, "no subgroups on the device");
+        // Large maps spread over pixel ranges in the tiled family only.
+        assert_eq!(sel(KernelProfile::Tiled, Tuning::default()).pool(22500, 32).0.parts, 22);
+        assert_eq!(sel(KernelProfile::Tiled, Tuning::default()).pool(100, 1280).0.parts, 1);
+        assert_eq!(sel(KernelProfile::Tiled, Tuning::default()).pool(300 * 300 * 9, 4).0.parts, 64);
+        assert_eq!(sel(SG, Tuning::default()).pool(22500, 32).0.parts, 1);
     }
 
     fn report(device_type: &str, subgroups: bool, sizes: (u32, u32)) -> crate::AdapterReport {

@@ -25,6 +25,14 @@ struct Builder<'a> {
     weights: Vec<f32>,
 }
 
+/// Per-slot vectors: `parts` of them per slot (a pool's partial means), added by the linear
+/// layer that reads them.
+#[derive(Clone, Copy)]
+struct Vectors {
+    t: usize,
+    parts: u32,
+}
+
 /// A feature map flowing through the builder.
 #[derive(Clone, Copy)]
 struct Fm {
@@ -279,10 +287,12 @@ impl<'a> Builder<'a> {
         Ok(Some(y))
     }
 
-    /// Mean over pixels: NHWC map -> one vector per slot.
-    fn pool(&mut self, name: &str, stage: Stage, x: Fm) -> usize {
-        let y = self.tensor(name, pad4(x.c) as usize, false);
+    /// Mean over pixels: NHWC map -> one vector per slot, as the partial means of the pool's
+    /// pixel ranges, which the linear layer that reads them adds.
+    fn pool(&mut self, name: &str, stage: Stage, x: Fm) -> Vectors {
         let (pool, rule) = self.sel.pool(x.h * x.w, x.c);
+        let parts = pool.parts;
+        let y = self.tensor(name, (pad4(x.c) * parts) as usize, false);
         self.op(
             name,
             stage,
@@ -290,7 +300,7 @@ impl<'a> Builder<'a> {
             rule,
             vec![Bind::Tensor(x.t), Bind::Frames(FrameSet::Identity), Bind::Tensor(y)],
         );
-        y
+        Vectors { t: y, parts }
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -298,7 +308,7 @@ impl<'a> Builder<'a> {
         &mut self,
         name: &str,
         stage: Stage,
-        x: usize,
+        x: Vectors,
         w: Vec<f32>,
         b: Vec<f32>,
         i: u32,
@@ -309,8 +319,8 @@ impl<'a> Builder<'a> {
         let y = self.tensor(name, pad4(o) as usize, pinned);
         let wb = self.upload(linear_layout(&w, o, i));
         let bb = self.upload(b);
-        let binds = vec![Bind::Tensor(x), wb, bb, Bind::Tensor(y)];
-        self.op(name, stage, Kernel::Linear(Linear { i, o, act }), Rule::Only, binds);
+        let binds = vec![Bind::Tensor(x.t), wb, bb, Bind::Tensor(y)];
+        self.op(name, stage, Kernel::Linear(Linear { i, o, act, parts: x.parts }), Rule::Only, binds);
         y
     }
 
@@ -392,6 +402,7 @@ impl<'a> Builder<'a> {
             let (w1, b1) = self.conv_bias(&format!("{p}.fc1"), sq, cexp, 1)?;
             let s1 = self.linear(&format!("{p}.fc1"), Stage::Backbone, pooled, w1, b1, cexp, sq, Act::Silu, false);
             let (w2, b2) = self.conv_bias(&format!("{p}.fc2"), cexp, sq, 1)?;
+            let s1 = Vectors { t: s1, parts: 1 };
             scale = Some(self.linear(&format!("{p}.fc2"), Stage::Backbone, s1, w2, b2, sq, cexp, Act::Sigmoid, false));
             idx += 1;
         }
