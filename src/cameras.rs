@@ -38,7 +38,7 @@ pub struct CameraPolicy {
 
 impl Default for CameraPolicy {
     fn default() -> Self {
-        CameraPolicy { hold: 8, hold_score: 0.5, hold_gate: 0.7, max_skip: Some(4) }
+        CameraPolicy { hold: 2, hold_score: 0.5, hold_gate: 0.7, max_skip: Some(2) }
     }
 }
 

@@ -18,14 +18,14 @@ pub struct MemoryArgs {
     #[arg(long, value_name = "DIR", conflicts_with = "images")]
     pub sequence: Option<PathBuf>,
     /// With --sequence: frames a camera stays dispatched after a detection scoring 0.5 or more, or a gate
-    /// probability above --hold-gate [default: 8].
+    /// probability above --hold-gate [default: 2].
     #[arg(long, value_name = "N")]
     pub hold: Option<u32>,
     /// With --sequence: gate probability above which a frame starts the hold [default: 0.7, or the
     /// gate threshold where that is higher].
     #[arg(long, value_name = "P")]
     pub hold_gate: Option<f32>,
-    /// With --sequence: most frames in a row a camera is skipped [default: 4].
+    /// With --sequence: most frames in a row a camera is skipped [default: 2].
     #[arg(long, value_name = "N")]
     pub max_skip: Option<u32>,
     /// With --sequence: judge every frame alone (the paper's gate: no hold, no watchdog).
