@@ -4,6 +4,7 @@
 // memory, as the 1x1 kernel (pointwise.wgsl) loads its A tile.
 //   y[k][p][co] = act(b[co] + sum_{ky,kx,ci} x[f][iy][ix][ci] * w[ky][kx][ci][co])
 // Each workgroup computes a (RM*TY) x (4*TX) tile; each thread RM pixels x one vec4 of columns.
+// The tile (TX, TK4, workgroup memory, B loads, FMAs) is shaders/gemm_tile.wgsl, appended.
 // The output is written as scalars with free strides so the heads can write straight into
 // torchvision's [frame, anchor, value] order at their level's anchor offset:
 //   y[k * OUT_FRAME + OUT_OFFSET + p * OUT_PIX + co]                      co <  SPLIT
@@ -33,21 +34,12 @@ override OUT_PIX: u32;      // floats per output pixel in y
 override SPLIT: u32 = 4294967295u;  // first output channel of the second region (none by default)
 override OUT2_OFFSET: u32 = 0u;
 override OUT2_PIX: u32 = 0u;
-override TX: u32 = 16u;     // vec4 columns per workgroup
-override TK4: u32 = 4u;     // vec4 of K per step
-const RM: u32 = 4u;         // rows (output pixels) per thread
-const WG: u32 = 256u;
-override TY: u32 = WG / TX;
-override TM: u32 = RM * TY;
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> frames: array<u32>;
 @group(0) @binding(4) var<storage, read_write> y: array<YS>;
-
-var<workgroup> ta: array<vec4<f32>, TM * TK4>;
-var<workgroup> tb: array<vec4<f32>, TK4 * 4u * TX>;
 
 fn act(v: vec4<f32>) -> vec4<f32> {
     switch ACT {
@@ -92,29 +84,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
             }
             ta[i] = v;
         }
-        for (var i = tid; i < TK4 * 4u * TX; i += WG) {
-            let r = kt * 4u + i / TX;
-            let c = n0 + i % TX;
-            var v = vec4<f32>(0.0);
-            if (r < k4 * 4u && c < n4) {
-                v = w[r * n4 + c];
-            }
-            tb[i] = v;
-        }
+        load_b(tid, kt, n0, k4, n4);
         workgroupBarrier();
-        for (var c = 0u; c < TK4; c++) {
-            let b0 = tb[(c * 4u + 0u) * TX + tx];
-            let b1 = tb[(c * 4u + 1u) * TX + tx];
-            let b2 = tb[(c * 4u + 2u) * TX + tx];
-            let b3 = tb[(c * 4u + 3u) * TX + tx];
-            for (var r = 0u; r < RM; r++) {
-                let a = ta[(ty * RM + r) * TK4 + c];
-                acc[r] = fma(vec4<f32>(a.x), b0, acc[r]);
-                acc[r] = fma(vec4<f32>(a.y), b1, acc[r]);
-                acc[r] = fma(vec4<f32>(a.z), b2, acc[r]);
-                acc[r] = fma(vec4<f32>(a.w), b3, acc[r]);
-            }
-        }
+        fma_step(tx, ty, &acc);
         workgroupBarrier();
     }
     let n = n0 + tx;

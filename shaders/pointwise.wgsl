@@ -4,6 +4,7 @@
 // this dispatch, f the frame it reads (the gate's compacted index list, or identity).
 // Squeeze-excitation is fused: its per-channel scale s is applied where the projection reads x.
 // Each workgroup computes a (RM*TY) x (4*TX) tile; each thread RM rows x one vec4 of columns.
+// The tile (TX, TK4, workgroup memory, B loads, FMAs) is shaders/gemm_tile.wgsl, appended.
 
 // Storage types: XS of the activations read (x, res), YS of the output (y). The host
 // rewrites these two lines to f16 (with `enable f16;`) for f16 storage; arithmetic is f32.
@@ -16,12 +17,6 @@ override N4: u32;           // output channels / 4
 override ACT: u32 = 0u;     // 0 none, 1 relu, 2 relu6, 3 silu, 4 sigmoid
 override HAS_SCALE: bool = false;
 override HAS_RES: bool = false;
-override TX: u32 = 16u;     // vec4 columns per workgroup
-override TK4: u32 = 4u;     // vec4 of K per step
-const RM: u32 = 4u;         // rows per thread
-const WG: u32 = 256u;
-override TY: u32 = WG / TX;
-override TM: u32 = RM * TY;
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<XS>>;
 @group(0) @binding(1) var<storage, read> w: array<vec4<f32>>;
@@ -30,9 +25,6 @@ override TM: u32 = RM * TY;
 @group(0) @binding(4) var<storage, read> res: array<vec4<XS>>;
 @group(0) @binding(5) var<storage, read> frames: array<u32>;
 @group(0) @binding(6) var<storage, read_write> y: array<vec4<YS>>;
-
-var<workgroup> ta: array<vec4<f32>, TM * TK4>;
-var<workgroup> tb: array<vec4<f32>, TK4 * 4u * TX>;
 
 fn act(v: vec4<f32>) -> vec4<f32> {
     switch ACT {
@@ -67,29 +59,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
             }
             ta[i] = v;
         }
-        for (var i = tid; i < TK4 * 4u * TX; i += WG) {
-            let r = kt * 4u + i / TX;
-            let c = n0 + i % TX;
-            var v = vec4<f32>(0.0);
-            if (r < K4 * 4u && c < N4) {
-                v = w[r * N4 + c];
-            }
-            tb[i] = v;
-        }
+        load_b(tid, kt, n0, K4, N4);
         workgroupBarrier();
-        for (var c = 0u; c < TK4; c++) {
-            let b0 = tb[(c * 4u + 0u) * TX + tx];
-            let b1 = tb[(c * 4u + 1u) * TX + tx];
-            let b2 = tb[(c * 4u + 2u) * TX + tx];
-            let b3 = tb[(c * 4u + 3u) * TX + tx];
-            for (var r = 0u; r < RM; r++) {
-                let a = ta[(ty * RM + r) * TK4 + c];
-                acc[r] = fma(vec4<f32>(a.x), b0, acc[r]);
-                acc[r] = fma(vec4<f32>(a.y), b1, acc[r]);
-                acc[r] = fma(vec4<f32>(a.z), b2, acc[r]);
-                acc[r] = fma(vec4<f32>(a.w), b3, acc[r]);
-            }
-        }
+        fma_step(tx, ty, &acc);
         workgroupBarrier();
     }
     let n = n0 + tx;

@@ -197,17 +197,26 @@ impl From<&'static ShaderFile> for Shader {
     }
 }
 
-/// A hand-written shader of `shaders/`.
+/// A hand-written shader of `shaders/`, with the shared parts it names appended (WGSL has no
+/// include; module-scope declarations may come in any order).
 macro_rules! shader_file {
-    ($name:literal, $writable:expr) => {
-        ShaderFile { name: $name, text: include_str!(concat!("../../shaders/", $name, ".wgsl")), writable: $writable }
+    ($name:literal, $writable:expr $(, $part:literal)*) => {
+        ShaderFile {
+            name: $name,
+            text: concat!(
+                include_str!(concat!("../../shaders/", $name, ".wgsl"))
+                $(, include_str!(concat!("../../shaders/", $part, ".wgsl")))*
+            ),
+            writable: $writable,
+        }
     };
 }
 
 pub static PREPROCESS: ShaderFile = shader_file!("preprocess", &[false, false, true]);
-pub static POINTWISE: ShaderFile = shader_file!("pointwise", &[false, false, false, false, false, false, true]);
+pub static POINTWISE: ShaderFile =
+    shader_file!("pointwise", &[false, false, false, false, false, false, true], "gemm_tile");
 pub static DEPTHWISE: ShaderFile = shader_file!("depthwise", &[false, false, false, false, true]);
-pub static CONV2D: ShaderFile = shader_file!("conv2d", &[false, false, false, false, true]);
+pub static CONV2D: ShaderFile = shader_file!("conv2d", &[false, false, false, false, true], "gemm_tile");
 pub static POOL_MEAN: ShaderFile = shader_file!("pool_mean", &[false, false, true]);
 /// The same pool reduced with subgroup operations ([`PoolMean::subgroups`]).
 pub static POOL_MEAN_SG: ShaderFile = shader_file!("pool_mean_sg", &[false, false, true]);
