@@ -45,7 +45,10 @@ pub struct DetectorOptions {
     pub profile: bool,
     /// With [`GateMode::Gated`]: let the GPU compact the dispatched frames and launch extras
     /// and heads indirectly, in one submission (no host round trip between gate and heads).
-    pub gpu_gate: bool,
+    /// `None` (the default) turns it on for GPU adapters, where a batch takes milliseconds and
+    /// the round trip would be a large share of it, and off for CPU adapters such as lavapipe,
+    /// where it measured no faster (docs/PERFORMANCE.md, "Options").
+    pub gpu_gate: Option<bool>,
     /// Kernel family; `None` takes [`Tuning::kernels`], else picks by adapter
     /// (register-blocked on CPU adapters, tiled on GPUs).
     pub kernels: Option<KernelProfile>,
@@ -75,7 +78,7 @@ impl Default for DetectorOptions {
             postprocess: PostprocessOptions::default(),
             max_batch: 6,
             profile: false,
-            gpu_gate: false,
+            gpu_gate: None,
             kernels: None,
             keep_intermediates: false,
             f16_storage: None,
@@ -240,8 +243,9 @@ impl Detector {
         Self::from_weights(ctx, &wf, opts)
     }
 
-    pub fn from_weights(ctx: Arc<GpuContext>, wf: &WeightFile, opts: DetectorOptions) -> Result<Self> {
+    pub fn from_weights(ctx: Arc<GpuContext>, wf: &WeightFile, mut opts: DetectorOptions) -> Result<Self> {
         let (graph, chosen) = Self::graph(&ctx, wf, &opts)?;
+        opts.gpu_gate = Some(opts.gpu_gate.unwrap_or(ctx.report().device_type != "Cpu"));
         let threshold = opts.gate_threshold.or(graph.info.gate_threshold).unwrap_or(0.5);
         check_unit("gate_threshold", threshold)?;
         check_unit("score_threshold", opts.postprocess.score_threshold)?;
@@ -328,7 +332,13 @@ impl Detector {
 
     /// Switch between the GPU-driven gate and the host-readback gate (see [`DetectorOptions::gpu_gate`]).
     pub fn set_gpu_gate(&mut self, on: bool) {
-        self.opts.gpu_gate = on;
+        self.opts.gpu_gate = Some(on);
+    }
+
+    /// Whether the gated mode decides on the GPU ([`DetectorOptions::gpu_gate`], as resolved for
+    /// this adapter).
+    pub fn gpu_gate(&self) -> bool {
+        self.opts.gpu_gate == Some(true)
     }
 
     pub fn set_gate_threshold(&mut self, t: f32) -> Result<()> {
@@ -448,7 +458,7 @@ impl Detector {
     fn schedule<'a>(&self, n: u32, forced: Option<&'a [u32]>, also: &'a [u32]) -> Schedule<'a> {
         let dispatch = match (self.opts.gate, forced) {
             (GateMode::Gated, Some(frames)) => Dispatch::Listed(frames),
-            (GateMode::Gated, None) if self.opts.gpu_gate => Dispatch::GpuGate(self.threshold),
+            (GateMode::Gated, None) if self.gpu_gate() => Dispatch::GpuGate(self.threshold),
             (GateMode::Gated, None) => Dispatch::HostGate(self.threshold),
             (GateMode::Ungated | GateMode::Off, _) => Dispatch::All,
         };

@@ -18,8 +18,11 @@ fn run(images: &[image::DynamicImage], mode: GateMode, gpu_gate: bool, thr: f32)
     static DET: OnceLock<Mutex<Detector>> = OnceLock::new();
     let det = DET.get_or_init(|| {
         let opts = DetectorOptions { max_batch: 4, ..Default::default() };
-        let det = Detector::from_bytes(ctx(), common::synth_weights("efficientnet_b0"), "synth", opts);
-        Mutex::new(det.expect("loads"))
+        let det = Detector::from_bytes(ctx(), common::synth_weights("efficientnet_b0"), "synth", opts).expect("loads");
+        // `gpu_gate: None` resolves by adapter: on for GPUs, off for CPU adapters (lavapipe).
+        let gpu = ctx().report().device_type != "Cpu";
+        assert_eq!(det.gpu_gate(), gpu, "default gate path on {}", ctx().report());
+        Mutex::new(det)
     });
     let mut det = det.lock().unwrap_or_else(|e| e.into_inner());
     det.set_gate_mode(mode);

@@ -104,7 +104,12 @@ fn soak(total: usize, warmup_batches: usize, every: usize, gpu_gate: bool) {
         ctx(),
         common::synth_weights("efficientnet_b0"),
         "synth-b0",
-        DetectorOptions { gate: GateMode::Gated, gpu_gate, max_batch: images.len() as u32, ..Default::default() },
+        DetectorOptions {
+            gate: GateMode::Gated,
+            gpu_gate: Some(gpu_gate),
+            max_batch: images.len() as u32,
+            ..Default::default()
+        },
     )
     .expect("synth weights load");
     assert_eq!(det.max_batch() as usize, images.len(), "one call is one batch");

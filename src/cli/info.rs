@@ -36,11 +36,12 @@ pub fn run(a: &InfoArgs) -> Result<i32, String> {
     let i = det.info();
     println!("weights: {}", weights.display());
     println!(
-        "  arch {}, classes [{}], gate width {}, gate threshold {}",
+        "  arch {}, classes [{}], gate width {}, gate threshold {}, gate decided on the {}",
         i.arch,
         i.classes.join(", "),
         i.gate_width,
-        det.gate_threshold()
+        det.gate_threshold(),
+        if det.gpu_gate() { "GPU (indirect dispatch)" } else { "host (one readback)" }
     );
     for (k, v) in &i.metadata {
         if !matches!(k.as_str(), "arch" | "classes") {
