@@ -15,13 +15,35 @@
 //! `coco128` and `photos`, split `held`): runs of 4..12 frames of one photo, person and empty
 //! runs alternating, a sliding crop so no two frames are equal. Every frame runs once ungated;
 //! each policy is then replayed on those outputs with `CameraState` (the rules `Cameras` runs).
-//! With `--live` the paper's gate and the default policy also run live through `Cameras`, which
-//! must decide exactly as the replay (tests/cameras.rs checks the same on synthetic weights).
+//! With weights that have an early gate, every figure is given for the paper's gate and for the
+//! cascade (early gate, then the gate). With `--live` the detector's gates and the default
+//! policy also run live through `Cameras`, which must decide exactly as the replay
+//! (tests/cameras.rs checks the same on synthetic weights).
 
 use std::path::{Path, PathBuf};
 
 use gated_ssd::{CameraPolicy, CameraState, Cameras, Detector, DetectorOptions, GateMode, GpuContext, Outcome, Reason};
 use image::{DynamicImage, GenericImageView};
+
+/// The gates a replay applies: the gate's threshold, and the early gate's for the cascade.
+#[derive(Clone, Copy)]
+struct Gates {
+    thr: f32,
+    early: Option<f32>,
+}
+
+impl Gates {
+    fn pass(&self, s: &Seen) -> bool {
+        s.prob > self.thr && self.early.is_none_or(|t| s.early.is_some_and(|e| e > t))
+    }
+
+    fn name(&self) -> String {
+        match self.early {
+            Some(t) => format!("cascade (early gate {t}, gate {})", self.thr),
+            None => format!("paper's gate ({})", self.thr),
+        }
+    }
+}
 
 /// Score of the detections counted (and the hold's display score).
 const COUNTED: f32 = 0.5;
@@ -50,6 +72,8 @@ struct Stream {
 #[derive(Clone)]
 struct Seen {
     prob: f32,
+    /// The early gate's probability, with weights that have one.
+    early: Option<f32>,
     scores: Vec<f32>,
     person: bool,
 }
@@ -84,24 +108,30 @@ fn run() -> Result<(), String> {
     let mut det = Detector::from_path(ctx.clone(), &weights, opts).map_err(|e| e.to_string())?;
     det.set_score_threshold(det.info().score_threshold.unwrap_or(0.2).min(COUNTED)).map_err(|e| e.to_string())?;
     let thr = det.gate_threshold();
+    let paper = Gates { thr, early: None };
+    let cascade = det.has_early_gate().then(|| Gates { thr, early: Some(det.early_gate_threshold()) });
     println!("adapter: {}", ctx.report());
     println!("weights: {} (gate threshold {thr}); detections counted at score >= {COUNTED}", weights.display());
     let seen: Vec<Vec<Vec<Seen>>> = streams.iter().map(|s| ungated(&det, s)).collect::<Result<_, _>>()?;
     let policies = sweep(thr);
-    let rows: Vec<Vec<Metrics>> = policies.iter().map(|p| seen.iter().map(|s| metrics(p, thr, s)).collect()).collect();
+    let rows: Vec<Vec<Metrics>> =
+        policies.iter().map(|p| seen.iter().map(|s| metrics(p, paper, s)).collect()).collect();
     print_sweep(&policies, &rows, &streams);
     let chosen = choose(&policies, &rows);
     println!("\nchosen (goal met on every stream with max_skip <= {DEFAULT_MAX_SKIP}; fewest person frames skipped, then most empty frames skipped): {}", words(&policies[chosen]));
-    println!("\nper stream, memory off | default policy ({})", words(&CameraPolicy::default()));
-    let default_row: Vec<Metrics> = seen.iter().map(|s| metrics(&CameraPolicy::default(), thr, s)).collect();
-    let off_row: Vec<Metrics> = seen.iter().map(|s| metrics(&CameraPolicy::off(), thr, s)).collect();
-    print_pair(&streams, &off_row, &default_row);
+    for g in std::iter::once(paper).chain(cascade) {
+        println!("\n{}, per stream, memory off | default policy ({})", g.name(), words(&CameraPolicy::default()));
+        let default_row: Vec<Metrics> = seen.iter().map(|s| metrics(&CameraPolicy::default(), g, s)).collect();
+        let off_row: Vec<Metrics> = seen.iter().map(|s| metrics(&CameraPolicy::off(), g, s)).collect();
+        print_pair(&streams, &off_row, &default_row);
+    }
     if args.iter().any(|a| a == "--live") {
         det.set_gate_mode(GateMode::Gated);
+        let g = cascade.unwrap_or(paper); // what the gated detector runs
         for (label, p) in [("memory off", CameraPolicy::off()), ("default", CameraPolicy::default())] {
             for (s, sn) in streams.iter().zip(&seen) {
                 let replayed: Vec<Vec<Reason>> =
-                    replay(&p, thr, sn).iter().map(|c| c.iter().map(|r| r.0).collect()).collect();
+                    replay(&p, g, sn).iter().map(|c| c.iter().map(|r| r.0).collect()).collect();
                 if live(&det, &p, s)? != replayed {
                     return Err(format!("{label}, {}: live decisions differ from the replay", s.name));
                 }
@@ -198,7 +228,7 @@ fn ungated(det: &Detector, s: &Stream) -> Result<Vec<Vec<Seen>>, String> {
                 let f = f.map_err(|e| format!("{}: {e}", item.path.display()))?;
                 let scores: Vec<f32> = f.detections.iter().map(|d| d.score).collect();
                 let person = item.person.unwrap_or(scores.iter().any(|&x| x >= COUNTED));
-                seen.push(Seen { prob: f.gate_prob.unwrap_or(1.0), scores, person });
+                seen.push(Seen { prob: f.gate_prob.unwrap_or(1.0), early: f.early_gate_prob, scores, person });
             }
         }
         out.push(seen);
@@ -207,17 +237,19 @@ fn ungated(det: &Detector, s: &Stream) -> Result<Vec<Vec<Seen>>, String> {
 }
 
 /// `p` replayed on the ungated outputs: per camera, per frame (reason, dispatched).
-fn replay(p: &CameraPolicy, thr: f32, cams: &[Vec<Seen>]) -> Vec<Vec<(Reason, bool)>> {
+fn replay(p: &CameraPolicy, g: Gates, cams: &[Vec<Seen>]) -> Vec<Vec<(Reason, bool)>> {
     cams.iter()
         .map(|cam| {
             let mut st = CameraState::default();
             cam.iter()
                 .map(|s| {
                     let forced = st.forced(p);
-                    let gate_passed = s.prob > thr;
+                    let gate_passed = g.pass(s);
                     let dispatched = gate_passed || forced.is_some();
                     let best_score = s.scores.iter().copied().reduce(f32::max).filter(|_| dispatched);
-                    let o = Outcome { dispatched, gate_passed, gate_prob: Some(s.prob), best_score };
+                    // A frame the early gate stops has no gate probability (it never ran).
+                    let ran = forced.is_some() || g.early.is_none_or(|t| s.early.is_some_and(|e| e > t));
+                    let o = Outcome { dispatched, gate_passed, gate_prob: ran.then_some(s.prob), best_score };
                     (st.record(p, forced, o), dispatched)
                 })
                 .collect()
@@ -254,9 +286,9 @@ struct Metrics {
     frames: usize,
 }
 
-fn metrics(p: &CameraPolicy, thr: f32, cams: &[Vec<Seen>]) -> Metrics {
+fn metrics(p: &CameraPolicy, g: Gates, cams: &[Vec<Seen>]) -> Metrics {
     let mut m = Metrics::default();
-    for (cam, dec) in cams.iter().zip(replay(p, thr, cams)) {
+    for (cam, dec) in cams.iter().zip(replay(p, g, cams)) {
         let mut run = 0;
         for (s, (_, dispatched)) in cam.iter().zip(dec) {
             let n = s.scores.iter().filter(|&&x| x >= COUNTED).count();

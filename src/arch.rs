@@ -11,6 +11,8 @@ pub const STEM_CHANNELS: u32 = 32;
 pub const HEAD_CHANNELS: u32 = 1280;
 /// `features.{i}` whose outputs feed the detection heads.
 pub const TAP_FEATURES: [usize; 3] = [3, 5, 8];
+/// The features index the early gate reads (a tap of the heads too).
+pub const EARLY_TAP: usize = 5;
 
 /// One stage of MBConv blocks, as in torchvision's `_efficientnet_conf` (width/depth 1.0).
 #[derive(Debug, Clone, Copy)]

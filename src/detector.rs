@@ -11,7 +11,7 @@ use crate::arch::INPUT_SIZE;
 use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
 use crate::kernels::{self, Dtype, KernelChoice, KernelProfile, Selector, Tuning};
-use crate::model::{self, Graph, ModelInfo};
+use crate::model::{self, Graph, ModelInfo, Stage};
 use crate::plan::{Dispatch, Outputs, Plan, PlanStats, Schedule};
 use crate::postprocess::{self, Detection, PostprocessOptions, Scratch};
 use crate::preprocess::{self, FrameSource};
@@ -37,6 +37,13 @@ pub struct DetectorOptions {
     /// Person probability a frame must exceed to be dispatched; `None` takes the weights'
     /// recommended `gate_threshold`, or 0.5 when the file has none.
     pub gate_threshold: Option<f32>,
+    /// Use the weights' early gate (`gate_early.*`, on the features.5 tap) where the file has
+    /// one: with [`GateMode::Gated`], frames it rejects skip features.6..8 and the gate too.
+    /// `false` builds the plan of a file without one (the paper's gate alone).
+    pub early_gate: bool,
+    /// Person probability a frame must exceed at the early gate to go on; `None` takes the
+    /// weights' `early_gate_threshold`, or 0.5 when the file has none.
+    pub early_gate_threshold: Option<f32>,
     pub gate: GateMode,
     pub postprocess: PostprocessOptions,
     /// Frames per GPU batch; longer inputs are split. Clamped to what the GPU's limits allow.
@@ -74,6 +81,8 @@ impl Default for DetectorOptions {
     fn default() -> Self {
         DetectorOptions {
             gate_threshold: None,
+            early_gate: true,
+            early_gate_threshold: None,
             gate: GateMode::Gated,
             postprocess: PostprocessOptions::default(),
             max_batch: 6,
@@ -94,8 +103,11 @@ pub struct Frame {
     pub height: u32,
     /// Gate logits (background, person); `None` with [`GateMode::Off`].
     pub gate_logits: Option<[f32; 2]>,
-    /// `softmax(gate logits)[1]`: probability that a person is in the frame.
+    /// `softmax(gate logits)[1]`: probability that a person is in the frame. `None` also for
+    /// a frame the early gate stopped (the gate did not run on it).
     pub gate_prob: Option<f32>,
+    /// The early gate's probability, with weights that have one (`None` with [`GateMode::Off`]).
+    pub early_gate_prob: Option<f32>,
     /// Whether the frame went through extras, heads and post-processing.
     pub dispatched: bool,
     pub detections: Vec<Detection>,
@@ -203,6 +215,8 @@ pub struct Detector {
     anchors: Vec<[f32; 4]>,
     opts: DetectorOptions,
     threshold: f32,
+    /// The early gate's threshold (unused without one).
+    early_threshold: f32,
     stats: PlanStats,
     num_anchors: usize,
     graph: Option<Graph>,
@@ -248,6 +262,8 @@ impl Detector {
         opts.gpu_gate = Some(opts.gpu_gate.unwrap_or(ctx.report().device_type != "Cpu"));
         let threshold = opts.gate_threshold.or(graph.info.gate_threshold).unwrap_or(0.5);
         check_unit("gate_threshold", threshold)?;
+        let early_threshold = opts.early_gate_threshold.or(graph.info.early_gate_threshold).unwrap_or(0.5);
+        check_unit("early_gate_threshold", early_threshold)?;
         check_unit("score_threshold", opts.postprocess.score_threshold)?;
         check_unit("nms_iou", opts.postprocess.nms_iou)?;
         if opts.max_batch == 0 {
@@ -268,6 +284,7 @@ impl Detector {
             graph_info: graph.info.clone(),
             anchors,
             threshold,
+            early_threshold,
             stats,
             num_anchors: graph.num_anchors,
             choices: choices.collect(),
@@ -295,7 +312,7 @@ impl Detector {
         let maps = if f16_requested && ctx.report().f16 { Dtype::F16 } else { Dtype::F32 };
         let sel = Selector::new(profile, tuning, ctx.report().subgroups);
         let chosen = Chosen { profile, family_rule: why, maps, f16_requested };
-        Ok((model::build_for(wf, &sel, maps)?, chosen))
+        Ok((model::build_graph(wf, &sel, maps, opts.early_gate)?, chosen))
     }
 
     /// Every launch of the plan with its kernel, block and the selection rule that chose them,
@@ -344,6 +361,23 @@ impl Detector {
     pub fn set_gate_threshold(&mut self, t: f32) -> Result<()> {
         check_unit("gate_threshold", t)?;
         self.threshold = t;
+        Ok(())
+    }
+
+    /// Whether the plan runs an early gate (the weights have one and
+    /// [`DetectorOptions::early_gate`] is on).
+    pub fn has_early_gate(&self) -> bool {
+        self.stats.dispatches.contains_key(Stage::EarlyGate.name())
+    }
+
+    /// The early gate's threshold in use (meaningful with [`Detector::has_early_gate`]).
+    pub fn early_gate_threshold(&self) -> f32 {
+        self.early_threshold
+    }
+
+    pub fn set_early_gate_threshold(&mut self, t: f32) -> Result<()> {
+        check_unit("early_gate_threshold", t)?;
+        self.early_threshold = t;
         Ok(())
     }
 
@@ -463,7 +497,7 @@ impl Detector {
             (GateMode::Ungated | GateMode::Off, _) => Dispatch::All,
         };
         let gate = self.opts.gate != GateMode::Off;
-        Schedule { frames: n, gate, dispatch, also, profile: self.opts.profile }
+        Schedule { frames: n, gate, early_threshold: self.early_threshold, dispatch, also, profile: self.opts.profile }
     }
 
     /// Add the plan's phases to `timing` and post-process what it brought back for frames of
@@ -496,6 +530,11 @@ impl Detector {
         // In frame order, as `jobs`.
         let mut decoded = self.decode((out, (lf, cf)), &jobs, dims, &mut rt.scratch).into_iter();
         let gated = self.opts.gate != GateMode::Off;
+        let early = gated && self.has_early_gate();
+        let mut went_on = vec![false; dims.len()];
+        for &f in &out.early {
+            went_on[f as usize] = true;
+        }
         let mut frames = Vec::with_capacity(dims.len());
         for (i, &(width, height)) in dims.iter().enumerate() {
             let (detections, raw) = match slot_of[i] {
@@ -508,8 +547,12 @@ impl Detector {
             let frame = Frame {
                 width,
                 height,
-                gate_logits: gated.then(|| out.gate_logits(i)),
-                gate_prob: gated.then(|| out.gate_prob(i)),
+                gate_logits: (gated && went_on[i]).then(|| out.gate_logits(i)),
+                gate_prob: (gated && went_on[i]).then(|| out.gate_prob(i)),
+                early_gate_prob: early.then(|| {
+                    let [l0, l1] = out.early_gate_logits(i);
+                    1.0 / (1.0 + (l0 - l1).exp())
+                }),
                 dispatched: slot_of[i].is_some(),
                 detections,
             };

@@ -35,7 +35,9 @@ struct Step {
 struct Program {
     weights: wgpu::Buffer,
     steps: Vec<Step>,
-    gate_compact: Arc<Compiled>,
+    /// The GPU gate's compaction, and the early gate's where the graph has one.
+    compact: Arc<Compiled>,
+    compact_early: Option<Arc<Compiled>>,
     /// Tensor -> arena buffer, and each arena buffer's bytes for `max_batch` slots.
     tensor_buffer: Vec<usize>,
     sizes: Vec<u64>,
@@ -56,7 +58,7 @@ struct Timestamps {
 pub enum Launch {
     /// Over this many slots, known on the host.
     Direct(u32),
-    /// Over the count the GPU gate wrote (extras and heads only).
+    /// Over the count a GPU compaction wrote (the stages after a gate).
     Indirect,
 }
 
@@ -79,8 +81,11 @@ pub(crate) enum Dispatch<'a> {
 pub(crate) struct Schedule<'a> {
     /// Frame slots holding input (`write_inputs`).
     pub frames: u32,
-    /// Run the gate and read its logits back.
+    /// Run the gates and read their logits back.
     pub gate: bool,
+    /// The early gate's threshold, with [`Dispatch::HostGate`] / [`Dispatch::GpuGate`] on a
+    /// graph that has one.
+    pub early_threshold: f32,
     pub dispatch: Dispatch<'a>,
     /// With [`Dispatch::HostGate`] / [`Dispatch::GpuGate`]: slots dispatched whatever the gate
     /// says (ascending), added to the frames it keeps.
@@ -104,10 +109,19 @@ pub(crate) struct Phases {
 /// What a run brought back; the buffers are sized once for `max_batch` frames.
 #[derive(Debug, Default)]
 pub(crate) struct Outputs {
-    /// Gate logits, `GATE_STRIDE` floats per frame (when the gate ran).
+    /// Gate logits, `GATE_STRIDE` floats per frame (for the frames in `early`, when the gate ran).
     pub gate: Vec<f32>,
-    /// The dispatched frames' slots, ascending; head slot `k` holds frame `dispatched[k]`.
+    /// The early gate's logits per frame (when it ran).
+    pub early_gate: Vec<f32>,
+    /// The frames that went on after features.5, ascending (every frame without an early gate):
+    /// slot `k` of features.6..8 and the gate holds frame `early[k]`.
+    pub early: Vec<u32>,
+    /// The dispatched frames, ascending; head slot `k` holds frame `dispatched[k]`.
     pub dispatched: Vec<u32>,
+    /// The `early` slot of each dispatched frame.
+    pub dispatched_slots: Vec<u32>,
+    /// Gate logits as read, per `early` slot.
+    gate_slots: Vec<f32>,
     /// Box regression and class logits per dispatched frame.
     pub loc: Vec<f32>,
     pub conf: Vec<f32>,
@@ -124,9 +138,44 @@ impl Outputs {
 
     /// `softmax(gate logits)[1]` of frame `i`.
     pub fn gate_prob(&self, i: usize) -> f32 {
-        let [l0, l1] = self.gate_logits(i);
-        1.0 / (1.0 + (l0 - l1).exp())
+        prob(self.gate_logits(i))
     }
+
+    /// Frame `i`'s early gate logits.
+    pub fn early_gate_logits(&self, i: usize) -> [f32; 2] {
+        [self.early_gate[i * GATE_STRIDE], self.early_gate[i * GATE_STRIDE + 1]]
+    }
+
+    /// Spread the gate logits read per `early` slot over the frames.
+    fn scatter_gate(&mut self) {
+        for (k, &f) in self.early.iter().enumerate() {
+            let (src, dst) = (k * GATE_STRIDE, f as usize * GATE_STRIDE);
+            self.gate[dst..dst + GATE_STRIDE].copy_from_slice(&self.gate_slots[src..src + GATE_STRIDE]);
+        }
+    }
+}
+
+/// The compacted list a GPU gate over `n` slots wrote in the last batch.
+async fn read_compaction(
+    ctx: &GpuContext,
+    c: &Compaction,
+    n: usize,
+    after: &wgpu::SubmissionIndex,
+    out: &mut Vec<u32>,
+) -> Result<()> {
+    let range = (0, 4 * (1 + n as u64));
+    map_read_with(ctx, &c.info_read, range, after, "reading a gate's frame list", |b| {
+        let v: &[u32] = bytemuck::cast_slice(b);
+        let k = (v[0] as usize).min(n);
+        out.clear();
+        out.extend_from_slice(&v[1..1 + k]);
+    })
+    .await
+}
+
+/// `softmax(logits)[1]`, as the compaction shader computes it.
+fn prob([l0, l1]: [f32; 2]) -> f32 {
+    1.0 / (1.0 + (l0 - l1).exp())
 }
 
 fn set_frames(list: &mut Vec<u32>, frames: impl IntoIterator<Item = u32>) {
@@ -138,18 +187,31 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-/// The GPU-driven gate's pipeline and buffers.
-struct GpuGate {
+/// A GPU-driven gate's compaction (`shaders/gate_compact.wgsl`): its pipeline and buffers.
+struct Compaction {
     compiled: Arc<Compiled>,
     bind_group: wgpu::BindGroup,
     params: wgpu::Buffer,
     info: wgpu::Buffer,
     info_read: wgpu::Buffer,
     args: wgpu::Buffer,
-    /// For each dispatch of the plan, its index among the indirect launches.
+    /// For each dispatch of the plan, its index among the launches this compaction sizes.
     launch_of: Vec<Option<usize>>,
     _dims: wgpu::Buffer,
 }
+
+/// What one compaction reads and writes.
+struct CompactionIo<'a> {
+    logits: &'a wgpu::Buffer,
+    /// (count, frame per slot): the early compaction's `info`, or an identity list.
+    source: &'a wgpu::Buffer,
+    frames: &'a wgpu::Buffer,
+    slots: &'a wgpu::Buffer,
+}
+
+/// The stages whose launches the early gate's compaction sizes, and the gate's.
+const AFTER_EARLY: [Stage; 2] = [Stage::Late, Stage::Gate];
+const AFTER_GATE: [Stage; 1] = [Stage::Heads];
 
 /// GPU time of one dispatch (from [`crate::Detector::profile_ops`]).
 #[derive(Debug, Clone)]
@@ -201,14 +263,20 @@ pub struct OpSummary {
 pub(crate) struct Plan {
     program: Arc<Program>,
     buffers: Vec<wgpu::Buffer>,
+    /// The frame lists kernels read ([`FrameSet`]), written by the host or a compaction.
     frames_dispatched: wgpu::Buffer,
+    frames_early: wgpu::Buffer,
+    frames_dispatched_late: wgpu::Buffer,
     /// One per step of the program.
     bind_groups: Vec<wgpu::BindGroup>,
     gate_read: wgpu::Buffer,
+    early_read: wgpu::Buffer,
     /// Staging for `heads`: per frame slot [bbox_regression | cls_logits].
     heads_read: wgpu::Buffer,
     timestamps: Option<Timestamps>,
-    gpu_gate: GpuGate,
+    /// The GPU gate's compaction, and the early gate's where the graph has one.
+    gpu_gate: Compaction,
+    gpu_early: Option<Compaction>,
     _keep: Vec<wgpu::Buffer>,
 }
 
@@ -296,6 +364,8 @@ struct Bound<'a> {
     weights: &'a wgpu::Buffer,
     identity: &'a wgpu::Buffer,
     dispatched: &'a wgpu::Buffer,
+    early: &'a wgpu::Buffer,
+    dispatched_late: &'a wgpu::Buffer,
     unused: &'a wgpu::Buffer,
 }
 
@@ -316,6 +386,8 @@ impl Bound<'_> {
                     }),
                     Bind::Frames(FrameSet::Identity) => self.identity.as_entire_binding(),
                     Bind::Frames(FrameSet::Dispatched) => self.dispatched.as_entire_binding(),
+                    Bind::Frames(FrameSet::Early) => self.early.as_entire_binding(),
+                    Bind::Frames(FrameSet::DispatchedLate) => self.dispatched_late.as_entire_binding(),
                     Bind::Unused => self.unused.as_entire_binding(),
                 };
                 wgpu::BindGroupEntry { binding: i as u32, resource }
@@ -389,26 +461,26 @@ impl Timestamps {
     }
 }
 
-impl GpuGate {
-    /// The compaction kernel for the extras/heads launches among `steps`.
-    fn kernel(steps: &[Step]) -> crate::kernels::Kernel {
-        let launches = steps.iter().filter(|d| d.stage == Stage::Heads).count() as u32;
+impl Compaction {
+    /// The compaction kernel for the launches of `stages` among `steps`.
+    fn kernel(steps: &[Step], stages: &[Stage]) -> crate::kernels::Kernel {
+        let launches = steps.iter().filter(|d| stages.contains(&d.stage)).count() as u32;
         crate::kernels::Kernel::GateCompact(crate::kernels::GateCompact { launches })
     }
 
-    /// The compaction pipeline over the gate logits, writing `frames.dispatched` and the
-    /// indirect arguments of every extras/heads launch among `steps`, for `mb` slots.
+    /// The compaction pipeline over a gate's logits, writing `io`'s lists and the indirect
+    /// arguments of every launch of `stages` among `steps`, for `mb` slots.
     fn new(
         device: &wgpu::Device,
         compiled: Arc<Compiled>,
-        steps: &[Step],
-        [gate_logits, frames_dispatched]: [&wgpu::Buffer; 2],
+        (steps, stages): (&[Step], &[Stage]),
+        io: CompactionIo,
         mb: u64,
     ) -> Self {
         let mut launch_of = vec![None; steps.len()];
         let mut dims: Vec<[u32; 2]> = Vec::new();
         for (i, d) in steps.iter().enumerate() {
-            if d.stage == Stage::Heads {
+            if stages.contains(&d.stage) {
                 launch_of[i] = Some(dims.len());
                 dims.push([d.workgroups.0, d.workgroups.1]);
             }
@@ -431,9 +503,9 @@ impl GpuGate {
             12 * dims.len() as u64,
             wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT,
         );
-        let bound = [gate_logits, &params, &dims_buf, frames_dispatched, &info, &args];
+        let bound = [io.logits, &params, &dims_buf, io.source, io.frames, io.slots, &info, &args];
         let bind_group = bind_whole_buffers(device, Some("gate compaction"), &compiled, &bound);
-        GpuGate { compiled, bind_group, params, info, info_read, args, launch_of, _dims: dims_buf }
+        Compaction { compiled, bind_group, params, info, info_read, args, launch_of, _dims: dims_buf }
     }
 }
 
@@ -460,7 +532,12 @@ impl Plan {
             let wanted: Vec<_> = graph.ops.iter().map(|op| (&op.kernel, op.storage)).collect();
             cache.prepare(ctx, &wanted)?;
             let steps: Vec<Step> = graph.ops.iter().map(|op| step(device, &mut cache, op)).collect::<Result<_>>()?;
-            let gate_compact = cache.get(device, &GpuGate::kernel(&steps), crate::kernels::Storage::F32)?;
+            let f32s = crate::kernels::Storage::F32;
+            let compact = cache.get(device, &Compaction::kernel(&steps, &AFTER_GATE), f32s)?;
+            let compact_early = match graph.io.early_gate_logits {
+                Some(_) => Some(cache.get(device, &Compaction::kernel(&steps, &AFTER_EARLY), f32s)?),
+                None => None,
+            };
             let mut stats = summary(graph, &assign, max_batch);
             stats.arena_buffers = sizes.len();
             stats.arena_bytes = sizes.iter().map(|&b| b as u64 * mb).sum();
@@ -469,7 +546,8 @@ impl Plan {
             Ok::<_, crate::error::Error>(Program {
                 weights,
                 steps,
-                gate_compact,
+                compact,
+                compact_early,
                 tensor_buffer: assign,
                 sizes,
                 stats,
@@ -499,8 +577,15 @@ impl Plan {
                 device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage })
             };
             let frames_identity = init("frames.identity", bytemuck::cast_slice(&identity), wgpu::BufferUsages::STORAGE);
-            let dispatched_usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
-            let frames_dispatched = init("frames.dispatched", bytemuck::cast_slice(&identity), dispatched_usage);
+            // The source list of a gate over every frame: count "all", frame k in slot k.
+            let all: Vec<u32> = std::iter::once(u32::MAX).chain(0..mb as u32).collect();
+            let source_all = init("frames.all", bytemuck::cast_slice(&all), wgpu::BufferUsages::STORAGE);
+            let list_usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
+            let list = |label| init(label, bytemuck::cast_slice(&identity), list_usage);
+            let frames_dispatched = list("frames.dispatched");
+            let frames_early = list("frames.early");
+            let frames_dispatched_late = list("frames.dispatched_late");
+            let early_slots = list("frames.early_slots");
             let unused = buffer(device, "unused", 16, wgpu::BufferUsages::STORAGE);
             let bound = Bound {
                 buffers: &buffers,
@@ -508,24 +593,45 @@ impl Plan {
                 weights: &p.weights,
                 identity: &frames_identity,
                 dispatched: &frames_dispatched,
+                early: &frames_early,
+                dispatched_late: &frames_dispatched_late,
                 unused: &unused,
             };
             let bind_groups = p.steps.iter().map(|d| bound.bind_group(device, d)).collect();
             let read = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
             let gate_read = buffer(device, "gate.read", (GATE_STRIDE as u64) * 4 * mb, read);
+            let early_read = buffer(device, "gate_early.read", (GATE_STRIDE as u64) * 4 * mb, read);
             let heads_read = buffer(device, "heads.read", (p.io.loc_floats + p.io.conf_floats) as u64 * 4 * mb, read);
-            let gate_logits = &buffers[p.tensor_buffer[p.io.gate_logits]];
-            let gpu_gate =
-                GpuGate::new(device, p.gate_compact.clone(), &p.steps, [gate_logits, &frames_dispatched], mb);
+            let tensor = |t: usize| &buffers[p.tensor_buffer[t]];
+            let gpu_early = p.compact_early.as_ref().zip(p.io.early_gate_logits).map(|(compiled, logits)| {
+                let io = CompactionIo {
+                    logits: tensor(logits),
+                    source: &source_all,
+                    frames: &frames_early,
+                    slots: &early_slots,
+                };
+                Compaction::new(device, compiled.clone(), (&p.steps, &AFTER_EARLY), io, mb)
+            });
+            let io = CompactionIo {
+                logits: tensor(p.io.gate_logits),
+                source: gpu_early.as_ref().map_or(&source_all, |e| &e.info),
+                frames: &frames_dispatched,
+                slots: &frames_dispatched_late,
+            };
+            let gpu_gate = Compaction::new(device, p.compact.clone(), (&p.steps, &AFTER_GATE), io, mb);
             Plan {
                 gpu_gate,
+                gpu_early,
                 buffers,
                 frames_dispatched,
+                frames_early,
+                frames_dispatched_late,
                 bind_groups,
                 gate_read,
+                early_read,
                 heads_read,
                 timestamps: Timestamps::new(ctx),
-                _keep: vec![frames_identity, unused],
+                _keep: vec![frames_identity, source_all, early_slots, unused],
                 program: program.clone(),
             }
         })
@@ -542,7 +648,11 @@ impl Plan {
         let (lf, cf) = self.head_floats();
         Outputs {
             gate: vec![0.0; mb * GATE_STRIDE],
+            early_gate: vec![0.0; mb * GATE_STRIDE],
+            gate_slots: vec![0.0; mb * GATE_STRIDE],
+            early: Vec::with_capacity(mb),
             dispatched: Vec::with_capacity(mb),
+            dispatched_slots: Vec::with_capacity(mb),
             loc: vec![0.0; mb * lf],
             conf: vec![0.0; mb * cf],
             ..Default::default()
@@ -557,6 +667,11 @@ impl Plan {
         self.finish(ctx, s, submitted, out).await
     }
 
+    /// Whether the graph has an early gate (features.6..8 and the gate run per early-list slot).
+    fn split(&self) -> bool {
+        self.program.io.early_gate_logits.is_some()
+    }
+
     /// Queue the first submission of `s` (all of it with [`Dispatch::All`] and
     /// [`Dispatch::GpuGate`]) without waiting for it: [`Plan::finish`] completes the run.
     pub async fn submit(&self, ctx: &GpuContext, s: &Schedule<'_>, out: &mut Outputs) -> Result<Submitted> {
@@ -564,65 +679,112 @@ impl Plan {
         let profile = s.profile && self.timestamps.is_some();
         (out.phases, out.gpu_ms) = (Phases::default(), BTreeMap::new());
         let started = Instant::now();
-        let mut stages = vec![(Stage::Preprocess, Direct(n)), (Stage::Backbone, Direct(n))];
-        if s.gate {
-            stages.push((Stage::Gate, Direct(n)));
-        }
-        // One submission, unless the host decides the dispatched frames between the two.
+        let early = self.split() && s.gate;
+        let gpu = matches!(s.dispatch, Dispatch::GpuGate(_));
+        // The host decides after the early gate: the first submission ends with it.
+        let host_early = early && matches!(s.dispatch, Dispatch::HostGate(_));
+        // One submission, unless the host decides between the gates and the stages after them.
         let one_pass = matches!(s.dispatch, Dispatch::All | Dispatch::GpuGate(_));
+        if !(early && (gpu || host_early)) {
+            set_frames(&mut out.early, 0..n); // every frame goes on after features.5
+            self.write_list(ctx, &self.frames_early, &out.early);
+        }
+        if s.dispatch == Dispatch::All {
+            set_frames(&mut out.dispatched, 0..n);
+            set_frames(&mut out.dispatched_slots, 0..n);
+            self.write_dispatched(ctx, out);
+        }
+        let mut stages = vec![(Stage::Preprocess, Direct(n)), (Stage::Backbone, Direct(n))];
+        if early {
+            stages.push((Stage::EarlyGate, Direct(n)));
+        }
+        // After the early gate (features.6..8, the gate) and after the gate (extras, heads).
+        let (mut middle, mut tail) = (Vec::new(), Vec::new());
+        if !host_early {
+            let launch = if gpu && early { Launch::Indirect } else { Direct(n) };
+            if self.split() {
+                middle.push((Stage::Late, launch));
+            }
+            if s.gate {
+                middle.push((Stage::Gate, launch));
+            }
+            match s.dispatch {
+                Dispatch::All => tail.push((Stage::Heads, Direct(n))),
+                Dispatch::GpuGate(_) => tail.push((Stage::Heads, Launch::Indirect)),
+                Dispatch::Listed(_) | Dispatch::HostGate(_) => {}
+            }
+        }
         let context = match s.dispatch {
             Dispatch::All => "running the network",
             Dispatch::GpuGate(_) => "running the GPU-gated network",
             Dispatch::Listed(_) | Dispatch::HostGate(_) => "running backbone and gate",
         };
-        if s.dispatch == Dispatch::All {
-            set_frames(&mut out.dispatched, 0..n);
-            self.write_dispatched(ctx, &out.dispatched);
-            stages.push((Stage::Heads, Direct(n)));
-        }
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         let index = ctx
             .scoped_async(context, || {
                 self.encode(&mut enc, &stages, profile);
+                if let Some(t) = self.program.io.early_gate_logits.filter(|_| early) {
+                    self.copy_logits(&mut enc, t, &self.early_read, n);
+                }
+                if let (true, Some(c), Dispatch::GpuGate(_)) = (early, &self.gpu_early, s.dispatch) {
+                    // The GPU decides and compacts; the stages after each gate launch
+                    // indirectly over the frames it keeps: no round trip in the middle.
+                    self.encode_compaction(ctx, &mut enc, c, (n, s.early_threshold), s.also);
+                }
+                self.encode(&mut enc, &middle, profile);
+                if s.gate && !host_early {
+                    self.copy_logits(&mut enc, self.program.io.gate_logits, &self.gate_read, n);
+                }
                 if let Dispatch::GpuGate(threshold) = s.dispatch {
-                    // The GPU decides and compacts; extras and heads launch indirectly over the K
-                    // dispatched frames in the same submission: no round trip in the middle.
-                    self.encode_gate_compaction(ctx, &mut enc, (n, threshold), s.also);
-                    self.encode(&mut enc, &[(Stage::Heads, Launch::Indirect)], profile);
+                    self.encode_compaction(ctx, &mut enc, &self.gpu_gate, (n, threshold), s.also);
                 }
-                if s.gate {
-                    self.copy_gate(&mut enc, n);
-                }
+                self.encode(&mut enc, &tail, profile);
                 if one_pass {
                     self.copy_heads(&mut enc, n);
                 }
                 ctx.queue.submit([enc.finish()])
             })
             .await?;
-        if let Dispatch::GpuGate(_) = s.dispatch {
-            stages.push((Stage::Heads, Launch::Indirect));
-        }
+        stages.extend(middle);
+        stages.extend(tail);
         Ok(Submitted { index, stages, one_pass, started })
     }
 
     /// Complete a run [`Plan::submit`] queued: wait for its submission only (not the whole
-    /// queue), read back what the host needs, and with a host decision run extras and heads.
+    /// queue), read back what the host needs, and with host decisions run the stages after
+    /// each gate.
     pub async fn finish(&self, ctx: &GpuContext, s: &Schedule<'_>, sub: Submitted, out: &mut Outputs) -> Result<()> {
         let Submitted { mut index, mut stages, one_pass, started } = sub;
-        let n = s.frames;
+        let n = s.frames as usize;
         let profile = s.profile && self.timestamps.is_some();
-        if s.gate {
-            let logits = &mut out.gate[..n as usize * GATE_STRIDE];
-            map_read_into(ctx, &self.gate_read, 0, &index, logits, "reading gate logits").await?;
+        let early = self.split() && s.gate;
+        if early {
+            let logits = &mut out.early_gate[..n * GATE_STRIDE];
+            map_read_into(ctx, &self.early_read, 0, &index, logits, "reading early gate logits").await?;
         }
         if let Dispatch::GpuGate(_) = s.dispatch {
-            self.read_compaction(ctx, n, &index, &mut out.dispatched).await?;
+            if let (true, Some(c)) = (early, &self.gpu_early) {
+                read_compaction(ctx, c, n, &index, &mut out.early).await?;
+            }
+            read_compaction(ctx, &self.gpu_gate, n, &index, &mut out.dispatched).await?;
+        }
+        if early && matches!(s.dispatch, Dispatch::HostGate(_)) {
+            if let Some((late, ran)) = self.run_late_after_early(ctx, s, out, profile).await? {
+                stages.extend(ran);
+                index = late;
+            }
+        }
+        let k = out.early.len();
+        if s.gate && k > 0 {
+            let logits = &mut out.gate_slots[..k * GATE_STRIDE];
+            map_read_into(ctx, &self.gate_read, 0, &index, logits, "reading gate logits").await?;
+            out.scatter_gate();
         }
         if one_pass {
             self.read_dispatched_heads(ctx, &index, out).await?;
             out.phases.heads_ms = ms(started);
         } else {
-            out.phases.backbone_gate_ms = ms(started);
+            out.phases.backbone_gate_ms = ms(started) - out.phases.decide_ms;
             if let Some(heads) = self.run_heads_after_gate(ctx, s, out, profile).await? {
                 stages.push((Stage::Heads, Direct(out.dispatched.len() as u32)));
                 index = heads;
@@ -633,6 +795,41 @@ impl Plan {
             out.gpu_ms = self.read_timestamps(ctx, &index, &ran).await?;
         }
         Ok(())
+    }
+
+    /// The host's half after the early gate: keep the frames it passes (and those in
+    /// `s.also`), then run features.6..8 and the gate over them in a second submission.
+    /// Returns that submission and its stages when any frame went on.
+    async fn run_late_after_early(
+        &self,
+        ctx: &GpuContext,
+        s: &Schedule<'_>,
+        out: &mut Outputs,
+        profile: bool,
+    ) -> Result<Option<(wgpu::SubmissionIndex, [(Stage, Launch); 2])>> {
+        let t = Instant::now();
+        out.early.clear();
+        for i in 0..s.frames {
+            if prob(out.early_gate_logits(i as usize)) > s.early_threshold || s.also.contains(&i) {
+                out.early.push(i);
+            }
+        }
+        self.write_list(ctx, &self.frames_early, &out.early);
+        out.phases.decide_ms += ms(t);
+        let k = out.early.len() as u32;
+        if k == 0 {
+            return Ok(None);
+        }
+        let stages = [(Stage::Late, Direct(k)), (Stage::Gate, Direct(k))];
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        let index = ctx
+            .scoped_async("running features.6-8 and the gate", || {
+                self.encode(&mut enc, &stages, profile);
+                self.copy_logits(&mut enc, self.program.io.gate_logits, &self.gate_read, k);
+                ctx.queue.submit([enc.finish()])
+            })
+            .await?;
+        Ok(Some((index, stages)))
     }
 
     /// The host's half of a gated run: decide the dispatched frames from the logits (or take
@@ -646,17 +843,27 @@ impl Plan {
         profile: bool,
     ) -> Result<Option<wgpu::SubmissionIndex>> {
         let t = Instant::now();
-        let keep: Vec<u32> = match s.dispatch {
-            Dispatch::Listed(frames) => frames.to_vec(),
+        out.dispatched.clear();
+        out.dispatched_slots.clear();
+        match s.dispatch {
+            // Every frame went on after features.5: slot k holds frame k.
+            Dispatch::Listed(frames) => {
+                out.dispatched.extend_from_slice(frames);
+                out.dispatched_slots.extend_from_slice(frames);
+            }
             Dispatch::HostGate(threshold) => {
-                (0..s.frames).filter(|&i| out.gate_prob(i as usize) > threshold || s.also.contains(&i)).collect()
+                for (k, &f) in out.early.iter().enumerate() {
+                    if out.gate_prob(f as usize) > threshold || s.also.contains(&f) {
+                        out.dispatched.push(f);
+                        out.dispatched_slots.push(k as u32);
+                    }
+                }
             }
             // Decided with the first submission.
-            Dispatch::All | Dispatch::GpuGate(_) => out.dispatched.clone(),
-        };
-        set_frames(&mut out.dispatched, keep);
-        self.write_dispatched(ctx, &out.dispatched);
-        out.phases.decide_ms = ms(t);
+            Dispatch::All | Dispatch::GpuGate(_) => {}
+        }
+        self.write_dispatched(ctx, out);
+        out.phases.decide_ms += ms(t);
         let t = Instant::now();
         let k = out.dispatched.len() as u32;
         let mut ran = None;
@@ -702,10 +909,19 @@ impl Plan {
         );
     }
 
-    /// Set the compacted list of dispatched frames read by the extras and heads.
-    fn write_dispatched(&self, ctx: &GpuContext, frames: &[u32]) {
+    /// Set a frame list kernels read.
+    fn write_list(&self, ctx: &GpuContext, list: &wgpu::Buffer, frames: &[u32]) {
         if !frames.is_empty() {
-            ctx.queue.write_buffer(&self.frames_dispatched, 0, bytemuck::cast_slice(frames));
+            ctx.queue.write_buffer(list, 0, bytemuck::cast_slice(frames));
+        }
+    }
+
+    /// Set the lists of dispatched frames the extras and heads read: the frames, and with an
+    /// early gate their early-list slots.
+    fn write_dispatched(&self, ctx: &GpuContext, out: &Outputs) {
+        self.write_list(ctx, &self.frames_dispatched, &out.dispatched);
+        if self.split() {
+            self.write_list(ctx, &self.frames_dispatched_late, &out.dispatched_slots);
         }
     }
 
@@ -731,8 +947,12 @@ impl Plan {
                 match launch {
                     Launch::Direct(slots) => pass.dispatch_workgroups(d.workgroups.0, d.workgroups.1, slots),
                     Launch::Indirect => {
-                        let slot = self.gpu_gate.launch_of[i].expect("only extras/heads launch indirectly");
-                        pass.dispatch_workgroups_indirect(&self.gpu_gate.args, 12 * slot as u64);
+                        // The compaction after the gate sizes the heads, the early one the rest.
+                        let c =
+                            if AFTER_GATE.contains(&stage) { Some(&self.gpu_gate) } else { self.gpu_early.as_ref() };
+                        let c = c.expect("only stages after a gate launch indirectly");
+                        let slot = c.launch_of[i].expect("only stages after a gate launch indirectly");
+                        pass.dispatch_workgroups_indirect(&c.args, 12 * slot as u64);
                     }
                 }
             }
@@ -752,62 +972,39 @@ impl Plan {
         }
     }
 
-    /// The GPU-driven gate for `n` frames: compact the dispatched frames, write the indirect
-    /// arguments of every extras/heads launch, and copy the compacted list for the host. The
-    /// slots in `also` are kept whatever their probability.
-    fn encode_gate_compaction(
+    /// A GPU-driven gate over `n` slots: compact the frames it keeps, write the indirect
+    /// arguments of the launches after it, and copy the compacted list for the host. The
+    /// frames in `also` are kept whatever their probability.
+    fn encode_compaction(
         &self,
         ctx: &GpuContext,
         enc: &mut wgpu::CommandEncoder,
+        c: &Compaction,
         (n, threshold): (u32, f32),
         also: &[u32],
     ) {
-        let g = &self.gpu_gate;
         let mut params = vec![0u32; 2 + n as usize];
         params[..2].copy_from_slice(&[threshold.to_bits(), n]);
         for &i in also.iter().filter(|&&i| i < n) {
             params[2 + i as usize] = 1;
         }
-        ctx.queue.write_buffer(&g.params, 0, bytemuck::cast_slice(&params));
+        ctx.queue.write_buffer(&c.params, 0, bytemuck::cast_slice(&params));
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("gate compaction"),
                 timestamp_writes: None,
             });
-            pass.set_pipeline(&g.compiled.pipeline);
-            pass.set_bind_group(0, &g.bind_group, &[]);
+            pass.set_pipeline(&c.compiled.pipeline);
+            pass.set_bind_group(0, &c.bind_group, &[]);
             pass.dispatch_workgroups(1, 1, 1);
         }
-        enc.copy_buffer_to_buffer(&g.info, 0, &g.info_read, 0, 4 * (1 + n as u64));
+        enc.copy_buffer_to_buffer(&c.info, 0, &c.info_read, 0, 4 * (1 + n as u64));
     }
 
-    /// The compacted list the GPU gate wrote in the last batch.
-    async fn read_compaction(
-        &self,
-        ctx: &GpuContext,
-        n: u32,
-        after: &wgpu::SubmissionIndex,
-        out: &mut Vec<u32>,
-    ) -> Result<()> {
-        let range = (0, 4 * (1 + n as u64));
-        map_read_with(ctx, &self.gpu_gate.info_read, range, after, "reading the gate's frame list", |b| {
-            let v: &[u32] = bytemuck::cast_slice(b);
-            let k = (v[0] as usize).min(n as usize);
-            out.clear();
-            out.extend_from_slice(&v[1..1 + k]);
-        })
-        .await
-    }
-
-    fn copy_gate(&self, enc: &mut wgpu::CommandEncoder, n: u32) {
+    /// Copy the logits of a gate (`tensor`) for `n` slots into `read`.
+    fn copy_logits(&self, enc: &mut wgpu::CommandEncoder, tensor: usize, read: &wgpu::Buffer, n: u32) {
         let bytes = GATE_STRIDE as u64 * 4 * n as u64;
-        enc.copy_buffer_to_buffer(
-            &self.buffers[self.program.tensor_buffer[self.program.io.gate_logits]],
-            0,
-            &self.gate_read,
-            0,
-            bytes,
-        );
+        enc.copy_buffer_to_buffer(&self.buffers[self.program.tensor_buffer[tensor]], 0, read, 0, bytes);
     }
 
     fn copy_heads(&self, enc: &mut wgpu::CommandEncoder, k: u32) {

@@ -74,6 +74,12 @@ fn compare_with_golden(what: &str, det: &Detector, golden: &Golden) {
     let (_, gl) = golden.get("gate_logits");
     let ours: Vec<f32> = frames.iter().flat_map(|f| f.gate_logits.unwrap()).collect();
     assert_close(&format!("{what} gate_logits"), &ours, &gl, TOL);
+    if golden.has("early_gate_logits") {
+        let (_, el) = golden.get("early_gate_logits");
+        let want: Vec<f32> = el.chunks_exact(2).map(|l| 1.0 / (1.0 + (l[0] - l[1]).exp())).collect();
+        let ours: Vec<f32> = frames.iter().map(|f| f.early_gate_prob.expect("early gate reported")).collect();
+        assert_close(&format!("{what} early gate probability"), &ours, &want, TOL);
+    }
 
     assert_eq!(report.raw.len(), n);
     let (_, loc) = golden.get("loc");

@@ -1437,36 +1437,56 @@ fn gate_compaction_matches_reference() {
     let _cost = Cost::start();
     use gated_ssd::kernels::{run_kernel_io, GateCompact};
     let mut rng = Rng::new(7);
-    for case in 0..6 {
+    for case in 0..8 {
         let n = 1 + rng.below(15);
-        let thr = [0.5f32, 0.0, 1.0, 0.3, 0.7, 0.5][case];
+        let thr = [0.5f32, 0.0, 1.0, 0.3, 0.7, 0.5, 0.4, 0.6][case];
         let logits: Vec<f32> = (0..n).flat_map(|_| [2.0 * rng.f(), 2.0 * rng.f(), 0.0, 0.0]).collect();
         let dims: Vec<u32> = (0..5).flat_map(|j| [10 + j, 1 + j]).collect();
-        let params = [thr.to_bits(), n];
+        // Even cases: a gate over every frame (count "all", identity). Odd: the gate after an
+        // early gate, over the slots of the frames it kept (count <= n, ascending frames).
+        let source: Vec<u32> = if case % 2 == 0 {
+            std::iter::once(u32::MAX).chain(0..n).collect()
+        } else {
+            let kept: Vec<u32> = (0..n + 5).filter(|_| rng.below(3) != 0).take(n as usize).collect();
+            std::iter::once(kept.len() as u32).chain(kept).collect()
+        };
+        let slots_in = (source[0].min(n)) as usize;
+        // Force flags per frame on cases 4.., one frame in three.
+        let frames_total = n + 5;
+        let forced: Vec<u32> = (0..frames_total).map(|_| u32::from(case >= 4 && rng.below(3) == 0)).collect();
+        let params: Vec<u32> = [thr.to_bits(), n].into_iter().chain(forced.iter().copied()).collect();
         let k = Kernel::GateCompact(GateCompact { launches: 5 });
         let zeros = vec![0u8; 64 * 4];
         let t = std::time::Instant::now();
-        let out = run_kernel_io(
-            &ctx(),
-            &k,
-            &[bytes(&logits), bytemuck::cast_slice(&params), bytemuck::cast_slice(&dims), &zeros, &zeros, &zeros[..60]],
-            1,
-        )
-        .expect("runs");
+        let inputs: [&[u8]; 8] = [
+            bytes(&logits),
+            bytemuck::cast_slice(&params),
+            bytemuck::cast_slice(&dims),
+            bytemuck::cast_slice(&source),
+            &zeros,
+            &zeros,
+            &zeros,
+            &zeros[..60],
+        ];
+        let out = run_kernel_io(&ctx(), &k, &inputs, 1).expect("runs");
         count(&k.shader().name(), t);
         let as_u32 = |b: &[u8]| bytemuck::cast_slice::<u8, u32>(b).to_vec();
-        let (frames, info, args) = (as_u32(&out[0]), as_u32(&out[1]), as_u32(&out[2]));
-        // Reference: the host's rule, p = softmax(l)[1] > thr, in frame order.
-        let expect: Vec<u32> = (0..n)
-            .filter(|&i| {
-                let (l0, l1) = (logits[4 * i as usize] as f64, logits[4 * i as usize + 1] as f64);
-                1.0 / (1.0 + (l0 - l1).exp()) > thr as f64
+        let (frames, slots, info, args) = (as_u32(&out[0]), as_u32(&out[1]), as_u32(&out[2]), as_u32(&out[3]));
+        // Reference: the host's rule, p = softmax(l)[1] > thr or forced, in slot order.
+        let keep: Vec<(u32, u32)> = (0..slots_in)
+            .filter(|&s| {
+                let (l0, l1) = (logits[4 * s] as f64, logits[4 * s + 1] as f64);
+                1.0 / (1.0 + (l0 - l1).exp()) > thr as f64 || forced[source[1 + s] as usize] != 0
             })
+            .map(|s| (source[1 + s], s as u32))
             .collect();
-        let kk = expect.len();
+        let kk = keep.len();
+        let want_frames: Vec<u32> = keep.iter().map(|k| k.0).collect();
+        let want_slots: Vec<u32> = keep.iter().map(|k| k.1).collect();
         assert_eq!(info[0] as usize, kk, "case {case}: count");
-        assert_eq!(&info[1..1 + kk], &expect[..], "case {case}: info list");
-        assert_eq!(&frames[..kk], &expect[..], "case {case}: frames list");
+        assert_eq!(&info[1..1 + kk], &want_frames[..], "case {case}: info list");
+        assert_eq!(&frames[..kk], &want_frames[..], "case {case}: frames list");
+        assert_eq!(&slots[..kk], &want_slots[..], "case {case}: slots list");
         for j in 0..5 {
             assert_eq!(&args[3 * j..3 * j + 3], &[dims[2 * j], dims[2 * j + 1], kk as u32], "case {case}: args {j}");
         }

@@ -110,6 +110,9 @@ class Frame:
     scores: np.ndarray
     labels: np.ndarray
     names: List[str]
+    #: The early gate's probability, with weights that have one (``None`` otherwise). A
+    #: frame it stopped has ``gate_prob`` ``None``: the gate never ran on it.
+    early_gate_prob: Optional[float] = None
     error: Optional[ImageError] = None
 
     @property
@@ -125,8 +128,10 @@ def _frame(item) -> Frame:
     """A Frame from the extension's tuple (arrays as bytes) or ImageError instance."""
     if isinstance(item, BaseException):
         empty = np.zeros((0,), np.float32)
-        return Frame(0, 0, None, None, False, np.zeros((0, 4), np.float32), empty, np.zeros((0,), np.int64), [], item)
-    width, height, logits, prob, dispatched, boxes, scores, ids, names = item
+        return Frame(
+            0, 0, None, None, False, np.zeros((0, 4), np.float32), empty, np.zeros((0,), np.int64), [], error=item
+        )
+    width, height, logits, prob, dispatched, boxes, scores, ids, names, early = item
     return Frame(
         width,
         height,
@@ -137,6 +142,7 @@ def _frame(item) -> Frame:
         np.frombuffer(scores, np.float32),
         np.frombuffer(ids, np.int64),
         names,
+        early,
     )
 
 
@@ -214,6 +220,9 @@ class Detector:
             weights' recommended score (torchvision's 0.01 when the file has none), as the CLI.
         iou: NMS IoU threshold. max_detections: detections kept per frame.
         max_batch: frames per GPU batch (clamped to the device's limits); longer inputs are split.
+        early_gate: use the weights' early gate where the file has one (frames it stops skip
+            features.6..8 and the gate too); ``False`` runs the paper's gate alone.
+        early_gate_threshold: the early gate's threshold; ``None`` takes the weights' value.
 
     Raises:
         WeightsError: the file is missing, unreadable or not a model this engine runs.
@@ -233,6 +242,8 @@ class Detector:
         iou: float = 0.45,
         max_detections: int = 200,
         max_batch: int = 6,
+        early_gate: bool = True,
+        early_gate_threshold: Optional[float] = None,
     ) -> None:
         path = find_weights(weights)
         self._native = _native.Detector(
@@ -245,6 +256,8 @@ class Detector:
             iou,
             max_detections,
             max_batch,
+            bool(early_gate),
+            early_gate_threshold,
         )
 
     def detect(self, frames: Sequence[FrameLike]) -> List[Frame]:
@@ -294,6 +307,11 @@ class Detector:
     @gate_threshold.setter
     def gate_threshold(self, value: float) -> None:
         self._native.gate_threshold = value
+
+    @property
+    def early_gate_threshold(self) -> Optional[float]:
+        """The early gate's threshold, ``None`` when the plan has none."""
+        return self._native.early_gate_threshold
 
     @property
     def score_threshold(self) -> float:

@@ -27,7 +27,7 @@ class DeviceError(GatedSsdError):
     device_lost: bool
 
 # width, height, gate_logits, gate_prob, dispatched, and the native-endian bytes of boxes
-# f32 [N, 4], scores f32 [N], class ids i64 [N]; names
+# f32 [N, 4], scores f32 [N], class ids i64 [N]; names; early_gate_prob
 FrameTuple = Tuple[
     int,
     int,
@@ -38,6 +38,7 @@ FrameTuple = Tuple[
     bytearray,
     bytearray,
     List[str],
+    Optional[float],
 ]
 # A path, or a C-contiguous HxWx3 uint8 array (any object with the buffer protocol).
 NativeFrame = Union[str, npt.NDArray[np.uint8]]
@@ -56,6 +57,8 @@ class Detector:
         iou: float = 0.45,
         max_detections: int = 200,
         max_batch: int = 6,
+        early_gate: bool = True,
+        early_gate_threshold: Optional[float] = None,
     ) -> None: ...
     def detect(self, frames: Sequence[NativeFrame]) -> List[Union[FrameTuple, ImageError]]: ...
     def raw(
@@ -76,6 +79,8 @@ class Detector:
     @property
     def classes(self) -> List[str]: ...
     gate_threshold: float
+    @property
+    def early_gate_threshold(self) -> Optional[float]: ...
     score_threshold: float
     gate_mode: str
     @property

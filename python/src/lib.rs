@@ -50,7 +50,7 @@ struct Detector {
 #[pymethods]
 impl Detector {
     #[new]
-    #[pyo3(signature = (weights, gate_threshold=None, f16=false, adapter=None, gate_mode="gated", score_threshold=None, iou=0.45, max_detections=200, max_batch=6))]
+    #[pyo3(signature = (weights, gate_threshold=None, f16=false, adapter=None, gate_mode="gated", score_threshold=None, iou=0.45, max_detections=200, max_batch=6, early_gate=true, early_gate_threshold=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -63,9 +63,13 @@ impl Detector {
         iou: f32,
         max_detections: usize,
         max_batch: u32,
+        early_gate: bool,
+        early_gate_threshold: Option<f32>,
     ) -> PyResult<Self> {
         let mut opts = gated_ssd::DetectorOptions {
             gate_threshold,
+            early_gate,
+            early_gate_threshold,
             gate: self::gate_mode(gate_mode)?,
             max_batch,
             // `False` leaves GATED_SSD_F16 in charge, as the CLI without --f16.
@@ -93,8 +97,8 @@ impl Detector {
     }
 
     /// Per frame a tuple (width, height, gate_logits, gate_prob, dispatched, and the
-    /// native-endian bytes of boxes f32 [N, 4], scores f32 [N], class ids i64 [N]; labels), or
-    /// the ImageError instance of a frame that failed.
+    /// native-endian bytes of boxes f32 [N, 4], scores f32 [N], class ids i64 [N]; labels;
+    /// early_gate_prob), or the ImageError instance of a frame that failed.
     fn detect<'py>(&self, py: Python<'py>, frames: &Bound<'py, PyAny>) -> PyResult<Vec<Py<PyAny>>> {
         let (results, _) = self.run(py, frames, false, None)?;
         results.into_iter().enumerate().map(|(i, r)| frame_to_py(py, i, r)).collect()
@@ -153,6 +157,13 @@ impl Detector {
     #[setter]
     fn set_gate_threshold(&self, py: Python<'_>, t: f32) -> PyResult<()> {
         self.write(py, |d| d.set_gate_threshold(t))
+    }
+
+    /// The early gate's threshold, or None when the plan has no early gate.
+    #[getter]
+    fn early_gate_threshold(&self) -> PyResult<Option<f32>> {
+        let d = self.read()?;
+        Ok(d.has_early_gate().then(|| d.early_gate_threshold()))
     }
 
     #[getter]
@@ -345,6 +356,7 @@ fn frame_to_py(py: Python<'_>, index: usize, r: Result<gated_ssd::Frame, Error>)
         f32_bytes(py, &scores),
         PyByteArray::new(py, &ids).into_any().unbind(),
         PyList::new(py, labels)?.into_any().unbind(),
+        f.early_gate_prob.into_pyobject(py)?.into_any().unbind(),
     ];
     Ok(PyTuple::new(py, items)?.into_any().unbind())
 }

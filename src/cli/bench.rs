@@ -93,6 +93,8 @@ impl Series {
                 "preprocess" => "gpu.preprocess",
                 "backbone" => "gpu.backbone",
                 "gate" => "gpu.gate",
+                "early gate" => "gpu.early_gate",
+                "features.6-8" => "gpu.features.6-8",
                 _ => "gpu.extras+heads",
             };
             self.stages.entry(key).or_default().push(*v);
@@ -195,6 +197,10 @@ pub struct Case {
     pub default: Series,
     pub gated: Series,
     pub gated_gpu: Series,
+    /// The cascade (early gate, then the gate), when the weights have an early gate.
+    pub cascade: Series,
+    /// Frames the cascade dispatched over the measured batches (k per batch expected).
+    pub cascade_dispatched: usize,
     /// With `--stream`: (default SSD, GPU-driven gate) through `Detector::stream`.
     pub stream: Option<(Streamed, Streamed)>,
 }
@@ -245,9 +251,22 @@ pub fn run(a: &BenchArgs) -> Result<i32, String> {
     let ctx = GpuContext::new().map_err(|e| e.to_string())?;
     let adapter = ctx.report().to_string();
     eprintln!("adapter: {adapter}");
-    let opts =
-        DetectorOptions { profile: true, max_batch: 6, f16_storage: a.f16.then_some(true), ..Default::default() };
-    let mut det = Detector::from_path(ctx.clone(), &weights, opts).map_err(|e| e.to_string())?;
+    // The paper's plan; with weights that have an early gate, the cascade's plan beside it.
+    let opts = DetectorOptions {
+        profile: true,
+        max_batch: 6,
+        f16_storage: a.f16.then_some(true),
+        early_gate: false,
+        ..Default::default()
+    };
+    let mut det = Detector::from_path(ctx.clone(), &weights, opts.clone()).map_err(|e| e.to_string())?;
+    let mut cascade = match det.info().early_gate_width {
+        Some(_) if !a.forced => {
+            let opts = DetectorOptions { early_gate: true, ..opts };
+            Some(Detector::from_path(ctx.clone(), &weights, opts).map_err(|e| e.to_string())?)
+        }
+        _ => None,
+    };
     let storage = super::storage_line(det.plan_stats());
     eprintln!("{storage}");
     let peak = if a.no_peak {
@@ -268,7 +287,7 @@ pub fn run(a: &BenchArgs) -> Result<i32, String> {
     let mut cases = Vec::new();
     let mut stream_md = String::new();
     for &k in &a.cases {
-        let mut case = run_case(&mut det, k, (&pos, &neg), a.forced, runs, warmup)?;
+        let mut case = run_case((&mut det, cascade.as_mut()), k, (&pos, &neg), a.forced, (runs, warmup))?;
         if a.stream {
             case.stream = Some(stream_case(&mut det, k, (&pos, &neg), runs, warmup)?);
         }
@@ -378,18 +397,24 @@ fn per_op_table(det: &Detector, imgs: &[&DynamicImage]) -> Result<String, String
 }
 
 /// Case k: `warmup + runs` batches of six, k with people (positions rotating over the
-/// cameras), each run by the default SSD, the gated SSD and (unless forced) the GPU-driven
-/// gate, interleaved.
+/// cameras), each run by the default SSD, the gated SSD, (unless forced) the GPU-driven gate
+/// and (with an early gate) the cascade, interleaved.
 fn run_case(
-    det: &mut Detector,
+    (det, mut cascade): (&mut Detector, Option<&mut Detector>),
     k: u32,
     (pos, neg): (&[&DynamicImage], &[&DynamicImage]),
     forced: bool,
-    runs: usize,
-    warmup: usize,
+    (runs, warmup): (usize, usize),
 ) -> Result<Case, String> {
-    let mut c =
-        Case { k, default: Series::default(), gated: Series::default(), gated_gpu: Series::default(), stream: None };
+    let mut c = Case {
+        k,
+        default: Series::default(),
+        gated: Series::default(),
+        gated_gpu: Series::default(),
+        cascade: Series::default(),
+        cascade_dispatched: 0,
+        stream: None,
+    };
     let bar = progress::bar((warmup + runs) as u64, &format!("k={k}"));
     for b in 0..warmup + runs {
         let (flags, batch) = case_batch(k, b, (pos, neg));
@@ -411,11 +436,20 @@ fn run_case(
             det.set_gpu_gate(false);
             Some(r?)
         };
+        // The cascade decides as the gated SSD does (host readback on CPU adapters).
+        let cc = match cascade.as_deref_mut() {
+            Some(cd) => Some(cd.run(&batch, false).map_err(|e| e.to_string())?),
+            None => None,
+        };
         if b >= warmup {
             c.default.push(&d.timing);
             c.gated.push(&g.timing);
             if let Some(gg) = &gg {
                 c.gated_gpu.push(&gg.timing);
+            }
+            if let Some(cc) = &cc {
+                c.cascade.push(&cc.timing);
+                c.cascade_dispatched += cc.timing.dispatched;
             }
         }
         bar.inc(1);
@@ -500,6 +534,16 @@ fn report_case(c: &Case) {
         gm.mean,
         100.0 * (gm.mean / dm.mean - 1.0)
     );
+    if let Some(cm) = c.cascade.main() {
+        let batches = c.cascade.wall.len();
+        eprintln!(
+            "      cascade {:.2} ms ({:+.1} %), dispatched {} of the {} person frames",
+            cm.mean,
+            100.0 * (cm.mean / dm.mean - 1.0),
+            c.cascade_dispatched,
+            c.k as usize * batches
+        );
+    }
     if let Some(w) = Stats::of(&c.gated_gpu.wall) {
         let med = |s: &Series| Stats::of(&s.wall).unwrap_or_default().median;
         eprintln!(

@@ -62,41 +62,62 @@ fn header(s: &Setup, has_gpu: bool) -> String {
     )
 }
 
-/// One row per case and clock, then the paper's rows for the same k.
+/// One row per case and clock, then the paper's rows for the same k; with an early gate, the
+/// cascade's mean and gain in two more columns.
 fn case_rows(s: &Setup, cases: &[Case], has_gpu: bool) -> String {
-    let mut md = String::from("| Case | frames with / without people | Equipment | default mean, ms | min | max | SD | gated mean, ms | min | max | SD | gain, % |\n");
-    md += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    let cascade = cases.iter().any(|c| !c.cascade.wall.is_empty());
+    let mut md = String::from("| Case | frames with / without people | Equipment | default mean, ms | min | max | SD | gated mean, ms | min | max | SD | gain, % |");
+    md += if cascade { " cascade mean, ms | cascade gain, % |\n" } else { "\n" };
+    md += "|---|---|---|---|---|---|---|---|---|---|---|---|";
+    md += if cascade { "---|---|\n" } else { "\n" };
     for c in cases {
         let (case, comp) = (format!("{}", c.k + 1), format!("{} / {}", c.k, 6 - c.k));
-        let row = |label: String, dm: Stats, gm: Stats| {
-            format!(
-                "| {case} | {comp} | {label} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:+.2} |\n",
-                dm.mean, dm.min, dm.max, dm.sd, gm.mean, gm.min, gm.max, gm.sd, 100.0 * (gm.mean / dm.mean - 1.0)
-            )
+        let row = |label: String, dm: Stats, gm: Stats, cm: Option<Stats>| {
+            let gain = |m: f64| 100.0 * (m / dm.mean - 1.0);
+            let mut r = format!(
+                "| {case} | {comp} | {label} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:+.2} |",
+                dm.mean, dm.min, dm.max, dm.sd, gm.mean, gm.min, gm.max, gm.sd, gain(gm.mean)
+            );
+            if cascade {
+                r += &cm.map_or(" - | - |".into(), |cm| format!(" {:.2} | {:+.2} |", cm.mean, gain(cm.mean)));
+            }
+            r + "\n"
         };
         let st = |v: &[f64]| Stats::of(v).unwrap_or_default();
         if has_gpu {
-            md += &row(format!("{}, GPU time", s.short), st(&c.default.gpu), st(&c.gated.gpu));
+            md +=
+                &row(format!("{}, GPU time", s.short), st(&c.default.gpu), st(&c.gated.gpu), Stats::of(&c.cascade.gpu));
         }
-        md += &row(format!("{}, wall time", s.short), st(&c.default.wall), st(&c.gated.wall));
+        let wall = Stats::of(&c.cascade.wall);
+        md += &row(format!("{}, wall time", s.short), st(&c.default.wall), st(&c.gated.wall), wall);
         for (label, table) in [("paper: GTX 1070", &PAPER_1070), ("paper: Jetson Xavier", &PAPER_XAVIER)] {
             if let Some((_, p)) = table.iter().find(|(pk, _)| *pk == c.k) {
                 let s = |i: usize| Stats { mean: p[i], min: p[i + 1], max: p[i + 2], sd: p[i + 3], median: f64::NAN };
-                md += &row(label.to_string(), s(0), s(4));
+                md += &row(label.to_string(), s(0), s(4), None);
             }
         }
+    }
+    if cascade {
+        let lost: Vec<String> = cases
+            .iter()
+            .filter(|c| c.k > 0)
+            .map(|c| format!("k={}: {} of {}", c.k, c.cascade_dispatched, c.k as usize * c.cascade.wall.len()))
+            .collect();
+        md += &format!("\nPerson frames the cascade dispatched: {}.\n", lost.join(", "));
     }
     md
 }
 
 /// Per-stage medians (ms) and achieved GFLOP/s, as markdown and as JSON.
 fn stages(stats: &PlanStats, cases: &[Case]) -> (String, serde_json::Map<String, Value>) {
-    let mut md = String::from("\nPer stage, median ms per batch of six (k = 6 for extras+heads):\n\n| stage | default | gated (k=0) | gated (k=6) | GFLOP/s |\n|---|---|---|---|---|\n");
+    let mut md = String::from("\nPer stage, median ms per batch of six (k = 6 for extras+heads):\n\n| stage | default | gated (k=0) | gated (k=6) | cascade (k=0) | GFLOP/s |\n|---|---|---|---|---|---|\n");
     let stage_med = |s: &Series, key: &str| s.stages.get(key).and_then(|v| Stats::of(v)).map(|s| s.median);
     let pick = |k: u32| cases.iter().find(|c| c.k == k);
     let keys = [
         "gpu.preprocess",
         "gpu.backbone",
+        "gpu.early_gate",
+        "gpu.features.6-8",
         "gpu.gate",
         "gpu.extras+heads",
         "host.prepare",
@@ -117,11 +138,15 @@ fn stages(stats: &PlanStats, cases: &[Case]) -> (String, serde_json::Map<String,
         let d = pick(6).or(cases.first()).and_then(|c| stage_med(&c.default, key));
         let g0 = pick(0).and_then(|c| stage_med(&c.gated, key));
         let g6 = pick(6).and_then(|c| stage_med(&c.gated, key));
+        let c0 = pick(0).and_then(|c| stage_med(&c.cascade, key));
+        if [d, g0, g6, c0].iter().all(Option::is_none) {
+            continue; // the cascade's stages without an early gate
+        }
         let gflops = stage_macs(key).zip(d.or(g6)).map(|(m, t)| 6.0 * 2.0 * m as f64 / (t * 1e-3) / 1e9);
         let g = gflops.map_or("-".into(), |g| format!("{g:.1}"));
-        md += &format!("| {key} | {} | {} | {} | {g} |\n", fmt(d), fmt(g0), fmt(g6));
-        stage_json
-            .insert(key.to_string(), json!({"default_ms": d, "gated_k0_ms": g0, "gated_k6_ms": g6, "gflops": gflops}));
+        md += &format!("| {key} | {} | {} | {} | {} | {g} |\n", fmt(d), fmt(g0), fmt(g6), fmt(c0));
+        let v = json!({"default_ms": d, "gated_k0_ms": g0, "gated_k6_ms": g6, "cascade_k0_ms": c0, "gflops": gflops});
+        stage_json.insert(key.to_string(), v);
     }
     (md, stage_json)
 }
@@ -173,20 +198,32 @@ fn chart(s: &Setup, cases: &[Case], has_gpu: bool) -> gated_ssd::draw::chart::Ch
         _ => f64::NAN,
     };
     let mut series = Vec::new();
-    if has_gpu {
+    let cascade = cases.iter().any(|c| !c.cascade.wall.is_empty());
+    // (clock, its series, colour of the gated line, of the cascade line)
+    type Clock = (&'static str, fn(&Series) -> &[f64], [u8; 3], [u8; 3]);
+    let clocks: [Clock; 2] = [
+        ("GPU time", |s| &s.gpu, [220, 60, 30], [150, 40, 160]),
+        ("wall time", |s| &s.wall, [240, 150, 30], [200, 90, 200]),
+    ];
+    for (clock, of, color, cascade_color) in clocks {
+        if clock == "GPU time" && !has_gpu {
+            continue;
+        }
         series.push(Line {
-            label: format!("{}, GPU time", s.short),
-            color: [220, 60, 30],
-            points: cases.iter().map(|c| (c.k as f64, gain(&c.default.gpu, &c.gated.gpu))).collect(),
+            label: format!("{}, {clock}", s.short),
+            color,
+            points: cases.iter().map(|c| (c.k as f64, gain(of(&c.default), of(&c.gated)))).collect(),
             dashed: false,
         });
+        if cascade {
+            series.push(Line {
+                label: format!("{}, cascade, {clock}", s.short),
+                color: cascade_color,
+                points: cases.iter().map(|c| (c.k as f64, gain(of(&c.default), of(&c.cascade)))).collect(),
+                dashed: false,
+            });
+        }
     }
-    series.push(Line {
-        label: format!("{}, wall time", s.short),
-        color: [240, 150, 30],
-        points: cases.iter().map(|c| (c.k as f64, gain(&c.default.wall, &c.gated.wall))).collect(),
-        dashed: false,
-    });
     for (label, table, color) in
         [("paper: GTX 1070", &PAPER_1070, [40, 110, 200]), ("paper: Jetson Xavier", &PAPER_XAVIER, [60, 160, 80])]
     {
@@ -218,6 +255,10 @@ fn json_doc(
             let mut v = json!({"k": c.k, "default": c.default.json(), "gated": c.gated.json()});
             if !c.gated_gpu.wall.is_empty() {
                 v["gated_gpu_driven"] = c.gated_gpu.json();
+            }
+            if !c.cascade.wall.is_empty() {
+                v["cascade"] = c.cascade.json();
+                v["cascade_dispatched"] = json!(c.cascade_dispatched);
             }
             if let Some((d, g)) = &c.stream {
                 v["stream"] = json!({

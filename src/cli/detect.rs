@@ -31,6 +31,13 @@ pub struct DetectArgs {
     /// Send every frame through extras and heads (the gate is still reported).
     #[arg(long)]
     pub no_gate: bool,
+    /// With weights that have an early gate: frames at or below P there skip features.6..8 too
+    /// (default: the weights' recommended value, else 0.5).
+    #[arg(long, value_name = "P", conflicts_with_all = ["no_gate", "no_early_gate"])]
+    pub early_gate_threshold: Option<f32>,
+    /// Do not use the weights' early gate (the paper's gate alone).
+    #[arg(long)]
+    pub no_early_gate: bool,
     /// Minimum class score of a detection (default: the weights' recommended
     /// `score_threshold`, else torchvision's 0.01; evaluation passes 0.01).
     #[arg(long, value_name = "S")]
@@ -93,7 +100,7 @@ pub fn run(a: &DetectArgs) -> Result<i32, String> {
     let c = process(&det, &a.images, a.raw.is_some());
     let failed = c.outcomes.iter().filter(|o| o.result.is_err()).count();
     if !a.quiet && a.json.as_deref() != Some("-") {
-        print_table(&c.outcomes, det.gate_threshold(), det.options().gate, &score);
+        print_table(&c.outcomes, &det, &score);
     }
     if let Some(out) = &a.json {
         write_json(out, &c.outcomes, &det, &score).map_err(|e| format!("--json {out}: {e}"))?;
@@ -114,7 +121,13 @@ pub fn run(a: &DetectArgs) -> Result<i32, String> {
 
 /// The detector with the options asked for, and the score threshold it uses.
 pub(super) fn load(a: &DetectArgs, weights: &Path) -> Result<(Detector, Score), String> {
-    let mut opts = DetectorOptions { gate_threshold: a.gate_threshold, max_batch: a.max_batch, ..Default::default() };
+    let mut opts = DetectorOptions {
+        gate_threshold: a.gate_threshold,
+        early_gate: !a.no_early_gate,
+        early_gate_threshold: a.early_gate_threshold,
+        max_batch: a.max_batch,
+        ..Default::default()
+    };
     if a.no_gate {
         opts.gate = GateMode::Ungated;
     }
@@ -213,9 +226,14 @@ fn not_processed(path: &Path, why: &str) -> Error {
     Error::ImageFile { path: path.to_path_buf(), reason: format!("not processed: {why}") }
 }
 
-fn print_table(outcomes: &[Outcome], threshold: f32, mode: GateMode, score: &Score) {
-    let gate = match mode {
-        GateMode::Gated => format!("gate threshold {threshold:.3}"),
+fn print_table(outcomes: &[Outcome], det: &Detector, score: &Score) {
+    let early = if det.has_early_gate() {
+        format!("early gate threshold {:.3}, ", det.early_gate_threshold())
+    } else {
+        String::new()
+    };
+    let gate = match det.options().gate {
+        GateMode::Gated => format!("{early}gate threshold {:.3}", det.gate_threshold()),
         _ => "gate off: every frame dispatched".into(),
     };
     println!("{gate}; score threshold {} ({})", score.value, score.source);
@@ -223,7 +241,10 @@ fn print_table(outcomes: &[Outcome], threshold: f32, mode: GateMode, score: &Sco
         match &o.result {
             Err(e) => println!("{}: ERROR {e}", o.path.display()),
             Ok(f) => {
-                let p = f.gate_prob.map_or("-".into(), |p| format!("{p:.3}"));
+                let mut p = f.gate_prob.map_or("-".into(), |p| format!("{p:.3}"));
+                if let Some(e) = f.early_gate_prob {
+                    p = format!("{p} (early {e:.3})");
+                }
                 let state = if f.dispatched { "dispatched" } else { "skipped" };
                 println!(
                     "{} ({}x{}): p(person) {p}, {state}, {} detections",
@@ -255,8 +276,9 @@ fn num(v: f32) -> serde_json::Value {
     }
 }
 
-/// `{"score_threshold", "score_threshold_source", "gate_threshold", "images": [...]}`; the
-/// gate threshold is null when the gate is off.
+/// `{"score_threshold", "score_threshold_source", "gate_threshold", "early_gate_threshold",
+/// "images": [...]}`; the thresholds are null when the gate is off (the early one also without
+/// an early gate).
 fn write_json(out: &str, outcomes: &[Outcome], det: &Detector, score: &Score) -> std::io::Result<()> {
     let images: Vec<serde_json::Value> = outcomes
         .iter()
@@ -266,6 +288,7 @@ fn write_json(out: &str, outcomes: &[Outcome], det: &Detector, score: &Score) ->
                 "width": f.width,
                 "height": f.height,
                 "gate_prob": f.gate_prob.map(num),
+                "early_gate_prob": f.early_gate_prob.map(num),
                 "dispatched": f.dispatched,
                 "detections": f.detections.iter().map(|d| json!({
                     "box": d.bbox.iter().map(|v| num(*v)).collect::<Vec<_>>(),
@@ -283,11 +306,14 @@ fn write_json(out: &str, outcomes: &[Outcome], det: &Detector, score: &Score) ->
             }),
         })
         .collect();
-    let gate = (det.options().gate == GateMode::Gated).then(|| num(det.gate_threshold()));
+    let gated = det.options().gate == GateMode::Gated;
+    let gate = gated.then(|| num(det.gate_threshold()));
+    let early = (gated && det.has_early_gate()).then(|| num(det.early_gate_threshold()));
     let doc = json!({
         "score_threshold": num(score.value),
         "score_threshold_source": score.source,
         "gate_threshold": gate,
+        "early_gate_threshold": early,
         "images": images,
     });
     let text = serde_json::to_string_pretty(&doc)?;

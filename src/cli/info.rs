@@ -43,6 +43,13 @@ pub fn run(a: &InfoArgs) -> Result<i32, String> {
         det.gate_threshold(),
         if det.gpu_gate() { "GPU (indirect dispatch)" } else { "host (one readback)" }
     );
+    match i.early_gate_width {
+        Some(w) if det.has_early_gate() => {
+            println!("  early gate width {w} on features.5, threshold {}", det.early_gate_threshold())
+        }
+        Some(w) => println!("  early gate width {w} on features.5: not used (early_gate off)"),
+        None => {}
+    }
     for (k, v) in &i.metadata {
         if !matches!(k.as_str(), "arch" | "classes") {
             println!("  {k}: {v}");

@@ -221,7 +221,8 @@ pub static POOL_MEAN: ShaderFile = shader_file!("pool_mean", &[false, false, tru
 /// The same pool reduced with subgroup operations ([`PoolMean::subgroups`]).
 pub static POOL_MEAN_SG: ShaderFile = shader_file!("pool_mean_sg", &[false, false, true]);
 pub static LINEAR: ShaderFile = shader_file!("linear", &[false, false, false, true]);
-pub static GATE_COMPACT: ShaderFile = shader_file!("gate_compact", &[false, false, false, true, true, true]);
+pub static GATE_COMPACT: ShaderFile =
+    shader_file!("gate_compact", &[false, false, false, false, true, true, true, true]);
 
 /// Every hand-written shader of the library (the bench's FMA probe, `src/cli/fma_peak.wgsl`,
 /// is validated by `tests/shaders.rs` on its own).

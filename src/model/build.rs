@@ -6,7 +6,7 @@
 use super::graph::{Bind, FrameSet, Graph, Io, Op, Stage, TensorDesc, WeightRange};
 use super::layout::{depthwise_layout, gemm_layout, linear_layout, pad_vec};
 use super::meta::model_info;
-use crate::arch::{self, Arch, EXTRAS, HEAD_CHANNELS, INPUT_SIZE, STEM_CHANNELS, TAP_FEATURES};
+use crate::arch::{self, Arch, EARLY_TAP, EXTRAS, HEAD_CHANNELS, INPUT_SIZE, STEM_CHANNELS, TAP_FEATURES};
 use crate::error::{Result, WeightsProblem};
 use crate::kernels::{
     pad4, Act, Conv2d, Depthwise, DepthwiseProject, Dtype, ExpandDepthwise, Kernel, KernelProfile, Linear, Pointwise,
@@ -23,6 +23,10 @@ struct Builder<'a> {
     tensors: Vec<TensorDesc>,
     ops: Vec<Op>,
     weights: Vec<f32>,
+    /// The stage backbone ops go to: [`Stage::Late`] after the early gate.
+    stage: Stage,
+    /// With an early gate: the first tensor of features.6..8 (earlier ones are per frame).
+    late_from: Option<usize>,
 }
 
 /// Per-slot vectors: `parts` of them per slot (a pool's partial means), added by the linear
@@ -62,7 +66,19 @@ impl<'a> Builder<'a> {
         Bind::Weight(WeightRange { offset, len })
     }
 
-    fn op(&mut self, name: &str, stage: Stage, kernel: Kernel, rule: Rule, binds: Vec<Bind>) {
+    fn op(&mut self, name: &str, stage: Stage, kernel: Kernel, rule: Rule, mut binds: Vec<Bind>) {
+        // A late op reading a per-frame map (features.6.0 reading features.5) reads it through
+        // the early gate's list; no other late binding reaches back before the early gate.
+        if let (Stage::Late, Some(first), Some(Bind::Tensor(x))) = (stage, self.late_from, binds.first().copied()) {
+            if x < first {
+                for b in binds.iter_mut() {
+                    if *b == Bind::Frames(FrameSet::Identity) {
+                        *b = Bind::Frames(FrameSet::Early);
+                    }
+                }
+            }
+            debug_assert!(binds[1..].iter().all(|b| !matches!(b, Bind::Tensor(t) if *t < first)), "{name}");
+        }
         let dtype = |b: Option<&Bind>| match b {
             Some(Bind::Tensor(t)) => self.tensors[*t].dtype,
             _ => Dtype::F32,
@@ -260,7 +276,7 @@ impl<'a> Builder<'a> {
         let kernel = Kernel::Depthwise(d);
         self.op(
             prefix,
-            Stage::Backbone,
+            self.stage,
             kernel,
             rule,
             vec![Bind::Tensor(x.t), wb, bb, Bind::Frames(FrameSet::Identity), Bind::Tensor(y.t)],
@@ -283,7 +299,7 @@ impl<'a> Builder<'a> {
         let y = self.fm(&format!("{prefix}.block.1"), ho, wo, cexp);
         let binds = vec![Bind::Tensor(x.t), web, beb, wdb, bdb, Bind::Frames(FrameSet::Identity), Bind::Tensor(y.t)];
         let name = format!("{prefix}.block.0+1");
-        self.op(&name, Stage::Backbone, Kernel::ExpandDepthwise(kern), Rule::FusedExpand, binds);
+        self.op(&name, self.stage, Kernel::ExpandDepthwise(kern), Rule::FusedExpand, binds);
         Ok(Some(y))
     }
 
@@ -328,7 +344,7 @@ impl<'a> Builder<'a> {
     fn expand(&mut self, prefix: &str, x: Fm, cexp: u32) -> Result<Fm> {
         let p = format!("{prefix}.block.0");
         let wb = self.conv_bn(&p, cexp, x.c, 1)?;
-        Ok(self.pointwise(&p, Stage::Backbone, x, FrameSet::Identity, wb, cexp, self.arch.act, None, None))
+        Ok(self.pointwise(&p, self.stage, x, FrameSet::Identity, wb, cexp, self.arch.act, None, None))
     }
 
     /// Whether an MBConv block runs its depthwise and projection convs as one launch
@@ -375,7 +391,7 @@ impl<'a> Builder<'a> {
             Bind::Tensor(y.t),
         ];
         let name = format!("{dname}+{}", d + 1);
-        self.op(&name, Stage::Backbone, Kernel::DepthwiseProject(kern), Rule::FusedProject, binds);
+        self.op(&name, self.stage, Kernel::DepthwiseProject(kern), Rule::FusedProject, binds);
         Ok(y)
     }
 
@@ -398,18 +414,18 @@ impl<'a> Builder<'a> {
         if self.arch.se {
             let p = format!("{prefix}.block.{idx}");
             let sq = self.wf.shape(&format!("{p}.fc1.weight"))?.first().copied().unwrap_or(0) as u32;
-            let pooled = self.pool(&format!("{p}.avgpool"), Stage::Backbone, h);
+            let pooled = self.pool(&format!("{p}.avgpool"), self.stage, h);
             let (w1, b1) = self.conv_bias(&format!("{p}.fc1"), sq, cexp, 1)?;
-            let s1 = self.linear(&format!("{p}.fc1"), Stage::Backbone, pooled, w1, b1, cexp, sq, Act::Silu, false);
+            let s1 = self.linear(&format!("{p}.fc1"), self.stage, pooled, w1, b1, cexp, sq, Act::Silu, false);
             let (w2, b2) = self.conv_bias(&format!("{p}.fc2"), cexp, sq, 1)?;
             let s1 = Vectors { t: s1, parts: 1 };
-            scale = Some(self.linear(&format!("{p}.fc2"), Stage::Backbone, s1, w2, b2, sq, cexp, Act::Sigmoid, false));
+            scale = Some(self.linear(&format!("{p}.fc2"), self.stage, s1, w2, b2, sq, cexp, Act::Sigmoid, false));
             idx += 1;
         }
         let p = format!("{prefix}.block.{idx}");
         let wb = self.conv_bn(&p, cout, cexp, 1)?;
         let residual = (s == 1 && x.c == cout).then_some(x);
-        Ok(self.pointwise(&p, Stage::Backbone, h, FrameSet::Identity, wb, cout, Act::None, scale, residual))
+        Ok(self.pointwise(&p, self.stage, h, FrameSet::Identity, wb, cout, Act::None, scale, residual))
     }
 }
 
@@ -428,20 +444,66 @@ pub fn build_stored(wf: &WeightFile, profile: KernelProfile, maps: Dtype) -> Res
 }
 
 /// Build the whole graph from a weights file, every launch's kernel and block chosen by `sel`,
-/// with feature maps stored as `maps`.
+/// with feature maps stored as `maps`; with the file's early gate where it has one.
 pub fn build_for(wf: &WeightFile, sel: &Selector, maps: Dtype) -> Result<Graph> {
+    build_graph(wf, sel, maps, true)
+}
+
+/// [`build_for`], with the file's early gate (`gate_early.*`) only when `cascade` is set;
+/// without, a file that has one builds the graph of a file without it.
+pub fn build_graph(wf: &WeightFile, sel: &Selector, maps: Dtype, cascade: bool) -> Result<Graph> {
     let (num_classes, gate_width) = head_widths(wf)?;
-    let info = model_info(wf, num_classes, gate_width)?;
+    let mut info = model_info(wf, num_classes, gate_width)?;
+    info.early_gate_width = early_width(wf)?;
     let arch = arch::arch_by_name(info.arch).expect("model_info returns a known arch");
-    let mut b = Builder { wf, arch, sel, maps, tensors: Vec::new(), ops: Vec::new(), weights: Vec::new() };
+    let mut b = Builder {
+        wf,
+        arch,
+        sel,
+        maps,
+        tensors: Vec::new(),
+        ops: Vec::new(),
+        weights: Vec::new(),
+        stage: Stage::Backbone,
+        late_from: None,
+    };
     let (pixels, lambdas, input) = b.preprocess(&info);
-    let taps = b.backbone(input)?;
-    let gate_logits = b.gate(taps[2], gate_width)?;
+    let early = info.early_gate_width.filter(|_| cascade);
+    if let (Some(w), None) = (info.early_gate_width, early) {
+        skip_early_gate(wf, w)?;
+    }
+    let (taps, early_gate_logits) = b.backbone(input, early)?;
+    let gate_logits = b.gate("gate", Stage::Gate, taps[2], gate_width)?;
     let maps = b.extras(&taps)?;
     let (heads, num_anchors, (loc_floats, conf_floats)) = b.heads(&maps, num_classes)?;
     wf.check_all_used(arch.name)?;
-    let io = Io { pixels, lambdas, gate_logits, heads, loc_floats, conf_floats };
+    let io = Io { pixels, lambdas, gate_logits, early_gate_logits, heads, loc_floats, conf_floats };
     Ok(Graph { info, tensors: b.tensors, ops: b.ops, weights: b.weights, io, num_anchors })
+}
+
+/// The early gate's width, when the file has `gate_early.*` (shape-checked).
+fn early_width(wf: &WeightFile) -> Result<Option<u32>> {
+    const NAME: &str = "gate_early.conv.weight";
+    if !wf.contains(NAME) {
+        return Ok(None);
+    }
+    let cin = arch::EFFICIENTNET_B0.stages[EARLY_TAP - 1].cout as usize;
+    let shape = wf.shape(NAME)?;
+    if shape.len() != 4 || shape[0] == 0 || shape[1..] != [cin, 1, 1] {
+        let expected = format!("[early_gate_width, {cin}, 1, 1]");
+        return Err(wf.err(WeightsProblem::Shape { tensor: NAME.into(), expected, found: shape.to_vec() }));
+    }
+    Ok(Some(shape[0] as u32))
+}
+
+/// Read (and so check) the early gate's tensors without building it.
+fn skip_early_gate(wf: &WeightFile, width: u32) -> Result<()> {
+    let (w, cin) = (width as usize, arch::EFFICIENTNET_B0.stages[EARLY_TAP - 1].cout as usize);
+    wf.take("gate_early.conv.weight", &[w, cin, 1, 1])?;
+    wf.take("gate_early.conv.bias", &[w])?;
+    wf.take("gate_early.fc.weight", &[2, w])?;
+    wf.take("gate_early.fc.bias", &[2])?;
+    Ok(())
 }
 
 /// Widths read from shapes: classes from the first classification head, gate width from the
@@ -488,8 +550,10 @@ impl Builder<'_> {
         (pixels, lambdas, input)
     }
 
-    /// Stem, the MBConv stages and `features.8`: the three taps the heads read.
-    fn backbone(&mut self, input: Fm) -> Result<Vec<Fm>> {
+    /// Stem, the MBConv stages and `features.8`: the three taps the heads read. With
+    /// `early_width`, the early gate on the features.5 tap follows features.5 and the rest runs
+    /// as [`Stage::Late`]; its logits are returned too.
+    fn backbone(&mut self, input: Fm, early_width: Option<u32>) -> Result<(Vec<Fm>, Option<usize>)> {
         let arch = self.arch;
         let (stem_hw, stem_pad) = arch.conv_geometry(INPUT_SIZE, 3, 2);
         let wb = self.conv_bn("backbone.features.0", STEM_CHANNELS, 3, 3)?;
@@ -504,7 +568,7 @@ impl Builder<'_> {
             (stem_hw, stem_pad),
             arch.act,
         );
-        let mut taps = Vec::new();
+        let (mut taps, mut early) = (Vec::new(), None);
         for (si, st) in arch.stages.iter().enumerate() {
             for j in 0..st.repeats {
                 let stride = if j == 0 { st.stride } else { 1 };
@@ -520,31 +584,39 @@ impl Builder<'_> {
             if TAP_FEATURES.contains(&(si + 1)) {
                 taps.push(x);
             }
+            if let (EARLY_TAP, Some(width)) = (si + 1, early_width) {
+                early = Some(self.gate("gate_early", Stage::EarlyGate, x, width)?);
+                (self.stage, self.late_from) = (Stage::Late, Some(self.tensors.len()));
+            }
         }
         let last = arch.stages.last().map_or(STEM_CHANNELS, |s| s.cout);
         let wb = self.conv_bn("backbone.features.8", HEAD_CHANNELS, last, 1)?;
-        let (name, frames) = ("backbone.features.8", FrameSet::Identity);
-        taps.push(self.pointwise(name, Stage::Backbone, x, frames, wb, HEAD_CHANNELS, arch.act, None, None));
-        Ok(taps)
+        let (name, frames, stage) = ("backbone.features.8", FrameSet::Identity, self.stage);
+        taps.push(self.pointwise(name, stage, x, frames, wb, HEAD_CHANNELS, arch.act, None, None));
+        Ok((taps, early))
     }
 
-    /// The gate on the last tap: 1x1 conv + SiLU, global mean, dense to 2 logits.
-    fn gate(&mut self, tap2: Fm, gate_width: u32) -> Result<usize> {
-        let wb = self.conv_bias("gate.conv", gate_width, HEAD_CHANNELS, 1)?;
-        let g =
-            self.pointwise("gate.conv", Stage::Gate, tap2, FrameSet::Identity, wb, gate_width, Act::Silu, None, None);
-        let pooled = self.pool("gate.pool", Stage::Gate, g);
-        let fw = self.take("gate.fc.weight", &[2, gate_width as usize])?;
-        let fb = self.take("gate.fc.bias", &[2])?;
-        Ok(self.linear("gate.fc", Stage::Gate, pooled, fw, fb, gate_width, 2, Act::None, true))
+    /// A gate (`gate` on the last tap, `gate_early` on the features.5 tap): 1x1 conv + SiLU,
+    /// global mean, dense to 2 logits.
+    fn gate(&mut self, prefix: &str, stage: Stage, tap: Fm, width: u32) -> Result<usize> {
+        let conv = format!("{prefix}.conv");
+        let wb = self.conv_bias(&conv, width, tap.c, 1)?;
+        let g = self.pointwise(&conv, stage, tap, FrameSet::Identity, wb, width, Act::Silu, None, None);
+        let pooled = self.pool(&format!("{prefix}.pool"), stage, g);
+        let fw = self.take(&format!("{prefix}.fc.weight"), &[2, width as usize])?;
+        let fb = self.take(&format!("{prefix}.fc.bias"), &[2])?;
+        Ok(self.linear(&format!("{prefix}.fc"), stage, pooled, fw, fb, width, 2, Act::None, true))
     }
 
     /// The SSD extras over the dispatched frames only: every map the heads read (the taps,
     /// through the compacted frame list, then the extras' compacted outputs).
     fn extras(&mut self, taps: &[Fm]) -> Result<Vec<(Fm, FrameSet)>> {
-        let mut maps: Vec<(Fm, FrameSet)> = taps.iter().map(|t| (*t, FrameSet::Dispatched)).collect();
+        // With an early gate the last tap has one slot per frame it passed.
+        let last = if self.late_from.is_some() { FrameSet::DispatchedLate } else { FrameSet::Dispatched };
+        let mut maps: Vec<(Fm, FrameSet)> =
+            taps.iter().enumerate().map(|(i, t)| (*t, if i == 2 { last } else { FrameSet::Dispatched })).collect();
         let mut e = taps[2];
-        let mut frames = FrameSet::Dispatched;
+        let mut frames = last;
         for (i, ex) in EXTRAS.iter().enumerate() {
             let p0 = format!("backbone.extra.{i}.0");
             let wb = self.conv_bias(&p0, ex.mid, ex.cin, 1)?;

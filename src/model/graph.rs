@@ -8,32 +8,46 @@ use crate::kernels::{Dtype, Kernel, Rule, Storage};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Stage {
     Preprocess,
+    /// The whole backbone, or with an early gate its part up to features.5.
     Backbone,
+    /// The early gate on the features.5 tap (files with `gate_early.*`).
+    EarlyGate,
+    /// With an early gate: features.6..8, only for the frames it passes.
+    Late,
     Gate,
     /// SSD extras and the six detection heads: only for dispatched frames.
     Heads,
 }
 
 impl Stage {
-    pub const ALL: [Stage; 4] = [Stage::Preprocess, Stage::Backbone, Stage::Gate, Stage::Heads];
+    /// In the order they run (which is also the graph's op order).
+    pub const ALL: [Stage; 6] =
+        [Stage::Preprocess, Stage::Backbone, Stage::EarlyGate, Stage::Late, Stage::Gate, Stage::Heads];
 
     pub fn name(self) -> &'static str {
         match self {
             Stage::Preprocess => "preprocess",
             Stage::Backbone => "backbone",
+            Stage::EarlyGate => "early gate",
+            Stage::Late => "features.6-8",
             Stage::Gate => "gate",
             Stage::Heads => "extras+heads",
         }
     }
 }
 
-/// How the frames an op reads are indexed.
+/// How the frames an op reads are indexed. With an early gate, tensors of features.6..8 and
+/// the gate hold one slot per frame the early gate passed (its list's order), not per frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FrameSet {
-    /// Slot k reads frame k.
+    /// Slot k reads slot k.
     Identity,
     /// Slot k reads the k-th dispatched frame (the gate's compacted index buffer).
     Dispatched,
+    /// Slot k reads the k-th frame the early gate passed (its compacted list).
+    Early,
+    /// Slot k reads the early-list slot of the k-th dispatched frame (maps of features.6..8).
+    DispatchedLate,
 }
 
 /// A tensor: `floats` values per frame slot, for `max_batch` slots, each stored as `dtype`.
@@ -97,7 +111,10 @@ impl Op {
 pub struct Io {
     pub pixels: usize,
     pub lambdas: usize,
+    /// Per early-list slot with an early gate (per frame without).
     pub gate_logits: usize,
+    /// The early gate's logits per frame, when the graph has one.
+    pub early_gate_logits: Option<usize>,
     /// Per frame slot: `bbox_regression` [anchors, 4], then `cls_logits` [anchors, classes].
     pub heads: usize,
     /// Floats per frame of each part of `heads`.

@@ -14,6 +14,10 @@ pub struct ModelInfo {
     pub gate_width: u32,
     /// The trained model's recommended gate threshold, when the file has one.
     pub gate_threshold: Option<f32>,
+    /// The early gate's width, when the file has one (`gate_early.*` on the features.5 tap).
+    pub early_gate_width: Option<u32>,
+    /// Its recommended threshold (metadata `early_gate_threshold`).
+    pub early_gate_threshold: Option<f32>,
     /// The trained model's recommended score for showing a detection (metadata
     /// `score_threshold`), when the file has one. The detector itself keeps torchvision's 0.01
     /// unless told otherwise; the six-camera demo draws from this score.
@@ -85,6 +89,7 @@ pub(super) fn model_info(wf: &WeightFile, num_classes: usize, gate_width: u32) -
         }
     };
     let gate_threshold = unit("gate_threshold")?;
+    let early_gate_threshold = unit("early_gate_threshold")?;
     let score_threshold = unit("score_threshold")?;
     let norm = |key: &str, default: [f32; 3]| -> Result<[f32; 3]> {
         match md.get(key) {
@@ -104,6 +109,8 @@ pub(super) fn model_info(wf: &WeightFile, num_classes: usize, gate_width: u32) -
         classes,
         gate_width,
         gate_threshold,
+        early_gate_width: None,
+        early_gate_threshold,
         score_threshold,
         image_mean,
         image_std,

@@ -9,7 +9,7 @@ mod graph;
 mod layout;
 mod meta;
 
-pub use build::{build, build_for, build_stored};
+pub use build::{build, build_for, build_graph, build_stored};
 pub use graph::{Bind, FrameSet, Graph, Io, Op, Stage, TensorDesc, WeightRange, GATE_STRIDE};
 pub use layout::{depthwise_layout, gemm_layout, linear_layout};
 pub use meta::ModelInfo;

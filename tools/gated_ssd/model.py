@@ -6,6 +6,9 @@ engine by saving the state dict with `safetensors.torch.save_file`.
     model = build("efficientnet_b0", num_classes=2, gate_width=256)
     logits = model.gate(model.backbone.taps(x)[-1])      # [N, 2], index 1 = person present
 
+An optional early gate (`early_width > 0`, tensors `gate_early.*`) has the same form on the
+features.5 tap: `model.gate_early(taps[1])`. A frame it rejects skips features.6..8 as well.
+
 Tensor names, shapes and layer order here are the contract with `src/weights.rs`.
 """
 import math
@@ -133,11 +136,22 @@ def lite0_features():
     return nn.Sequential(*feats)
 
 
-def build(arch="efficientnet_b0", num_classes=2, gate_width=256):
+EARLY_TAP_CHANNELS = 112  # features.5 of both archs
+
+
+def widths(sd):
+    """build()'s gate widths from a state dict: the gate's, and the early gate's (0: none)."""
+    early = sd.get("gate_early.conv.weight")
+    return dict(gate_width=sd["gate.conv.weight"].shape[0], early_width=0 if early is None else early.shape[0])
+
+
+def build(arch="efficientnet_b0", num_classes=2, gate_width=256, early_width=0):
     if arch not in ARCHS:
         raise ValueError(f"unknown arch {arch!r}; known: {ARCHS}")
     feats = lite0_features() if arch == "efficientnet_lite0" else None
     m = SSD(EffB0Features(feats), anchor_generator(), (300, 300), num_classes,
             image_mean=IMAGE_MEAN, image_std=IMAGE_STD)
     m.gate = Gate(1280, gate_width)
+    if early_width:
+        m.gate_early = Gate(EARLY_TAP_CHANNELS, early_width)
     return m

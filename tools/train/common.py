@@ -7,7 +7,7 @@ import torch
 import torch.nn.functional as F
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-from gated_ssd.model import IMAGE_MEAN, IMAGE_STD, build  # noqa: E402
+from gated_ssd.model import IMAGE_MEAN, IMAGE_STD, build, widths  # noqa: E402
 from lite0_ckpt import convert, load_raw  # noqa: E402
 
 SCRATCH = os.environ.get("TRAIN_SCRATCH", "/work/scratch/train")
@@ -90,12 +90,14 @@ def preprocess(img01):
 @torch.no_grad()
 def gated_infer(model, imgs01):
     """Full (ungated) detections and gate probability for a list of [3,H,W] images in [0,1].
-    Returns [(boxes [N,4] in original pixels, scores [N], p_person)]."""
+    Returns [(boxes [N,4] in original pixels, scores [N], p_person, early p_person or None)]."""
     from torchvision.models.detection.image_list import ImageList
     sizes = [tuple(im.shape[-2:]) for im in imgs01]
     x = torch.stack([preprocess(im) for im in imgs01])
     taps = model.backbone.taps(x)
     p = torch.softmax(model.gate(taps[-1]), 1)[:, 1]
+    early = getattr(model, "gate_early", None)
+    pe = torch.softmax(early(taps[1]), 1)[:, 1].tolist() if early is not None else [None] * len(imgs01)
     feats = model.backbone.extras(taps)
     head = model.head(feats)
     il = ImageList(x, [(300, 300)] * len(imgs01))
@@ -103,7 +105,7 @@ def gated_infer(model, imgs01):
     dets = model.postprocess_detections(head, anchors, il.image_sizes)
     dets = model.transform.postprocess(dets, il.image_sizes, sizes)
     out = []
-    for d, pi in zip(dets, p.tolist()):
+    for d, pi, pei in zip(dets, p.tolist(), pe):
         keep = d["labels"] == 1
-        out.append((d["boxes"][keep], d["scores"][keep], pi))
+        out.append((d["boxes"][keep], d["scores"][keep], pi, pei))
     return out

@@ -24,7 +24,7 @@ from PIL import Image
 from torchvision.ops import box_iou
 from tqdm import tqdm
 
-from common import SCRATCH, build, gated_infer, load_state
+from common import SCRATCH, build, gated_infer, load_state, widths
 from teachers.metrics import ap_curve as ap_of
 from teachers.metrics import at_score
 
@@ -39,7 +39,7 @@ def pause():
 
 def load_model(path):
     sd, meta = load_state(path)
-    m = build(meta["arch"], gate_width=sd["gate.conv.weight"].shape[0])
+    m = build(meta["arch"], **widths(sd))
     m.load_state_dict(sd, strict=False)
     return m.eval(), meta
 
@@ -90,20 +90,25 @@ def found_boxes(res, items, min_score):
     """Per frame, how many labelled person boxes the ungated detector finds: detections scoring
     >= `min_score`, greedily matched in score order at IoU 0.5 (as `matches`)."""
     out = []
-    for (b, s, _), it in zip(res, items):
+    for (b, s, *_), it in zip(res, items):
         k = s >= min_score
         recs, _ = matches([(b[k], s[k])], [it["boxes"]])
         out.append(sum(tp for _, tp in recs))
     return np.array(out, dtype=np.int64)
 
 
-def gate_metrics(res, items, thr, min_score=0.5, found=None):
+def gate_metrics(res, items, thr, min_score=0.5, found=None, early=None):
     """Dispatch shares at gate threshold `thr`, and the share of the ungated detector's
     detections scoring >= `min_score` that fall on skipped frames ("lost to gating"); with
-    `found` (`found_boxes` at the same score) also the person boxes found that are lost."""
+    `found` (`found_boxes` at the same score) also the person boxes found that are lost. With
+    `early` (the early gate's threshold), the cascade: a frame is dispatched when both gates
+    pass it, and the frames leaving at the early gate are counted too."""
     person = np.array([len(it["boxes"]) > 0 for it in items])
     p = np.array([r[2] for r in res])
     disp = p > thr
+    if early is not None:
+        on = np.array([r[3] for r in res]) > early
+        disp &= on
     n05 = np.array([int((r[1] >= min_score).sum()) for r in res])
     lost = n05[~disp].sum() / max(1, n05.sum())
     lost_p = n05[~disp & person].sum()
@@ -115,6 +120,10 @@ def gate_metrics(res, items, thr, min_score=0.5, found=None):
                dets05_lost_on_person_frames=int(lost_p))
     if found is not None:
         out.update(boxes_found=int(found.sum()), boxes_found_lost=int(found[~disp].sum()))
+    if early is not None:
+        out.update(early_threshold=early, empty_early_exit_n=int((~on[~person]).sum()),
+                   person_early_exit_n=int((~on[person]).sum()),
+                   empty_early_exit=float((~on[~person]).mean()) if (~person).any() else None)
     return out
 
 
@@ -156,6 +165,19 @@ def choose_threshold(res, items, max_lost=0.01, min_score=0.5):
     best = 0.0
     for t in np.arange(0.0, 1.0, 0.005):
         if gate_metrics(res, items, float(t), min_score)["lost_to_gating"] <= max_lost:
+            best = float(t)
+        else:
+            break
+    return round(best, 3)
+
+
+def choose_early(res, items, thr, det_score, max_lost=0.01):
+    """Largest early-gate threshold (grid 0.005) at which the cascade (gate threshold `thr`)
+    loses <= max_lost of the detections >= 0.5 and >= det_score: the gate's own rule."""
+    best = 0.0
+    for t in np.arange(0.0, 1.0, 0.005):
+        if all(gate_metrics(res, items, thr, ms, early=float(t))["lost_to_gating"] <= max_lost
+               for ms in (0.5, det_score)):
             best = float(t)
         else:
             break
@@ -251,6 +273,8 @@ def main():
     ap.add_argument("--teacher", default=os.path.join(SCRATCH, "data/teacher_dets.json"))
     ap.add_argument("--split", default="held")
     ap.add_argument("--threshold", type=float, default=None, help="gate threshold (default: from metadata, else chosen)")
+    ap.add_argument("--early_threshold", type=float, default=None,
+                    help="early gate threshold (default: from metadata, else chosen)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--det_score", type=float, default=None,
                     help="also measure 'lost to gating' for detections >= this score (default: the "
@@ -288,7 +312,8 @@ def main():
             torch.save(dict(stamp=stamp, res=res), cache)
         allres[name] = res
         report["models"][name] = dict(path=path, arch=meta.get("arch"), meta_threshold=meta.get("gate_threshold"),
-                                      meta_score=meta.get("score_threshold"))
+                                      meta_score=meta.get("score_threshold"),
+                                      meta_early=meta.get("early_gate_threshold"))
     for name, res in allres.items():
         r = report["models"].setdefault(name, dict(arch="ssdlite_mobilenet_v2 (TF)"))
         for sub, idx in subsets.items():
@@ -319,6 +344,13 @@ def main():
             idx = subsets["coco128-held (COCO GT)"]
             keep = [(res[i][0], res[i][1]) if res[i][2] > thr else (res[i][0][:0], res[i][1][:0]) for i in idx]
             r["AP50 coco128-held gated"] = round(ap50(keep, [gts[i] for i in idx])[0], 4)
+            if len(res[0]) > 3 and res[0][3] is not None:  # an early gate: the cascade
+                r["early gate AUC"] = auc([x[3] for x in res], labels)
+                r["early_threshold_for_lost<=1%"] = choose_early(res, items, thr, ds)
+                te = a.early_threshold if a.early_threshold is not None else (
+                    float(r["meta_early"]) if r.get("meta_early") else r["early_threshold_for_lost<=1%"])
+                r["cascade"] = gate_metrics(res, items, thr, found=found_boxes(res, items, 0.5), early=te)
+                r["cascade_at_det_score"] = gate_metrics(res, items, thr, ds, found_ds, early=te)
     names = [n for n in report["models"] if n != "teacher"]
     idx = subsets["coco128-held (COCO GT)"]
     for name in names[1:]:  # each model against the first one named
@@ -364,6 +396,21 @@ def main():
                      f"{g['empty_skipped']:.3f} | {g['lost_to_gating']:.4f} ({g['dets05_lost']}/{g['dets05']}) | "
                      f"{g['dets05_lost_on_person_frames']} | {g['boxes_found_lost']}/{g['boxes_found']} | "
                      f"{r['threshold_for_lost<=1% at det_score']} |")
+    if any("cascade" in r for r in report["models"].values()):
+        L += ["", "Cascade: a frame is dispatched when the early gate (features.5) and the gate both pass it; "
+              "frames the early gate stops skip features.6..8 too.", "",
+              "| model | early gate AUC | early threshold (chosen: lost <= 1 %) | empty frames leaving early | "
+              "person frames leaving early | empty frames skipped | detections >= 0.5 lost | "
+              "detections >= det_score lost | person boxes found, lost |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for name, r in report["models"].items():
+            if "cascade" in r:
+                c, d = r["cascade"], r["cascade_at_det_score"]
+                L.append(f"| {name} | {r['early gate AUC']:.3f} | {c['early_threshold']:g} "
+                         f"({r['early_threshold_for_lost<=1%']:g}) | {c['empty_early_exit']:.3f} "
+                         f"({c['empty_early_exit_n']}/{c['empty_frames']}) | {c['person_early_exit_n']}/{c['person_frames']} | "
+                         f"{c['empty_skipped']:.3f} | {c['lost_to_gating']:.4f} ({c['dets05_lost']}/{c['dets05']}) | "
+                         f"{d['lost_to_gating']:.4f} ({d['dets05_lost']}/{d['dets05']}, >= {d['min_score']:g}) | "
+                         f"{d['boxes_found_lost']}/{d['boxes_found']} |")
     L += ["", "Threshold chosen on one half of the split and measured on the other (two folds: vtest frames "
           "as contiguous halves, other photos alternately per source and label; counts pooled):", "",
           "| model | thresholds used on fold A, B (each chosen on the other) | person frames dispatched | empty frames skipped | "

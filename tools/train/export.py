@@ -10,7 +10,7 @@ import subprocess
 import torch
 from safetensors.torch import save_file
 
-from common import build
+from common import build, widths
 
 
 def main():
@@ -20,12 +20,14 @@ def main():
     ap.add_argument("--out", required=True)
     ap.add_argument("--score_threshold", type=float, default=None,
                     help="recommended detection score for display (evaluate.py's max-F1 score)")
+    ap.add_argument("--early_threshold", type=float, default=None,
+                    help="the early gate's threshold (a checkpoint with gate_early.* needs one)")
     ap.add_argument("--dtype", default="f16", choices=["f16", "f32"])
     ap.add_argument("--meta", action="append", default=[], help="extra key=value provenance")
     a = ap.parse_args()
     ck = torch.load(a.ckpt, weights_only=False)
     arch = ck["args"]["arch"]
-    m = build(arch, gate_width=ck["model"]["gate.conv.weight"].shape[0])
+    m = build(arch, **widths(ck["model"]))
     m.load_state_dict(ck["model"])  # strict: the checkpoint is exactly build().state_dict()
     dt = torch.float16 if a.dtype == "f16" else torch.float32
     sd = {k: v.detach().to(dt).contiguous() for k, v in m.state_dict().items() if not k.endswith("num_batches_tracked")}
@@ -43,6 +45,10 @@ def main():
                     "darknet sample photos, and from round 5 photos out of PyPI / npm / Debian packages "
                     "(tools/train/fetch_extra.sh)",
             "train_args": json.dumps({k: v for k, v in ck["args"].items() if k not in ("cmd",)}, sort_keys=True)}
+    if "gate_early.conv.weight" in sd:
+        if a.early_threshold is None:
+            raise SystemExit(f"{a.ckpt} has an early gate: give --early_threshold (evaluate.py chooses one)")
+        meta["early_gate_threshold"] = f"{a.early_threshold:g}"
     if a.score_threshold is not None:
         meta["score_threshold"] = f"{a.score_threshold:g}"
     for kv in a.meta:

@@ -27,7 +27,7 @@ from torchvision.ops import boxes as box_ops
 from tqdm import tqdm
 
 from augment import make_aug
-from common import MEAN, SCRATCH, STD, build, lite0_backbone_sd, lite0_to_b0, load_state
+from common import MEAN, SCRATCH, STD, build, lite0_backbone_sd, lite0_to_b0, load_state, widths
 from gated_ssd.model import Gate
 from prep_data import EXTRA_SOURCES, RELABEL_SCORE, relabelled
 
@@ -211,7 +211,7 @@ def init_model(a):
     # --init: a train/gate checkpoint (.pt) or an exported file such as weights/person.safetensors
     src = load_state(a.init)[0] if a.init else None
     # an init with a narrower gate (the shipped file's is 64 wide) keeps its width
-    gw = {"gate_width": src["gate.conv.weight"].shape[0]} if src and "gate.conv.weight" in src else {}
+    gw = widths(src) if src and "gate.conv.weight" in src else {}
     m = build(a.arch, **gw)
     if a.arch == "efficientnet_lite0":
         m.load_state_dict(lite0_backbone_sd(), strict=False)
@@ -583,6 +583,57 @@ def cmd_gate(a):
     torch.save(out, a.out)
 
 
+def cmd_gate_early(a):
+    """The early gate: the same form as the gate (1x1 conv + SiLU, mean, dense to 2) on the
+    features.5 tap of a trained detector (--init, which stays fixed), trained with the gate's
+    loss (CE against the views' soft targets) on features.5 recomputed from the cached
+    features.3 taps. A frame it rejects skips features.6..8, the gate, extras and heads."""
+    c = load_cache(a.cache)
+    sd, meta = load_state(a.init)
+    arch = meta["arch"]
+    m = build(arch, **{**widths(sd), "early_width": a.gate_width or 64})
+    m.load_state_dict(sd, strict=False)  # exported files carry no num_batches_tracked
+    m.eval()
+    f45 = m.backbone.features[4:6]
+    if a.t5 and os.path.exists(a.t5):  # the same --init's features.5, from an earlier run
+        t5 = torch.load(a.t5)
+    else:
+        with torch.no_grad():  # features.4..5 as the detector was trained (freeze 3 recomputes them)
+            t5 = torch.cat([f45(c["t3"][i:i + 64].float()).half()
+                            for i in tqdm(range(0, len(c["boxes"]), 64), desc="features.5", mininterval=10)])
+        if a.t5:
+            torch.save(t5, a.t5)
+    y = torch.tensor(c["gate_t"]) if "gate_t" in c else torch.tensor([float(len(b) > 0) for b in c["boxes"]])
+    src = torch.tensor([mt["source"] == "vtest" for mt in c["meta"]])
+    w = torch.where(torch.tensor([len(b) > 0 for b in c["boxes"]]), 1.0, a.empty_w) * torch.where(src, a.vtest_w, 1.0)
+    g = m.gate_early
+    g.train()
+    opt = torch.optim.SGD(g.parameters(), lr=a.lr, momentum=0.9, weight_decay=5e-4)
+    n, t0, log = len(y), time.time(), []
+    steps, st = a.epochs * math.ceil(n / a.bs), 0
+    for ep in range(a.epochs):
+        order = torch.multinomial(w, n, replacement=True, generator=torch.Generator().manual_seed(a.seed + ep))
+        tot = 0.0
+        for i in range(0, n, a.bs):
+            for gr in opt.param_groups:
+                gr["lr"] = a.lr * min(1.0, (st + 1) / a.warmup) * 0.5 * (1 + math.cos(math.pi * st / steps))
+            idx = order[i:i + a.bs]
+            loss = F.cross_entropy(g(t5[idx].float()), torch.stack([1 - y[idx], y[idx]], 1))
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            st += 1
+            tot += loss.item() * len(idx)
+        log.append(dict(epoch=ep + 1, gate_early=tot / n, wall_s=round(time.time() - t0, 1)))
+        print(json.dumps(log[-1]), flush=True)
+    args = json.loads(meta["train_args"]) if "train_args" in meta else (
+        torch.load(a.init, weights_only=False)["args"] if a.init.endswith(".pt") else dict(arch=arch))
+    out = dict(model={k: v for k, v in m.state_dict().items()}, log=log,
+               args={**args, "arch": arch, "early_stage": {k: v for k, v in vars(a).items() if k != "cmd"}})
+    torch.save(out, a.out)
+    print("wrote", a.out, flush=True)
+
+
 def person_free_crops(a, n, per_image=4, tries=40):
     """Up to `n` person-free 300x300 views cut from TRAIN-split person images: random crops
     (30-80 % of the width, aspect 0.6-1.4) that touch no labelled box and no teacher detection
@@ -664,7 +715,7 @@ def cmd_mimic(a):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("cmd", choices=["views", "cache", "train", "mimic", "gate", "ignore"])
+    ap.add_argument("cmd", choices=["views", "cache", "train", "mimic", "gate", "gate_early", "ignore"])
     ap.add_argument("--manifest", default=os.path.join(SCRATCH, "data/manifest.json"))
     ap.add_argument("--arch", default="efficientnet_lite0")
     ap.add_argument("--views", default=os.path.join(SCRATCH, "views.pt"))
@@ -698,6 +749,7 @@ def main():
     ap.add_argument("--composites", type=int, default=4000, help="views r2: number of copy-paste views")
     ap.add_argument("--sources", help="views r2: comma list; only these sources give real views and backgrounds")
     ap.add_argument("--gate_width", type=int, default=0, help="gate: train a fresh gate of this width")
+    ap.add_argument("--t5", help="gate_early: file keeping the recomputed features.5 taps of --init for reuse")
     ap.add_argument("--negatives", type=int, default=0,
                     help="gate: add up to N person-free crops of training person images as negatives")
     ap.add_argument("--teacher", default=os.path.join(SCRATCH, "data/teacher_dets.json"))
@@ -709,7 +761,8 @@ def main():
     ap.add_argument("--pos", type=float, default=0.25, help="views r7: lowest ensemble score of a positive")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
-    dict(views=cmd_views, cache=cmd_cache, train=cmd_train, mimic=cmd_mimic, gate=cmd_gate, ignore=cmd_ignore)[a.cmd](a)
+    dict(views=cmd_views, cache=cmd_cache, train=cmd_train, mimic=cmd_mimic, gate=cmd_gate,
+         gate_early=cmd_gate_early, ignore=cmd_ignore)[a.cmd](a)
 
 
 if __name__ == "__main__":
