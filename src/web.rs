@@ -157,7 +157,7 @@ fn frame_json(f: &Frame) -> Value {
         .map(|d| json!({ "box": d.bbox, "score": d.score, "label": d.label, "class_id": d.class_id }))
         .collect();
     json!({
-        "width": f.width, "height": f.height, "gate_prob": f.gate_prob, "dispatched": f.dispatched,
+        "width": f.width, "height": f.height, "gate_prob": f.gate_prob, "early_gate_prob": f.early_gate_prob, "dispatched": f.dispatched,
         "detections": dets,
     })
 }

@@ -207,9 +207,13 @@ fn demo_writes_annotated_pngs_matching_its_summary() {
     let mut boxes = 0;
     for (c, cam) in cams.iter().enumerate() {
         assert_eq!(cam["camera"], six_cam::CAMERAS[c].0);
-        let p = cam["gate_prob"].as_f64().unwrap();
+        // With an early gate a frame goes on only past it; the gate never ran on one it stopped.
+        let early = summary["early_gate_threshold"].as_f64().zip(cam["early_gate_prob"].as_f64());
+        let passed_early = early.is_none_or(|(t, e)| e > t);
+        assert_eq!(cam["gate_prob"].is_null(), !passed_early, "cam{c}: gate ran only past the early gate");
+        let p = cam["gate_prob"].as_f64().unwrap_or(0.0);
         let dispatched = cam["dispatched"].as_bool().unwrap();
-        assert_eq!(dispatched, p > thr, "cam{c}: p {p} vs threshold {thr}");
+        assert_eq!(dispatched, passed_early && p > thr, "cam{c}: p {p} vs threshold {thr}, early {early:?}");
         boxes += check_camera(&out, cam, &frames[c], recommended as f64);
     }
     let decisions: Vec<bool> = cams.iter().map(|c| c["dispatched"].as_bool().unwrap()).collect();

@@ -108,10 +108,13 @@ async function draw(images, result) {
       continue;
     }
     await drawFrame(canvas, images[i].bytes, f);
-    const decision = f.dispatched
-      ? '<span class="yes">dispatched</span>' : '<span class="no">skipped by the gate</span>';
-    caption.innerHTML = `<b>${esc(images[i].name)}</b> ${f.width}×${f.height}: p(person) ` +
-      `${f.gate_prob.toFixed(3)}, ${decision}, ${f.detections.length} detection(s)`;
+    // A frame the early gate stopped has no gate probability: the gate never ran on it.
+    const early = f.gate_prob === null;
+    const decision = f.dispatched ? '<span class="yes">dispatched</span>'
+      : `<span class="no">skipped by the ${early ? 'early ' : ''}gate</span>`;
+    const p = early ? `early p(person) ${f.early_gate_prob.toFixed(3)}` : `p(person) ${f.gate_prob.toFixed(3)}`;
+    caption.innerHTML = `<b>${esc(images[i].name)}</b> ${f.width}×${f.height}: ${p}, ` +
+      `${decision}, ${f.detections.length} detection(s)`;
   }
 }
 

@@ -32,6 +32,9 @@ function compareFrames(native, web) {
     const w = web.frames[i];
     const name = n.path.split('/').pop();
     if (w.error) { fail(`${name}: the page reports ${w.error}`); return; }
+    if ((w.gate_prob === null) !== (n.gate_prob === null)) fail(`${name}: the early gate stopped it in one only`);
+    const de = Math.abs((w.early_gate_prob ?? 0) - (n.early_gate_prob ?? 0));
+    if (de > SCORE_TOL) fail(`${name}: early gate p ${w.early_gate_prob} in the page, ${n.early_gate_prob} native`);
     const dg = Math.abs(w.gate_prob - n.gate_prob);
     worstGate = Math.max(worstGate, dg);
     if (dg > SCORE_TOL) fail(`${name}: gate p ${w.gate_prob} in the page, ${n.gate_prob} native`);

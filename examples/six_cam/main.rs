@@ -629,8 +629,28 @@ fn median_timing(ts: &[Timing]) -> Timing {
 
 fn gate_words(s: &Setup) -> String {
     match s.mode {
+        GateMode::Gated if s.det.has_early_gate() => format!(
+            "early gate threshold {:.3}, gate threshold {:.2}",
+            s.det.early_gate_threshold(),
+            s.det.gate_threshold()
+        ),
         GateMode::Gated => format!("gate threshold {:.2}", s.det.gate_threshold()),
         _ => "gate off (--no-gate): every frame dispatched".into(),
+    }
+}
+
+/// Whether the early gate stopped the frame (the gate never ran on it).
+fn stopped_early(f: &Frame) -> bool {
+    f.early_gate_prob.is_some() && f.gate_prob.is_none()
+}
+
+/// The frame's gate probabilities in words: `p(person) 0.91 · early 0.85`, `early p(person) 0.00`.
+fn prob_words(f: &Frame, digits: usize) -> String {
+    match (f.gate_prob, f.early_gate_prob) {
+        (Some(p), Some(e)) => format!("p(person) {p:.digits$} · early {e:.digits$}"),
+        (Some(p), None) => format!("p(person) {p:.digits$}"),
+        (None, Some(e)) => format!("early p(person) {e:.digits$}"),
+        (None, None) => "p(person) -".into(),
     }
 }
 
@@ -642,6 +662,7 @@ fn decision(s: &Setup, c: usize, f: &Frame) -> &'static str {
     }
     match (s.mode, f.dispatched) {
         (GateMode::Gated, true) => "dispatched",
+        (GateMode::Gated, false) if stopped_early(f) => "skipped by early gate",
         (GateMode::Gated, false) => "skipped by gate",
         _ => "dispatched (gate off)",
     }
@@ -673,12 +694,12 @@ fn print_table(s: &Setup, paths: &[PathBuf], frames: &[Frame]) {
         s.score
     );
     println!();
-    println!("{:<18} {:<26} {:>9}  {:<22} detections", "camera", "frame", "p(person)", "decision");
+    println!("{:<18} {:<26} {:>30}  {:<22} detections", "camera", "frame", "gates", "decision");
     for (c, f) in frames.iter().enumerate() {
         let name = paths[c].file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let p = f.gate_prob.map_or("-".into(), |p| format!("{p:.3}"));
+        let p = prob_words(f, 3);
         println!(
-            "{:<18} {:<26} {:>9}  {:<22} {}",
+            "{:<18} {:<26} {:>30}  {:<22} {}",
             format!("cam{c} {}", CAMERAS[c].0),
             format!("{name} {}x{}", f.width, f.height),
             p,
@@ -757,6 +778,7 @@ fn write_outputs(
             "width": f.width,
             "height": f.height,
             "gate_prob": f.gate_prob,
+            "early_gate_prob": f.early_gate_prob,
             "dispatched": f.dispatched,
             "decision": decision(s, c, f),
             "banner_height": drawn.banner_height,
@@ -786,6 +808,7 @@ fn write_outputs(
         "weights": s.weights.display().to_string(),
         "gate_mode": match s.mode { GateMode::Gated => "gated", _ => "ungated" },
         "gate_threshold": s.det.gate_threshold(),
+        "early_gate_threshold": s.det.has_early_gate().then(|| s.det.early_gate_threshold()),
         "score_threshold": s.score,
         "step": step.map(|x| x.0),
         "cameras": cams,
@@ -811,7 +834,7 @@ struct BannerLines {
 }
 
 fn banner_lines(s: &Setup, c: usize, f: &Frame, step: Option<(usize, usize)>) -> BannerLines {
-    let p = f.gate_prob.map_or("p(person) -".into(), |p| format!("p(person) {p:.2}"));
+    let p = prob_words(f, 2);
     let step = step.map_or(String::new(), |(k, _)| format!("step {k} · "));
     let status_color = match (s.mode, f.dispatched) {
         (GateMode::Gated, false) => SKIPPED,
@@ -827,6 +850,9 @@ fn banner_lines(s: &Setup, c: usize, f: &Frame, step: Option<(usize, usize)>) ->
             },
             s.score
         )
+    } else if stopped_early(f) {
+        let t = s.det.early_gate_threshold();
+        format!("{step}early p(person) ≤ early gate threshold {t:.3}: no features.6-8, gate, extras, heads or NMS")
     } else {
         format!("{step}p(person) ≤ gate threshold {:.2}: no extras, heads or NMS", s.det.gate_threshold())
     };
@@ -1036,7 +1062,7 @@ fn overview(
             l,
         );
     }
-    let legend = [(DISPATCHED, "dispatched"), (SKIPPED, "skipped by gate")];
+    let legend = [(DISPATCHED, "dispatched"), (SKIPPED, "skipped by a gate")];
     let mut lx = cx - 140.0;
     for (col, name) in legend {
         let y = top + 130.0;
