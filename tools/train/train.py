@@ -522,6 +522,31 @@ def cmd_train(a):
     torch.save(dict(model=m.state_dict(), log=log, args=vars(a)), os.path.join(run_dir, "final.pt"))
 
 
+def fit_gate(a, g, w, loss_of, name, warmup=1):
+    """SGD on gate `g` alone: per epoch len(w) samples drawn by weight `w`, batches of a.bs,
+    `loss_of(indices)` the batch's loss, cosine LR (after `warmup` steps). Returns the log."""
+    g.train()
+    opt = torch.optim.SGD(g.parameters(), lr=a.lr, momentum=0.9, weight_decay=5e-4)
+    n, t0, log = len(w), time.time(), []
+    steps, st = a.epochs * math.ceil(n / a.bs), 0
+    for ep in range(a.epochs):
+        order = torch.multinomial(w, n, replacement=True, generator=torch.Generator().manual_seed(a.seed + ep))
+        tot = 0.0
+        for i in range(0, n, a.bs):
+            for gr in opt.param_groups:
+                gr["lr"] = a.lr * min(1.0, (st + 1) / warmup) * 0.5 * (1 + math.cos(math.pi * st / steps))
+            idx = order[i:i + a.bs]
+            loss = loss_of(idx)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            st += 1
+            tot += loss.item() * len(idx)
+        log.append({"epoch": ep + 1, name: tot / n, "wall_s": round(time.time() - t0, 1)})
+        print(json.dumps(log[-1]), flush=True)
+    return log
+
+
 def cmd_gate(a):
     """Second stage for the binary term: features.8 outputs of the trained detector are cached
     for every view and the gate (conv 1x1 + fc) alone is trained on them with beta * L_binary
@@ -557,27 +582,7 @@ def cmd_gate(a):
         y = torch.cat([y, torch.zeros(len(crops), dtype=y.dtype)])
         w = torch.cat([w, torch.full((len(crops),), a.empty_w)])
         print(f"gate: {len(crops)} person-free crops added as negatives", flush=True)
-    g = m.gate
-    g.train()
-    opt = torch.optim.SGD(g.parameters(), lr=a.lr, momentum=0.9, weight_decay=5e-4)
-    n, t0, log = len(y), time.time(), []
-    steps = a.epochs * math.ceil(n / a.bs)
-    st = 0
-    for ep in range(a.epochs):
-        order = torch.multinomial(w, n, replacement=True, generator=torch.Generator().manual_seed(a.seed + ep))
-        tot = 0.0
-        for i in range(0, n, a.bs):
-            for gr in opt.param_groups:
-                gr["lr"] = a.lr * 0.5 * (1 + math.cos(math.pi * st / steps))
-            idx = order[i:i + a.bs]
-            loss = a.beta * F.cross_entropy(g(f8[idx].float()), y[idx])
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            st += 1
-            tot += loss.item() * len(idx)
-        log.append(dict(epoch=ep + 1, gate=tot / n, wall_s=round(time.time() - t0, 1)))
-        print(json.dumps(log[-1]), flush=True)
+    log = fit_gate(a, m.gate, w, lambda idx: a.beta * F.cross_entropy(m.gate(f8[idx].float()), y[idx]), "gate")
     out = dict(model=m.state_dict(), log=ck.get("log", []) + [dict(stage="gate", **r) for r in log],
                args={**ck["args"], "gate_stage": vars(a)})
     torch.save(out, a.out)
@@ -590,7 +595,9 @@ def cmd_gate_early(a):
     features.3 taps. A frame it rejects skips features.6..8, the gate, extras and heads."""
     c = load_cache(a.cache)
     sd, meta = load_state(a.init)
+    sd = {k: v for k, v in sd.items() if not k.startswith("gate_early.")}  # a fresh early gate
     arch = meta["arch"]
+    torch.manual_seed(a.seed)  # the fresh gate's initial weights
     m = build(arch, **{**widths(sd), "early_width": a.gate_width or 64})
     m.load_state_dict(sd, strict=False)  # exported files carry no num_batches_tracked
     m.eval()
@@ -607,25 +614,8 @@ def cmd_gate_early(a):
     src = torch.tensor([mt["source"] == "vtest" for mt in c["meta"]])
     w = torch.where(torch.tensor([len(b) > 0 for b in c["boxes"]]), 1.0, a.empty_w) * torch.where(src, a.vtest_w, 1.0)
     g = m.gate_early
-    g.train()
-    opt = torch.optim.SGD(g.parameters(), lr=a.lr, momentum=0.9, weight_decay=5e-4)
-    n, t0, log = len(y), time.time(), []
-    steps, st = a.epochs * math.ceil(n / a.bs), 0
-    for ep in range(a.epochs):
-        order = torch.multinomial(w, n, replacement=True, generator=torch.Generator().manual_seed(a.seed + ep))
-        tot = 0.0
-        for i in range(0, n, a.bs):
-            for gr in opt.param_groups:
-                gr["lr"] = a.lr * min(1.0, (st + 1) / a.warmup) * 0.5 * (1 + math.cos(math.pi * st / steps))
-            idx = order[i:i + a.bs]
-            loss = F.cross_entropy(g(t5[idx].float()), torch.stack([1 - y[idx], y[idx]], 1))
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            st += 1
-            tot += loss.item() * len(idx)
-        log.append(dict(epoch=ep + 1, gate_early=tot / n, wall_s=round(time.time() - t0, 1)))
-        print(json.dumps(log[-1]), flush=True)
+    log = fit_gate(a, g, w, lambda idx: F.cross_entropy(g(t5[idx].float()), torch.stack([1 - y[idx], y[idx]], 1)),
+                   "gate_early", warmup=a.warmup)
     args = json.loads(meta["train_args"]) if "train_args" in meta else (
         torch.load(a.init, weights_only=False)["args"] if a.init.endswith(".pt") else dict(arch=arch))
     out = dict(model={k: v for k, v in m.state_dict().items()}, log=log,
