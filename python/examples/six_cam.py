@@ -24,11 +24,14 @@ def annotate(det, paths, out):
         for (x1, y1, x2, y2), score, name in zip(f.boxes.tolist(), f.scores, f.names):
             draw.rectangle((x1, y1, x2, y2), outline=(255, 230, 0), width=3)
             draw.text((x1 + 3, y1 + 2), f"{name} {score:.2f}", fill=(255, 230, 0))
-        state = "dispatched" if f.dispatched else "skipped by gate"
+        # A frame the early gate stopped has no gate probability: the gate never ran on it.
+        early = f.gate_prob is None and f.early_gate_prob is not None
+        state = "dispatched" if f.dispatched else "skipped by early gate" if early else "skipped by gate"
+        p = f"early p(person) {f.early_gate_prob:.3f}" if early else f"p(person) {f.gate_prob:.3f}"
         draw.rectangle((0, 0, img.width, 22), fill=(0, 0, 0))
-        draw.text((6, 5), f"cam{i} {CAMERAS[i]}: p(person) {f.gate_prob:.3f}, {state}", fill=(255, 255, 255))
+        draw.text((6, 5), f"cam{i} {CAMERAS[i]}: {p}, {state}", fill=(255, 255, 255))
         img.save(out / f"cam{i}.png")
-        print(f"cam{i} {CAMERAS[i]:<12} p(person) {f.gate_prob:.3f}  {state:<16} {len(f)} detections")
+        print(f"cam{i} {CAMERAS[i]:<12} {p}  {state:<22} {len(f)} detections")
 
 
 if __name__ == "__main__":

@@ -47,7 +47,9 @@ def test_detect_matches_cli_json(det, repo, six_cam_frames, tmp_path):
         assert f.ok, f.error
         assert (f.width, f.height) == (c["width"], c["height"])
         assert f.dispatched == c["dispatched"], f"{paths[i]}: gate decision"
-        assert abs(f.gate_prob - c["gate_prob"]) <= 1e-6
+        for mine, cli in ((f.gate_prob, c["gate_prob"]), (f.early_gate_prob, c.get("early_gate_prob"))):
+            # None: the gate did not run on it (the early gate stopped it), or there is none.
+            assert (mine is None) == (cli is None) and (mine is None or abs(mine - cli) <= 1e-6), paths[i]
         assert len(f) == len(c["detections"]), f"{paths[i]}: number of detections"
         if len(f):
             boxes = np.array([d["box"] for d in c["detections"]], np.float32)
