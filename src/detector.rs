@@ -549,10 +549,7 @@ impl Detector {
                 height,
                 gate_logits: (gated && went_on[i]).then(|| out.gate_logits(i)),
                 gate_prob: (gated && went_on[i]).then(|| out.gate_prob(i)),
-                early_gate_prob: early.then(|| {
-                    let [l0, l1] = out.early_gate_logits(i);
-                    1.0 / (1.0 + (l0 - l1).exp())
-                }),
+                early_gate_prob: early.then(|| out.early_gate_prob(i)),
                 dispatched: slot_of[i].is_some(),
                 detections,
             };

@@ -118,7 +118,8 @@ pub(crate) struct Outputs {
     pub early: Vec<u32>,
     /// The dispatched frames, ascending; head slot `k` holds frame `dispatched[k]`.
     pub dispatched: Vec<u32>,
-    /// The `early` slot of each dispatched frame.
+    /// The `early` slot of each dispatched frame (host decisions; the GPU-driven gate keeps
+    /// them on the GPU).
     pub dispatched_slots: Vec<u32>,
     /// Gate logits as read, per `early` slot.
     gate_slots: Vec<f32>,
@@ -144,6 +145,11 @@ impl Outputs {
     /// Frame `i`'s early gate logits.
     pub fn early_gate_logits(&self, i: usize) -> [f32; 2] {
         [self.early_gate[i * GATE_STRIDE], self.early_gate[i * GATE_STRIDE + 1]]
+    }
+
+    /// `softmax(early gate logits)[1]` of frame `i`.
+    pub fn early_gate_prob(&self, i: usize) -> f32 {
+        prob(self.early_gate_logits(i))
     }
 
     /// Spread the gate logits read per `early` slot over the frames.
@@ -687,7 +693,9 @@ impl Plan {
         let one_pass = matches!(s.dispatch, Dispatch::All | Dispatch::GpuGate(_));
         if !(early && (gpu || host_early)) {
             set_frames(&mut out.early, 0..n); // every frame goes on after features.5
-            self.write_list(ctx, &self.frames_early, &out.early);
+            if self.split() {
+                self.write_list(ctx, &self.frames_early, &out.early);
+            }
         }
         if s.dispatch == Dispatch::All {
             set_frames(&mut out.dispatched, 0..n);
@@ -810,7 +818,7 @@ impl Plan {
         let t = Instant::now();
         out.early.clear();
         for i in 0..s.frames {
-            if prob(out.early_gate_logits(i as usize)) > s.early_threshold || s.also.contains(&i) {
+            if out.early_gate_prob(i as usize) > s.early_threshold || s.also.contains(&i) {
                 out.early.push(i);
             }
         }

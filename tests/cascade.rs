@@ -54,6 +54,11 @@ struct Setting {
 
 fn run(images: &[image::DynamicImage], s: &Setting, also: Option<&[bool]>) -> BatchReport {
     let mut det = detector(true).lock().unwrap_or_else(|e| e.into_inner());
+    run_on(&mut det, images, s, also)
+}
+
+/// [`run`] on a detector the caller holds (to read its intermediates before another test's run).
+fn run_on(det: &mut Detector, images: &[image::DynamicImage], s: &Setting, also: Option<&[bool]>) -> BatchReport {
     det.set_gate_mode(s.mode);
     det.set_gpu_gate(s.gpu);
     det.set_gate_threshold(s.thr).unwrap();
@@ -83,8 +88,10 @@ fn split(v: &[f32]) -> f32 {
 fn early_gate_matches_f64_reference() {
     let images = images();
     let n = images.len().min(4);
-    let r = run(&images[..n], &Setting { mode: GateMode::Ungated, gpu: false, early_thr: 0.5, thr: 0.5 }, None);
-    let det = detector(true).lock().unwrap_or_else(|e| e.into_inner());
+    // One lock over the run and the read: the other tests run batches on the same detector.
+    let mut det = detector(true).lock().unwrap_or_else(|e| e.into_inner());
+    let s = Setting { mode: GateMode::Ungated, gpu: false, early_thr: 0.5, thr: 0.5 };
+    let r = run_on(&mut det, &images[..n], &s, None);
     let tap = det.debug_tensor(TAP, n).expect("features.5 map");
     let seed = |name: &str, shape: &[usize]| -> Vec<f64> {
         synth_tensor(name, shape, 11).iter().map(|x| (SCALE * *x) as f64).collect()
