@@ -206,6 +206,13 @@ impl<'d> Cameras<'d> {
         let report = self.det.run_with(images, &ro)?;
         let gated = self.det.options().gate == GateMode::Gated;
         let threshold = self.det.gate_threshold();
+        // A frame passes the gates when it passes both: a forced frame the early gate would
+        // have stopped went on for its hold or watchdog, whatever the gate after it says.
+        let early = self.det.has_early_gate().then(|| self.det.early_gate_threshold());
+        let passes = |f: &crate::Frame| {
+            let early_ok = early.is_none_or(|t| f.early_gate_prob.is_some_and(|e| e > t));
+            early_ok && f.gate_prob.is_some_and(|p| p > threshold)
+        };
         let mut frames = Vec::with_capacity(images.len());
         for ((&c, f), r) in cameras.iter().zip(forced).zip(report.frames) {
             let state = &mut self.states[c];
@@ -213,7 +220,7 @@ impl<'d> Cameras<'d> {
             frames.push(r.map(|frame| {
                 let o = Outcome {
                     dispatched: frame.dispatched,
-                    gate_passed: !gated || frame.gate_prob.is_some_and(|p| p > threshold),
+                    gate_passed: !gated || passes(&frame),
                     gate_prob: frame.gate_prob,
                     best_score: frame.detections.iter().map(|d| d.score).reduce(f32::max),
                 };
